@@ -1,0 +1,4 @@
+//! FlexMoGen Studio: text- and style-driven character motion authoring.
+
+pub mod io;
+pub mod motion;

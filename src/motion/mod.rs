@@ -1,0 +1,12 @@
+//! Skeletons, poses and everything computed from them. No I/O and no UI: the rest of the crate
+//! (io, inference, train, viewport) speaks these types.
+
+pub mod clip;
+pub mod euler;
+pub mod fk;
+pub mod model;
+pub mod skeleton;
+
+pub use clip::Motion;
+pub use euler::EulerOrder;
+pub use skeleton::{Joint, Skeleton};
