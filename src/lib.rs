@@ -2,3 +2,4 @@
 
 pub mod io;
 pub mod motion;
+pub mod train;

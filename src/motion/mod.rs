@@ -3,7 +3,9 @@
 
 pub mod clip;
 pub mod euler;
+pub mod features;
 pub mod fk;
+pub mod mirror;
 pub mod model;
 pub mod skeleton;
 

@@ -5,7 +5,7 @@
 use super::{Joint, Skeleton};
 use glam::Vec3;
 
-/// (name, parent, rest offset) in topological order, offsets from the data set's skeleton.
+/// (name, parent, rest offset) in topological order; offsets exactly as in the data set's files.
 const JOINTS: [(&str, Option<usize>, [f32; 3]); 21] = [
     ("Hips", None, [0.0, 90.0, 0.0]),
     ("Spine", Some(0), [15.7357, 0.0, 0.0]),
@@ -14,18 +14,18 @@ const JOINTS: [(&str, Option<usize>, [f32; 3]); 21] = [
     ("Head", Some(3), [6.45672, 0.0, 0.0]),
     ("Shoulder_L", Some(2), [12.9942, -0.242716, 4.98039]),
     ("UpperArm_L", Some(5), [5.34809, 0.0, 0.0]),
-    ("LowerArm_L", Some(6), [24.3286, 0.0, 0.0]),
+    ("LowerArm_L", Some(6), [24.3286, 1.87007e-05, 0.0]),
     ("Hand_L", Some(7), [22.2916, 0.0, 0.0]),
     ("Shoulder_R", Some(2), [12.9945, -0.242716, -4.98039]),
     ("UpperArm_R", Some(9), [-5.34813, 0.0, 0.0]),
-    ("LowerArm_R", Some(10), [-24.3289, 0.0, 0.0]),
-    ("Hand_R", Some(11), [-22.2915, 0.0, 0.0]),
+    ("LowerArm_R", Some(10), [-24.3289, 0.000322201, 0.0]),
+    ("Hand_R", Some(11), [-22.2915, -0.000108084, 0.0]),
     ("UpperLeg_L", Some(0), [-2.19248, -6.46944, 0.0]),
-    ("LowerLeg_L", Some(13), [39.0811, 0.0, 0.0]),
-    ("Foot_L", Some(14), [40.9854, 0.0, 0.0]),
+    ("LowerLeg_L", Some(13), [39.0811, 0.0, -1.23785e-05]),
+    ("Foot_L", Some(14), [40.9854, 0.0, -1.26872e-05]),
     ("Toes_L", Some(15), [11.7543, 0.0, 0.0]),
     ("UpperLeg_R", Some(0), [-2.19251, 6.46944, 0.0]),
-    ("LowerLeg_R", Some(17), [-39.0811, 0.0, 0.0]),
+    ("LowerLeg_R", Some(17), [-39.0811, -0.00228153, -0.0401928]),
     ("Foot_R", Some(18), [-40.9854, 0.0, 0.0]),
     ("Toes_R", Some(19), [-11.7543, 0.0, 0.0]),
 ];

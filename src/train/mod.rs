@@ -1,0 +1,3 @@
+//! Training-side work: data set checks and building, training stages, evaluation.
+
+pub mod data_check;
