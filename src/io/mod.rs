@@ -3,6 +3,7 @@
 pub mod bvh;
 pub mod dataset;
 pub mod error;
+pub mod gltf;
 
 pub use error::IoError;
 
