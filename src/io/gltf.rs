@@ -135,7 +135,7 @@ impl Builder {
         bytes: &[u8],
         target: Option<json::buffer::Target>,
     ) -> Index<json::buffer::View> {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let offset = self.bin.len();
@@ -284,8 +284,8 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
     let mut positions: Vec<[f32; 3]> = Vec::new();
     let mut normals: Vec<[f32; 3]> = Vec::new();
     let mut joint_of: Vec<usize> = Vec::new();
-    for j in 0..n {
-        for tri in bone_triangles(rest[j], bone_tip(motion, j)) {
+    for (j, &head) in rest.iter().enumerate() {
+        for tri in bone_triangles(head, bone_tip(motion, j)) {
             let nrm = (tri[1] - tri[0])
                 .cross(tri[2] - tri[0])
                 .normalize_or(Vec3::Y);
@@ -493,7 +493,7 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
         samplers,
     });
 
-    while b.bin.len() % 4 != 0 {
+    while !b.bin.len().is_multiple_of(4) {
         b.bin.push(0);
     }
     b.root.push(json::Buffer {
