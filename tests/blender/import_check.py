@@ -12,7 +12,8 @@ BVH import: native rotation order, global_scale 1 (Blender units = the file's ce
 importer's default axis conversion (axis_forward='-Z', axis_up='Y': BVH Y-up to Blender Z-up), first
 BVH frame at scene frame 1, scene fps and duration updated from the file.
 glTF import: Blender's importer converts Y-up metres to Z-up metres itself; --fps sets the scene frame
-rate first so that a key at time t lands on frame t * fps (+1 offset is what Blender does, see below).
+rate first so that a key at time t lands on scene frame t * fps (Blender 3.4 adds no offset: key 0 is
+frame 0).
 """
 
 import argparse
