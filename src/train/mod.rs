@@ -1,3 +1,5 @@
 //! Training-side work: data set checks and building, training stages, evaluation.
 
+pub mod captions;
+pub mod data_build;
 pub mod data_check;

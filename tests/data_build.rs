@@ -1,0 +1,72 @@
+//! `data build` on the fixture clips: mirrors with swapped labels, splits kept, stats from training only.
+
+use flexmogen::io::dataset::{Split, CONTENTS};
+use flexmogen::motion::features::FEATURE_DIM;
+use flexmogen::train::data_build::{build, mean_std, FeatureStore};
+
+#[test]
+fn builds_features_mirrors_splits_and_stats() {
+    let out = tempfile::tempdir().unwrap();
+    let report = build(std::path::Path::new("tests/fixtures/bandai"), out.path()).unwrap();
+    assert_eq!(report.clips, 12, "six clips and their mirrors");
+    let store = FeatureStore::open(out.path()).unwrap();
+    let by_name = |n: &str| store.index.clips.iter().position(|e| e.name == n).unwrap();
+    let left = by_name("dataset-2_walk-turn-left_normal_001");
+    let left_m = by_name("dataset-2_walk-turn-left_normal_001_mirror");
+    assert_eq!(CONTENTS[store.index.clips[left].content], "walk-turn-left");
+    assert_eq!(
+        CONTENTS[store.index.clips[left_m].content],
+        "walk-turn-right"
+    );
+    assert!(store.index.clips[left_m].mirrored);
+    let wave_m = by_name("dataset-2_wave-left-hand_feminine_001_mirror");
+    assert_eq!(
+        CONTENTS[store.index.clips[wave_m].content],
+        "wave-right-hand"
+    );
+    // walk × elderly is a held-out pair, and so is its mirror (walk is its own mirror content).
+    assert_eq!(
+        store.index.clips[by_name("dataset-2_walk_elderly_002_mirror")].split,
+        Split::HeldOutPair
+    );
+    assert_eq!(
+        store.index.clips[by_name("dataset-2_run_active_001")].split,
+        Split::Train
+    );
+    // The mirror turns the other way: the summed angular velocity changes sign.
+    let turn = |i: usize| store.clip(i).chunks(FEATURE_DIM).map(|r| r[0]).sum::<f32>();
+    assert!(turn(left) > 1.0 && (turn(left) + turn(left_m)).abs() < 1e-2);
+    // Statistics come from the training split alone.
+    let train_rows = store
+        .index
+        .clips
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.split == Split::Train)
+        .flat_map(|(i, _)| store.clip(i).chunks(FEATURE_DIM).collect::<Vec<_>>());
+    let (mean, std) = mean_std(train_rows);
+    assert_eq!(mean, store.mean);
+    assert_eq!(std, store.std);
+    assert!(store
+        .std
+        .iter()
+        .all(|s| *s >= flexmogen::train::data_build::STD_FLOOR));
+    let captions: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.path().join("captions.json")).unwrap()).unwrap();
+    assert!(captions["wave-left-hand"].as_array().unwrap().len() >= 5);
+}
+
+#[test]
+fn missing_or_corrupt_store_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let e = FeatureStore::open(dir.path()).err().unwrap();
+    assert!(format!("{e:#}").contains("index.json"), "{e:#}");
+    build(std::path::Path::new("tests/fixtures/bandai"), dir.path()).unwrap();
+    std::fs::write(
+        dir.path().join("features.safetensors"),
+        b"not a tensor file",
+    )
+    .unwrap();
+    let e = FeatureStore::open(dir.path()).err().unwrap();
+    assert!(format!("{e:#}").contains("features.safetensors"), "{e:#}");
+}
