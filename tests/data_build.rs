@@ -70,3 +70,45 @@ fn missing_or_corrupt_store_is_a_clear_error() {
     let e = FeatureStore::open(dir.path()).err().unwrap();
     assert!(format!("{e:#}").contains("features.safetensors"), "{e:#}");
 }
+
+#[test]
+fn sampler_draws_token_aligned_windows_and_pairs() {
+    use flexmogen::train::batch::{caption_table, Rng, Sampler, SamplerConfig, TOKEN_FRAMES};
+    let out = tempfile::tempdir().unwrap();
+    build(std::path::Path::new("tests/fixtures/bandai"), out.path()).unwrap();
+    let store = FeatureStore::open(out.path()).unwrap();
+    let sampler = Sampler::new(
+        &store,
+        SamplerConfig {
+            pair_prob: 1.0,
+            ..Default::default()
+        },
+    );
+    assert!(sampler
+        .clips
+        .iter()
+        .all(|&c| store.index.clips[c].split == Split::Train));
+    let table = caption_table();
+    let mut rng = Rng(3);
+    let mut switches = 0;
+    for _ in 0..20 {
+        let batch = sampler.batch(4, &mut rng);
+        let n = batch[0].frames;
+        assert!(n % TOKEN_FRAMES == 0 && (32..=200).contains(&n));
+        for w in &batch {
+            assert_eq!(w.x.len(), n * FEATURE_DIM);
+            assert!(w.x.iter().all(|v| v.is_finite()));
+            for f in 0..n {
+                assert_eq!(
+                    table[w.caption[f]].0, w.content[f],
+                    "caption matches content"
+                );
+            }
+            if let Some(f) = (1..n).find(|&f| w.clip[f] != w.clip[f - 1]) {
+                assert_eq!(f % TOKEN_FRAMES, 0, "switch on a token boundary");
+                switches += 1;
+            }
+        }
+    }
+    assert!(switches > 20, "pairs join two clips: {switches}");
+}

@@ -1,5 +1,6 @@
 //! Training-side work: data set checks and building, training stages, evaluation.
 
+pub mod batch;
 pub mod captions;
 pub mod data_build;
 pub mod data_check;
