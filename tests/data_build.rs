@@ -94,7 +94,7 @@ fn sampler_draws_token_aligned_windows_and_pairs() {
     for _ in 0..20 {
         let batch = sampler.batch(4, &mut rng);
         let n = batch[0].frames;
-        assert!(n % TOKEN_FRAMES == 0 && (32..=200).contains(&n));
+        assert!(n.is_multiple_of(TOKEN_FRAMES) && (32..=200).contains(&n));
         for w in &batch {
             assert_eq!(w.x.len(), n * FEATURE_DIM);
             assert!(w.x.iter().all(|v| v.is_finite()));
@@ -105,7 +105,7 @@ fn sampler_draws_token_aligned_windows_and_pairs() {
                 );
             }
             if let Some(f) = (1..n).find(|&f| w.clip[f] != w.clip[f - 1]) {
-                assert_eq!(f % TOKEN_FRAMES, 0, "switch on a token boundary");
+                assert!(f.is_multiple_of(TOKEN_FRAMES), "switch on a token boundary");
                 switches += 1;
             }
         }
