@@ -4,3 +4,4 @@ pub mod batch;
 pub mod captions;
 pub mod data_build;
 pub mod data_check;
+pub mod metrics;
