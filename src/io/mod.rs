@@ -3,6 +3,7 @@
 pub mod bvh;
 pub mod dataset;
 pub mod error;
+pub mod retarget;
 
 pub use error::IoError;
 

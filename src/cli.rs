@@ -1,0 +1,171 @@
+//! Command logic behind `flexmogen inspect` and `flexmogen convert`; `main.rs` only parses
+//! arguments. Every failure comes back as an `IoError`, which names the file.
+
+use flexmogen::io::bvh::{self, BvhClip};
+use flexmogen::io::retarget::{self, RetargetReport};
+use flexmogen::io::IoError;
+use flexmogen::motion::model;
+use serde::Serialize;
+use std::path::Path;
+
+/// What `inspect` prints, as text or JSON.
+#[derive(Serialize)]
+pub struct Inspection {
+    pub file: String,
+    pub frames: usize,
+    pub fps: f32,
+    pub duration_s: f32,
+    pub joints: Vec<JointInfo>,
+    /// The mapping onto the model skeleton, when the skeleton can be mapped.
+    pub retarget: Option<RetargetReport>,
+    /// Why it cannot be mapped, otherwise.
+    pub retarget_error: Option<String>,
+}
+
+#[derive(Serialize)]
+pub struct JointInfo {
+    pub name: String,
+    pub parent: Option<String>,
+    pub channels: usize,
+    /// Rotation channel order as written in the file, e.g. `ZXY`.
+    pub order: String,
+    pub position: bool,
+}
+
+pub fn inspect(path: &Path) -> Result<Inspection, IoError> {
+    let BvhClip { motion, channels } = bvh::read_file(path)?;
+    let sk = &motion.skeleton;
+    let joints = sk
+        .joints
+        .iter()
+        .zip(&channels)
+        .map(|(j, c)| JointInfo {
+            name: j.name.clone(),
+            parent: j.parent.map(|p| sk.joints[p].name.clone()),
+            channels: 3 + if c.has_position { 3 } else { 0 },
+            order: format!("{:?}", c.order),
+            position: c.has_position,
+        })
+        .collect();
+    let (report, error) = match retarget::retarget(path, &motion) {
+        Ok(r) => (Some(r.report), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    Ok(Inspection {
+        file: path.display().to_string(),
+        frames: motion.num_frames(),
+        fps: motion.fps,
+        duration_s: motion.duration_seconds(),
+        joints,
+        retarget: report,
+        retarget_error: error,
+    })
+}
+
+/// Human-readable form of an inspection.
+pub fn inspection_text(i: &Inspection) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(s, "{}", i.file);
+    let _ = writeln!(
+        s,
+        "  {} frames at {} fps ({:.3} s), {} joints",
+        i.frames,
+        i.fps,
+        i.duration_s,
+        i.joints.len()
+    );
+    let _ = writeln!(s, "joints (name, parent, channels):");
+    for j in &i.joints {
+        let _ = writeln!(
+            s,
+            "  {:<24} {:<24} {} {}{}",
+            j.name,
+            j.parent.as_deref().unwrap_or("-"),
+            j.channels,
+            if j.position { "XYZ pos + " } else { "" },
+            j.order
+        );
+    }
+    match (&i.retarget, &i.retarget_error) {
+        (Some(r), _) => {
+            let _ = writeln!(
+                s,
+                "mapping onto the model skeleton ({} frames at {} fps, scale {:.4} from leg length {:.3} → {:.2} cm, up {}, reference: {}):",
+                r.frames, r.fps, r.scale, r.source_leg_length, r.model_leg_length, r.up_axis, r.reference
+            );
+            for m in &r.mapping {
+                let _ = writeln!(
+                    s,
+                    "  {:<12} ← {}",
+                    m.model,
+                    m.source
+                        .as_deref()
+                        .unwrap_or("(filled: keeps its reference pose)")
+                );
+            }
+            let list = |v: &[String]| {
+                if v.is_empty() {
+                    "none".to_string()
+                } else {
+                    v.join(", ")
+                }
+            };
+            let _ = writeln!(s, "filled: {}", list(&r.filled));
+            let _ = writeln!(
+                s,
+                "skipped (rotation folded into the mapped child): {}",
+                list(&r.skipped)
+            );
+            let _ = writeln!(
+                s,
+                "above the root (applied to the hips): {}",
+                list(&r.above_root)
+            );
+            let _ = writeln!(s, "unmapped: {}", list(&r.unmapped));
+        }
+        (None, Some(e)) => {
+            let _ = writeln!(s, "cannot retarget: {e}");
+        }
+        (None, None) => {}
+    }
+    s
+}
+
+/// Retarget `input` onto the model skeleton and write `output` (format from its extension).
+pub fn convert(input: &Path, output: &Path) -> Result<String, IoError> {
+    let ext = output
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    // Check the format before doing the work.
+    match ext.as_str() {
+        "bvh" | "glb" | "gltf" => {}
+        _ => {
+            return Err(IoError::invalid(
+                output,
+                "unsupported output format (use .bvh, .glb or .gltf)",
+            ))
+        }
+    }
+    let clip = bvh::read_file(input)?;
+    let r = retarget::retarget(input, &clip.motion)?;
+    match ext.as_str() {
+        "bvh" => bvh::write_file(output, &r.motion, &bvh::default_layout(&model::skeleton()))?,
+        // TODO(gltf merge): wire to io::gltf::write_glb / write_gltf(output, &r.motion).
+        "glb" | "gltf" => {
+            return Err(IoError::invalid(output, "glTF export not built yet"));
+        }
+        _ => unreachable!("checked above"),
+    }
+    Ok(format!(
+        "wrote {}: {} frames at {} fps on the model skeleton (from {} frames at {} fps, scale {:.4})",
+        output.display(),
+        r.report.frames,
+        r.report.fps,
+        r.report.source_frames,
+        r.report.source_fps,
+        r.report.scale
+    ))
+}
