@@ -1,6 +1,10 @@
-//! `flexmogen`: the one binary. Subcommands stay thin; the work lives in the library.
+//! `flexmogen`: the one binary. Subcommands stay thin; the work lives in the library and `cli`.
+
+mod cli;
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 #[derive(Parser)]
 #[command(
@@ -14,15 +18,73 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Joints, frames, fps and the mapping onto the model skeleton of a BVH file.
+    Inspect {
+        file: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Retarget a BVH file onto the model skeleton (30 fps) and write .bvh, .glb or .gltf.
+    Convert { input: PathBuf, output: PathBuf },
+    /// The training data set: check it, or build the training features.
+    Data {
+        #[command(subcommand)]
+        command: DataCommand,
+    },
+}
 
-fn main() -> anyhow::Result<()> {
+#[derive(Subcommand)]
+enum DataCommand {
+    /// Read, feature-encode and decode every clip; report the worst round-trip errors and the time.
+    Check {
+        /// The unpacked data set (the folder of .bvh files or one above it).
+        #[arg(long)]
+        src: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Features of every clip and its mirror, normalization statistics, splits and captions.
+    Build {
+        #[arg(long)]
+        src: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {
+    let result: anyhow::Result<()> = match cli.command {
         None => {
             eprintln!("the authoring app is not built yet; see `flexmogen --help` for the commands that work");
             Ok(())
         }
-        Some(c) => match c {},
+        Some(Command::Inspect { file, json }) => cli::inspect(&file).map_err(Into::into).map(|i| {
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&i).expect("serializable")
+                );
+            } else {
+                print!("{}", cli::inspection_text(&i));
+            }
+        }),
+        Some(Command::Convert { input, output }) => cli::convert(&input, &output)
+            .map_err(Into::into)
+            .map(|msg| eprintln!("{msg}")),
+        Some(Command::Data { command }) => match command {
+            DataCommand::Check { src, json } => cli::data_check(&src, json),
+            DataCommand::Build { src, out } => cli::data_build(&src, &out),
+        },
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // IoError's message already starts with the file.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }

@@ -4,6 +4,7 @@ pub mod bvh;
 pub mod dataset;
 pub mod error;
 pub mod gltf;
+pub mod retarget;
 
 pub use error::IoError;
 
