@@ -3,7 +3,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "flexmogen", version, about = "FlexMoGen Studio: text- and style-driven motion authoring")]
+#[command(
+    name = "flexmogen",
+    version,
+    about = "FlexMoGen Studio: text- and style-driven motion authoring"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
