@@ -62,7 +62,11 @@ fn fixtures_round_trip() {
         }
         assert!(b.channels[0].has_position, "root written with 6 channels");
         let err = max_world_error(&a.motion, &b.motion);
-        assert!(err < 1e-3, "{}: world positions moved by {err} cm", path.display());
+        assert!(
+            err < 1e-3,
+            "{}: world positions moved by {err} cm",
+            path.display()
+        );
         worst_all = worst_all.max(err);
 
         // bvh_anim reads the written text on its own too.
@@ -113,7 +117,9 @@ fn unwritable_clips_are_errors() {
     let out = dir.path().join("bad.bvh");
     let mut m = a.motion.slice(0, 2);
     m.rotations[3].x = f32::NAN;
-    let e = bvh::write_file(&out, &m, &a.channels).unwrap_err().to_string();
+    let e = bvh::write_file(&out, &m, &a.channels)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("non-finite rotation"), "{e}");
     let e = bvh::write_file(&out, &a.motion, &a.channels[1..])
         .unwrap_err()

@@ -409,6 +409,9 @@ fn scan_header(path: &Path, text: &str) -> Result<Header, IoError> {
                 phase = Phase::Root;
             }
             Phase::Root => {
+                if first == "HIERARCHY" {
+                    return Err(at(line, "a second HIERARCHY section".into()));
+                }
                 if first != "ROOT" {
                     return Err(at(
                         line,

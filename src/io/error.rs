@@ -46,4 +46,21 @@ impl IoError {
             message: message.into(),
         }
     }
+
+    /// The line the problem is on, where known (1-based).
+    pub fn line(&self) -> Option<usize> {
+        match self {
+            IoError::Parse { line, .. } => *line,
+            _ => None,
+        }
+    }
+
+    /// The file the error is about.
+    pub fn path(&self) -> &std::path::Path {
+        match self {
+            IoError::Io { path, .. }
+            | IoError::Parse { path, .. }
+            | IoError::Invalid { path, .. } => path,
+        }
+    }
 }
