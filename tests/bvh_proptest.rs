@@ -89,18 +89,23 @@ enum Edit {
     Snippet(usize, usize),
     DuplicateLine(usize),
     DeleteLine(usize),
+    /// Harmless edits, so that some mangled files still read: another digit, more whitespace.
+    Digit(usize, u8),
+    Space(usize, bool),
 }
 
 fn edit() -> impl Strategy<Value = Edit> {
     let pos = any::<usize>();
     prop_oneof![
-        (pos, any::<u8>()).prop_map(|(p, b)| Edit::SetByte(p, b)),
-        (pos, any::<u8>()).prop_map(|(p, b)| Edit::InsertByte(p, b)),
-        (pos, 1usize..64).prop_map(|(p, n)| Edit::Delete(p, n)),
-        pos.prop_map(Edit::Truncate),
-        (pos, 0..SNIPPETS.len()).prop_map(|(p, s)| Edit::Snippet(p, s)),
-        pos.prop_map(Edit::DuplicateLine),
-        pos.prop_map(Edit::DeleteLine),
+        1 => (pos, any::<u8>()).prop_map(|(p, b)| Edit::SetByte(p, b)),
+        1 => (pos, any::<u8>()).prop_map(|(p, b)| Edit::InsertByte(p, b)),
+        1 => (pos, 1usize..64).prop_map(|(p, n)| Edit::Delete(p, n)),
+        1 => pos.prop_map(Edit::Truncate),
+        1 => (pos, 0..SNIPPETS.len()).prop_map(|(p, s)| Edit::Snippet(p, s)),
+        1 => pos.prop_map(Edit::DuplicateLine),
+        1 => pos.prop_map(Edit::DeleteLine),
+        4 => (pos, 0u8..10).prop_map(|(p, d)| Edit::Digit(p, d)),
+        2 => (pos, any::<bool>()).prop_map(|(p, t)| Edit::Space(p, t)),
     ]
 }
 
@@ -141,12 +146,24 @@ fn apply(bytes: &mut Vec<u8>, e: &Edit) {
             let (s, e) = line_span(bytes, p);
             bytes.drain(s..e);
         }
+        Edit::Digit(p, d) if !bytes.is_empty() => {
+            let from = p % len;
+            if let Some(i) = bytes[from..].iter().position(u8::is_ascii_digit) {
+                bytes[from + i] = b'0' + d;
+            }
+        }
+        Edit::Space(p, tab) if !bytes.is_empty() => {
+            let from = p % len;
+            if let Some(i) = bytes[from..].iter().position(|&b| b == b' ' || b == b'\t') {
+                bytes.insert(from + i, if tab { b'\t' } else { b' ' });
+            }
+        }
         _ => {}
     }
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: 5000, ..ProptestConfig::default() })]
 
     #[test]
     fn mangled_text_never_panics(edits in prop::collection::vec(edit(), 1..6)) {
@@ -161,6 +178,10 @@ proptest! {
                 prop_assert!(m.rotations.iter().all(|q| q.is_finite()));
                 prop_assert!(m.translations.iter().all(|t| t.is_finite()));
                 prop_assert_eq!(clip.channels.len(), m.num_joints());
+                // Whatever reads must write back to text that reads again.
+                let text = bvh::to_string(m, &clip.channels);
+                let again = bvh::parse(Path::new("again.bvh"), text.as_bytes());
+                prop_assert!(again.is_ok(), "{:?}", again.err());
             }
             Err(e) => {
                 let msg = e.to_string();
