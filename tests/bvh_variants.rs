@@ -260,3 +260,17 @@ fn hand_written_small_files() {
     );
     assert!(!c.channels[2].has_position);
 }
+
+#[test]
+fn unicode_whitespace_in_the_hierarchy_is_an_error_not_a_guess() {
+    let (_, text) = &canonical()[0];
+    for (from, to) in [
+        ("ROOT ", "\u{a0}ROOT "),
+        ("MOTION", "MOTION\u{2003}"),
+        ("Frame Time:", "Frame\u{a0}Time:"),
+    ] {
+        let bad = text.replacen(from, to, 1);
+        let e = bvh::parse(Path::new("nbsp.bvh"), bad.as_bytes()).unwrap_err();
+        assert!(e.to_string().starts_with("nbsp.bvh:"), "{e}");
+    }
+}

@@ -387,7 +387,9 @@ fn scan_header(path: &Path, text: &str) -> Result<Header, IoError> {
     };
 
     while let Some((line, raw)) = lines.next() {
-        let t = raw.trim();
+        // ASCII whitespace only: where Unicode whitespace starts a line, bvh_anim's tokens and ours
+        // could differ, so such a line is an error rather than a guess.
+        let t = raw.trim_matches(|c: char| c.is_ascii_whitespace());
         let Some(first) = t.split_ascii_whitespace().next() else {
             continue;
         };
@@ -640,7 +642,7 @@ fn scan_header(path: &Path, text: &str) -> Result<Header, IoError> {
                 phase = Phase::FrameTime;
             }
             Phase::FrameTime => {
-                let toks: Vec<&str> = t.split_whitespace().collect();
+                let toks: Vec<&str> = t.split_ascii_whitespace().collect();
                 if toks.len() != 3 || toks[0] != "Frame" || toks[1] != "Time:" {
                     return Err(at(
                         line,
