@@ -1,5 +1,5 @@
 //! Read throughput over the full Bandai Namco data set (2,902 files, 515 MB). Ignored by default: it
-//! needs the unpacked data set (`BVH_DATA_DIR`, default /work/data/Bandai-Namco-Research-Motiondataset-2/data)
+//! needs the unpacked data set (`BVH_DATA_DIR`, default the README's `data/` folder)
 //! and is only meaningful with optimisations: `cargo test --release --test bvh_speed -- --ignored --nocapture`.
 
 use flexmogen::io::bvh;
@@ -9,9 +9,16 @@ use std::time::Instant;
 #[test]
 #[ignore]
 fn read_throughput_full_dataset() {
-    let dir = std::env::var("BVH_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| "/work/data/Bandai-Namco-Research-Motiondataset-2/data".into());
+    let dir = match std::env::var("BVH_DATA_DIR") {
+        Ok(d) => PathBuf::from(d),
+        Err(_) => match flexmogen::io::dataset::find_clip_dir("data".as_ref()) {
+            Ok(d) => d,
+            Err(e) => {
+                eprintln!("{e}: skipped");
+                return;
+            }
+        },
+    };
     let Ok(entries) = std::fs::read_dir(&dir) else {
         eprintln!("no data set at {}: skipped", dir.display());
         return;
