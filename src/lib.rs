@@ -2,4 +2,5 @@
 
 pub mod io;
 pub mod motion;
+pub mod timeline;
 pub mod train;

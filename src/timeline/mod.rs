@@ -1,0 +1,43 @@
+//! The timeline document model: tracks of text and style clips on integer frames, edit commands with
+//! undo/redo, compilation into condition intervals, and project files. No UI types: the widget reads a
+//! [`Timeline`] and sends [`Edit`]s through an [`Editor`]; view state lives in [`TimelineView`].
+//!
+//! Frames are integers at 30 fps and intervals are `[start, end)`. The rule for overlaps is in
+//! [`edit`]; mute/solo and layering rules are in [`compile`].
+
+mod compile;
+pub mod edit;
+mod history;
+mod model;
+pub mod project;
+mod snap;
+mod view;
+
+pub use compile::{changed_range, CompiledTimeline, StyleInterval, TextInterval};
+pub use edit::{Applied, Edit, EditError};
+pub use history::{Editor, DEFAULT_HISTORY};
+pub use model::{
+    relative_to, ClipId, ClipRef, LaneId, PartLanes, SamplerSettings, StyleClip, StyleTrack,
+    TextClip, TextTrack, Timeline,
+};
+pub use project::ProjectError;
+pub use snap::{snap, snap_delta, SnapSettings};
+pub use view::TimelineView;
+
+pub use crate::motion::model::BodyPart;
+
+/// Frames per second of the document (the model's rate).
+pub const DEFAULT_FPS: u32 = 30;
+
+/// Shortest clip: one latent token (4 frames). A shorter clip could fall between the frames a token is
+/// conditioned on and have no effect at all, which would be confusing.
+pub const MIN_CLIP_FRAMES: u32 = 4;
+
+/// Longest timeline: one hour at 30 fps. Guards against absurd files rather than limiting real use.
+pub const MAX_FRAMES: u32 = 30 * 60 * 60;
+
+/// Style strength range (0 = no style, 1 = the code as encoded, above exaggerates).
+pub const MAX_STRENGTH: f32 = 2.0;
+
+/// Most DDIM sampling steps: the number of training steps.
+pub const MAX_STEPS: u32 = 1000;

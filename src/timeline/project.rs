@@ -1,0 +1,697 @@
+//! Project files: the JSON format of DESIGN.md "Files and commands", plus optional fields (clip ids,
+//! strength, more text tracks, lane flags, loop, fps) with serde defaults, so contract files load and
+//! contract readers can ignore what they do not know.
+//!
+//! Style clip paths are written relative to the project file and kept relative in the loaded document,
+//! whose project dir is the file's directory. A broken file gives a [`ProjectError`] naming the file and
+//! the problem (with line and column for JSON errors), never a panic.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::model::{relative_to, ClipId, StyleClip, StyleTrack, TextClip, TextTrack, Timeline};
+use super::{BodyPart, DEFAULT_FPS, MAX_FRAMES, MAX_STEPS, MAX_STRENGTH, MIN_CLIP_FRAMES};
+use crate::io::IoError;
+
+/// The only format version this build reads and writes.
+pub const VERSION: i64 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProjectError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Json {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{}: {message}", path.display())]
+    Invalid { path: PathBuf, message: String },
+    #[error(transparent)]
+    Write(#[from] IoError),
+}
+
+#[derive(Serialize, Deserialize)]
+struct FileSampler {
+    steps: i64,
+    w_content: f32,
+    w_style: f32,
+}
+
+impl Default for FileSampler {
+    fn default() -> Self {
+        let d = super::SamplerSettings::default();
+        FileSampler {
+            steps: d.steps.into(),
+            w_content: d.w_content,
+            w_style: d.w_style,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileText {
+    start: i64,
+    end: i64,
+    prompt: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    id: Option<u64>,
+}
+
+fn is_one(s: &f32) -> bool {
+    *s == 1.0
+}
+fn one() -> f32 {
+    1.0
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileStyle {
+    start: i64,
+    end: i64,
+    clip: String,
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    strength: f32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    id: Option<u64>,
+}
+
+/// Part lanes by name; unknown names are rejected by serde with the expected ones listed.
+#[derive(Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct FileParts {
+    #[serde(default)]
+    left_arm: Vec<FileStyle>,
+    #[serde(default)]
+    right_arm: Vec<FileStyle>,
+    #[serde(default)]
+    spine: Vec<FileStyle>,
+    #[serde(default)]
+    legs: Vec<FileStyle>,
+    #[serde(default)]
+    root: Vec<FileStyle>,
+}
+
+impl FileParts {
+    fn get_mut(&mut self, p: BodyPart) -> &mut Vec<FileStyle> {
+        match p {
+            BodyPart::Legs => &mut self.legs,
+            BodyPart::Spine => &mut self.spine,
+            BodyPart::LeftArm => &mut self.left_arm,
+            BodyPart::RightArm => &mut self.right_arm,
+            BodyPart::Root => &mut self.root,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Default, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct FileFlags {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    name: Option<String>,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    muted: bool,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    solo: bool,
+}
+
+/// Flags of the lanes that the contract lists (text = the first text track).
+#[derive(Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct FileLanes {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    text: Option<FileFlags>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    style: Option<FileFlags>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    left_arm: Option<FileFlags>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    right_arm: Option<FileFlags>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    spine: Option<FileFlags>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    legs: Option<FileFlags>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    root: Option<FileFlags>,
+}
+
+impl FileLanes {
+    fn part(&mut self, p: BodyPart) -> &mut Option<FileFlags> {
+        match p {
+            BodyPart::Legs => &mut self.legs,
+            BodyPart::Spine => &mut self.spine,
+            BodyPart::LeftArm => &mut self.left_arm,
+            BodyPart::RightArm => &mut self.right_arm,
+            BodyPart::Root => &mut self.root,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileTextTrack {
+    #[serde(default)]
+    name: String,
+    #[serde(default)]
+    muted: bool,
+    #[serde(default)]
+    solo: bool,
+    #[serde(default)]
+    clips: Vec<FileText>,
+}
+
+/// Where a recovery file came from, so it resolves references like the project did.
+#[derive(Serialize, Deserialize, Clone)]
+struct FileRecovery {
+    #[serde(default)]
+    project: Option<PathBuf>,
+    #[serde(default)]
+    project_dir: Option<PathBuf>,
+}
+
+fn is_empty_lanes(l: &FileLanes) -> bool {
+    [
+        &l.text,
+        &l.style,
+        &l.left_arm,
+        &l.right_arm,
+        &l.spine,
+        &l.legs,
+        &l.root,
+    ]
+    .iter()
+    .all(|f| f.is_none())
+}
+
+#[derive(Serialize, Deserialize)]
+struct FileProject {
+    version: i64,
+    frames: i64,
+    #[serde(default)]
+    seed: u64,
+    #[serde(default)]
+    sampler: FileSampler,
+    #[serde(default)]
+    text: Vec<FileText>,
+    #[serde(default)]
+    style: Vec<FileStyle>,
+    #[serde(default)]
+    parts: FileParts,
+    // Optional extensions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fps: Option<i64>,
+    #[serde(default, rename = "loop", skip_serializing_if = "Option::is_none")]
+    loop_region: Option<[i64; 2]>,
+    /// Text tracks after the first (which is `text`), top to bottom.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    extra_text_tracks: Vec<FileTextTrack>,
+    #[serde(default, skip_serializing_if = "is_empty_lanes")]
+    lanes: FileLanes,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    next_id: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    recovery: Option<FileRecovery>,
+}
+
+/// How references are written: relative to a target directory, or exactly as in the document.
+enum Refs<'a> {
+    RelativeTo(&'a Path),
+    Verbatim,
+}
+
+fn path_to_string(p: &Path) -> String {
+    if p.is_relative() {
+        p.components()
+            .map(|c| c.as_os_str().to_string_lossy().into_owned())
+            .collect::<Vec<_>>()
+            .join("/")
+    } else {
+        p.to_string_lossy().into_owned()
+    }
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
+    let write_ref = |r: &Path| -> String {
+        match refs {
+            Refs::Verbatim => path_to_string(r),
+            Refs::RelativeTo(dir) => {
+                let abs = absolute(&tl.resolve_reference(r));
+                path_to_string(&relative_to(&abs, dir).unwrap_or(abs))
+            }
+        }
+    };
+    let text = |c: &TextClip| FileText {
+        start: c.start.into(),
+        end: c.end.into(),
+        prompt: c.prompt.clone(),
+        id: Some(c.id.0),
+    };
+    let style = |t: &StyleTrack| -> Vec<FileStyle> {
+        t.clips
+            .iter()
+            .map(|c| FileStyle {
+                start: c.start.into(),
+                end: c.end.into(),
+                clip: write_ref(&c.reference),
+                strength: c.strength,
+                id: Some(c.id.0),
+            })
+            .collect()
+    };
+    let flags = |name: Option<&str>, default_name: &str, muted: bool, solo: bool| {
+        let f = FileFlags {
+            name: name.filter(|n| *n != default_name).map(str::to_owned),
+            muted,
+            solo,
+        };
+        (f != FileFlags::default()).then_some(f)
+    };
+    let first = &tl.text_tracks[0];
+    let mut parts = FileParts::default();
+    let mut lanes = FileLanes {
+        text: flags(Some(&first.name), "Text", first.muted, first.solo),
+        style: flags(None, "", tl.style.muted, tl.style.solo),
+        ..FileLanes::default()
+    };
+    for p in BodyPart::ALL {
+        let t = tl.parts.get(p);
+        *parts.get_mut(p) = style(t);
+        *lanes.part(p) = flags(None, "", t.muted, t.solo);
+    }
+    FileProject {
+        version: VERSION,
+        frames: tl.frames.into(),
+        seed: tl.sampler.seed,
+        sampler: FileSampler {
+            steps: tl.sampler.steps.into(),
+            w_content: tl.sampler.w_content,
+            w_style: tl.sampler.w_style,
+        },
+        text: first.clips.iter().map(text).collect(),
+        style: style(&tl.style),
+        parts,
+        fps: Some(tl.fps.into()),
+        loop_region: tl.loop_region.map(|(s, e)| [s.into(), e.into()]),
+        extra_text_tracks: tl.text_tracks[1..]
+            .iter()
+            .map(|t| FileTextTrack {
+                name: t.name.clone(),
+                muted: t.muted,
+                solo: t.solo,
+                clips: t.clips.iter().map(text).collect(),
+            })
+            .collect(),
+        lanes,
+        next_id: Some(tl.next_id),
+        recovery: None,
+    }
+}
+
+/// Check one clip interval of the file; `what` names it like `parts.left_arm[0]`.
+fn interval(what: &str, s: i64, e: i64, frames: u32) -> Result<(u32, u32), String> {
+    if s < 0 {
+        return Err(format!("{what}: start {s} is negative"));
+    }
+    if e <= s {
+        return Err(format!("{what}: end {e} is not after start {s}"));
+    }
+    if e > i64::from(frames) {
+        return Err(format!("{what}: end {e} is beyond frames {frames}"));
+    }
+    if e - s < i64::from(MIN_CLIP_FRAMES) {
+        return Err(format!(
+            "{what}: [{s}, {e}) is shorter than the minimum of {MIN_CLIP_FRAMES} frames"
+        ));
+    }
+    Ok((s as u32, e as u32))
+}
+
+/// Sort a lane and reject overlaps, naming both intervals.
+fn sorted_lane<C>(
+    what: &str,
+    mut clips: Vec<C>,
+    span: impl Fn(&C) -> (u32, u32),
+) -> Result<Vec<C>, String> {
+    clips.sort_by_key(|c| span(c));
+    for w in clips.windows(2) {
+        let ((a, b), (c, d)) = (span(&w[0]), span(&w[1]));
+        if b > c {
+            return Err(format!("{what}: clips [{a}, {b}) and [{c}, {d}) overlap"));
+        }
+    }
+    Ok(clips)
+}
+
+/// Clip ids from the file must be unique and non-zero.
+#[derive(Default)]
+struct IdCheck {
+    used: std::collections::HashSet<u64>,
+}
+
+impl IdCheck {
+    fn check(&mut self, what: &str, id: Option<u64>) -> Result<Option<u64>, String> {
+        if let Some(id) = id {
+            if id == 0 || !self.used.insert(id) {
+                return Err(format!("{what}: clip id {id} is zero or used twice"));
+            }
+        }
+        Ok(id)
+    }
+}
+
+fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, String> {
+    if f.version != VERSION {
+        return Err(format!(
+            "unsupported version {} (this build reads version {VERSION})",
+            f.version
+        ));
+    }
+    if let Some(fps) = f.fps {
+        if fps != i64::from(DEFAULT_FPS) {
+            return Err(format!(
+                "fps {fps} not supported: frames are at {DEFAULT_FPS} fps"
+            ));
+        }
+    }
+    if f.frames < i64::from(MIN_CLIP_FRAMES) || f.frames > i64::from(MAX_FRAMES) {
+        return Err(format!(
+            "frames {} outside {MIN_CLIP_FRAMES}..={MAX_FRAMES}",
+            f.frames
+        ));
+    }
+    let frames = f.frames as u32;
+    if f.sampler.steps < 1 || f.sampler.steps > i64::from(MAX_STEPS) {
+        return Err(format!(
+            "sampler.steps {} outside 1..={MAX_STEPS}",
+            f.sampler.steps
+        ));
+    }
+    if !(f.sampler.w_content.is_finite() && f.sampler.w_style.is_finite()) {
+        return Err("sampler weights must be finite numbers".into());
+    }
+
+    // Ids: keep the file's (so selections and recovery survive), unique; number the rest afterwards.
+    let mut ids = IdCheck::default();
+    let check_id = &mut ids;
+
+    let text_clips = |what: &str,
+                      v: Vec<FileText>,
+                      check_id: &mut IdCheck|
+     -> Result<Vec<(Option<u64>, TextClip)>, String> {
+        let mut out = Vec::new();
+        for (i, c) in v.into_iter().enumerate() {
+            let w = format!("{what}[{i}]");
+            let (s, e) = interval(&w, c.start, c.end, frames)?;
+            out.push((
+                check_id.check(&w, c.id)?,
+                TextClip {
+                    id: ClipId(0),
+                    start: s,
+                    end: e,
+                    prompt: c.prompt,
+                },
+            ));
+        }
+        sorted_lane(what, out, |(_, c)| (c.start, c.end))
+    };
+    let style_clips = |what: &str,
+                       v: Vec<FileStyle>,
+                       check_id: &mut IdCheck|
+     -> Result<Vec<(Option<u64>, StyleClip)>, String> {
+        let mut out = Vec::new();
+        for (i, c) in v.into_iter().enumerate() {
+            let w = format!("{what}[{i}]");
+            let (s, e) = interval(&w, c.start, c.end, frames)?;
+            if c.clip.trim().is_empty() {
+                return Err(format!("{w}: clip path is empty"));
+            }
+            if !(c.strength.is_finite() && (0.0..=MAX_STRENGTH).contains(&c.strength)) {
+                return Err(format!(
+                    "{w}: strength {} outside 0..={MAX_STRENGTH}",
+                    c.strength
+                ));
+            }
+            out.push((
+                check_id.check(&w, c.id)?,
+                StyleClip {
+                    id: ClipId(0),
+                    start: s,
+                    end: e,
+                    reference: PathBuf::from(c.clip),
+                    strength: c.strength,
+                },
+            ));
+        }
+        sorted_lane(what, out, |(_, c)| (c.start, c.end))
+    };
+
+    let mut lanes = f.lanes;
+    let flags = |o: Option<FileFlags>| o.unwrap_or_default();
+    let first_flags = flags(lanes.text.take());
+    let mut text_tracks = vec![(
+        first_flags.name.unwrap_or_else(|| "Text".into()),
+        first_flags.muted,
+        first_flags.solo,
+        text_clips("text", f.text, check_id)?,
+    )];
+    for (i, t) in f.extra_text_tracks.into_iter().enumerate() {
+        let what = format!("extra_text_tracks[{i}].clips");
+        text_tracks.push((
+            t.name,
+            t.muted,
+            t.solo,
+            text_clips(&what, t.clips, check_id)?,
+        ));
+    }
+    let style_flags = flags(lanes.style.take());
+    let style = (
+        style_flags.muted,
+        style_flags.solo,
+        style_clips("style", f.style, check_id)?,
+    );
+    let mut parts_in = f.parts;
+    let mut parts = Vec::new();
+    for p in BodyPart::ALL {
+        let fl = flags(lanes.part(p).take());
+        let what = format!("parts.{}", p.name());
+        let v = std::mem::take(parts_in.get_mut(p));
+        parts.push((fl.muted, fl.solo, style_clips(&what, v, check_id)?));
+    }
+
+    let mut tl = Timeline::new(frames);
+    tl.project_dir = project_dir;
+    tl.sampler = super::SamplerSettings {
+        steps: f.sampler.steps as u32,
+        w_content: f.sampler.w_content,
+        w_style: f.sampler.w_style,
+        seed: f.seed,
+    };
+    let max_id = ids.used.iter().copied().max().unwrap_or(0);
+    tl.next_id = f.next_id.unwrap_or(0).max(max_id + 1).max(1);
+    let assign =
+        |id: Option<u64>, tl: &mut Timeline| id.map(ClipId).unwrap_or_else(|| tl.alloc_id());
+    tl.text_tracks.clear();
+    for (name, muted, solo, clips) in text_tracks {
+        let mut t = TextTrack::new(name);
+        t.muted = muted;
+        t.solo = solo;
+        for (id, mut c) in clips {
+            c.id = assign(id, &mut tl);
+            t.clips.push(c);
+        }
+        tl.text_tracks.push(t);
+    }
+    let fill = |(muted, solo, clips): (bool, bool, Vec<(Option<u64>, StyleClip)>),
+                tl: &mut Timeline|
+     -> StyleTrack {
+        StyleTrack {
+            muted,
+            solo,
+            clips: clips
+                .into_iter()
+                .map(|(id, mut c)| {
+                    c.id = assign(id, tl);
+                    c
+                })
+                .collect(),
+        }
+    };
+    tl.style = fill(style, &mut tl);
+    for (p, lane) in BodyPart::ALL.into_iter().zip(parts) {
+        *tl.parts.get_mut(p) = fill(lane, &mut tl);
+    }
+    if let Some([s, e]) = f.loop_region {
+        if s < 0 || e <= s || e > i64::from(frames) {
+            return Err(format!("loop [{s}, {e}) is not inside [0, {frames})"));
+        }
+        tl.loop_region = Some((s as u32, e as u32));
+    }
+    tl.check()?;
+    Ok(tl)
+}
+
+fn parse(text: &str, path: &Path) -> Result<FileProject, ProjectError> {
+    serde_json::from_str(text).map_err(|e| ProjectError::Json {
+        path: path.to_path_buf(),
+        line: e.line(),
+        column: e.column(),
+        message: e.to_string(),
+    })
+}
+
+fn read(path: &Path) -> Result<String, ProjectError> {
+    std::fs::read_to_string(path).map_err(|source| ProjectError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn invalid(path: &Path) -> impl FnOnce(String) -> ProjectError + '_ {
+    move |message| ProjectError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+fn project_dir_of(path: &Path) -> PathBuf {
+    let abs = absolute(path);
+    abs.parent().map(Path::to_path_buf).unwrap_or(abs)
+}
+
+/// Load a project. References stay as written (relative), and the document's project dir is the
+/// file's directory, so [`Timeline::resolve_reference`] finds the clips.
+pub fn load(path: &Path) -> Result<Timeline, ProjectError> {
+    let text = read(path)?;
+    from_json(&text, path)
+}
+
+/// Parse project JSON; `path` names the file in errors and gives the project dir.
+pub fn from_json(text: &str, path: &Path) -> Result<Timeline, ProjectError> {
+    let f = parse(text, path)?;
+    from_file(f, Some(project_dir_of(path))).map_err(invalid(path))
+}
+
+/// The JSON that [`save`] writes to `path` (references made relative to its directory).
+pub fn to_json(tl: &Timeline, path: &Path) -> String {
+    let dir = project_dir_of(path);
+    let f = to_file(tl, Refs::RelativeTo(&dir));
+    let mut s = serde_json::to_string_pretty(&f).expect("project serializes");
+    s.push('\n');
+    s
+}
+
+/// Save atomically. References are written relative to the file's directory. After a "Save As" into
+/// another directory, call [`super::Editor::set_project_dir`] so the document follows the file.
+pub fn save(path: &Path, tl: &Timeline) -> Result<(), ProjectError> {
+    crate::io::write_atomic(path, to_json(tl, path).as_bytes())?;
+    Ok(())
+}
+
+/// A document brought back from a recovery file.
+#[derive(Clone, Debug)]
+pub struct Recovered {
+    pub timeline: Timeline,
+    /// The project file it was autosaved from, if it had one.
+    pub project: Option<PathBuf>,
+}
+
+/// The per-user recovery file the app autosaves to: `$XDG_STATE_HOME/flexmogen/recovery.json`
+/// (`~/.local/state/...`), `%LOCALAPPDATA%\flexmogen\recovery.json` on Windows, else the temp dir.
+pub fn recovery_path() -> PathBuf {
+    let env = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    let base = env("XDG_STATE_HOME")
+        .or_else(|| env("LOCALAPPDATA"))
+        .or_else(|| env("HOME").map(|h| h.join(".local").join("state")))
+        .unwrap_or_else(std::env::temp_dir);
+    base.join("flexmogen").join("recovery.json")
+}
+
+/// Autosave `tl` to `path` (creating its directory). References are written as in the document, with
+/// the project dir beside them, so the recovered document is the same document.
+pub fn save_recovery_to(
+    path: &Path,
+    tl: &Timeline,
+    project: Option<&Path>,
+) -> Result<(), ProjectError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| ProjectError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    let mut f = to_file(tl, Refs::Verbatim);
+    f.recovery = Some(FileRecovery {
+        project: project.map(absolute),
+        project_dir: tl.project_dir.clone(),
+    });
+    let s = serde_json::to_string_pretty(&f).expect("project serializes");
+    crate::io::write_atomic(path, s.as_bytes())?;
+    Ok(())
+}
+
+/// Autosave to [`recovery_path`]; returns where it went.
+pub fn save_recovery(tl: &Timeline, project: Option<&Path>) -> Result<PathBuf, ProjectError> {
+    let p = recovery_path();
+    save_recovery_to(&p, tl, project)?;
+    Ok(p)
+}
+
+/// Read a recovery file; `Ok(None)` when there is none (the normal case after a clean exit).
+pub fn load_recovery_from(path: &Path) -> Result<Option<Recovered>, ProjectError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => {
+            return Err(ProjectError::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        }
+    };
+    let mut f = parse(&text, path)?;
+    let rec = f.recovery.take().unwrap_or(FileRecovery {
+        project: None,
+        project_dir: None,
+    });
+    let timeline = from_file(f, rec.project_dir).map_err(invalid(path))?;
+    Ok(Some(Recovered {
+        timeline,
+        project: rec.project,
+    }))
+}
+
+pub fn load_recovery() -> Result<Option<Recovered>, ProjectError> {
+    load_recovery_from(&recovery_path())
+}
+
+/// Remove a recovery file after a clean save or exit; a missing file is fine.
+pub fn discard_recovery_at(path: &Path) -> Result<(), ProjectError> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(ProjectError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        }),
+        _ => Ok(()),
+    }
+}
+
+pub fn discard_recovery() -> Result<(), ProjectError> {
+    discard_recovery_at(&recovery_path())
+}

@@ -1,0 +1,598 @@
+//! Unit tests of the timeline edits, history, snapping and compile.
+
+use std::path::PathBuf;
+
+use flexmogen::timeline::*;
+
+fn text(tl: &mut Timeline, start: i64, end: i64, prompt: &str) -> ClipId {
+    tl.apply(Edit::AddTextClip {
+        track: 0,
+        start,
+        end,
+        prompt: prompt.into(),
+    })
+    .unwrap()
+    .created[0]
+}
+
+fn style(tl: &mut Timeline, lane: LaneId, start: i64, end: i64, name: &str) -> ClipId {
+    tl.apply(Edit::AddStyleClip {
+        lane,
+        start,
+        end,
+        reference: PathBuf::from(format!("styles/{name}.bvh")),
+        strength: 1.0,
+    })
+    .unwrap()
+    .created[0]
+}
+
+fn span(tl: &Timeline, id: ClipId) -> (u32, u32) {
+    let (_, c) = tl.clip(id).unwrap();
+    (c.start(), c.end())
+}
+
+#[test]
+fn add_clips_into_the_gap_and_clamps_to_the_timeline() {
+    let mut tl = Timeline::new(100);
+    let a = text(&mut tl, 10, 40, "walk");
+    // Runs into `a`: clipped at its start.
+    let b = text(&mut tl, -5, 30, "stand");
+    assert_eq!(span(&tl, b), (0, 10));
+    // Past the end: clamped.
+    let c = text(&mut tl, 80, 500, "run");
+    assert_eq!(span(&tl, c), (80, 100));
+    assert_eq!(span(&tl, a), (10, 40));
+    // Starting inside a clip: refused, nothing changes.
+    let before = tl.clone();
+    let err = tl.apply(Edit::AddTextClip {
+        track: 0,
+        start: 20,
+        end: 60,
+        prompt: "x".into(),
+    });
+    assert!(matches!(err, Err(EditError::NoRoom { .. })));
+    assert_eq!(tl, before);
+    // Too short a gap.
+    assert!(tl
+        .apply(Edit::AddTextClip {
+            track: 0,
+            start: 78,
+            end: 80,
+            prompt: "x".into()
+        })
+        .is_err());
+}
+
+#[test]
+fn split_keeps_left_id_and_creates_the_right_part() {
+    let mut tl = Timeline::new(100);
+    let a = text(&mut tl, 0, 60, "walk");
+    let r = tl
+        .apply(Edit::SplitAt {
+            ids: Some(vec![a]),
+            frame: 20,
+        })
+        .unwrap();
+    assert_eq!(r.created.len(), 1);
+    let b = r.created[0];
+    assert_eq!(span(&tl, a), (0, 20));
+    assert_eq!(span(&tl, b), (20, 60));
+    let (_, ClipRef::Text(bc)) = tl.clip(b).unwrap() else {
+        panic!("text")
+    };
+    assert_eq!(bc.prompt, "walk");
+    // Too close to an edge: both parts must be MIN_CLIP_FRAMES long.
+    assert_eq!(
+        tl.apply(Edit::SplitAt {
+            ids: Some(vec![a]),
+            frame: 2
+        }),
+        Err(EditError::CannotSplit { id: a, frame: 2 })
+    );
+}
+
+#[test]
+fn split_under_playhead_cuts_every_lane() {
+    let mut tl = Timeline::new(100);
+    text(&mut tl, 0, 100, "walk");
+    style(&mut tl, LaneId::Style, 0, 50, "elderly");
+    style(&mut tl, LaneId::Part(BodyPart::LeftArm), 30, 70, "active");
+    style(&mut tl, LaneId::Part(BodyPart::Legs), 60, 90, "normal");
+    let r = tl
+        .apply(Edit::SplitAt {
+            ids: None,
+            frame: 40,
+        })
+        .unwrap();
+    assert_eq!(r.created.len(), 3, "text, style and left arm are under 40");
+    assert_eq!(tl.part_lane(BodyPart::Legs).clips.len(), 1);
+    assert_eq!(tl.style_track().clips.len(), 2);
+    assert_eq!(
+        tl.apply(Edit::SplitAt {
+            ids: None,
+            frame: 98
+        }),
+        Err(EditError::NothingToSplit(98))
+    );
+}
+
+#[test]
+fn duplicate_goes_after_the_originals_in_the_first_free_place() {
+    let mut tl = Timeline::new(200);
+    let a = text(&mut tl, 0, 20, "a");
+    let b = text(&mut tl, 20, 30, "b");
+    let c = text(&mut tl, 40, 50, "c");
+    // Group [0, 30) copies to the first offset >= 30 where both fit: 30 would hit c at 40, so after c.
+    let r = tl.apply(Edit::Duplicate { ids: vec![a, b] }).unwrap();
+    let (a2, b2) = (r.created[0], r.created[1]);
+    assert_eq!(span(&tl, a2), (50, 70));
+    assert_eq!(span(&tl, b2), (70, 80));
+    assert_eq!(span(&tl, c), (40, 50));
+    // A copy that cannot fit anywhere is refused.
+    let mut small = Timeline::new(30);
+    let x = text(&mut small, 0, 20, "x");
+    assert!(matches!(
+        small.apply(Edit::Duplicate { ids: vec![x] }),
+        Err(EditError::NoRoom { .. })
+    ));
+}
+
+#[test]
+fn move_clamps_against_neighbours_and_edges() {
+    let mut tl = Timeline::new(100);
+    let a = text(&mut tl, 0, 10, "a");
+    let b = text(&mut tl, 20, 30, "b");
+    let c = text(&mut tl, 50, 60, "c");
+    let r = tl
+        .apply(Edit::Move {
+            ids: vec![b],
+            delta: 100,
+        })
+        .unwrap();
+    assert_eq!(r.delta, 20);
+    assert_eq!(span(&tl, b), (40, 50));
+    // Group a + c moves together; c is stopped by the end, a by b? a can go to 40-10=30; c to 100-60=40.
+    let r = tl
+        .apply(Edit::Move {
+            ids: vec![a, c],
+            delta: 35,
+        })
+        .unwrap();
+    assert_eq!(r.delta, 30);
+    assert_eq!(span(&tl, a), (30, 40));
+    assert_eq!(span(&tl, c), (80, 90));
+    // Left edge.
+    let r = tl
+        .apply(Edit::Move {
+            ids: vec![a],
+            delta: -1000,
+        })
+        .unwrap();
+    assert_eq!(span(&tl, a), (0, 10));
+    assert_eq!(r.delta, -30);
+    // Against a wall: valid, unchanged.
+    let r = tl
+        .apply(Edit::Move {
+            ids: vec![a],
+            delta: -5,
+        })
+        .unwrap();
+    assert!(!r.changed);
+}
+
+#[test]
+fn move_with_snapping() {
+    let mut tl = Timeline::new(200);
+    let a = text(&mut tl, 0, 30, "a");
+    let b = text(&mut tl, 100, 130, "b");
+    let snap_cfg = SnapSettings {
+        enabled: true,
+        threshold: 5,
+    };
+    let targets = tl.snap_targets(&[b], Some(77));
+    assert!(targets.contains(&30) && targets.contains(&77) && !targets.contains(&100));
+    // Dragging b left by 67 puts its start at 33: within 5 of a's end (30), and its end at 63.
+    let edges = tl.clip_edges(&[b]);
+    let d = snap_cfg.snap_delta(&edges, -67, &targets);
+    assert_eq!(d, -70);
+    tl.apply(Edit::Move {
+        ids: vec![b],
+        delta: d,
+    })
+    .unwrap();
+    assert_eq!(span(&tl, b), (30, 60));
+    // Snap a resize edge to the playhead.
+    let f = snap_cfg.snap(75, &tl.snap_targets(&[], Some(77)));
+    assert_eq!(f, 77);
+    // Disabled: unchanged; out of range: unchanged.
+    let off = SnapSettings {
+        enabled: false,
+        ..snap_cfg
+    };
+    assert_eq!(off.snap(75, &[77]), 75);
+    assert_eq!(snap(60, &[77], 5), 60);
+    // Ties go to the smaller target whatever the order.
+    assert_eq!(snap(50, &[54, 46], 5), 46);
+    assert_eq!(snap(50, &[46, 54], 5), 46);
+    let _ = a;
+}
+
+#[test]
+fn resize_from_either_edge() {
+    let mut tl = Timeline::new(100);
+    let a = text(&mut tl, 10, 20, "a");
+    let b = text(&mut tl, 40, 60, "b");
+    tl.apply(Edit::ResizeStart { id: b, new: 5 }).unwrap();
+    assert_eq!(span(&tl, b), (20, 60), "stops at a's end");
+    tl.apply(Edit::ResizeStart { id: b, new: 59 }).unwrap();
+    assert_eq!(span(&tl, b), (56, 60), "keeps MIN_CLIP_FRAMES");
+    tl.apply(Edit::ResizeEnd { id: a, new: 90 }).unwrap();
+    assert_eq!(span(&tl, a), (10, 56), "stops at b's start");
+    tl.apply(Edit::ResizeEnd { id: a, new: -3 }).unwrap();
+    assert_eq!(span(&tl, a), (10, 10 + MIN_CLIP_FRAMES));
+    tl.apply(Edit::ResizeEnd { id: b, new: 1000 }).unwrap();
+    assert_eq!(span(&tl, b), (56, 100), "stops at the end");
+    tl.apply(Edit::ResizeStart { id: a, new: -50 }).unwrap();
+    assert_eq!(span(&tl, a), (0, 14), "stops at 0");
+}
+
+#[test]
+fn multi_select_delete_is_atomic() {
+    let mut tl = Timeline::new(100);
+    let a = text(&mut tl, 0, 10, "a");
+    let b = style(&mut tl, LaneId::Style, 0, 50, "elderly");
+    let c = style(&mut tl, LaneId::Part(BodyPart::Root), 0, 50, "normal");
+    let before = tl.clone();
+    assert_eq!(
+        tl.apply(Edit::Delete {
+            ids: vec![a, ClipId(999)]
+        }),
+        Err(EditError::UnknownClip(ClipId(999)))
+    );
+    assert_eq!(tl, before);
+    let r = tl.apply(Edit::Delete { ids: vec![a, c] }).unwrap();
+    assert_eq!(r.removed, vec![a, c]);
+    assert_eq!(tl.clip_ids(), vec![b]);
+}
+
+#[test]
+fn move_to_lane_checks_kind_and_room() {
+    let mut tl = Timeline::new(100);
+    let t = text(&mut tl, 0, 10, "a");
+    let s = style(&mut tl, LaneId::Style, 0, 50, "elderly");
+    let p = style(&mut tl, LaneId::Part(BodyPart::LeftArm), 40, 60, "active");
+    assert!(matches!(
+        tl.apply(Edit::MoveToLane {
+            ids: vec![t],
+            lane: LaneId::Style
+        }),
+        Err(EditError::WrongLane { .. })
+    ));
+    assert!(matches!(
+        tl.apply(Edit::MoveToLane {
+            ids: vec![s],
+            lane: LaneId::Part(BodyPart::LeftArm)
+        }),
+        Err(EditError::NoRoom { .. })
+    ));
+    tl.apply(Edit::MoveToLane {
+        ids: vec![s],
+        lane: LaneId::Part(BodyPart::RightArm),
+    })
+    .unwrap();
+    assert_eq!(tl.clip(s).unwrap().0, LaneId::Part(BodyPart::RightArm));
+    assert_eq!(tl.clip(p).unwrap().0, LaneId::Part(BodyPart::LeftArm));
+}
+
+#[test]
+fn set_length_trims_and_drops() {
+    let mut tl = Timeline::new(100);
+    let a = text(&mut tl, 0, 50, "a");
+    let b = text(&mut tl, 50, 90, "b");
+    let c = text(&mut tl, 90, 100, "c");
+    tl.apply(Edit::SetLoop {
+        region: Some((80, 100)),
+    })
+    .unwrap();
+    let r = tl.apply(Edit::SetLength { frames: 52 }).unwrap();
+    assert_eq!(span(&tl, a), (0, 50));
+    assert!(tl.clip(b).is_none() && tl.clip(c).is_none());
+    assert_eq!(r.removed, vec![b, c]);
+    assert_eq!(tl.loop_region(), None);
+}
+
+#[test]
+fn mute_and_solo_in_compile() {
+    let mut tl = Timeline::new(100);
+    text(&mut tl, 0, 100, "walk");
+    tl.apply(Edit::AddTextTrack {
+        name: "over".into(),
+    })
+    .unwrap();
+    tl.apply(Edit::AddTextClip {
+        track: 1,
+        start: 40,
+        end: 60,
+        prompt: "wave".into(),
+    })
+    .unwrap();
+    style(&mut tl, LaneId::Style, 0, 100, "elderly");
+    style(&mut tl, LaneId::Part(BodyPart::LeftArm), 20, 40, "active");
+
+    // Track 0 is on top: its clip hides track 1 everywhere.
+    let c = tl.compile();
+    assert_eq!(c.text.len(), 1);
+    assert_eq!(c.text[0].prompt, "walk");
+    // Per part: the lane wins where it has a clip, the whole body elsewhere.
+    assert_eq!(
+        c.style_at(BodyPart::LeftArm, 30).unwrap().reference,
+        PathBuf::from("styles/active.bvh")
+    );
+    assert_eq!(
+        c.style_at(BodyPart::LeftArm, 50).unwrap().reference,
+        PathBuf::from("styles/elderly.bvh")
+    );
+    assert_eq!(
+        c.style_at(BodyPart::Legs, 30).unwrap().reference,
+        PathBuf::from("styles/elderly.bvh")
+    );
+
+    // Mute track 0: track 1 shows through.
+    tl.apply(Edit::SetMute {
+        lane: LaneId::Text(0),
+        muted: true,
+    })
+    .unwrap();
+    let c = tl.compile();
+    assert_eq!(
+        c.text,
+        vec![TextInterval {
+            start: 40,
+            end: 60,
+            prompt: "wave".into()
+        }]
+    );
+    // Solo the left arm lane: whole-body style is silenced; text is another group and stays.
+    tl.apply(Edit::SetSolo {
+        lane: LaneId::Part(BodyPart::LeftArm),
+        solo: true,
+    })
+    .unwrap();
+    let c = tl.compile();
+    assert!(c.style.is_empty());
+    assert_eq!(c.part(BodyPart::LeftArm).len(), 1);
+    assert!(c.style_at(BodyPart::Legs, 30).is_none());
+    assert_eq!(c.text.len(), 1);
+    // Mute wins over solo.
+    tl.apply(Edit::SetMute {
+        lane: LaneId::Part(BodyPart::LeftArm),
+        muted: true,
+    })
+    .unwrap();
+    let c = tl.compile();
+    assert!(c.part(BodyPart::LeftArm).is_empty() && c.style.is_empty());
+}
+
+#[test]
+fn higher_text_track_splits_lower_clip_into_visible_pieces() {
+    let mut tl = Timeline::new(100);
+    tl.apply(Edit::AddTextTrack { name: "b".into() }).unwrap();
+    text(&mut tl, 40, 60, "wave");
+    tl.apply(Edit::AddTextClip {
+        track: 1,
+        start: 0,
+        end: 100,
+        prompt: "walk".into(),
+    })
+    .unwrap();
+    let got: Vec<_> = tl
+        .compile()
+        .text
+        .iter()
+        .map(|t| (t.start, t.end, t.prompt.clone()))
+        .collect();
+    assert_eq!(
+        got,
+        vec![
+            (0, 40, "walk".into()),
+            (40, 60, "wave".into()),
+            (60, 100, "walk".into())
+        ]
+    );
+}
+
+#[test]
+fn changed_range_covers_exactly_the_edit() {
+    let mut tl = Timeline::demo();
+    let old = tl.compile();
+    assert_eq!(changed_range(&old, &tl.compile()), None);
+    // Moving the arm clip [100, 300) by +20 changes [100, 120) and [300, 320).
+    let arm = tl.part_lane(BodyPart::LeftArm).clips[0].id;
+    tl.apply(Edit::Move {
+        ids: vec![arm],
+        delta: 20,
+    })
+    .unwrap();
+    assert_eq!(changed_range(&old, &tl.compile()), Some(100..320));
+    // A split changes nothing the model sees.
+    let old = tl.compile();
+    tl.apply(Edit::SplitAt {
+        ids: None,
+        frame: 250,
+    })
+    .unwrap();
+    assert_eq!(changed_range(&old, &tl.compile()), None);
+    // Changing a prompt changes its interval.
+    let old = tl.compile();
+    let first = tl.text_tracks()[0].clips[0].id;
+    tl.apply(Edit::SetPrompt {
+        id: first,
+        prompt: "a person runs".into(),
+    })
+    .unwrap();
+    assert_eq!(changed_range(&old, &tl.compile()), Some(0..200));
+    // Strength too.
+    let old = tl.compile();
+    // After the split the second style is two clips; select both.
+    let ids: Vec<ClipId> = tl.style_track().clips[1..].iter().map(|c| c.id).collect();
+    assert_eq!(ids.len(), 2);
+    tl.apply(Edit::SetStrength { ids, strength: 0.5 }).unwrap();
+    assert_eq!(changed_range(&old, &tl.compile()), Some(200..400));
+    // Growing the timeline: the new frames changed.
+    let old = tl.compile();
+    tl.apply(Edit::SetLength { frames: 450 }).unwrap();
+    assert_eq!(changed_range(&old, &tl.compile()), Some(400..450));
+}
+
+#[test]
+fn undo_redo_and_gestures() {
+    let mut ed = Editor::new(Timeline::new(100));
+    let start = ed.timeline().clone();
+    let a = ed
+        .apply(Edit::AddTextClip {
+            track: 0,
+            start: 0,
+            end: 20,
+            prompt: "a".into(),
+        })
+        .unwrap()
+        .created[0];
+    let after_add = ed.timeline().clone();
+    assert!(ed.is_dirty());
+
+    // A drag of many small moves is one undo step.
+    ed.begin_gesture();
+    for _ in 0..10 {
+        ed.apply(Edit::Move {
+            ids: vec![a],
+            delta: 3,
+        })
+        .unwrap();
+    }
+    assert!(ed.end_gesture());
+    assert_eq!(span(ed.timeline(), a), (30, 50));
+    assert!(ed.undo());
+    assert_eq!(*ed.timeline(), after_add);
+
+    // update_gesture sends the total delta; hitting the wall and coming back does not drift.
+    ed.update_gesture(Edit::Move {
+        ids: vec![a],
+        delta: 500,
+    })
+    .unwrap();
+    assert_eq!(span(ed.timeline(), a), (80, 100));
+    ed.update_gesture(Edit::Move {
+        ids: vec![a],
+        delta: 10,
+    })
+    .unwrap();
+    assert_eq!(span(ed.timeline(), a), (10, 30));
+    ed.end_gesture();
+    let moved = ed.timeline().clone();
+    assert!(ed.undo());
+    assert_eq!(*ed.timeline(), after_add);
+    assert!(ed.undo());
+    assert_eq!(*ed.timeline(), start);
+    assert!(!ed.undo());
+    assert!(!ed.is_dirty(), "back at the saved state");
+    assert!(ed.redo() && ed.redo());
+    assert_eq!(*ed.timeline(), moved);
+    assert!(!ed.redo());
+
+    // A new edit clears redo.
+    ed.undo();
+    ed.apply(Edit::SetLength { frames: 80 }).unwrap();
+    assert!(!ed.can_redo());
+
+    // Cancel restores the start and makes no step.
+    let before = ed.timeline().clone();
+    ed.update_gesture(Edit::Delete { ids: vec![a] }).unwrap();
+    ed.cancel_gesture();
+    assert_eq!(*ed.timeline(), before);
+    // A gesture that changes nothing makes no step.
+    ed.begin_gesture();
+    assert!(!ed.end_gesture());
+}
+
+#[test]
+fn history_is_bounded_and_ids_never_reused() {
+    let mut ed = Editor::new(Timeline::new(1000));
+    ed.set_history_limit(5);
+    for i in 0..10 {
+        ed.apply(Edit::AddTextClip {
+            track: 0,
+            start: i * 10,
+            end: i * 10 + 10,
+            prompt: format!("{i}"),
+        })
+        .unwrap();
+    }
+    let mut n = 0;
+    while ed.undo() {
+        n += 1;
+    }
+    assert_eq!(n, 5);
+    assert_eq!(ed.timeline().text_tracks()[0].clips.len(), 5);
+    let max_old = ClipId(10);
+    let id = ed
+        .apply(Edit::AddTextClip {
+            track: 0,
+            start: 900,
+            end: 910,
+            prompt: "new".into(),
+        })
+        .unwrap()
+        .created[0];
+    assert!(id > max_old, "an id undone away is not handed out again");
+}
+
+#[test]
+fn view_state_follows_the_document() {
+    let mut tl = Timeline::demo();
+    let mut view = TimelineView {
+        playhead: 250,
+        ..Default::default()
+    };
+    let r = tl
+        .apply(Edit::SplitAt {
+            ids: None,
+            frame: view.playhead,
+        })
+        .unwrap();
+    view.select_created(&r);
+    assert_eq!(view.selection.len(), 3);
+    let r = tl
+        .apply(Edit::Delete {
+            ids: view.selected(),
+        })
+        .unwrap();
+    view.select_created(&r);
+    assert!(view.selection.is_empty());
+    tl.apply(Edit::SetLoop {
+        region: Some((100, 120)),
+    })
+    .unwrap();
+    view.playhead = 118;
+    view.advance(&tl, 5);
+    assert_eq!(view.playhead, 103);
+    view.playhead = 5000;
+    view.sync(&tl);
+    assert_eq!(view.playhead, 399);
+}
+
+#[test]
+fn demo_has_two_prompts_two_styles_one_arm_lane() {
+    let tl = Timeline::demo();
+    assert_eq!(tl.check(), Ok(()));
+    assert_eq!(tl.text_tracks()[0].clips.len(), 2);
+    assert_eq!(tl.style_track().clips.len(), 2);
+    assert_eq!(tl.part_lane(BodyPart::LeftArm).clips.len(), 1);
+    for c in &tl.style_track().clips {
+        let s = c.reference.to_str().unwrap();
+        assert!(
+            s.starts_with("assets/styles/") && s.ends_with(".bvh"),
+            "{s}"
+        );
+    }
+}
