@@ -280,3 +280,48 @@ fn broken_files_name_the_file_and_the_problem() {
     let e = project::load(Path::new("/nonexistent/dir/p.json")).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/dir/p.json"), "{e}");
 }
+
+#[test]
+fn relocate_keeps_references_pointing_at_the_same_files() {
+    let mut tl = Timeline::demo();
+    tl.set_project_dir(Some(PathBuf::from("/studio/install")));
+    let before: Vec<PathBuf> = tl
+        .style_clips()
+        .map(|c| tl.resolve_reference(&c.reference))
+        .collect();
+    let mut ed = Editor::new(tl);
+    let id = ed.timeline().style_track().clips[0].id;
+    ed.apply(Edit::SetStrength {
+        ids: vec![id],
+        strength: 0.5,
+    })
+    .unwrap();
+    ed.relocate(Some(PathBuf::from("/studio/projects/a")));
+    let t = ed.timeline();
+    assert_eq!(
+        t.style_track().clips[0].reference,
+        PathBuf::from("../../install/assets/styles/elderly.bvh")
+    );
+    let norm = |p: PathBuf| {
+        p.components().fold(PathBuf::new(), |mut acc, c| {
+            if c == std::path::Component::ParentDir {
+                acc.pop();
+            } else {
+                acc.push(c);
+            }
+            acc
+        })
+    };
+    let after: Vec<PathBuf> = t
+        .style_clips()
+        .map(|c| norm(t.resolve_reference(&c.reference)))
+        .collect();
+    assert_eq!(after, before);
+    // History states were relocated too.
+    ed.undo();
+    let t = ed.timeline();
+    assert_eq!(
+        norm(t.resolve_reference(&t.style_track().clips[0].reference)),
+        before[0]
+    );
+}

@@ -159,8 +159,17 @@ impl Editor {
         self.saved_revision = Some(self.revision);
     }
 
-    /// After "Save As" into another directory: rebase relative references in the document and in every
-    /// history state, so undo does not bring back paths relative to the old place.
+    /// After "Save As" into another directory: relocate the document and every history state (see
+    /// [`Timeline::relocate`]), so undo does not bring back paths relative to the old place.
+    pub fn relocate(&mut self, dir: Option<PathBuf>) {
+        self.end_gesture();
+        self.doc.relocate(dir.clone());
+        for (t, _) in self.undo.iter_mut().chain(self.redo.iter_mut()) {
+            t.relocate(dir.clone());
+        }
+    }
+
+    /// Set the directory relative references are read against, here and in history (no rewriting).
     pub fn set_project_dir(&mut self, dir: Option<PathBuf>) {
         self.end_gesture();
         self.doc.set_project_dir(dir.clone());

@@ -282,7 +282,8 @@ impl Timeline {
 
     /// The demo project the app opens with: two prompts, two whole-body styles, one left-arm lane clip.
     /// References are relative (`assets/styles/<style>.bvh`) and there is no project dir, so they resolve
-    /// against the working directory.
+    /// against the working directory until the app calls [`Timeline::set_project_dir`] with the folder
+    /// that holds `assets/`.
     pub fn demo() -> Self {
         use super::Edit;
         let mut t = Timeline::new(400);
@@ -433,24 +434,39 @@ impl Timeline {
         }
     }
 
-    /// Point the document at a new project directory (after "Save As"), rewriting relative references
-    /// so they keep naming the same files. Not an edit: it changes where, not what.
+    /// Say which directory relative references are relative to, without touching them (the app sets
+    /// the install folder holding `assets/` for the demo, for instance).
     pub fn set_project_dir(&mut self, dir: Option<PathBuf>) {
-        let old = self.project_dir.take();
-        let fix = |r: &mut PathBuf| {
-            let abs = match &old {
-                Some(o) if r.is_relative() => o.join(&*r),
-                _ => r.clone(),
-            };
-            *r = match &dir {
-                Some(d) if abs.is_absolute() => relative_to(&abs, d).unwrap_or(abs),
-                _ => abs,
-            };
+        self.project_dir = dir;
+    }
+
+    /// Move the document to a new project directory (after "Save As"), rewriting relative references
+    /// so they keep naming the same files, as [`super::project::save`] wrote them. Without a previous
+    /// project dir, relative references were relative to the working directory. Not an edit: it
+    /// changes where, not what.
+    pub fn relocate(&mut self, dir: Option<PathBuf>) {
+        let fix = |tl: &Timeline, r: &Path| -> PathBuf {
+            let abs = std::path::absolute(tl.resolve_reference(r)).unwrap_or_else(|_| r.into());
+            match &dir {
+                Some(d) => relative_to(&abs, d).unwrap_or(abs),
+                None => abs,
+            }
         };
-        for c in self.style_clips_mut() {
-            fix(&mut c.reference);
+        let fixed: Vec<PathBuf> = self
+            .style_clips()
+            .map(|c| fix(self, &c.reference))
+            .collect();
+        for (c, r) in self.style_clips_mut().zip(fixed) {
+            c.reference = r;
         }
         self.project_dir = dir;
+    }
+
+    /// Every style clip: whole-body track, then the part lanes in [`BodyPart::ALL`] order.
+    pub fn style_clips(&self) -> impl Iterator<Item = &StyleClip> {
+        std::iter::once(&self.style)
+            .chain(BodyPart::ALL.map(|p| self.parts.get(p)))
+            .flat_map(|t| t.clips.iter())
     }
 
     /// Store a reference the way the document keeps them: relative to the project dir where possible.

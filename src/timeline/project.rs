@@ -566,7 +566,8 @@ fn invalid(path: &Path) -> impl FnOnce(String) -> ProjectError + '_ {
     }
 }
 
-fn project_dir_of(path: &Path) -> PathBuf {
+/// The project directory of a project file: its absolute parent.
+pub fn project_dir_of(path: &Path) -> PathBuf {
     let abs = absolute(path);
     abs.parent().map(Path::to_path_buf).unwrap_or(abs)
 }
@@ -594,7 +595,8 @@ pub fn to_json(tl: &Timeline, path: &Path) -> String {
 }
 
 /// Save atomically. References are written relative to the file's directory. After a "Save As" into
-/// another directory, call [`super::Editor::set_project_dir`] so the document follows the file.
+/// another directory, call [`super::Editor::relocate`] with [`project_dir_of`] the file, so the
+/// document's references match the file's.
 pub fn save(path: &Path, tl: &Timeline) -> Result<(), ProjectError> {
     crate::io::write_atomic(path, to_json(tl, path).as_bytes())?;
     Ok(())
