@@ -91,6 +91,10 @@ fn active(muted: bool, solo: bool, any_solo: bool) -> bool {
 
 impl Timeline {
     /// Compile with mute/solo applied. Deterministic: a pure function of the document.
+    ///
+    /// A lane is active when it is not muted and either no lane of its group is soloed or it is soloed
+    /// itself (mute wins over solo). Groups: the text tracks; the style lanes (whole body + parts).
+    /// Where several active text tracks have a clip, the lowest index (the top) wins.
     pub fn compile(&self) -> CompiledTimeline {
         let text_solo = self.text_tracks.iter().any(|t| t.solo);
         let style_solo = self.style.solo || BodyPart::ALL.iter().any(|&p| self.parts.get(p).solo);

@@ -3,7 +3,7 @@
 //! [`Timeline`] and sends [`Edit`]s through an [`Editor`]; view state lives in [`TimelineView`].
 //!
 //! Frames are integers at 30 fps and intervals are `[start, end)`. The rule for overlaps is in
-//! [`edit`]; mute/solo and layering rules are in [`compile`].
+//! [`edit`]; mute/solo and layering rules are on [`Timeline::compile`].
 
 mod compile;
 pub mod edit;
