@@ -127,3 +127,18 @@ fn unwritable_clips_are_errors() {
     assert!(e.contains("channel layouts"), "{e}");
     assert!(!out.exists());
 }
+
+#[test]
+fn written_files_get_ordinary_permissions() {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.bvh");
+        flexmogen::io::write_atomic(&path, b"x").unwrap();
+        assert_eq!(
+            std::fs::metadata(&path).unwrap().permissions().mode() & 0o777,
+            0o644
+        );
+    }
+}
