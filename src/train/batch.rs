@@ -92,13 +92,19 @@ pub struct Sampler<'a> {
 }
 
 impl<'a> Sampler<'a> {
+    /// Windows of the training split only.
     pub fn new(store: &'a FeatureStore, cfg: SamplerConfig) -> Sampler<'a> {
+        Self::with_splits(store, cfg, &[Split::Train])
+    }
+
+    /// Windows of the given splits (the evaluators also see the held-out pairs, never the held-out takes).
+    pub fn with_splits(store: &'a FeatureStore, cfg: SamplerConfig, splits: &[Split]) -> Sampler<'a> {
         let clips = store
             .index
             .clips
             .iter()
             .enumerate()
-            .filter(|(_, e)| e.split == Split::Train && e.frames >= TOKEN_FRAMES * 2)
+            .filter(|(_, e)| splits.contains(&e.split) && e.frames >= TOKEN_FRAMES * 2)
             .map(|(i, _)| i)
             .collect();
         let mut caption_start = Vec::new();

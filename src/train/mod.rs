@@ -2,6 +2,8 @@
 
 pub mod batch;
 pub mod captions;
+pub mod classifier;
 pub mod data_build;
 pub mod data_check;
 pub mod metrics;
+pub mod runner;

@@ -1,0 +1,176 @@
+//! The evaluators: a style classifier (7 styles) and a content classifier (10 contents) on normalized
+//! motion features. A small temporal conv net with mean pooling, so it takes any length from 32 frames;
+//! its 128-d penultimate layer is what FID is measured on. Trained on everything but the held-out takes
+//! (they judge; they do not generate).
+
+use super::batch::{Rng, Sampler, SamplerConfig};
+use super::data_build::FeatureStore;
+use super::runner::{self, RunOptions, RunSummary};
+use crate::io::dataset::{Split, CONTENTS, STYLES};
+use crate::motion::features::FEATURE_DIM;
+use candle_core::{DType, Device, Module, Tensor, D};
+use candle_nn::{conv1d, linear, Conv1d, Conv1dConfig, Linear, VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const EMBED_DIM: usize = 128;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    Style,
+    Content,
+}
+
+impl Target {
+    pub fn classes(self) -> usize {
+        match self {
+            Target::Style => STYLES.len(),
+            Target::Content => CONTENTS.len(),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::Style => "style",
+            Target::Content => "content",
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Classifier {
+    convs: Vec<Conv1d>,
+    embed: Linear,
+    out: Linear,
+    pub target: Target,
+}
+
+impl Classifier {
+    pub fn new(target: Target, vb: VarBuilder) -> candle_core::Result<Self> {
+        let c = |stride| Conv1dConfig { padding: 2, stride, ..Default::default() };
+        let convs = vec![
+            conv1d(FEATURE_DIM, 128, 5, c(1), vb.pp("conv0"))?,
+            conv1d(128, 128, 5, c(2), vb.pp("conv1"))?,
+            conv1d(128, 128, 5, c(2), vb.pp("conv2"))?,
+        ];
+        Ok(Classifier {
+            convs,
+            embed: linear(128, EMBED_DIM, vb.pp("embed"))?,
+            out: linear(EMBED_DIM, target.classes(), vb.pp("out"))?,
+            target,
+        })
+    }
+
+    /// Penultimate features `(B, 128)` of normalized motion `(B, N, 134)`.
+    pub fn embed(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let mut h = x.transpose(1, 2)?.contiguous()?;
+        for c in &self.convs {
+            h = c.forward(&h)?.gelu()?;
+        }
+        self.embed.forward(&h.mean(D::Minus1)?)?.gelu()
+    }
+
+    /// Class logits `(B, classes)`.
+    pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        self.out.forward(&self.embed(x)?)
+    }
+}
+
+/// Stack windows' normalized features into `(B, N, 134)`.
+pub fn batch_tensor(x: &[&[f32]], frames: usize, dev: &Device) -> candle_core::Result<Tensor> {
+    let flat: Vec<f32> = x.iter().flat_map(|w| w.iter().copied()).collect();
+    Tensor::from_vec(flat, (x.len(), frames, FEATURE_DIM), dev)
+}
+
+pub struct Trained {
+    pub varmap: VarMap,
+    pub classifier: Classifier,
+    pub summary: RunSummary,
+}
+
+/// Train one classifier on windows of 40–160 frames.
+pub fn train(store: &FeatureStore, target: Target, batch: usize, o: &RunOptions) -> anyhow::Result<Trained> {
+    let dev = Device::Cpu;
+    let mut varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+    let classifier = Classifier::new(target, vb.pp(target.name()))?;
+    let cfg = SamplerConfig { min_frames: 40, max_frames: 160, pair_prob: 0.0, blend_frames: 0 };
+    let sampler = Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair]);
+    anyhow::ensure!(!sampler.clips.is_empty(), "no clips to train the {} classifier on", target.name());
+    let vars = varmap.all_vars();
+    let clf = classifier.clone();
+    let summary = runner::run(&format!("{} classifier", target.name()), o, &mut varmap, vars, |rng: &mut Rng, _| {
+        let windows = sampler.batch(batch, rng);
+        let frames = windows[0].frames;
+        let xs: Vec<&[f32]> = windows.iter().map(|w| w.x.as_slice()).collect();
+        let x = batch_tensor(&xs, frames, &dev)?;
+        let labels: Vec<u32> = windows
+            .iter()
+            .map(|w| match target {
+                Target::Style => w.style[0] as u32,
+                Target::Content => w.content[0] as u32,
+            })
+            .collect();
+        let y = Tensor::from_vec(labels, batch, &dev)?;
+        Ok(candle_nn::loss::cross_entropy(&clf.forward(&x)?, &y)?)
+    })?;
+    Ok(Trained { varmap, classifier, summary })
+}
+
+/// Load a classifier saved with `VarMap::save` under the prefix `style.` or `content.`.
+pub fn load(path: &Path, target: Target) -> anyhow::Result<Classifier> {
+    let dev = Device::Cpu;
+    let vb = unsafe { VarBuilder::from_mmaped_safetensors(&[path], DType::F32, &dev) }
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Classifier::new(target, vb.pp(target.name())).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Top-1 accuracy on whole clips of the given split (each clip classified as one sequence).
+pub fn clip_accuracy(store: &FeatureStore, clf: &Classifier, split: Split) -> anyhow::Result<f32> {
+    let dev = Device::Cpu;
+    let (mut hits, mut n) = (0usize, 0usize);
+    for (i, e) in store.index.clips.iter().enumerate() {
+        if e.split != split || e.frames < 32 {
+            continue;
+        }
+        let x: Vec<f32> = store
+            .clip(i)
+            .chunks(FEATURE_DIM)
+            .flat_map(|r| r.iter().zip(&store.mean).zip(&store.std).map(|((v, m), s)| (v - m) / s))
+            .collect();
+        let t = Tensor::from_vec(x, (1, e.frames, FEATURE_DIM), &dev)?;
+        let pred = clf.forward(&t)?.argmax(D::Minus1)?.to_vec1::<u32>()?[0] as usize;
+        let label = match clf.target {
+            Target::Style => e.style,
+            Target::Content => e.content,
+        };
+        hits += (pred == label) as usize;
+        n += 1;
+    }
+    Ok(hits as f32 / n.max(1) as f32)
+}
+
+/// Random windows of a fixed seed, for tests: loss of the current weights on `count` batches.
+pub fn eval_loss(store: &FeatureStore, clf: &Classifier, batch: usize, seed: u64) -> anyhow::Result<f32> {
+    let dev = Device::Cpu;
+    let cfg = SamplerConfig { min_frames: 40, max_frames: 160, pair_prob: 0.0, blend_frames: 0 };
+    let sampler = Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair]);
+    let mut rng = Rng(seed);
+    let mut total = 0.0;
+    for _ in 0..4 {
+        let windows = sampler.batch(batch, &mut rng);
+        let xs: Vec<&[f32]> = windows.iter().map(|w| w.x.as_slice()).collect();
+        let x = batch_tensor(&xs, windows[0].frames, &dev)?;
+        let labels: Vec<u32> = windows
+            .iter()
+            .map(|w| match clf.target {
+                Target::Style => w.style[0] as u32,
+                Target::Content => w.content[0] as u32,
+            })
+            .collect();
+        let y = Tensor::from_vec(labels, batch, &dev)?;
+        total += candle_nn::loss::cross_entropy(&clf.forward(&x)?, &y)?.to_scalar::<f32>()?;
+    }
+    Ok(total / 4.0)
+}
