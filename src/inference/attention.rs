@@ -1,0 +1,341 @@
+//! Sliding-window self-attention with relative position vectors (paper §Temporal attention), the
+//! transformer block built on it, and the global position signal.
+//!
+//! The paper's keys are `k_j^(i) = W^k [x_j ‖ p_{j−i}]` (values likewise). Splitting `W^k = [W^k_x | W^k_p]`
+//! gives `k_j^(i) = W^k_x x_j + W^k_p p_{j−i}`: the content part is projected once per token and the
+//! position part is a per-offset bias `b^k_o = W^k_p p_o` of only `2K+1` rows. The logits then split as
+//! `q_i·k_j + q_i·b^k_{j−i}` and the output as `Σ a_ij v_j + Σ a_ij b^v_{j−i}`; the second terms are
+//! computed against the `2K+1` offsets and moved between "relative" and "absolute" layouts with the
+//! skewing trick ("shifting bits", Huang et al.'s Music Transformer), as the paper says it does.
+//!
+//! The band is computed in blocks: queries are cut into blocks of `B` tokens, each block attends the
+//! `B + 2K` keys around it, so the cost is O(N·K) (never a dense N×N mask) and the work is a few batched
+//! matrix products rather than many element-wise passes. Keys outside the sequence (or outside an
+//! optional key mask) are masked.
+
+use candle_core::{DType, Device, Module, Result, Tensor, D};
+use candle_nn::{Init, LayerNorm, Linear, VarBuilder};
+
+/// Additive logit for masked keys. Finite so that a fully masked row softmaxes to uniform, not NaN.
+const MASKED: f64 = -1e30;
+
+/// Query block length used for a half-window `k`: larger blocks mean fewer, bigger matrix products but
+/// more wasted logits (`(B + 2K)/(2K + 1)` per query).
+fn block_len(k: usize) -> usize {
+    (2 * k).max(4)
+}
+
+/// Indices and mask shared by every banded-attention layer of one forward pass at one sequence length.
+#[derive(Clone, Debug)]
+pub struct BandPlan {
+    /// Sequence length N.
+    pub n: usize,
+    /// Half-window K.
+    pub window: usize,
+    blk: usize,
+    nb: usize,
+    /// Gather indices into the K-padded sequence: block `b`, column `c` → `b·B + c`. `(nb·L,)`.
+    idx: Tensor,
+    /// Additive mask `(1, Bm, nb, B, L)`; `Bm` is 1 without a key mask, else the batch.
+    mask: Tensor,
+}
+
+impl BandPlan {
+    /// `key_mask`: optional `(batch, n)` tensor, 1 for real tokens and 0 for padding.
+    pub fn new(n: usize, window: usize, key_mask: Option<&Tensor>, dev: &Device) -> Result<Self> {
+        let blk = block_len(window);
+        let nb = n.div_ceil(blk).max(1);
+        let l = blk + 2 * window;
+        let idx: Vec<u32> = (0..nb)
+            .flat_map(|b| (0..l).map(move |c| (b * blk + c) as u32))
+            .collect();
+        let idx = Tensor::from_vec(idx, nb * l, dev)?;
+        // band[b, r, c] = 1 where key column c is within ±K of query r and inside the sequence.
+        let mut band = vec![0f32; nb * blk * l];
+        for b in 0..nb {
+            for r in 0..blk {
+                for c in r..=(r + 2 * window) {
+                    let key = (b * blk + c) as isize - window as isize;
+                    if key >= 0 && (key as usize) < n {
+                        band[(b * blk + r) * l + c] = 1.0;
+                    }
+                }
+            }
+        }
+        let band = Tensor::from_vec(band, (1, nb, blk, l), dev)?;
+        let valid = match key_mask {
+            None => band,
+            Some(m) => {
+                let bsz = m.dim(0)?;
+                let np = nb * blk;
+                let m = m.to_dtype(DType::F32)?.contiguous()?.pad_with_zeros(
+                    1,
+                    window,
+                    window + np - n,
+                )?;
+                let win = m.index_select(&idx, 1)?.reshape((bsz, nb, 1, l))?;
+                band.broadcast_mul(&win)?
+            }
+        };
+        let mask = ((valid - 1.0)? * -MASKED)?.unsqueeze(0)?;
+        Ok(BandPlan {
+            n,
+            window,
+            blk,
+            nb,
+            idx,
+            mask,
+        })
+    }
+
+    fn l(&self) -> usize {
+        self.blk + 2 * self.window
+    }
+
+    fn np(&self) -> usize {
+        self.nb * self.blk
+    }
+}
+
+/// `(…, B, W)` relative-offset layout → `(…, B, L)` key-column layout: row r shifted right by r.
+fn skew(rel: &Tensor, blk: usize, l: usize) -> Result<Tensor> {
+    let dims = rel.dims().to_vec();
+    let pre = &dims[..dims.len() - 2];
+    let x = rel.pad_with_zeros(D::Minus1, 0, blk)?; // (…, B, L + 1)
+    let mut flat = pre.to_vec();
+    flat.push(blk * (l + 1));
+    let mut out = pre.to_vec();
+    out.extend([blk, l]);
+    x.reshape(flat)?.narrow(D::Minus1, 0, blk * l)?.reshape(out)
+}
+
+/// Inverse of [`skew`]: `(…, B, L)` → `(…, B, W)`.
+fn unskew(x: &Tensor, blk: usize, l: usize, w: usize) -> Result<Tensor> {
+    let dims = x.dims().to_vec();
+    let pre = &dims[..dims.len() - 2];
+    let mut flat = pre.to_vec();
+    flat.push(blk * l);
+    let mut rows = pre.to_vec();
+    rows.extend([blk, l + 1]);
+    x.reshape(flat)?
+        .pad_with_zeros(D::Minus1, 0, blk)?
+        .reshape(rows)?
+        .narrow(D::Minus1, 0, w)
+}
+
+/// Multi-head banded self-attention with relative position vectors in keys and values.
+#[derive(Clone, Debug)]
+pub struct BandedAttention {
+    /// Query projection `W^q`.
+    pub q: Linear,
+    /// Content part `W^k_x` of the key projection (with the key bias).
+    pub k: Linear,
+    /// Content part `W^v_x` of the value projection (with the value bias).
+    pub v: Linear,
+    /// Output projection.
+    pub o: Linear,
+    /// Relative position vectors `p_o`, `o = −K..K`, as rows `(2K+1, pos_dim)`.
+    pub rel_pos: Tensor,
+    /// Position part `W^k_p` of the key projection, `(d, pos_dim)`.
+    pub k_pos: Tensor,
+    /// Position part `W^v_p` of the value projection, `(d, pos_dim)`.
+    pub v_pos: Tensor,
+    pub heads: usize,
+    pub window: usize,
+}
+
+impl BandedAttention {
+    pub fn new(
+        d: usize,
+        heads: usize,
+        window: usize,
+        pos_dim: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        let w = 2 * window + 1;
+        let pstd = 1.0 / (pos_dim as f64).sqrt();
+        Ok(Self {
+            q: candle_nn::linear(d, d, vb.pp("q"))?,
+            k: candle_nn::linear(d, d, vb.pp("k"))?,
+            v: candle_nn::linear(d, d, vb.pp("v"))?,
+            o: candle_nn::linear(d, d, vb.pp("o"))?,
+            rel_pos: vb.get_with_hints(
+                (w, pos_dim),
+                "rel_pos",
+                Init::Randn {
+                    mean: 0.0,
+                    stdev: 1.0,
+                },
+            )?,
+            k_pos: vb.get_with_hints(
+                (d, pos_dim),
+                "k_pos",
+                Init::Randn {
+                    mean: 0.0,
+                    stdev: pstd,
+                },
+            )?,
+            v_pos: vb.get_with_hints(
+                (d, pos_dim),
+                "v_pos",
+                Init::Randn {
+                    mean: 0.0,
+                    stdev: pstd,
+                },
+            )?,
+            heads,
+            window,
+        })
+    }
+
+    /// `x`: `(B, N, d)`. `dk`/`dv`: optional per-token biases `(B, N, d)` added to keys and values
+    /// before attention (SAM's ΔK, ΔV).
+    pub fn forward(
+        &self,
+        x: &Tensor,
+        plan: &BandPlan,
+        dk: Option<&Tensor>,
+        dv: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let (b, n, d) = x.dims3()?;
+        debug_assert_eq!(n, plan.n);
+        let h = self.heads;
+        let dh = d / h;
+        let kw = self.window;
+        let w = 2 * kw + 1;
+        let (blk, nb, l, np) = (plan.blk, plan.nb, plan.l(), plan.np());
+        let scale = 1.0 / (dh as f64).sqrt();
+
+        let q = (self.q.forward(x)? * scale)?;
+        let mut k = self.k.forward(x)?;
+        let mut v = self.v.forward(x)?;
+        if let Some(dk) = dk {
+            k = (k + dk)?;
+        }
+        if let Some(dv) = dv {
+            v = (v + dv)?;
+        }
+        // (B, N, d) → (H, B, N, dh), contiguous.
+        let heads = |t: Tensor| -> Result<Tensor> {
+            t.reshape((b, n, h, dh))?
+                .permute((2, 0, 1, 3))?
+                .contiguous()
+        };
+        let mut qh = heads(q)?;
+        if np > n {
+            qh = qh.pad_with_zeros(2, 0, np - n)?;
+        }
+        let kh = heads(k)?.pad_with_zeros(2, kw, kw + np - n)?;
+        let vh = heads(v)?.pad_with_zeros(2, kw, kw + np - n)?;
+        // Batched products take at most one batch dimension here: flatten (H, B, nb).
+        let hb = h * b * nb;
+        let k_win = kh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
+        let v_win = vh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
+
+        // Per-offset position biases, (2K+1, d) → per head.
+        let bk = self.rel_pos.matmul(&self.k_pos.t()?)?; // (W, d)
+        let bv = self.rel_pos.matmul(&self.v_pos.t()?)?;
+        let bk = bk.reshape((w, h, dh))?.permute((1, 2, 0))?.contiguous()?; // (H, dh, W)
+        let bv = bv.reshape((w, h, dh))?.permute((1, 0, 2))?.contiguous()?; // (H, W, dh)
+
+        let q_blk = qh.reshape((hb, blk, dh))?;
+        let content = q_blk.matmul(&k_win.t()?)?.reshape((h, b, nb, blk, l))?;
+        let rel = qh.reshape((h, b * np, dh))?.matmul(&bk)?; // (H, B·Np, W)
+        let rel = skew(&rel.reshape((h, b, nb, blk, w))?, blk, l)?;
+        let logits = (content + rel)?.broadcast_add(&plan.mask)?;
+        let att = candle_nn::ops::softmax_last_dim(&logits)?;
+
+        let out = att
+            .reshape((hb, blk, l))?
+            .matmul(&v_win)?
+            .reshape((h, b, np, dh))?;
+        let att_rel = unskew(&att, blk, l, w)?.reshape((h, b * np, w))?;
+        let out_rel = att_rel.matmul(&bv)?.reshape((h, b, np, dh))?;
+        let out = (out + out_rel)?
+            .narrow(2, 0, n)?
+            .permute((1, 2, 0, 3))?
+            .reshape((b, n, d))?;
+        self.o.forward(&out)
+    }
+}
+
+/// Position-wise feed-forward network.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    pub fc1: Linear,
+    pub fc2: Linear,
+}
+
+impl Mlp {
+    pub fn new(d: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            fc1: candle_nn::linear(d, hidden, vb.pp("fc1"))?,
+            fc2: candle_nn::linear(hidden, d, vb.pp("fc2"))?,
+        })
+    }
+}
+
+impl Module for Mlp {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.fc2.forward(&self.fc1.forward(x)?.gelu()?)
+    }
+}
+
+pub fn layer_norm(d: usize, vb: VarBuilder) -> Result<LayerNorm> {
+    candle_nn::layer_norm(d, 1e-5, vb)
+}
+
+/// Pre-LN transformer block: `x + Attn(LN(x))`, then `x + MLP(LN(x))`.
+#[derive(Clone, Debug)]
+pub struct Block {
+    pub ln1: LayerNorm,
+    pub attn: BandedAttention,
+    pub ln2: LayerNorm,
+    pub mlp: Mlp,
+}
+
+impl Block {
+    pub fn new(
+        d: usize,
+        heads: usize,
+        window: usize,
+        pos_dim: usize,
+        mlp_ratio: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        Ok(Self {
+            ln1: layer_norm(d, vb.pp("ln1"))?,
+            attn: BandedAttention::new(d, heads, window, pos_dim, vb.pp("attn"))?,
+            ln2: layer_norm(d, vb.pp("ln2"))?,
+            mlp: Mlp::new(d, d * mlp_ratio, vb.pp("mlp"))?,
+        })
+    }
+
+    pub fn forward(
+        &self,
+        x: &Tensor,
+        plan: &BandPlan,
+        dk: Option<&Tensor>,
+        dv: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let x = (x + self.attn.forward(&self.ln1.forward(x)?, plan, dk, dv)?)?;
+        &x + self.mlp.forward(&self.ln2.forward(&x)?)?
+    }
+}
+
+/// Global position signal (GPE) for tokens `start..start + len` of a sequence of `total` tokens:
+/// 1 at either end, a raised cosine down to exactly 0 at `length` tokens from the nearest end, 0 inside.
+/// It is always computed from the full sequence, so chunks of a long sequence see the same signal.
+/// The exact zero in the middle keeps long sequences translation-invariant away from their ends.
+pub fn gpe(total: usize, start: usize, len: usize, length: f32) -> Vec<f32> {
+    (start..start + len)
+        .map(|i| {
+            let e = i.min(total.saturating_sub(1).saturating_sub(i)) as f32;
+            if e >= length {
+                0.0
+            } else {
+                0.5 * (1.0 + (std::f32::consts::PI * e / length).cos())
+            }
+        })
+        .collect()
+}

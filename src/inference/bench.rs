@@ -1,0 +1,165 @@
+//! `flexmogen bench`: generation speed and memory of a model on this machine (random weights are fine:
+//! the cost does not depend on the values). Run it in `--release`.
+
+use super::{Conditions, InferenceError, Model, SampleOptions};
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// Frames of the short generation (200).
+    pub frames: usize,
+    /// Frames of the long generation for the scaling ratio (3,200).
+    pub long_frames: usize,
+    /// Steps used for the scaling ratio (both lengths).
+    pub ratio_steps: usize,
+    /// Frames of the peak-memory run (10,000) and its steps.
+    pub memory_frames: usize,
+    pub memory_steps: usize,
+    /// Repetitions of the short timings (the minimum is reported).
+    pub repeats: usize,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        BenchOptions {
+            frames: 200,
+            long_frames: 3200,
+            ratio_steps: 10,
+            memory_frames: 10_000,
+            memory_steps: 5,
+            repeats: 3,
+        }
+    }
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchReport {
+    pub threads: usize,
+    pub frames: usize,
+    /// Generation (sampling with full 3-pass CFG + decode) at 100 and 50 steps, seconds.
+    pub secs_100_steps: f64,
+    pub secs_50_steps: f64,
+    /// Time to the first preview: conditioning, one guided step and decoding its x̂0, seconds.
+    pub first_preview_secs: f64,
+    /// time(long_frames) / time(frames) at `ratio_steps` steps.
+    pub length_ratio: f64,
+    pub long_frames: usize,
+    /// VmHWM after generating `memory_frames` frames (bytes; None where /proc is missing).
+    pub peak_rss_bytes: Option<u64>,
+    pub memory_frames: usize,
+}
+
+impl std::fmt::Display for BenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "threads: {}", self.threads)?;
+        writeln!(
+            f,
+            "{} frames x 100 steps (3-pass CFG + decode): {:.3} s",
+            self.frames, self.secs_100_steps
+        )?;
+        writeln!(
+            f,
+            "{} frames x 50 steps: {:.3} s",
+            self.frames, self.secs_50_steps
+        )?;
+        writeln!(f, "first preview: {:.1} ms", self.first_preview_secs * 1e3)?;
+        writeln!(
+            f,
+            "time({} frames) / time({} frames): {:.2}",
+            self.long_frames, self.frames, self.length_ratio
+        )?;
+        match self.peak_rss_bytes {
+            Some(b) => writeln!(
+                f,
+                "peak memory (VmHWM) after {} frames: {:.0} MiB",
+                self.memory_frames,
+                b as f64 / (1 << 20) as f64
+            ),
+            None => writeln!(f, "peak memory: unavailable"),
+        }
+    }
+}
+
+/// VmHWM (peak resident set) of this process, from /proc/self/status.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Conditions with text and style on every token (so all three CFG rows run).
+pub fn full_conditions(model: &Model, frames: usize) -> Conditions {
+    let mut c = model.conditions(frames);
+    let n = c.tokens;
+    let text: Vec<f32> = (0..c.text_dim).map(|i| ((i as f32) * 0.37).sin()).collect();
+    let style: Vec<f32> = (0..c.style_dim)
+        .map(|i| ((i as f32) * 0.11).cos())
+        .collect();
+    c.set_text(0..n, &text);
+    c.set_style(0..n, &style);
+    c
+}
+
+fn time_generate(model: &Model, frames: usize, steps: usize) -> Result<f64, InferenceError> {
+    let cond = full_conditions(model, frames);
+    let mut opts = SampleOptions::default();
+    opts.ddim.steps = steps;
+    let t = Instant::now();
+    model.generate(&cond, frames, &opts, &mut |_| {}, &|| false)?;
+    Ok(t.elapsed().as_secs_f64())
+}
+
+pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceError> {
+    let reps = opts.repeats.max(1);
+    let best = |frames, steps| -> Result<f64, InferenceError> {
+        let mut b = f64::INFINITY;
+        for _ in 0..reps {
+            b = b.min(time_generate(model, frames, steps)?);
+        }
+        Ok(b)
+    };
+    time_generate(model, opts.frames, 2)?; // warm-up
+    let secs_100 = best(opts.frames, 100)?;
+    let secs_50 = best(opts.frames, 50)?;
+
+    let mut first = f64::INFINITY;
+    for _ in 0..reps {
+        let cond = full_conditions(model, opts.frames);
+        let mut sopts = SampleOptions::default();
+        sopts.ddim.steps = 100;
+        let t = Instant::now();
+        let at = std::cell::Cell::new(None);
+        let r = model.sample(
+            &cond,
+            &sopts,
+            &mut |s| {
+                if s.step == 0 {
+                    let _ = model.decode_preview(s.x0);
+                    at.set(Some(t.elapsed().as_secs_f64()));
+                }
+            },
+            &|| at.get().is_some(),
+        );
+        match r {
+            Err(InferenceError::Cancelled) | Ok(_) => {}
+            Err(e) => return Err(e),
+        }
+        first = first.min(at.get().unwrap_or(f64::INFINITY));
+    }
+
+    let short = best(opts.frames, opts.ratio_steps)?;
+    let long = time_generate(model, opts.long_frames, opts.ratio_steps)?;
+    time_generate(model, opts.memory_frames, opts.memory_steps)?;
+    Ok(BenchReport {
+        threads: candle_core::utils::get_num_threads(),
+        frames: opts.frames,
+        secs_100_steps: secs_100,
+        secs_50_steps: secs_50,
+        first_preview_secs: first,
+        length_ratio: long / short,
+        long_frames: opts.long_frames,
+        peak_rss_bytes: peak_rss_bytes(),
+        memory_frames: opts.memory_frames,
+    })
+}

@@ -1,0 +1,252 @@
+//! Latent denoiser G(z_t, t, c, s): predicts the clean latent (paper §Pretraining T2M, Fig. overview).
+//!
+//! Per token the input is `W_in z_t + time(t) + W_c c̃ + W_g gpe`, where `c̃` is the token's text
+//! embedding or, where the token has no text, a learned null embedding (zero-initialized, trained by
+//! the 10 % text dropout). Text thus enters only through the backbone's token stream, i.e. the queries
+//! path ("the action enters through the frozen backbone's text-conditioned queries"); style enters only
+//! through SAM as key/value biases. Then `layers` pre-LN blocks of banded attention (±K tokens) and an
+//! MLP, LayerNorm and the output projection to the latent width.
+//!
+//! SAM, in every layer: `ΔK_t = G_K(P_K s_t)`, `ΔV_t = G_V(P_V s_t)` with `P` a 384 → d projection and
+//! `G` a zero-initialized d → d gate (both with biases), added per token to K and V before attention,
+//! shared by all heads. "No style" at a token means ΔK = ΔV = 0 there (the bias is masked), so style-
+//! dropped rows are exactly the text-to-motion backbone, with or without trained SAM weights.
+//!
+//! Conditions do not change during sampling, so [`Denoiser::prepare`] computes the per-token condition
+//! and every layer's SAM biases once per generation; each step only runs [`Denoiser::forward_prepared`].
+
+use super::attention::{gpe, layer_norm, BandPlan, Block};
+use super::config::ModelConfig;
+use candle_core::{DType, Device, Module, Result, Tensor, D};
+use candle_nn::{Init, LayerNorm, Linear, VarBuilder};
+
+/// Linear layer with zero-initialized weight and bias (SAM's gate).
+fn zero_linear(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Linear> {
+    let w = vb.get_with_hints((d_out, d_in), "weight", Init::Const(0.0))?;
+    let b = vb.get_with_hints(d_out, "bias", Init::Const(0.0))?;
+    Ok(Linear::new(w, Some(b)))
+}
+
+/// Style Adaptation Module of one layer.
+#[derive(Clone, Debug)]
+pub struct Sam {
+    pub k_proj: Linear,
+    pub k_gate: Linear,
+    pub v_proj: Linear,
+    pub v_gate: Linear,
+}
+
+impl Sam {
+    fn new(style_dim: usize, d: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            k_proj: candle_nn::linear(style_dim, d, vb.pp("k_proj"))?,
+            k_gate: zero_linear(d, d, vb.pp("k_gate"))?,
+            v_proj: candle_nn::linear(style_dim, d, vb.pp("v_proj"))?,
+            v_gate: zero_linear(d, d, vb.pp("v_gate"))?,
+        })
+    }
+
+    /// `(ΔK, ΔV)` for style codes `(B, N, 384)`.
+    pub fn biases(&self, style: &Tensor) -> Result<(Tensor, Tensor)> {
+        Ok((
+            self.k_gate.forward(&self.k_proj.forward(style)?)?,
+            self.v_gate.forward(&self.v_proj.forward(style)?)?,
+        ))
+    }
+}
+
+/// Step-independent inputs of the denoiser for one batch of sequences (rows).
+#[derive(Clone, Debug)]
+pub struct Prepared {
+    /// Per-token condition `W_c c̃ + W_g gpe`, `(B, N, d)`.
+    pub cond: Tensor,
+    /// Per-layer SAM biases `(ΔK, ΔV)`, each `(B, N, d)`; `None` = no style anywhere.
+    pub sam: Option<Vec<(Tensor, Tensor)>>,
+}
+
+impl Prepared {
+    /// Tokens `start..start + len` of every row.
+    pub fn narrow(&self, start: usize, len: usize) -> Result<Prepared> {
+        Ok(Prepared {
+            cond: self.cond.narrow(1, start, len)?,
+            sam: match &self.sam {
+                None => None,
+                Some(v) => Some(
+                    v.iter()
+                        .map(|(k, vv)| Ok((k.narrow(1, start, len)?, vv.narrow(1, start, len)?)))
+                        .collect::<Result<Vec<_>>>()?,
+                ),
+            },
+        })
+    }
+
+    pub fn tokens(&self) -> Result<usize> {
+        self.cond.dim(1)
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Denoiser {
+    pub in_proj: Linear,
+    pub time1: Linear,
+    pub time2: Linear,
+    pub text_proj: Linear,
+    /// Learned "no text" embedding in text-embedding space, `(384,)`.
+    pub null_text: Tensor,
+    pub gpe_proj: Linear,
+    pub layers: Vec<Block>,
+    pub sam: Vec<Sam>,
+    pub ln_out: LayerNorm,
+    pub out_proj: Linear,
+    pub width: usize,
+    pub window: usize,
+    pub gpe_length: f32,
+    time_freqs: Tensor,
+}
+
+impl Denoiser {
+    pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> Result<Self> {
+        let c = &cfg.denoiser;
+        let d = c.width;
+        let mut layers = Vec::new();
+        let mut sam = Vec::new();
+        for i in 0..c.layers {
+            layers.push(Block::new(
+                d,
+                c.heads,
+                c.window,
+                c.pos_dim,
+                c.mlp_ratio,
+                vb.pp(format!("layers.{i}")),
+            )?);
+            sam.push(Sam::new(cfg.style_dim(), d, vb.pp(format!("sam.{i}")))?);
+        }
+        let half = d / 2;
+        let freqs: Vec<f32> = (0..half)
+            .map(|i| (-(10000f64.ln()) * i as f64 / half as f64).exp() as f32)
+            .collect();
+        Ok(Self {
+            in_proj: candle_nn::linear(cfg.latent_dim(), d, vb.pp("in_proj"))?,
+            time1: candle_nn::linear(2 * half, d, vb.pp("time.fc1"))?,
+            time2: candle_nn::linear(d, d, vb.pp("time.fc2"))?,
+            text_proj: candle_nn::linear(cfg.text_dim, d, vb.pp("text_proj"))?,
+            null_text: vb.get_with_hints(cfg.text_dim, "null_text", Init::Const(0.0))?,
+            gpe_proj: candle_nn::linear(1, d, vb.pp("gpe_proj"))?,
+            layers,
+            sam,
+            ln_out: layer_norm(d, vb.pp("ln_out"))?,
+            out_proj: candle_nn::linear(d, cfg.latent_dim(), vb.pp("out_proj"))?,
+            width: d,
+            window: c.window,
+            gpe_length: c.gpe_length,
+            time_freqs: Tensor::from_vec(freqs, (1, half), vb.device())?,
+        })
+    }
+
+    /// GPE of tokens `start..start + len` of a `total`-token sequence as a `(1, len)` tensor.
+    pub fn gpe_tensor(
+        &self,
+        total: usize,
+        start: usize,
+        len: usize,
+        dev: &Device,
+    ) -> Result<Tensor> {
+        Tensor::from_vec(gpe(total, start, len, self.gpe_length), (1, len), dev)
+    }
+
+    /// Step-independent part. `text`: `(B, N, 384)`, `text_mask`: `(B, N)` (1 = text present);
+    /// `style`: optional `((B, N, 384) codes, (B, N) mask)`; `gpe`: `(B or 1, N)`.
+    pub fn prepare(
+        &self,
+        text: &Tensor,
+        text_mask: &Tensor,
+        style: Option<(&Tensor, &Tensor)>,
+        gpe: &Tensor,
+    ) -> Result<Prepared> {
+        let m = text_mask.to_dtype(DType::F32)?.unsqueeze(D::Minus1)?;
+        let null = self.null_text.reshape((1, 1, ()))?;
+        // c̃ = m·c + (1 − m)·null
+        let text_in = (text.broadcast_mul(&m)? + (1.0 - &m)?.broadcast_mul(&null)?)?;
+        let g = self
+            .gpe_proj
+            .forward(&gpe.to_dtype(DType::F32)?.unsqueeze(D::Minus1)?)?;
+        let cond = self.text_proj.forward(&text_in)?.broadcast_add(&g)?;
+        let sam = match style {
+            None => None,
+            Some((codes, mask)) => {
+                let sm = mask.to_dtype(DType::F32)?.unsqueeze(D::Minus1)?;
+                Some(
+                    self.sam
+                        .iter()
+                        .map(|s| {
+                            let (dk, dv) = s.biases(codes)?;
+                            Ok((dk.broadcast_mul(&sm)?, dv.broadcast_mul(&sm)?))
+                        })
+                        .collect::<Result<Vec<_>>>()?,
+                )
+            }
+        };
+        Ok(Prepared { cond, sam })
+    }
+
+    /// Sinusoidal embedding of the diffusion step → MLP: `(B,)` f32 steps → `(B, d)`.
+    pub fn time_embedding(&self, t: &Tensor) -> Result<Tensor> {
+        let a = t
+            .to_dtype(DType::F32)?
+            .unsqueeze(1)?
+            .broadcast_mul(&self.time_freqs)?;
+        let e = Tensor::cat(&[a.sin()?, a.cos()?], 1)?;
+        self.time2.forward(&self.time1.forward(&e)?.silu()?)
+    }
+
+    /// The band plan for `n` tokens (reusable across steps and layers).
+    pub fn plan(&self, n: usize, key_mask: Option<&Tensor>, dev: &Device) -> Result<BandPlan> {
+        BandPlan::new(n, self.window, key_mask, dev)
+    }
+
+    /// One denoiser evaluation. `z_t`: `(B or 1, N, latent)` (a single row is shared by all condition
+    /// rows, as in CFG); `t`: `(B or 1,)` steps; returns the predicted clean latent `(B, N, latent)`.
+    pub fn forward_prepared(
+        &self,
+        z_t: &Tensor,
+        t: &Tensor,
+        prep: &Prepared,
+        plan: &BandPlan,
+    ) -> Result<Tensor> {
+        let temb = self.time_embedding(t)?.unsqueeze(1)?;
+        let mut h = self
+            .in_proj
+            .forward(z_t)?
+            .broadcast_add(&prep.cond)?
+            .broadcast_add(&temb)?;
+        for (i, layer) in self.layers.iter().enumerate() {
+            let (dk, dv) = match &prep.sam {
+                Some(v) => (Some(&v[i].0), Some(&v[i].1)),
+                None => (None, None),
+            };
+            h = layer.forward(&h, plan, dk, dv)?;
+        }
+        self.out_proj.forward(&self.ln_out.forward(&h)?)
+    }
+
+    /// Training-style full forward: prepare + one evaluation over whole sequences. `key_mask`
+    /// `(B, N)` marks real tokens when sequences are padded; GPE is computed from each row's full
+    /// length N.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward(
+        &self,
+        z_t: &Tensor,
+        t: &Tensor,
+        text: &Tensor,
+        text_mask: &Tensor,
+        style: Option<(&Tensor, &Tensor)>,
+        key_mask: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let (_, n, _) = z_t.dims3()?;
+        let dev = z_t.device();
+        let g = self.gpe_tensor(n, 0, n, dev)?;
+        let prep = self.prepare(text, text_mask, style, &g)?;
+        let plan = self.plan(n, key_mask, dev)?;
+        self.forward_prepared(z_t, t, &prep, &plan)
+    }
+}

@@ -1,0 +1,265 @@
+//! Noise schedule, seeded Gaussian noise, classifier-free guidance and the DDIM sampler for a model
+//! that predicts the clean latent x̂0 (paper §CFG, App. "Pseudo code").
+
+use super::config::{DiffusionConfig, Schedule};
+use super::InferenceError;
+use candle_core::{Device, Result, Tensor};
+
+/// ᾱ_t for the training steps t = 0 … T−1 (step t has had t+1 noising steps applied).
+#[derive(Clone, Debug)]
+pub struct NoiseSchedule {
+    alpha_bar: Vec<f64>,
+}
+
+impl NoiseSchedule {
+    pub fn new(cfg: &DiffusionConfig) -> Self {
+        let t_max = cfg.train_steps;
+        let betas: Vec<f64> = match cfg.schedule {
+            Schedule::Cosine { s } => {
+                let f = |t: f64| {
+                    ((t / t_max as f64 + s) / (1.0 + s) * std::f64::consts::FRAC_PI_2)
+                        .cos()
+                        .powi(2)
+                };
+                (0..t_max)
+                    .map(|i| (1.0 - f(i as f64 + 1.0) / f(i as f64)).clamp(0.0, 0.999))
+                    .collect()
+            }
+            Schedule::ScaledLinear {
+                beta_start,
+                beta_end,
+            } => (0..t_max)
+                .map(|i| {
+                    let a = i as f64 / (t_max - 1) as f64;
+                    (beta_start.sqrt() + a * (beta_end.sqrt() - beta_start.sqrt())).powi(2)
+                })
+                .collect(),
+        };
+        let mut acc = 1.0;
+        let alpha_bar = betas
+            .iter()
+            .map(|b| {
+                acc *= 1.0 - b;
+                acc
+            })
+            .collect();
+        NoiseSchedule { alpha_bar }
+    }
+
+    pub fn train_steps(&self) -> usize {
+        self.alpha_bar.len()
+    }
+
+    pub fn alpha_bar(&self, t: usize) -> f64 {
+        self.alpha_bar[t]
+    }
+
+    /// Forward process: `z_t = √ᾱ_t z_0 + √(1−ᾱ_t) ε` (for training).
+    pub fn q_sample(&self, z0: &Tensor, eps: &Tensor, t: usize) -> Result<Tensor> {
+        let a = self.alpha_bar[t];
+        (z0 * a.sqrt())? + (eps * (1.0 - a).sqrt())?
+    }
+}
+
+/// The `steps` training steps DDIM visits, descending, evenly spaced and ending at the "trailing"
+/// end (the first is always T−1, so sampling starts from ᾱ ≈ 0, i.e. pure noise).
+pub fn ddim_timesteps(train_steps: usize, steps: usize) -> Vec<usize> {
+    let steps = steps.clamp(1, train_steps);
+    (0..steps)
+        .map(|i| {
+            let t = (train_steps as f64 * (1.0 - i as f64 / steps as f64)).round() as usize;
+            t.saturating_sub(1)
+        })
+        .collect()
+}
+
+/// Deterministic Gaussian noise: xoshiro256++ seeded through SplitMix64, Box–Muller in f64. Platform-
+/// and run-independent, unlike candle's CPU `randn` (which cannot be seeded).
+#[derive(Clone, Debug)]
+pub struct SeededRng {
+    s: [u64; 4],
+    spare: Option<f64>,
+}
+
+impl SeededRng {
+    pub fn new(seed: u64) -> Self {
+        let mut x = seed;
+        let mut next = || {
+            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = x;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        };
+        SeededRng {
+            s: [next(), next(), next(), next()],
+            spare: None,
+        }
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        let s = &mut self.s;
+        let r = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
+        let t = s[1] << 17;
+        s[2] ^= s[0];
+        s[3] ^= s[1];
+        s[1] ^= s[2];
+        s[0] ^= s[3];
+        s[2] ^= t;
+        s[3] = s[3].rotate_left(45);
+        r
+    }
+
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    pub fn normal(&mut self) -> f64 {
+        if let Some(v) = self.spare.take() {
+            return v;
+        }
+        let u1 = 1.0 - self.uniform(); // (0, 1]
+        let u2 = self.uniform();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * s);
+        r * c
+    }
+
+    pub fn normals(&mut self, n: usize) -> Vec<f32> {
+        (0..n).map(|_| self.normal() as f32).collect()
+    }
+
+    pub fn randn(&mut self, shape: &[usize], dev: &Device) -> Result<Tensor> {
+        let n = shape.iter().product();
+        Tensor::from_vec(self.normals(n), shape, dev)
+    }
+}
+
+/// CFG weights: `G = G(∅,∅) + w_c (G(c,∅) − G(∅,∅)) + w_s (G(∅,s) − G(∅,∅))`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Guidance {
+    pub w_content: f32,
+    pub w_style: f32,
+}
+
+impl Default for Guidance {
+    fn default() -> Self {
+        Guidance {
+            w_content: 2.0,
+            w_style: 1.0,
+        }
+    }
+}
+
+impl Guidance {
+    /// Combines the rows `[G(∅,∅), G(c,∅)?, G(∅,s)?]` (rows present as flagged) of `(R, N, C)`.
+    pub fn combine(&self, rows: &Tensor, has_content: bool, has_style: bool) -> Result<Tensor> {
+        let g0 = rows.narrow(0, 0, 1)?;
+        let mut out = g0.clone();
+        let mut r = 1;
+        if has_content {
+            let gc = rows.narrow(0, r, 1)?;
+            out = (out + ((gc - &g0)? * self.w_content as f64)?)?;
+            r += 1;
+        }
+        if has_style {
+            let gs = rows.narrow(0, r, 1)?;
+            out = (out + ((gs - &g0)? * self.w_style as f64)?)?;
+        }
+        Ok(out)
+    }
+}
+
+/// Anything that predicts the clean latent from `z_t` at training step `t` (the guided denoiser, or an
+/// oracle in tests). `z_t` and the result are `(1, N, C)`.
+pub trait X0Predictor {
+    fn predict_x0(&self, z_t: &Tensor, t: usize) -> std::result::Result<Tensor, InferenceError>;
+}
+
+/// What the per-step callback sees.
+pub struct StepPreview<'a> {
+    /// 0-based index of the step just done.
+    pub step: usize,
+    /// Number of sampling steps.
+    pub steps: usize,
+    /// The training step t it evaluated.
+    pub t: usize,
+    /// The current clean-latent estimate x̂0, `(1, N, C)`: decode it for a preview.
+    pub x0: &'a Tensor,
+}
+
+/// DDIM parameters.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DdimOptions {
+    pub steps: usize,
+    /// 0 = deterministic DDIM, 1 = DDPM-like ancestral noise.
+    pub eta: f32,
+    pub seed: u64,
+}
+
+impl Default for DdimOptions {
+    fn default() -> Self {
+        DdimOptions {
+            steps: 100,
+            eta: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+/// DDIM (Song et al.) for an x̂0 predictor, from `z_T ~ N(0, I)` of `shape` drawn from `seed`. Calls
+/// `on_step` after every step and checks `cancel` before every step (→ [`InferenceError::Cancelled`]).
+/// Returns the last x̂0 (ᾱ_prev = 1 at the last step, so it equals z_0).
+pub fn ddim_sample(
+    model: &dyn X0Predictor,
+    sched: &NoiseSchedule,
+    shape: &[usize],
+    opts: &DdimOptions,
+    dev: &Device,
+    on_step: &mut dyn FnMut(&StepPreview),
+    cancel: &dyn Fn() -> bool,
+) -> std::result::Result<Tensor, InferenceError> {
+    if opts.steps == 0 {
+        return Err(InferenceError::BadInput(
+            "sampling needs at least 1 step".into(),
+        ));
+    }
+    let ts = ddim_timesteps(sched.train_steps(), opts.steps);
+    let mut rng = SeededRng::new(opts.seed);
+    let mut z = rng.randn(shape, dev)?;
+    let n = ts.len();
+    let mut x0 = z.clone();
+    for (i, &t) in ts.iter().enumerate() {
+        if cancel() {
+            return Err(InferenceError::Cancelled);
+        }
+        x0 = model.predict_x0(&z, t)?;
+        let a_t = sched.alpha_bar(t);
+        let a_prev = if i + 1 < n {
+            sched.alpha_bar(ts[i + 1])
+        } else {
+            1.0
+        };
+        if i + 1 < n {
+            // ε̂ = (z_t − √ᾱ_t x̂0) / √(1 − ᾱ_t)
+            let eps = ((&z - (&x0 * a_t.sqrt())?)? / (1.0 - a_t).sqrt())?;
+            let sigma = opts.eta as f64
+                * ((1.0 - a_prev) / (1.0 - a_t)).sqrt()
+                * (1.0 - a_t / a_prev).max(0.0).sqrt();
+            let dir = (1.0 - a_prev - sigma * sigma).max(0.0).sqrt();
+            z = ((&x0 * a_prev.sqrt())? + (eps * dir)?)?;
+            if sigma > 0.0 {
+                z = (z + (rng.randn(shape, dev)? * sigma)?)?;
+            }
+        }
+        on_step(&StepPreview {
+            step: i,
+            steps: n,
+            t,
+            x0: &x0,
+        });
+    }
+    Ok(x0)
+}

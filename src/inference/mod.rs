@@ -1,0 +1,450 @@
+//! Inference: motion VAE, per-part style encoder, denoiser with SAM, DDIM with classifier-free
+//! guidance, chunked long-sequence evaluation and model files. candle, CPU by default (`cuda` feature
+//! for GPU). No UI types; the worker and CLI are built on this API.
+//!
+//! # Using it
+//!
+//! ```no_run
+//! use flexmogen::inference::{Conditions, Model, ModelConfig, SampleOptions};
+//! # fn main() -> Result<(), flexmogen::inference::InferenceError> {
+//! let model = Model::load_or_random("assets/model".as_ref(), &ModelConfig::default_cpu(), 0)?;
+//! if model.is_random_init() { eprintln!("no trained weights: output is noise-shaped motion"); }
+//! let frames = 200;
+//! let mut cond = model.conditions(frames); // per latent token: nothing set = unconditional
+//! let prompt = vec![0.0f32; 384];          // the text encoder's 384-d embedding
+//! cond.set_text(0..cond.tokens, &prompt);
+//! // style: model.encode_style(&reference_features)? → 384-d code, then cond.set_style(..)
+//! // or per part: cond.set_style_slots(range, StyleSlot::for_part(part), &code)
+//! let opts = SampleOptions::default(); // 100 steps, w_c = 2, w_s = 1, seed 0
+//! let motion = model.generate(&cond, frames, &opts,
+//!     &mut |s| { let _preview = model.decode_preview(s.x0); }, // x̂0 after each step
+//!     &|| false)?;                                            // cancel check, every step
+//! # let _ = motion; Ok(()) }
+//! ```
+//!
+//! * Lengths: one latent token = 4 frames (30 fps); [`Model::tokens_for`] rounds up and the decoded
+//!   motion is trimmed back to the requested frames.
+//! * Conditions are per token ([`Conditions`]): a text embedding + "has text" flag, and a 384-d style
+//!   code (6 slots × 64, [`StyleSlot`] order) + "has style" flag. A slot that has no style while others
+//!   do should hold zeros (the style prior's mean); a token with no style at all has SAM switched off.
+//! * Guidance: `G = G(∅,∅) + w_c (G(c,∅) − G(∅,∅)) + w_s (G(∅,s) − G(∅,∅))`, the passes in one batch.
+//! * Determinism: all noise comes from [`SeededRng`]; the same seed gives bit-identical output.
+//! * Long sequences run in chunks with a halo of `layers × K` tokens (exact); decoding likewise.
+//!
+//! # Design choices
+//!
+//! * Text enters the token stream (`h⁰ += W_c c̃`), so it drives the queries; style enters only as SAM
+//!   key/value biases ([`denoiser`]).
+//! * Null conditions: "no text" = a learned null embedding (zero-init) in place of the token's text;
+//!   "no style" = the token's SAM biases are zero, i.e. exactly the text-to-motion backbone.
+//! * GPE: 1 at both ends, raised cosine to exactly 0 at `gpe_length` = 8 tokens (≈ 1 s) from the
+//!   nearest end ([`attention::gpe`]).
+//! * Schedule: cosine (s = 0.008), 1000 training steps, DDIM with trailing timesteps, x̂0 prediction.
+
+pub mod attention;
+pub mod bench;
+pub mod chunked;
+pub mod config;
+pub mod denoiser;
+pub mod diffusion;
+pub mod style;
+pub mod vae;
+pub mod weights;
+
+pub use chunked::{forward_chunked, prepare_rows, GuidedDenoiser, Row};
+pub use config::{ModelConfig, Schedule, STYLE_SLOTS, TEXT_DIM};
+pub use denoiser::{Denoiser, Prepared};
+pub use diffusion::{
+    ddim_sample, ddim_timesteps, DdimOptions, Guidance, NoiseSchedule, SeededRng, StepPreview,
+    X0Predictor,
+};
+pub use style::{StyleDecoder, StyleEncoder, StyleSlot};
+pub use vae::MotionVae;
+pub use weights::{WeightsError, WeightsSource};
+
+use crate::motion::features::{Features, FEATURE_DIM};
+use candle_core::{Device, Tensor};
+use candle_nn::{Init, VarBuilder};
+use std::collections::HashMap;
+use std::ops::Range;
+use std::path::Path;
+
+/// Parameter names of the feature normalization (134 values each), stored with the weights.
+pub const NORM_MEAN: &str = "norm.mean";
+pub const NORM_STD: &str = "norm.std";
+
+#[derive(Debug, thiserror::Error)]
+pub enum InferenceError {
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    #[error("tensor computation failed: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("invalid input: {0}")]
+    BadInput(String),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// All networks of a model, built from one `VarBuilder` (so training can pass a `VarMap`'s).
+#[derive(Clone, Debug)]
+pub struct Networks {
+    pub vae: MotionVae,
+    pub style_encoder: StyleEncoder,
+    pub style_decoder: StyleDecoder,
+    pub denoiser: Denoiser,
+    /// Feature normalization mean and std, `(134,)` each.
+    pub norm_mean: Tensor,
+    pub norm_std: Tensor,
+}
+
+impl Networks {
+    pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        Ok(Self {
+            vae: MotionVae::new(cfg, vb.pp("vae"))?,
+            style_encoder: StyleEncoder::new(cfg, vb.pp("style_encoder"))?,
+            style_decoder: StyleDecoder::new(cfg, vb.pp("style_decoder"))?,
+            denoiser: Denoiser::new(cfg, vb.pp("denoiser"))?,
+            norm_mean: vb.get_with_hints(cfg.feature_dim, NORM_MEAN, Init::Const(0.0))?,
+            norm_std: vb.get_with_hints(cfg.feature_dim, NORM_STD, Init::Const(1.0))?,
+        })
+    }
+
+    /// Raw features `(B, F, 134)` → normalized.
+    pub fn normalize(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        x.broadcast_sub(&self.norm_mean)?
+            .broadcast_div(&self.norm_std)
+    }
+
+    pub fn denormalize(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        x.broadcast_mul(&self.norm_std)?
+            .broadcast_add(&self.norm_mean)
+    }
+}
+
+/// Per-latent-token conditions for one sequence (what the timeline's Score compiles to).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Conditions {
+    pub tokens: usize,
+    pub text_dim: usize,
+    pub style_dim: usize,
+    /// `tokens × text_dim`, row-major.
+    pub text: Vec<f32>,
+    pub has_text: Vec<bool>,
+    /// `tokens × style_dim`, row-major, slots in [`StyleSlot`] order.
+    pub style: Vec<f32>,
+    pub has_style: Vec<bool>,
+}
+
+impl Conditions {
+    /// No text and no style on any token.
+    pub fn empty(tokens: usize, text_dim: usize, style_dim: usize) -> Self {
+        Conditions {
+            tokens,
+            text_dim,
+            style_dim,
+            text: vec![0.0; tokens * text_dim],
+            has_text: vec![false; tokens],
+            style: vec![0.0; tokens * style_dim],
+            has_style: vec![false; tokens],
+        }
+    }
+
+    /// Sets the text embedding of `tokens` (clipped to the sequence).
+    pub fn set_text(&mut self, tokens: Range<usize>, embedding: &[f32]) {
+        assert_eq!(embedding.len(), self.text_dim, "text embedding width");
+        for t in tokens.start..tokens.end.min(self.tokens) {
+            self.text[t * self.text_dim..(t + 1) * self.text_dim].copy_from_slice(embedding);
+            self.has_text[t] = true;
+        }
+    }
+
+    /// Sets the whole style code of `tokens`.
+    pub fn set_style(&mut self, tokens: Range<usize>, code: &[f32]) {
+        assert_eq!(code.len(), self.style_dim, "style code width");
+        for t in tokens.start..tokens.end.min(self.tokens) {
+            self.style[t * self.style_dim..(t + 1) * self.style_dim].copy_from_slice(code);
+            self.has_style[t] = true;
+        }
+    }
+
+    /// Copies the given slots of a full style `code` into `tokens` (body-part mixing).
+    pub fn set_style_slots(&mut self, tokens: Range<usize>, slots: &[StyleSlot], code: &[f32]) {
+        assert_eq!(code.len(), self.style_dim, "style code width");
+        let w = self.style_dim / STYLE_SLOTS;
+        for t in tokens.start..tokens.end.min(self.tokens) {
+            for s in slots {
+                let r = s.index() * w..(s.index() + 1) * w;
+                let o = t * self.style_dim;
+                self.style[o + r.start..o + r.end].copy_from_slice(&code[r]);
+            }
+            self.has_style[t] = true;
+        }
+    }
+
+    fn check(&self, cfg: &ModelConfig) -> Result<(), InferenceError> {
+        let bad = |m: String| Err(InferenceError::BadInput(m));
+        if self.tokens == 0 {
+            return bad("the sequence has no tokens".into());
+        }
+        if self.text_dim != cfg.text_dim || self.style_dim != cfg.style_dim() {
+            return bad(format!(
+                "conditions are {}-d text / {}-d style, the model wants {} / {}",
+                self.text_dim,
+                self.style_dim,
+                cfg.text_dim,
+                cfg.style_dim()
+            ));
+        }
+        if self.text.len() != self.tokens * self.text_dim
+            || self.style.len() != self.tokens * self.style_dim
+            || self.has_text.len() != self.tokens
+            || self.has_style.len() != self.tokens
+        {
+            return bad("condition arrays do not match the token count".into());
+        }
+        if self.text.iter().chain(&self.style).any(|v| !v.is_finite()) {
+            return bad("conditions contain a non-finite value".into());
+        }
+        Ok(())
+    }
+}
+
+/// Sampling settings.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SampleOptions {
+    pub ddim: DdimOptions,
+    pub guidance: Guidance,
+    /// Denoiser chunk core in tokens (`None` = always one pass). Halo = layers × K each side.
+    pub chunk_tokens: Option<usize>,
+    /// VAE decode chunk in tokens.
+    pub decode_chunk_tokens: usize,
+}
+
+impl Default for SampleOptions {
+    fn default() -> Self {
+        SampleOptions {
+            ddim: DdimOptions::default(),
+            guidance: Guidance::default(),
+            chunk_tokens: Some(1024),
+            decode_chunk_tokens: 512,
+        }
+    }
+}
+
+/// A loaded (or randomly initialized) model: config, networks, schedule and where the weights came from.
+pub struct Model {
+    pub config: ModelConfig,
+    pub nets: Networks,
+    pub schedule: NoiseSchedule,
+    pub source: WeightsSource,
+    pub device: Device,
+    tensors: HashMap<String, Tensor>,
+}
+
+impl Model {
+    /// Builds from a complete parameter map (names as in [`weights::expected_tensors`]).
+    pub fn from_tensors(
+        config: ModelConfig,
+        tensors: HashMap<String, Tensor>,
+        source: WeightsSource,
+        device: &Device,
+    ) -> Result<Self, InferenceError> {
+        config.validate().map_err(InferenceError::BadInput)?;
+        let vb = VarBuilder::from_tensors(tensors.clone(), candle_core::DType::F32, device);
+        let nets = Networks::new(&config, vb)?;
+        Ok(Model {
+            schedule: NoiseSchedule::new(&config.diffusion),
+            config,
+            nets,
+            source,
+            device: device.clone(),
+            tensors,
+        })
+    }
+
+    /// Seeded random initialization (SAM gates zero). [`Self::is_random_init`] is then true.
+    pub fn random(
+        config: &ModelConfig,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, InferenceError> {
+        let t = weights::random_tensors(config, seed, device)?;
+        Self::from_tensors(config.clone(), t, WeightsSource::Random { seed }, device)
+    }
+
+    /// Loads `dir/config.json` + `dir/model.safetensors` (CPU), checking every tensor.
+    pub fn load(dir: &Path) -> Result<Self, InferenceError> {
+        Self::load_on(dir, None, &Device::Cpu)
+    }
+
+    /// Like [`Self::load`], optionally requiring the directory's config to equal `expect`.
+    pub fn load_on(
+        dir: &Path,
+        expect: Option<&ModelConfig>,
+        device: &Device,
+    ) -> Result<Self, InferenceError> {
+        let w = weights::load_dir(dir, expect, device)?;
+        Self::from_tensors(w.config, w.tensors, w.source, device)
+    }
+
+    /// Loads `dir` if it exists, else a seeded random model of `config` (check `is_random_init`).
+    /// A directory that exists but is broken is an error, never silently replaced.
+    pub fn load_or_random(
+        dir: &Path,
+        config: &ModelConfig,
+        seed: u64,
+    ) -> Result<Self, InferenceError> {
+        if dir.exists() {
+            Self::load(dir)
+        } else {
+            Self::random(config, seed, &Device::Cpu)
+        }
+    }
+
+    /// Writes the model directory (`config.json`, `model.safetensors` with the normalization).
+    pub fn save(&self, dir: &Path) -> Result<(), InferenceError> {
+        let seed = match &self.source {
+            WeightsSource::Random { seed } => Some(*seed),
+            WeightsSource::Files { random_seed, .. } => *random_seed,
+        };
+        Ok(weights::save_dir(dir, &self.config, &self.tensors, seed)?)
+    }
+
+    pub fn is_random_init(&self) -> bool {
+        self.source.is_random_init()
+    }
+
+    /// The parameter map (e.g. to save after editing or to seed training).
+    pub fn tensors(&self) -> &HashMap<String, Tensor> {
+        &self.tensors
+    }
+
+    /// Sets the normalization statistics (134 values each; std must be positive).
+    pub fn set_normalization(&mut self, mean: &[f32], std: &[f32]) -> Result<(), InferenceError> {
+        if mean.len() != FEATURE_DIM || std.len() != FEATURE_DIM {
+            return Err(InferenceError::BadInput(format!(
+                "normalization needs {FEATURE_DIM} means and stds"
+            )));
+        }
+        if std.iter().any(|s| s.is_nan() || *s <= 0.0) || mean.iter().any(|m| !m.is_finite()) {
+            return Err(InferenceError::BadInput(
+                "normalization std must be positive and mean finite".into(),
+            ));
+        }
+        let m = Tensor::from_slice(mean, FEATURE_DIM, &self.device)?;
+        let s = Tensor::from_slice(std, FEATURE_DIM, &self.device)?;
+        self.tensors.insert(NORM_MEAN.into(), m.clone());
+        self.tensors.insert(NORM_STD.into(), s.clone());
+        self.nets.norm_mean = m;
+        self.nets.norm_std = s;
+        Ok(())
+    }
+
+    /// Latent tokens for `frames` frames (rounded up to whole tokens).
+    pub fn tokens_for(&self, frames: usize) -> usize {
+        frames.div_ceil(self.config.frames_per_token)
+    }
+
+    /// Empty conditions for a sequence of `frames` frames.
+    pub fn conditions(&self, frames: usize) -> Conditions {
+        Conditions::empty(
+            self.tokens_for(frames),
+            self.config.text_dim,
+            self.config.style_dim(),
+        )
+    }
+
+    fn features_tensor(&self, clip: &Features) -> Result<Tensor, InferenceError> {
+        if clip.frames == 0 || clip.data.len() != clip.frames * FEATURE_DIM {
+            return Err(InferenceError::BadInput(format!(
+                "feature matrix has {} values for {} frames",
+                clip.data.len(),
+                clip.frames
+            )));
+        }
+        let x = Tensor::from_slice(&clip.data, (1, clip.frames, FEATURE_DIM), &self.device)?;
+        Ok(self.nets.normalize(&x)?)
+    }
+
+    /// Mean style code (384 values, [`StyleSlot`] order) of a reference clip (raw features).
+    pub fn encode_style(&self, clip: &Features) -> Result<Vec<f32>, InferenceError> {
+        let x = self.features_tensor(clip)?;
+        let (mean, _) = self.nets.style_encoder.encode(&x)?;
+        Ok(mean.flatten_all()?.to_vec1()?)
+    }
+
+    /// VAE mean latent `(1, ceil(F/4), C)` of a clip (the last frame repeated to a multiple of 4).
+    pub fn encode_motion(&self, clip: &Features) -> Result<Tensor, InferenceError> {
+        let (x, _) = vae::pad_frames(&self.features_tensor(clip)?)?;
+        Ok(self.nets.vae.encode(&x)?.0)
+    }
+
+    /// Runs DDIM with CFG; returns the clean latent `(1, N, C)`. `on_step` sees x̂0 after every step,
+    /// `cancel` is checked before every step.
+    pub fn sample(
+        &self,
+        cond: &Conditions,
+        opts: &SampleOptions,
+        on_step: &mut dyn FnMut(&StepPreview),
+        cancel: &dyn Fn() -> bool,
+    ) -> Result<Tensor, InferenceError> {
+        cond.check(&self.config)?;
+        let g = GuidedDenoiser::new(
+            &self.nets.denoiser,
+            cond,
+            opts.guidance,
+            opts.chunk_tokens,
+            &self.device,
+        )?;
+        ddim_sample(
+            &g,
+            &self.schedule,
+            &[1, cond.tokens, self.config.latent_dim()],
+            &opts.ddim,
+            &self.device,
+            on_step,
+            cancel,
+        )
+    }
+
+    /// Decodes a latent `(1, N, C)` to raw features, trimmed to `frames` (≤ 4N).
+    pub fn decode(
+        &self,
+        latent: &Tensor,
+        frames: usize,
+        chunk: usize,
+    ) -> Result<Features, InferenceError> {
+        let y = self.nets.vae.decode_chunked(latent, chunk.max(1))?;
+        let y = self.nets.denormalize(&y)?;
+        let total = y.dim(1)?;
+        let frames = frames.min(total);
+        let data = y.narrow(1, 0, frames)?.flatten_all()?.to_vec1::<f32>()?;
+        Ok(Features { data, frames })
+    }
+
+    /// Decodes a preview latent (all its frames).
+    pub fn decode_preview(&self, latent: &Tensor) -> Result<Features, InferenceError> {
+        let n = latent.dim(1)?;
+        self.decode(latent, n * self.config.frames_per_token, 512)
+    }
+
+    /// [`Self::sample`] then [`Self::decode`]: `frames` frames of raw features.
+    pub fn generate(
+        &self,
+        cond: &Conditions,
+        frames: usize,
+        opts: &SampleOptions,
+        on_step: &mut dyn FnMut(&StepPreview),
+        cancel: &dyn Fn() -> bool,
+    ) -> Result<Features, InferenceError> {
+        if cond.tokens != self.tokens_for(frames) {
+            return Err(InferenceError::BadInput(format!(
+                "{frames} frames need {} tokens of conditions, got {}",
+                self.tokens_for(frames),
+                cond.tokens
+            )));
+        }
+        let z = self.sample(cond, opts, on_step, cancel)?;
+        self.decode(&z, frames, opts.decode_chunk_tokens)
+    }
+}

@@ -1,0 +1,272 @@
+//! Denoiser, SAM, CFG, chunking and determinism.
+
+use candle_core::{Device, Tensor};
+use flexmogen::inference::chunked::{forward_chunked, prepare_rows, PlanCache, Row};
+use flexmogen::inference::{
+    weights, Conditions, Guidance, GuidedDenoiser, Model, ModelConfig, SampleOptions, SeededRng,
+    WeightsSource, X0Predictor,
+};
+
+fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
+/// A random model whose SAM gates are random too (so style actually changes the output).
+fn model_with_live_sam(cfg: &ModelConfig, seed: u64) -> Model {
+    let dev = Device::Cpu;
+    let mut t = weights::random_tensors(cfg, seed, &dev).unwrap();
+    let mut rng = SeededRng::new(seed ^ 0xabc);
+    for (name, v) in t.iter_mut() {
+        if name.contains("_gate.") {
+            *v = (rng.randn(v.dims(), &dev).unwrap() * 0.05).unwrap();
+        }
+    }
+    Model::from_tensors(cfg.clone(), t, WeightsSource::Random { seed }, &dev).unwrap()
+}
+
+fn conditions(model: &Model, tokens: usize, seed: u64) -> Conditions {
+    let mut rng = SeededRng::new(seed);
+    let mut c = Conditions::empty(tokens, model.config.text_dim, model.config.style_dim());
+    let t1 = rng.normals(c.text_dim);
+    let t2 = rng.normals(c.text_dim);
+    let s1 = rng.normals(c.style_dim);
+    let s2 = rng.normals(c.style_dim);
+    // Two prompts, two styles switching at different tokens, and an unconditioned stretch.
+    c.set_text(0..tokens / 2, &t1);
+    c.set_text(tokens / 2..tokens - 3, &t2);
+    c.set_style(2..tokens / 3, &s1);
+    c.set_style(tokens / 3..tokens, &s2);
+    c
+}
+
+#[test]
+fn zero_gate_sam_leaves_the_output_exactly_unchanged() {
+    let cfg = ModelConfig::tiny();
+    let model = Model::random(&cfg, 3, &Device::Cpu).unwrap(); // gates zero-initialized
+    let den = &model.nets.denoiser;
+    let dev = Device::Cpu;
+    let n = 23;
+    let cond = conditions(&model, n, 5);
+    let z = SeededRng::new(9)
+        .randn(&[1, n, cfg.latent_dim()], &dev)
+        .unwrap();
+    let with_style = prepare_rows(
+        den,
+        &cond,
+        &[Row {
+            text: true,
+            style: true,
+        }],
+        &dev,
+    )
+    .unwrap();
+    assert!(with_style.sam.is_some());
+    let mut no_style_cond = cond.clone();
+    no_style_cond.has_style.iter_mut().for_each(|h| *h = false);
+    let no_style = prepare_rows(
+        den,
+        &no_style_cond,
+        &[Row {
+            text: true,
+            style: false,
+        }],
+        &dev,
+    )
+    .unwrap();
+    assert!(no_style.sam.is_none(), "no style at all = SAM not run");
+    let plans = PlanCache::default();
+    let a = forward_chunked(den, &z, 500, &with_style, None, &plans).unwrap();
+    let b = forward_chunked(den, &z, 500, &no_style, None, &plans).unwrap();
+    assert_eq!(a.to_vec3::<f32>().unwrap(), b.to_vec3::<f32>().unwrap());
+
+    // With live gates the style does change the output (the test above is not vacuous).
+    let live = model_with_live_sam(&cfg, 3);
+    let den = &live.nets.denoiser;
+    let a = forward_chunked(
+        den,
+        &z,
+        500,
+        &prepare_rows(
+            den,
+            &cond,
+            &[Row {
+                text: true,
+                style: true,
+            }],
+            &dev,
+        )
+        .unwrap(),
+        None,
+        &plans,
+    )
+    .unwrap();
+    let b = forward_chunked(
+        den,
+        &z,
+        500,
+        &prepare_rows(
+            den,
+            &no_style_cond,
+            &[Row {
+                text: true,
+                style: false,
+            }],
+            &dev,
+        )
+        .unwrap(),
+        None,
+        &plans,
+    )
+    .unwrap();
+    assert!(max_abs(&a, &b) > 1e-4);
+}
+
+#[test]
+fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
+    let cfg = ModelConfig::tiny();
+    let model = model_with_live_sam(&cfg, 4);
+    let den = &model.nets.denoiser;
+    let dev = Device::Cpu;
+    let n = 31;
+    let cond = conditions(&model, n, 6);
+    let z = SeededRng::new(1)
+        .randn(&[1, n, cfg.latent_dim()], &dev)
+        .unwrap();
+    let g = Guidance {
+        w_content: 1.0,
+        w_style: 0.0,
+    };
+    let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
+    assert_eq!(guided.rows(), 2);
+    let a = guided.predict_x0(&z, 321).unwrap();
+    let plain = prepare_rows(
+        den,
+        &cond,
+        &[Row {
+            text: true,
+            style: false,
+        }],
+        &dev,
+    )
+    .unwrap();
+    let b = forward_chunked(den, &z, 321, &plain, None, &PlanCache::default()).unwrap();
+    let d = max_abs(&a, &b);
+    assert!(d <= 1e-5, "CFG(1, 0) vs G(c, ∅): {d}");
+
+    // Full 3-row CFG is the formula applied to three separate passes.
+    let g = Guidance::default();
+    let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
+    assert_eq!(guided.rows(), 3);
+    let a = guided.predict_x0(&z, 321).unwrap();
+    let pass = |text, style| {
+        let p = prepare_rows(den, &cond, &[Row { text, style }], &dev).unwrap();
+        forward_chunked(den, &z, 321, &p, None, &PlanCache::default()).unwrap()
+    };
+    let (g0, gc, gs) = (pass(false, false), pass(true, false), pass(false, true));
+    let expect = (&g0 + ((&gc - &g0).unwrap() * 2.0).unwrap() + (&gs - &g0).unwrap()).unwrap();
+    let d = max_abs(&a, &expect);
+    assert!(d <= 1e-4, "batched CFG vs separate passes: {d}");
+}
+
+#[test]
+fn chunked_equals_full_pass_on_500_tokens_default_config() {
+    let cfg = ModelConfig::default_cpu();
+    let model = model_with_live_sam(&cfg, 7);
+    let den = &model.nets.denoiser;
+    let dev = Device::Cpu;
+    let n = 500; // 2,000 frames
+    let cond = conditions(&model, n, 8);
+    let z = SeededRng::new(2)
+        .randn(&[1, n, cfg.latent_dim()], &dev)
+        .unwrap();
+    let full = GuidedDenoiser::new(den, &cond, Guidance::default(), None, &dev).unwrap();
+    let chunked = GuidedDenoiser::new(den, &cond, Guidance::default(), Some(96), &dev).unwrap();
+    let a = full.predict_x0(&z, 700).unwrap();
+    let b = chunked.predict_x0(&z, 700).unwrap();
+    let d = max_abs(&a, &b);
+    let scale = a
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(
+        d <= 1e-4,
+        "chunked vs full max abs diff {d} (output max {scale})"
+    );
+}
+
+#[test]
+fn same_seed_same_output_bit_for_bit() {
+    let cfg = ModelConfig::tiny();
+    let model = model_with_live_sam(&cfg, 5);
+    let frames = 60;
+    let cond = conditions(&model, model.tokens_for(frames), 3);
+    let mut opts = SampleOptions::default();
+    opts.ddim.steps = 8;
+    opts.ddim.eta = 0.5;
+    opts.ddim.seed = 42;
+    let run = |o: &SampleOptions| {
+        model
+            .generate(&cond, frames, o, &mut |_| {}, &|| false)
+            .unwrap()
+    };
+    let a = run(&opts);
+    let b = run(&opts);
+    assert_eq!(a.frames, frames);
+    assert_eq!(a.data.len(), frames * 134);
+    assert!(a
+        .data
+        .iter()
+        .zip(&b.data)
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
+    opts.ddim.seed = 43;
+    let c = run(&opts);
+    assert_ne!(a.data, c.data);
+}
+
+#[test]
+fn callback_sees_every_step_and_cancel_stops() {
+    let cfg = ModelConfig::tiny();
+    let model = Model::random(&cfg, 1, &Device::Cpu).unwrap();
+    assert!(model.is_random_init());
+    let cond = conditions(&model, 10, 1);
+    let mut opts = SampleOptions::default();
+    opts.ddim.steps = 5;
+    let mut seen = Vec::new();
+    model
+        .sample(
+            &cond,
+            &opts,
+            &mut |s| {
+                assert_eq!(s.x0.dims(), &[1, 10, cfg.latent_dim()]);
+                seen.push((s.step, s.steps));
+                let preview = model.decode_preview(s.x0).unwrap();
+                assert_eq!(preview.frames, 40);
+            },
+            &|| false,
+        )
+        .unwrap();
+    assert_eq!(seen, (0..5).map(|i| (i, 5)).collect::<Vec<_>>());
+    let count = std::cell::Cell::new(0);
+    let r = model.sample(&cond, &opts, &mut |_| {}, &|| {
+        count.set(count.get() + 1);
+        count.get() > 2
+    });
+    assert!(matches!(
+        r,
+        Err(flexmogen::inference::InferenceError::Cancelled)
+    ));
+}
