@@ -35,6 +35,12 @@ impl Default for BenchOptions {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct BenchReport {
     pub threads: usize,
+    /// Load average (1 min) when the bench started: wall times on a busy machine are inflated, the
+    /// CPU times (all threads of this process) much less so.
+    pub load_average: Option<f64>,
+    pub cpu_secs_100_steps: f64,
+    pub cpu_secs_50_steps: f64,
+    pub cpu_first_preview_secs: f64,
     pub frames: usize,
     /// Generation (sampling with full 3-pass CFG + decode) at 100 and 50 steps, seconds.
     pub secs_100_steps: f64,
@@ -43,6 +49,8 @@ pub struct BenchReport {
     pub first_preview_secs: f64,
     /// time(long_frames) / time(frames) at `ratio_steps` steps.
     pub length_ratio: f64,
+    /// The same ratio in CPU time.
+    pub cpu_length_ratio: f64,
     pub long_frames: usize,
     /// VmHWM after generating `memory_frames` frames (bytes; None where /proc is missing).
     pub peak_rss_bytes: Option<u64>,
@@ -51,22 +59,32 @@ pub struct BenchReport {
 
 impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "threads: {}", self.threads)?;
         writeln!(
             f,
-            "{} frames x 100 steps (3-pass CFG + decode): {:.3} s",
-            self.frames, self.secs_100_steps
+            "threads: {}, load average at start: {}",
+            self.threads,
+            self.load_average.map_or("?".into(), |l| format!("{l:.2}"))
         )?;
         writeln!(
             f,
-            "{} frames x 50 steps: {:.3} s",
-            self.frames, self.secs_50_steps
+            "{} frames x 100 steps (3-pass CFG + decode): {:.3} s wall, {:.3} s cpu",
+            self.frames, self.secs_100_steps, self.cpu_secs_100_steps
         )?;
-        writeln!(f, "first preview: {:.1} ms", self.first_preview_secs * 1e3)?;
         writeln!(
             f,
-            "time({} frames) / time({} frames): {:.2}",
-            self.long_frames, self.frames, self.length_ratio
+            "{} frames x 50 steps: {:.3} s wall, {:.3} s cpu",
+            self.frames, self.secs_50_steps, self.cpu_secs_50_steps
+        )?;
+        writeln!(
+            f,
+            "first preview (first step + decode): {:.1} ms wall, {:.1} ms cpu",
+            self.first_preview_secs * 1e3,
+            self.cpu_first_preview_secs * 1e3
+        )?;
+        writeln!(
+            f,
+            "time({} frames) / time({} frames): {:.2} wall, {:.2} cpu",
+            self.long_frames, self.frames, self.length_ratio, self.cpu_length_ratio
         )?;
         match self.peak_rss_bytes {
             Some(b) => writeln!(
@@ -88,6 +106,31 @@ pub fn peak_rss_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
+/// CPU time (user + system, all threads) of this process in seconds, from /proc/self/stat
+/// (clock ticks assumed 100 Hz, as on Linux x86-64).
+pub fn cpu_secs() -> f64 {
+    let Ok(s) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    let f: Vec<&str> = s
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (tick(11) + tick(12)) / 100.0
+}
+
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
 /// Conditions with text and style on every token (so all three CFG rows run).
 pub fn full_conditions(model: &Model, frames: usize) -> Conditions {
     let mut c = model.conditions(frames);
@@ -101,21 +144,25 @@ pub fn full_conditions(model: &Model, frames: usize) -> Conditions {
     c
 }
 
-fn time_generate(model: &Model, frames: usize, steps: usize) -> Result<f64, InferenceError> {
+/// (wall, cpu) seconds of one generation.
+fn time_generate(model: &Model, frames: usize, steps: usize) -> Result<(f64, f64), InferenceError> {
     let cond = full_conditions(model, frames);
     let mut opts = SampleOptions::default();
     opts.ddim.steps = steps;
-    let t = Instant::now();
+    let (t, c) = (Instant::now(), cpu_secs());
     model.generate(&cond, frames, &opts, &mut |_| {}, &|| false)?;
-    Ok(t.elapsed().as_secs_f64())
+    Ok((t.elapsed().as_secs_f64(), cpu_secs() - c))
 }
 
 pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceError> {
+    let load = load_average();
     let reps = opts.repeats.max(1);
-    let best = |frames, steps| -> Result<f64, InferenceError> {
-        let mut b = f64::INFINITY;
+    // Minimum wall and minimum CPU over the repeats.
+    let best = |frames, steps| -> Result<(f64, f64), InferenceError> {
+        let mut b = (f64::INFINITY, f64::INFINITY);
         for _ in 0..reps {
-            b = b.min(time_generate(model, frames, steps)?);
+            let (w, c) = time_generate(model, frames, steps)?;
+            b = (b.0.min(w), b.1.min(c));
         }
         Ok(b)
     };
@@ -124,7 +171,11 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
     let secs_50 = best(opts.frames, 50)?;
 
     let mut first = f64::INFINITY;
-    for _ in 0..reps {
+    // CPU time of the first preview is below the tick resolution: average over many.
+    let mut first_cpu = 0.0;
+    let first_reps = 5 * reps;
+    for _ in 0..first_reps {
+        let c0 = cpu_secs();
         let cond = full_conditions(model, opts.frames);
         let mut sopts = SampleOptions::default();
         sopts.ddim.steps = 100;
@@ -146,6 +197,7 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
             Err(e) => return Err(e),
         }
         first = first.min(at.get().unwrap_or(f64::INFINITY));
+        first_cpu += cpu_secs() - c0;
     }
 
     let short = best(opts.frames, opts.ratio_steps)?;
@@ -153,11 +205,16 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
     time_generate(model, opts.memory_frames, opts.memory_steps)?;
     Ok(BenchReport {
         threads: candle_core::utils::get_num_threads(),
+        load_average: load,
+        cpu_secs_100_steps: secs_100.1,
+        cpu_secs_50_steps: secs_50.1,
+        cpu_first_preview_secs: first_cpu / first_reps as f64,
         frames: opts.frames,
-        secs_100_steps: secs_100,
-        secs_50_steps: secs_50,
+        secs_100_steps: secs_100.0,
+        secs_50_steps: secs_50.0,
         first_preview_secs: first,
-        length_ratio: long / short,
+        length_ratio: long.0 / short.0,
+        cpu_length_ratio: long.1 / short.1,
         long_frames: opts.long_frames,
         peak_rss_bytes: peak_rss_bytes(),
         memory_frames: opts.memory_frames,
