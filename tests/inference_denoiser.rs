@@ -202,6 +202,7 @@ fn chunked_equals_full_pass_on_500_tokens_default_config() {
         .unwrap()
         .to_scalar::<f32>()
         .unwrap();
+    eprintln!("chunked vs full: max abs diff {d}, output max abs {scale}");
     assert!(
         d <= 1e-4,
         "chunked vs full max abs diff {d} (output max {scale})"
