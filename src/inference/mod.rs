@@ -1,0 +1,3 @@
+//! Networks and conditioning. Temporary: the inference branch owns this file; the merge combines both.
+
+pub mod text;
