@@ -303,6 +303,12 @@ impl TextEncoder {
     }
 }
 
+impl crate::inference::score::TextEmbedder for TextEncoder {
+    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
+        Ok(self.encode(prompts)?)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,0 +1,465 @@
+//! The Score compiler: token assignment, overlap, per-part fallback, strength, bad input, diff.
+
+use flexmogen::inference::score::*;
+use flexmogen::inference::text::{TextEmbedding, TEXT_DIM};
+use std::path::{Path, PathBuf};
+
+/// Deterministic fake: embedding = one-hot-ish vector from the prompt's bytes; records every call.
+#[derive(Default)]
+struct FakeText {
+    calls: Vec<Vec<String>>,
+}
+
+fn fake_embedding(prompt: &str) -> TextEmbedding {
+    let mut e = [0.0; TEXT_DIM];
+    let h = prompt
+        .bytes()
+        .fold(17usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize));
+    e[h % TEXT_DIM] = 1.0;
+    e[(h / 7) % TEXT_DIM] += 0.5;
+    e
+}
+
+impl TextEmbedder for FakeText {
+    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
+        self.calls
+            .push(prompts.iter().map(|p| p.to_string()).collect());
+        Ok(prompts.iter().map(|p| fake_embedding(p)).collect())
+    }
+}
+
+fn code(v: f32) -> StyleCode {
+    let mut c = [0.0; STYLE_DIM];
+    for (i, x) in c.iter_mut().enumerate() {
+        *x = v + i as f32 * 1e-3;
+    }
+    StyleCode(c)
+}
+
+fn text(start: i64, end: i64, prompt: &str) -> TextInterval {
+    TextInterval {
+        start,
+        end,
+        prompt: prompt.into(),
+    }
+}
+
+fn style(start: i64, end: i64, code: StyleCode, strength: f32) -> StyleInterval {
+    StyleInterval {
+        start,
+        end,
+        code,
+        strength,
+    }
+}
+
+fn compile(input: &ScoreInput) -> Score {
+    Score::compile(input, &mut FakeText::default()).unwrap()
+}
+
+fn prompt_at(score: &Score, k: usize) -> Option<TextEmbedding> {
+    score.text_mask[k].then(|| score.text_at(k).try_into().unwrap())
+}
+
+#[test]
+fn token_count_is_ceil_of_frames_over_4() {
+    for frames in 1..=41 {
+        let s = compile(&ScoreInput {
+            frames,
+            ..Default::default()
+        });
+        assert_eq!(s.tokens, frames.div_ceil(4), "frames {frames}");
+        assert_eq!(s.text.len(), s.tokens * TEXT_DIM);
+        assert_eq!(s.style.len(), s.tokens * STYLE_DIM);
+        assert_eq!(s.style_mask.len(), s.tokens * NUM_STYLE_PARTS);
+        assert!(s.text_mask.iter().all(|m| !m));
+    }
+    assert_eq!(tokens_for_frames(400), 100);
+}
+
+#[test]
+fn text_in_force_per_token() {
+    let input = ScoreInput {
+        frames: 400,
+        text: vec![text(0, 200, "walk"), text(200, 400, "wave")],
+        ..Default::default()
+    };
+    let s = compile(&input);
+    for k in 0..100 {
+        let want = if k < 50 { "walk" } else { "wave" };
+        assert_eq!(prompt_at(&s, k), Some(fake_embedding(want)), "token {k}");
+    }
+
+    // Boundary inside a token: token 1 covers frames 4..8 and samples frame 6.
+    let s = compile(&ScoreInput {
+        frames: 12,
+        text: vec![text(0, 6, "a"), text(6, 12, "b"), text(100, 200, "off")],
+        ..Default::default()
+    });
+    assert_eq!(prompt_at(&s, 0), Some(fake_embedding("a")));
+    assert_eq!(prompt_at(&s, 1), Some(fake_embedding("b")));
+    assert_eq!(prompt_at(&s, 2), Some(fake_embedding("b")));
+
+    // A gap is masked and zero.
+    let s = compile(&ScoreInput {
+        frames: 40,
+        text: vec![text(0, 8, "a"), text(24, 40, "b")],
+        ..Default::default()
+    });
+    assert_eq!(
+        s.text_mask,
+        vec![true, true, false, false, false, false, true, true, true, true]
+    );
+    assert!(s.text_at(3).iter().all(|&v| v == 0.0));
+}
+
+#[test]
+fn partial_last_token_reaches_interval_at_the_end() {
+    // 10 frames: token 2 holds frames 8, 9 only and samples frame 9.
+    let s = compile(&ScoreInput {
+        frames: 10,
+        text: vec![text(0, 8, "a"), text(8, 10, "b")],
+        ..Default::default()
+    });
+    assert_eq!(s.tokens, 3);
+    assert_eq!(prompt_at(&s, 2), Some(fake_embedding("b")));
+}
+
+#[test]
+fn distinct_prompts_are_embedded_once_in_one_call() {
+    let mut fake = FakeText::default();
+    let input = ScoreInput {
+        frames: 100,
+        text: vec![
+            text(0, 20, "walk"),
+            text(20, 40, "run"),
+            text(40, 60, "walk"),
+            text(60, 64, "hidden"), // overwritten below, never in force
+            text(56, 100, "run"),
+        ],
+        ..Default::default()
+    };
+    Score::compile(&input, &mut fake).unwrap();
+    assert_eq!(
+        fake.calls,
+        vec![vec!["walk".to_string(), "run".to_string()]]
+    );
+}
+
+#[test]
+fn overlapping_intervals_later_wins() {
+    let input = ScoreInput {
+        frames: 100,
+        text: vec![text(0, 100, "long"), text(40, 60, "short")],
+        ..Default::default()
+    };
+    let s = compile(&input);
+    for k in 0..25 {
+        let want = if (10..15).contains(&k) {
+            "short"
+        } else {
+            "long"
+        };
+        assert_eq!(prompt_at(&s, k), Some(fake_embedding(want)), "token {k}");
+    }
+    // Reversed list order: the long one, now later, covers everything.
+    let mut rev = input.clone();
+    rev.text.reverse();
+    let s = compile(&rev);
+    assert!((0..25).all(|k| prompt_at(&s, k) == Some(fake_embedding("long"))));
+
+    // Same rule on a style track.
+    let (a, b) = (code(1.0), code(2.0));
+    let s = compile(&ScoreInput {
+        frames: 40,
+        style: vec![style(0, 40, a, 1.0), style(0, 20, b, 1.0)],
+        ..Default::default()
+    });
+    assert_eq!(s.style_at(0), &b.0[..]);
+    assert_eq!(s.style_at(9), &a.0[..]);
+}
+
+#[test]
+fn style_slots_follow_lane_then_track_then_none() {
+    let (w, l, r) = (code(1.0), code(2.0), code(3.0));
+    let mut input = ScoreInput {
+        frames: 400,
+        style: vec![style(0, 200, w, 1.0)],
+        ..Default::default()
+    };
+    input.parts.left_arm = vec![style(100, 300, l, 1.0)];
+    input.parts.root = vec![style(0, 40, r, 1.0)];
+    let s = compile(&input);
+    for k in 0..100 {
+        for part in STYLE_PARTS {
+            let got = &s.style_at(k)[part.range()];
+            let lane = match part {
+                StylePart::LeftArm if (25..75).contains(&k) => Some(l),
+                StylePart::Root | StylePart::Trajectory if k < 10 => Some(r),
+                _ => None,
+            };
+            let want = lane.or((k < 50).then_some(w));
+            match want {
+                Some(c) => {
+                    assert!(s.has_part_style(k, part), "token {k} {part:?}");
+                    assert_eq!(got, c.part(part), "token {k} {part:?}");
+                }
+                None => {
+                    assert!(!s.has_part_style(k, part), "token {k} {part:?}");
+                    assert!(got.iter().all(|&v| v == 0.0), "token {k} {part:?}");
+                }
+            }
+        }
+    }
+    let any = s.style_token_mask();
+    assert!(any[..75].iter().all(|&b| b) && any[75..].iter().all(|&b| !b));
+}
+
+#[test]
+fn style_part_slots_are_the_documented_order() {
+    let names: Vec<_> = STYLE_PARTS.iter().map(|p| p.name()).collect();
+    assert_eq!(
+        names,
+        [
+            "legs",
+            "spine",
+            "left_arm",
+            "right_arm",
+            "root",
+            "trajectory"
+        ]
+    );
+    for (i, p) in STYLE_PARTS.iter().enumerate() {
+        assert_eq!(p.slot(), i);
+        assert_eq!(p.range(), i * 64..(i + 1) * 64);
+    }
+    assert_eq!(NUM_STYLE_PARTS * PART_DIM, STYLE_DIM);
+}
+
+#[test]
+fn strength_zero_equals_no_style_and_scales_from_null() {
+    let c = code(1.0);
+    let base = ScoreInput {
+        frames: 80,
+        text: vec![text(0, 80, "walk")],
+        ..Default::default()
+    };
+    let mut zero = base.clone();
+    zero.style = vec![style(0, 80, c, 0.0)];
+    assert_eq!(compile(&zero), compile(&base));
+
+    let mut half = base.clone();
+    half.style = vec![style(0, 80, c, 0.5)];
+    let s = compile(&half);
+    for (got, want) in s.style_at(3).iter().zip(&c.0) {
+        assert!((got - 0.5 * want).abs() < 1e-6);
+    }
+    assert!(s.style_mask.iter().all(|&m| m));
+
+    // Against a non-zero null: strength 0.5 lands half way between null and code.
+    let null = code(-1.0);
+    let s = Score::compile_with_null(&half, &mut FakeText::default(), &null).unwrap();
+    for ((got, c), n) in s.style_at(0).iter().zip(&c.0).zip(&null.0) {
+        assert!((got - (n + 0.5 * (c - n))).abs() < 1e-6);
+    }
+
+    // A strength-0 clip on a lane removes style from that part despite the whole-body track.
+    let mut lane_off = base.clone();
+    lane_off.style = vec![style(0, 80, c, 1.0)];
+    lane_off.parts.spine = vec![style(0, 80, code(5.0), 0.0)];
+    let s = compile(&lane_off);
+    for k in 0..20 {
+        for part in STYLE_PARTS {
+            assert_eq!(s.has_part_style(k, part), part != StylePart::Spine);
+        }
+    }
+}
+
+#[test]
+fn bad_intervals_are_rejected_or_clamped() {
+    let err = |input: ScoreInput| Score::compile(&input, &mut FakeText::default()).unwrap_err();
+
+    assert!(matches!(err(ScoreInput::default()), ScoreError::NoFrames));
+    let e = err(ScoreInput {
+        frames: 40,
+        text: vec![text(0, 10, "a"), text(20, 12, "b")],
+        ..Default::default()
+    });
+    assert!(matches!(e, ScoreError::BadInterval { index: 1, .. }), "{e}");
+    assert_eq!(
+        e.to_string(),
+        "text[1]: interval [20, 12) is empty or inverted"
+    );
+    let e = err(ScoreInput {
+        frames: 40,
+        text: vec![text(8, 8, "a")],
+        ..Default::default()
+    });
+    assert!(matches!(e, ScoreError::BadInterval { .. }), "{e}");
+
+    let mut lane = ScoreInput {
+        frames: 40,
+        ..Default::default()
+    };
+    lane.parts.left_arm = vec![style(0, 40, code(1.0), f32::NAN)];
+    let e = err(lane.clone());
+    assert!(
+        e.to_string().starts_with("parts.left_arm[0]: strength"),
+        "{e}"
+    );
+    lane.parts.left_arm = vec![style(0, 40, code(1.0), -1.0)];
+    assert!(matches!(err(lane.clone()), ScoreError::BadStrength { .. }));
+    let mut nan = code(1.0);
+    nan.0[7] = f32::INFINITY;
+    lane.parts.left_arm = vec![style(0, 40, nan, 1.0)];
+    assert!(matches!(err(lane), ScoreError::BadCode { .. }));
+
+    // Out of range: clamped to the sequence.
+    let clamped = compile(&ScoreInput {
+        frames: 10,
+        text: vec![
+            text(-50, 6, "a"),
+            text(6, 1000, "b"),
+            text(500, 600, "gone"),
+        ],
+        ..Default::default()
+    });
+    let plain = compile(&ScoreInput {
+        frames: 10,
+        text: vec![text(0, 6, "a"), text(6, 10, "b")],
+        ..Default::default()
+    });
+    assert_eq!(clamped, plain);
+}
+
+#[test]
+fn diff_finds_exactly_the_edited_range() {
+    let w = code(1.0);
+    let input = ScoreInput {
+        frames: 400,
+        text: vec![text(0, 200, "walk"), text(200, 400, "wave")],
+        style: vec![style(0, 400, w, 1.0)],
+        ..Default::default()
+    };
+    let a = compile(&input);
+    assert_eq!(a.diff(&a.clone()), None);
+
+    // New prompt over frames [100, 140): tokens 25..35.
+    let mut edited = input.clone();
+    edited.text.push(text(100, 140, "jump"));
+    let b = compile(&edited);
+    assert_eq!(a.diff(&b), Some(25..35));
+    assert_eq!(b.diff(&a), Some(25..35));
+
+    // A lane clip on one part over [300, 320): tokens 75..80.
+    let mut lane = input.clone();
+    lane.parts.right_arm = vec![style(300, 320, code(2.0), 1.0)];
+    assert_eq!(a.diff(&compile(&lane)), Some(75..80));
+
+    // Strength change only.
+    let mut weaker = input.clone();
+    weaker.style = vec![style(0, 400, w, 1.0), style(40, 44, w, 0.5)];
+    assert_eq!(a.diff(&compile(&weaker)), Some(10..11));
+
+    // Longer sequence: the new tail differs.
+    let mut longer = input.clone();
+    longer.frames = 410;
+    assert_eq!(a.diff(&compile(&longer)), Some(100..103));
+}
+
+#[test]
+fn slice_takes_token_rows() {
+    let mut input = ScoreInput {
+        frames: 100,
+        text: vec![text(0, 50, "a"), text(50, 100, "b")],
+        style: vec![style(20, 60, code(1.0), 1.0)],
+        ..Default::default()
+    };
+    input.parts.legs = vec![style(0, 100, code(3.0), 1.0)];
+    let s = compile(&input);
+    let part = s.slice(10..20).unwrap();
+    assert_eq!(part.tokens, 10);
+    for k in 0..10 {
+        assert_eq!(part.text_at(k), s.text_at(k + 10));
+        assert_eq!(part.style_at(k), s.style_at(k + 10));
+        assert_eq!(part.text_mask[k], s.text_mask[k + 10]);
+        for p in STYLE_PARTS {
+            assert_eq!(part.has_part_style(k, p), s.has_part_style(k + 10, p));
+        }
+    }
+    assert_eq!(s.slice(0..s.tokens).unwrap(), s);
+    assert_eq!(s.slice(5..5).unwrap().tokens, 0);
+    assert!(matches!(
+        s.slice(20..26),
+        Err(ScoreError::SliceOutOfRange { tokens: 25, .. })
+    ));
+}
+
+#[derive(Default)]
+struct FakeCoder {
+    asked: Vec<PathBuf>,
+}
+
+impl StyleCoder for FakeCoder {
+    fn style_code(&mut self, clip: &Path) -> anyhow::Result<StyleCode> {
+        self.asked.push(clip.to_path_buf());
+        match clip.to_str() {
+            Some("styles/elderly.bvh") => Ok(code(1.0)),
+            Some("styles/active.bvh") => Ok(code(2.0)),
+            _ => anyhow::bail!("no such clip"),
+        }
+    }
+}
+
+#[test]
+fn clip_paths_resolve_once_per_clip() {
+    let iv = |start, end, clip: &str| StyleInterval {
+        start,
+        end,
+        code: PathBuf::from(clip),
+        strength: 1.0,
+    };
+    let mut input = ClipScoreInput {
+        frames: 400,
+        text: vec![text(0, 400, "walk")],
+        style: vec![iv(0, 400, "styles/elderly.bvh")],
+        ..Default::default()
+    };
+    input.parts.left_arm = vec![iv(100, 300, "styles/active.bvh")];
+    input.parts.spine = vec![iv(0, 100, "styles/elderly.bvh")];
+    let mut coder = FakeCoder::default();
+    let resolved = input.resolve(&mut coder).unwrap();
+    assert_eq!(coder.asked.len(), 2);
+    assert_eq!(resolved.style[0].code, code(1.0));
+    assert_eq!(resolved.parts.left_arm[0].code, code(2.0));
+    assert_eq!(resolved.parts.left_arm[0].start, 100);
+
+    input.parts.root = vec![iv(0, 10, "styles/missing.bvh")];
+    let e = input.resolve(&mut FakeCoder::default()).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "style code of styles/missing.bvh: no such clip"
+    );
+}
+
+#[test]
+fn text_encoder_errors_are_reported() {
+    struct Broken;
+    impl TextEmbedder for Broken {
+        fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
+            Ok(vec![[0.0; TEXT_DIM]; prompts.len() + 1])
+        }
+    }
+    let input = ScoreInput {
+        frames: 8,
+        text: vec![text(0, 8, "a")],
+        ..Default::default()
+    };
+    assert!(matches!(
+        Score::compile(&input, &mut Broken),
+        Err(ScoreError::TextCount {
+            expected: 1,
+            got: 2
+        })
+    ));
+}
