@@ -47,7 +47,9 @@ pub mod chunked;
 pub mod config;
 pub mod denoiser;
 pub mod diffusion;
+pub mod score;
 pub mod style;
+pub mod text;
 pub mod vae;
 pub mod weights;
 
