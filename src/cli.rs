@@ -204,3 +204,49 @@ pub fn data_build(src: &Path, out: &Path) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(&r)?);
     Ok(())
 }
+
+pub struct TrainArgs {
+    pub stage: flexmogen::train::stages::Stage,
+    pub data: std::path::PathBuf,
+    pub out: std::path::PathBuf,
+    pub minutes: Option<f64>,
+    pub steps: usize,
+    pub batch: usize,
+    pub max_frames: usize,
+    pub lr: f64,
+    pub resume: bool,
+    pub config: String,
+    pub seed: u64,
+}
+
+/// `flexmogen train STAGE`.
+pub fn train(a: TrainArgs) -> anyhow::Result<()> {
+    use flexmogen::inference::ModelConfig;
+    use flexmogen::train::{runner::RunOptions, stages};
+    let config = match a.config.as_str() {
+        "default" => ModelConfig::default_cpu(),
+        "tiny" => ModelConfig::tiny(),
+        other => anyhow::bail!("unknown config '{other}' (default or tiny)"),
+    };
+    let o = stages::StageOptions {
+        data: a.data,
+        run: a.out,
+        config,
+        batch: a.batch,
+        max_frames: a.max_frames,
+        text_dir: flexmogen::inference::text::TextEncoder::default_dir(),
+        recipe: stages::Recipe::default(),
+        run_opts: RunOptions {
+            max_steps: a.steps,
+            minutes: a.minutes,
+            lr: a.lr,
+            resume: a.resume,
+            seed: a.seed,
+            warmup: 200.min(a.steps / 10 + 1),
+            ..Default::default()
+        },
+    };
+    let summary = stages::train_stage(a.stage, &o)?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
+}

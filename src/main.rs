@@ -28,6 +28,35 @@ enum Command {
     },
     /// Retarget a BVH file onto the model skeleton (30 fps) and write .bvh, .glb or .gltf.
     Convert { input: PathBuf, output: PathBuf },
+    /// Train one stage of the model (vae → style → t2m → sam; classifiers for evaluation).
+    Train {
+        stage: flexmogen::train::stages::Stage,
+        /// The built training set (`flexmogen data build --out`).
+        #[arg(long)]
+        data: PathBuf,
+        /// The run folder; each stage writes `OUT/<stage>/`, `sam` also `OUT/model/`.
+        #[arg(long)]
+        out: PathBuf,
+        /// Wall-time budget.
+        #[arg(long)]
+        minutes: Option<f64>,
+        #[arg(long, default_value_t = 20000)]
+        steps: usize,
+        #[arg(long, default_value_t = 16)]
+        batch: usize,
+        #[arg(long, default_value_t = 160)]
+        max_frames: usize,
+        #[arg(long, default_value_t = 5e-4)]
+        lr: f64,
+        /// Continue from OUT/<stage>/checkpoint.safetensors.
+        #[arg(long)]
+        resume: bool,
+        /// `default` (DESIGN.md's CPU sizes) or `tiny` (tests).
+        #[arg(long, default_value = "default")]
+        config: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// The training data set: check it, or build the training features.
     Data {
         #[command(subcommand)]
@@ -74,6 +103,9 @@ fn main() -> ExitCode {
         Some(Command::Convert { input, output }) => cli::convert(&input, &output)
             .map_err(Into::into)
             .map(|msg| eprintln!("{msg}")),
+        Some(Command::Train { stage, data, out, minutes, steps, batch, max_frames, lr, resume, config, seed }) => {
+            cli::train(cli::TrainArgs { stage, data, out, minutes, steps, batch, max_frames, lr, resume, config, seed })
+        }
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),
             DataCommand::Build { src, out } => cli::data_build(&src, &out),

@@ -86,6 +86,9 @@ pub struct MotionVae {
     pub dec_blocks: Vec<Block>,
     pub ln_out: LayerNorm,
     pub out_proj: Linear,
+    /// Normalizes the residual stream before the latent head: without it the head's inputs reach
+    /// magnitudes of ~20 at initialization and log-variances of ~25, which blows up training.
+    pub ln_stats: LayerNorm,
     pub window: usize,
     pub latent_dim: usize,
 }
@@ -115,6 +118,7 @@ impl MotionVae {
             dec_blocks,
             ln_out: layer_norm(w, vb.pp("dec.ln_out"))?,
             out_proj: candle_nn::linear(w, cfg.feature_dim, vb.pp("dec.out_proj"))?,
+            ln_stats: layer_norm(w, vb.pp("enc.ln_out"))?,
             window: c.window,
             latent_dim: c.latent_dim,
         })
@@ -137,7 +141,7 @@ impl MotionVae {
             h = down.forward(&h)?;
             len /= 2;
         }
-        let stats = self.to_stats.forward(&h)?;
+        let stats = self.to_stats.forward(&self.ln_stats.forward(&h)?)?;
         let mean = stats.narrow(D::Minus1, 0, self.latent_dim)?;
         let logvar = stats.narrow(D::Minus1, self.latent_dim, self.latent_dim)?;
         Ok((mean, logvar))

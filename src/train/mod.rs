@@ -7,3 +7,4 @@ pub mod data_build;
 pub mod data_check;
 pub mod metrics;
 pub mod runner;
+pub mod stages;
