@@ -57,6 +57,27 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// DESIGN.md's evaluation protocol: writes a Markdown report.
+    Eval {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        data: PathBuf,
+        /// classifiers.safetensors (from `train classifiers`); default MODEL/classifiers.safetensors.
+        #[arg(long)]
+        classifiers: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 8)]
+        cases: usize,
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        #[arg(long, default_value_t = 20)]
+        steps: usize,
+        /// Only 200-frame sequences (quick check).
+        #[arg(long)]
+        quick: bool,
+    },
     /// The training data set: check it, or build the training features.
     Data {
         #[command(subcommand)]
@@ -103,8 +124,57 @@ fn main() -> ExitCode {
         Some(Command::Convert { input, output }) => cli::convert(&input, &output)
             .map_err(Into::into)
             .map(|msg| eprintln!("{msg}")),
-        Some(Command::Train { stage, data, out, minutes, steps, batch, max_frames, lr, resume, config, seed }) => {
-            cli::train(cli::TrainArgs { stage, data, out, minutes, steps, batch, max_frames, lr, resume, config, seed })
+        Some(Command::Train {
+            stage,
+            data,
+            out,
+            minutes,
+            steps,
+            batch,
+            max_frames,
+            lr,
+            resume,
+            config,
+            seed,
+        }) => cli::train(cli::TrainArgs {
+            stage,
+            data,
+            out,
+            minutes,
+            steps,
+            batch,
+            max_frames,
+            lr,
+            resume,
+            config,
+            seed,
+        }),
+        Some(Command::Eval {
+            model,
+            data,
+            classifiers,
+            out,
+            cases,
+            seeds,
+            steps,
+            quick,
+        }) => {
+            let o = flexmogen::train::eval::EvalOptions {
+                classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
+                model,
+                data,
+                out,
+                cases,
+                seeds: (0..seeds).collect(),
+                steps,
+                single_lengths: if quick { vec![200] } else { vec![200, 400] },
+                switch_lengths: if quick {
+                    vec![200]
+                } else {
+                    vec![200, 400, 800]
+                },
+            };
+            flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
         }
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),

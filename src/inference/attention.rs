@@ -14,7 +14,7 @@
 //! optional key mask) are masked.
 
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{Init, LayerNorm, Linear, VarBuilder};
+use candle_nn::{Init, Linear, VarBuilder};
 
 /// Additive logit for masked keys. Finite so that a fully masked row softmaxes to uniform, not NaN.
 const MASKED: f64 = -1e30;
@@ -243,7 +243,7 @@ impl BandedAttention {
         let rel = qh.reshape((h, b * np, dh))?.matmul(&bk)?; // (H, B·Np, W)
         let rel = skew(&rel.reshape((h, b, nb, blk, w))?, blk, l)?;
         let logits = (content + rel)?.broadcast_add(&plan.mask)?;
-        let att = candle_nn::ops::softmax_last_dim(&logits)?;
+        let att = softmax_last_dim(&logits)?;
 
         let out = att
             .reshape((hb, blk, l))?
@@ -283,7 +283,11 @@ impl Module for Mlp {
 }
 
 pub fn layer_norm(d: usize, vb: VarBuilder) -> Result<LayerNorm> {
-    candle_nn::layer_norm(d, 1e-5, vb)
+    Ok(LayerNorm {
+        weight: vb.get_with_hints(d, "weight", Init::Const(1.0))?,
+        bias: vb.get_with_hints(d, "bias", Init::Const(0.0))?,
+        eps: 1e-5,
+    })
 }
 
 /// Pre-LN transformer block: `x + Attn(LN(x))`, then `x + MLP(LN(x))`.
@@ -339,4 +343,38 @@ pub fn gpe(total: usize, start: usize, len: usize, length: f32) -> Vec<f32> {
             }
         })
         .collect()
+}
+
+/// Layer norm that picks candle's fused CPU kernel for inference and plain tensor ops when gradients
+/// are tracked: the fused kernel has no backward pass, so training through it silently stops the
+/// gradient at the first normalization (everything before it never learns).
+#[derive(Clone, Debug)]
+pub struct LayerNorm {
+    pub weight: Tensor,
+    pub bias: Tensor,
+    pub eps: f64,
+}
+
+impl Module for LayerNorm {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if !(x.track_op() || self.weight.track_op()) && x.is_contiguous() {
+            return candle_nn::ops::layer_norm(x, &self.weight, &self.bias, self.eps as f32);
+        }
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        xc.broadcast_div(&(var + self.eps)?.sqrt()?)?
+            .broadcast_mul(&self.weight)?
+            .broadcast_add(&self.bias)
+    }
+}
+
+/// Softmax over the last dimension: the fused kernel for inference, differentiable ops for training
+/// (the fused kernel has no backward pass either).
+pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
+    if x.track_op() {
+        candle_nn::ops::softmax(x, D::Minus1)
+    } else {
+        candle_nn::ops::softmax_last_dim(x)
+    }
 }

@@ -15,10 +15,10 @@
 //! Conditions do not change during sampling, so [`Denoiser::prepare`] computes the per-token condition
 //! and every layer's SAM biases once per generation; each step only runs [`Denoiser::forward_prepared`].
 
-use super::attention::{gpe, layer_norm, BandPlan, Block};
+use super::attention::{gpe, layer_norm, BandPlan, Block, LayerNorm};
 use super::config::ModelConfig;
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{Init, LayerNorm, Linear, VarBuilder};
+use candle_nn::{Init, Linear, VarBuilder};
 
 /// Linear layer with zero-initialized weight and bias (SAM's gate).
 fn zero_linear(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Linear> {

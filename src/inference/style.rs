@@ -14,12 +14,12 @@
 //! the root only itself. The root (hips and trajectory) conditions how every limb moves, while the limb
 //! codes stay separate so they can be mixed per part at generation time.
 
-use super::attention::{layer_norm, BandPlan, Block};
+use super::attention::{layer_norm, BandPlan, Block, LayerNorm};
 use super::config::{ModelConfig, STYLE_SLOTS};
 use crate::motion::features::{CONTACTS, FEATURE_DIM, ROTATIONS};
 use crate::motion::model::BodyPart;
 use candle_core::{Device, Module, Result, Tensor, D};
-use candle_nn::{Init, LayerNorm, Linear, VarBuilder};
+use candle_nn::{Init, Linear, VarBuilder};
 
 /// One slot of the style code, in code order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -142,7 +142,7 @@ impl PartMixing {
         let k = split(self.k.forward(&y)?)?;
         let v = split(self.v.forward(&y)?)?;
         let att = q.matmul(&k.t()?)?.broadcast_add(mask)?;
-        let att = candle_nn::ops::softmax_last_dim(&att)?;
+        let att = super::attention::softmax_last_dim(&att)?;
         let out = att.matmul(&v)?.transpose(1, 2)?.reshape((m, s, d))?;
         x + self.o.forward(&out)?
     }

@@ -13,10 +13,10 @@
 //! Sequences must have a multiple of 4 frames; [`pad_frames`] repeats the last frame to get there and
 //! callers trim the decoded motion back.
 
-use super::attention::{layer_norm, BandPlan, Block};
+use super::attention::{layer_norm, BandPlan, Block, LayerNorm};
 use super::config::ModelConfig;
 use candle_core::{Module, Result, Tensor, D};
-use candle_nn::{LayerNorm, Linear, VarBuilder};
+use candle_nn::{Linear, VarBuilder};
 
 /// Stride-2 temporal convolution, kernel 4, padding 1: `(B, L, C) → (B, L/2, C')`, L even.
 #[derive(Clone, Debug)]

@@ -9,7 +9,9 @@ use super::data_build::FeatureStore;
 use super::runner::{self, RunOptions, RunSummary, CHECKPOINT};
 use crate::inference::style::{StyleSlot, TRAJECTORY_COLUMNS};
 use crate::inference::text::TextEncoder;
-use crate::inference::{Model, ModelConfig, Networks, NoiseSchedule, WeightsSource, NORM_MEAN, NORM_STD};
+use crate::inference::{
+    Model, ModelConfig, Networks, NoiseSchedule, WeightsSource, NORM_MEAN, NORM_STD,
+};
 use crate::motion::features::FEATURE_DIM;
 use anyhow::Context;
 use candle_core::{DType, Device, Tensor, Var, D};
@@ -50,7 +52,9 @@ impl Stage {
     fn trains(self, name: &str) -> bool {
         match self {
             Stage::Vae => name.starts_with("vae."),
-            Stage::Style => name.starts_with("style_encoder.") || name.starts_with("style_decoder."),
+            Stage::Style => {
+                name.starts_with("style_encoder.") || name.starts_with("style_decoder.")
+            }
             Stage::T2m => name.starts_with("denoiser.") && !name.starts_with("denoiser.sam."),
             Stage::Sam => name.starts_with("denoiser.sam."),
             Stage::Classifiers => false,
@@ -121,7 +125,8 @@ fn caption_embeddings(text_dir: &Path, dev: &Device) -> anyhow::Result<Tensor> {
 fn token_captions(ws: &[Window]) -> Vec<u32> {
     ws.iter()
         .flat_map(|w| {
-            (0..w.frames / TOKEN_FRAMES).map(move |k| w.caption[(k * TOKEN_FRAMES + 2).min(w.frames - 1)] as u32)
+            (0..w.frames / TOKEN_FRAMES)
+                .map(move |k| w.caption[(k * TOKEN_FRAMES + 2).min(w.frames - 1)] as u32)
         })
         .collect()
 }
@@ -132,14 +137,24 @@ struct Built {
 }
 
 /// All networks in a fresh VarMap, normalization from the data set, weights from `from` if given.
-fn build_nets(cfg: &ModelConfig, store: &FeatureStore, from: Option<&Path>, dev: &Device) -> anyhow::Result<Built> {
+fn build_nets(
+    cfg: &ModelConfig,
+    store: &FeatureStore,
+    from: Option<&Path>,
+    dev: &Device,
+) -> anyhow::Result<Built> {
     let mut varmap = VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, dev);
     let nets = Networks::new(cfg, vb)?;
     if let Some(p) = from {
-        varmap.load(p).with_context(|| format!("{}: cannot load the previous stage", p.display()))?;
+        varmap
+            .load(p)
+            .with_context(|| format!("{}: cannot load the previous stage", p.display()))?;
     }
-    varmap.set_one(NORM_MEAN, Tensor::from_slice(&store.mean, FEATURE_DIM, dev)?)?;
+    varmap.set_one(
+        NORM_MEAN,
+        Tensor::from_slice(&store.mean, FEATURE_DIM, dev)?,
+    )?;
     varmap.set_one(NORM_STD, Tensor::from_slice(&store.std, FEATURE_DIM, dev)?)?;
     Ok(Built { varmap, nets })
 }
@@ -154,7 +169,12 @@ fn stage_vars(varmap: &VarMap, stage: Stage) -> Vec<Var> {
 /// Standardize the VAE latent space in place (per channel), so diffusion sees unit-scale latents:
 /// the encoder's mean head is rescaled and the decoder's input layer absorbs the inverse. The VAE's
 /// function is unchanged; only its coordinates move.
-fn standardize_latents(b: &Built, sampler: &Sampler, cfg: &ModelConfig, dev: &Device) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+fn standardize_latents(
+    b: &Built,
+    sampler: &Sampler,
+    cfg: &ModelConfig,
+    dev: &Device,
+) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
     let c = cfg.latent_dim();
     let mut rng = Rng(12345);
     let mut zs = Vec::new();
@@ -165,13 +185,24 @@ fn standardize_latents(b: &Built, sampler: &Sampler, cfg: &ModelConfig, dev: &De
     }
     let z = Tensor::cat(&zs, 0)?;
     let mean = z.mean(0)?;
-    let std = z.broadcast_sub(&mean)?.sqr()?.mean(0)?.sqrt()?.clamp(1e-4, f32::MAX)?;
+    let std = z
+        .broadcast_sub(&mean)?
+        .sqr()?
+        .mean(0)?
+        .sqrt()?
+        .clamp(1e-4, f32::MAX)?;
     let data = b.varmap.data().lock().expect("varmap lock");
     let get = |n: &str| data.get(n).with_context(|| format!("no parameter {n}"));
     // Encoder head: rows 0..c of to_stats produce the mean.
-    let (w, bias) = (get("vae.enc.to_stats.weight")?, get("vae.enc.to_stats.bias")?);
+    let (w, bias) = (
+        get("vae.enc.to_stats.weight")?,
+        get("vae.enc.to_stats.bias")?,
+    );
     let inv = std.recip()?;
-    let w_mean = w.as_tensor().narrow(0, 0, c)?.broadcast_mul(&inv.unsqueeze(1)?)?;
+    let w_mean = w
+        .as_tensor()
+        .narrow(0, 0, c)?
+        .broadcast_mul(&inv.unsqueeze(1)?)?;
     let w_rest = w.as_tensor().narrow(0, c, c)?;
     w.set(&Tensor::cat(&[&w_mean, &w_rest], 0)?)?;
     let b_mean = bias.as_tensor().narrow(0, 0, c)?.sub(&mean)?.mul(&inv)?;
@@ -199,27 +230,51 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         return train_classifiers(&store, o, ro);
     }
     let resuming = ro.resume && ro.out.join(CHECKPOINT).exists();
-    let prev = stage.previous().map(|p| o.run.join(p.name()).join(CHECKPOINT));
+    let prev = stage
+        .previous()
+        .map(|p| o.run.join(p.name()).join(CHECKPOINT));
     if let Some(p) = &prev {
-        anyhow::ensure!(p.exists() || resuming, "{}: run the previous stage first", p.display());
+        anyhow::ensure!(
+            p.exists() || resuming,
+            "{}: run the previous stage first",
+            p.display()
+        );
     }
     let from = if resuming { None } else { prev.as_deref() };
     let mut b = build_nets(&o.config, &store, from, &dev)?;
     let scfg = SamplerConfig {
         min_frames: 32,
         max_frames: o.max_frames,
-        pair_prob: if matches!(stage, Stage::T2m | Stage::Sam) { o.recipe.pair_prob } else { 0.0 },
+        pair_prob: if matches!(stage, Stage::T2m | Stage::Sam) {
+            o.recipe.pair_prob
+        } else {
+            0.0
+        },
         blend_frames: 8,
     };
     let sampler = Sampler::new(&store, scfg);
-    anyhow::ensure!(!sampler.clips.is_empty(), "no training clips in {}", o.data.display());
+    anyhow::ensure!(
+        !sampler.clips.is_empty(),
+        "no training clips in {}",
+        o.data.display()
+    );
     std::fs::create_dir_all(&ro.out)?;
-    std::fs::write(ro.out.join("config.json"), serde_json::to_string_pretty(&o.config)?)?;
+    std::fs::write(
+        ro.out.join("config.json"),
+        serde_json::to_string_pretty(&o.config)?,
+    )?;
     if stage == Stage::T2m && !resuming {
         let (m, s) = standardize_latents(&b, &sampler, &o.config, &dev)?;
-        std::fs::write(ro.out.join("latent_stats.json"), serde_json::to_string(&serde_json::json!({"mean": m, "std": s}))?)?;
+        std::fs::write(
+            ro.out.join("latent_stats.json"),
+            serde_json::to_string(&serde_json::json!({"mean": m, "std": s}))?,
+        )?;
     }
-    let captions = if matches!(stage, Stage::Vae) { None } else { Some(caption_embeddings(&o.text_dir, &dev)?) };
+    let captions = if matches!(stage, Stage::Vae) {
+        None
+    } else {
+        Some(caption_embeddings(&o.text_dir, &dev)?)
+    };
     let vars = stage_vars(&b.varmap, stage);
     anyhow::ensure!(!vars.is_empty(), "stage {} has no parameters", stage.name());
     let nets = b.nets.clone();
@@ -227,112 +282,179 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
     let recipe = o.recipe.clone();
     let batch = o.batch;
     let parts_cols: Vec<Vec<usize>> = StyleSlot::ALL.iter().map(|s| s.feature_columns()).collect();
-    let summary = runner::run(stage.name(), &ro, &mut b.varmap, vars, |rng: &mut Rng, _| {
-        let ws = sampler.batch(batch, rng);
-        let x = windows_tensor(&ws, &dev)?;
-        let (bsz, frames) = (ws.len(), ws[0].frames);
-        match stage {
-            Stage::Vae => {
-                let (mu, logvar) = nets.vae.encode(&x)?;
-                let z = (&mu + (logvar.clone() * 0.5)?.exp()?.mul(&mu.randn_like(0.0, 1.0)?)?)?;
-                let rec = nets.vae.decode(&z)?;
-                Ok((candle_nn::loss::mse(&rec, &x)? + (kl(&mu, &logvar)? * recipe.vae_kl)?)?)
-            }
-            Stage::Style => {
-                // Noise whole body parts (p = 0.3 each) in the encoder's input.
-                let mut mask = vec![0f32; bsz * FEATURE_DIM];
-                for r in 0..bsz {
-                    for cols in &parts_cols {
-                        if rng.uniform() < recipe.part_noise_prob {
-                            for &c in cols {
-                                mask[r * FEATURE_DIM + c] = 1.0;
+    let summary = runner::run(
+        stage.name(),
+        &ro,
+        &mut b.varmap,
+        vars,
+        |rng: &mut Rng, _| {
+            let ws = sampler.batch(batch, rng);
+            let x = windows_tensor(&ws, &dev)?;
+            let (bsz, frames) = (ws.len(), ws[0].frames);
+            match stage {
+                Stage::Vae => {
+                    let (mu, logvar) = nets.vae.encode(&x)?;
+                    let z = (&mu
+                        + (logvar.clone() * 0.5)?
+                            .exp()?
+                            .mul(&mu.randn_like(0.0, 1.0)?)?)?;
+                    let rec = nets.vae.decode(&z)?;
+                    Ok((candle_nn::loss::mse(&rec, &x)? + (kl(&mu, &logvar)? * recipe.vae_kl)?)?)
+                }
+                Stage::Style => {
+                    // Noise whole body parts (p = 0.3 each) in the encoder's input.
+                    let mut mask = vec![0f32; bsz * FEATURE_DIM];
+                    for r in 0..bsz {
+                        for cols in &parts_cols {
+                            if rng.uniform() < recipe.part_noise_prob {
+                                for &c in cols {
+                                    mask[r * FEATURE_DIM + c] = 1.0;
+                                }
                             }
                         }
                     }
+                    let m = Tensor::from_vec(mask, (bsz, 1, FEATURE_DIM), &dev)?;
+                    let noisy = (x.broadcast_mul(&(1.0 - &m)?)?
+                        + x.randn_like(0.0, 1.0)?.broadcast_mul(&m)?)?;
+                    let (mu, logvar) = nets.style_encoder.encode(&noisy)?;
+                    let code = (&mu
+                        + (logvar.clone() * 0.5)?
+                            .exp()?
+                            .mul(&mu.randn_like(0.0, 1.0)?)?)?;
+                    let cap: Vec<u32> = ws.iter().map(|w| w.caption[0] as u32).collect();
+                    let text = captions
+                        .as_ref()
+                        .expect("captions")
+                        .index_select(&Tensor::from_vec(cap, bsz, &dev)?, 0)?;
+                    let traj = x.narrow(2, TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.len())?;
+                    let rec = nets.style_decoder.forward(&traj, &code, &text)?;
+                    Ok((candle_nn::loss::mse(&rec, &x)? + (kl(&mu, &logvar)? * recipe.style_kl)?)?)
                 }
-                let m = Tensor::from_vec(mask, (bsz, 1, FEATURE_DIM), &dev)?;
-                let noisy = (x.broadcast_mul(&(1.0 - &m)?)? + x.randn_like(0.0, 1.0)?.broadcast_mul(&m)?)?;
-                let (mu, logvar) = nets.style_encoder.encode(&noisy)?;
-                let code = (&mu + (logvar.clone() * 0.5)?.exp()?.mul(&mu.randn_like(0.0, 1.0)?)?)?;
-                let cap: Vec<u32> = ws.iter().map(|w| w.caption[0] as u32).collect();
-                let text = captions.as_ref().expect("captions").index_select(&Tensor::from_vec(cap, bsz, &dev)?, 0)?;
-                let traj = x.narrow(2, TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.len())?;
-                let rec = nets.style_decoder.forward(&traj, &code, &text)?;
-                Ok((candle_nn::loss::mse(&rec, &x)? + (kl(&mu, &logvar)? * recipe.style_kl)?)?)
-            }
-            Stage::T2m | Stage::Sam => {
-                let n = frames / TOKEN_FRAMES;
-                let (z0, _) = nets.vae.encode(&x)?;
-                let z0 = z0.detach();
-                let caps = token_captions(&ws);
-                let text = captions
-                    .as_ref()
-                    .expect("captions")
-                    .index_select(&Tensor::from_vec(caps, bsz * n, &dev)?, 0)?
-                    .reshape((bsz, n, ()))?;
-                let keep: Vec<f32> = (0..bsz)
-                    .flat_map(|_| {
-                        let k = if rng.uniform() < recipe.text_dropout { 0.0 } else { 1.0 };
-                        std::iter::repeat_n(k, n)
-                    })
-                    .collect();
-                let text_mask = Tensor::from_vec(keep, (bsz, n), &dev)?;
-                let ts: Vec<usize> = (0..bsz).map(|_| rng.below(schedule.train_steps())).collect();
-                let a: Vec<f32> = ts.iter().map(|&t| schedule.alpha_bar(t).sqrt() as f32).collect();
-                let s: Vec<f32> = ts.iter().map(|&t| (1.0 - schedule.alpha_bar(t)).sqrt() as f32).collect();
-                let eps = z0.randn_like(0.0, 1.0)?;
-                let z_t = (z0.broadcast_mul(&Tensor::from_vec(a, (bsz, 1, 1), &dev)?)?
-                    + eps.broadcast_mul(&Tensor::from_vec(s, (bsz, 1, 1), &dev)?)?)?;
-                let t = Tensor::from_vec(ts.iter().map(|&t| t as f32).collect::<Vec<_>>(), bsz, &dev)?;
-                if stage == Stage::T2m {
-                    let pred = nets.denoiser.forward(&z_t, &t, &text, &text_mask, None, None)?;
-                    return Ok(candle_nn::loss::mse(&pred, &z0)?);
-                }
-                // SAM: per-token style codes of each segment's own clip (its own style), 10 % dropped.
-                let code_of = |x: &Tensor| -> candle_core::Result<Tensor> {
-                    let (mu, logvar) = nets.style_encoder.encode(x)?;
-                    Ok((&mu + (logvar * 0.5)?.exp()?.mul(&mu.randn_like(0.0, 1.0)?)?)?.detach())
-                };
-                let mut codes = Vec::with_capacity(bsz);
-                for (r, w) in ws.iter().enumerate() {
-                    let xr = x.narrow(0, r, 1)?;
-                    let split = (1..frames).find(|&f| w.clip[f] != w.clip[f - 1]).unwrap_or(frames);
-                    let ca = code_of(&xr.narrow(1, 0, split)?)?;
-                    let per_token = if split < frames {
-                        let cb = code_of(&xr.narrow(1, split, frames - split)?)?;
-                        let ka = split / TOKEN_FRAMES;
-                        Tensor::cat(&[ca.broadcast_as((ka, ca.dim(1)?))?, cb.broadcast_as((n - ka, cb.dim(1)?))?], 0)?
-                    } else {
-                        ca.broadcast_as((n, ca.dim(1)?))?.contiguous()?
+                Stage::T2m | Stage::Sam => {
+                    let n = frames / TOKEN_FRAMES;
+                    let (z0, _) = nets.vae.encode(&x)?;
+                    let z0 = z0.detach();
+                    let caps = token_captions(&ws);
+                    let text = captions
+                        .as_ref()
+                        .expect("captions")
+                        .index_select(&Tensor::from_vec(caps, bsz * n, &dev)?, 0)?
+                        .reshape((bsz, n, ()))?;
+                    let keep: Vec<f32> = (0..bsz)
+                        .flat_map(|_| {
+                            let k = if rng.uniform() < recipe.text_dropout {
+                                0.0
+                            } else {
+                                1.0
+                            };
+                            std::iter::repeat_n(k, n)
+                        })
+                        .collect();
+                    let text_mask = Tensor::from_vec(keep, (bsz, n), &dev)?;
+                    let ts: Vec<usize> = (0..bsz)
+                        .map(|_| rng.below(schedule.train_steps()))
+                        .collect();
+                    let a: Vec<f32> = ts
+                        .iter()
+                        .map(|&t| schedule.alpha_bar(t).sqrt() as f32)
+                        .collect();
+                    let s: Vec<f32> = ts
+                        .iter()
+                        .map(|&t| (1.0 - schedule.alpha_bar(t)).sqrt() as f32)
+                        .collect();
+                    let eps = z0.randn_like(0.0, 1.0)?;
+                    let z_t = (z0.broadcast_mul(&Tensor::from_vec(a, (bsz, 1, 1), &dev)?)?
+                        + eps.broadcast_mul(&Tensor::from_vec(s, (bsz, 1, 1), &dev)?)?)?;
+                    let t = Tensor::from_vec(
+                        ts.iter().map(|&t| t as f32).collect::<Vec<_>>(),
+                        bsz,
+                        &dev,
+                    )?;
+                    if stage == Stage::T2m {
+                        let pred = nets
+                            .denoiser
+                            .forward(&z_t, &t, &text, &text_mask, None, None)?;
+                        return Ok(candle_nn::loss::mse(&pred, &z0)?);
+                    }
+                    // SAM: per-token style codes of each segment's own clip (its own style), 10 % dropped.
+                    let code_of = |x: &Tensor| -> candle_core::Result<Tensor> {
+                        let (mu, logvar) = nets.style_encoder.encode(x)?;
+                        Ok(
+                            (&mu + (logvar * 0.5)?.exp()?.mul(&mu.randn_like(0.0, 1.0)?)?)?
+                                .detach(),
+                        )
                     };
-                    codes.push(per_token);
+                    let mut codes = Vec::with_capacity(bsz);
+                    for (r, w) in ws.iter().enumerate() {
+                        let xr = x.narrow(0, r, 1)?;
+                        let split = (1..frames)
+                            .find(|&f| w.clip[f] != w.clip[f - 1])
+                            .unwrap_or(frames);
+                        let ca = code_of(&xr.narrow(1, 0, split)?)?;
+                        let per_token = if split < frames {
+                            let cb = code_of(&xr.narrow(1, split, frames - split)?)?;
+                            let ka = split / TOKEN_FRAMES;
+                            Tensor::cat(
+                                &[
+                                    ca.broadcast_as((ka, ca.dim(1)?))?,
+                                    cb.broadcast_as((n - ka, cb.dim(1)?))?,
+                                ],
+                                0,
+                            )?
+                        } else {
+                            ca.broadcast_as((n, ca.dim(1)?))?.contiguous()?
+                        };
+                        codes.push(per_token);
+                    }
+                    let style = Tensor::stack(&codes, 0)?;
+                    let keep: Vec<f32> = (0..bsz)
+                        .flat_map(|_| {
+                            let k = if rng.uniform() < recipe.style_dropout {
+                                0.0
+                            } else {
+                                1.0
+                            };
+                            std::iter::repeat_n(k, n)
+                        })
+                        .collect();
+                    let style_mask = Tensor::from_vec(keep, (bsz, n), &dev)?;
+                    let pred = nets.denoiser.forward(
+                        &z_t,
+                        &t,
+                        &text,
+                        &text_mask,
+                        Some((&style, &style_mask)),
+                        None,
+                    )?;
+                    let recon = candle_nn::loss::mse(&pred, &z0)?;
+                    // Style preservation: with another clip's style s_x, the decoded result's style code
+                    // should match s_x (the paper's L_sty, λ = 0.01).
+                    let other: Vec<Window> =
+                        (0..bsz).map(|_| sampler.window(frames, rng)).collect();
+                    let xo = windows_tensor(&other, &dev)?;
+                    let (sx, _) = nets.style_encoder.encode(&xo)?;
+                    let sx = sx.detach();
+                    let sx_tok = sx
+                        .unsqueeze(1)?
+                        .broadcast_as((bsz, n, sx.dim(1)?))?
+                        .contiguous()?;
+                    let ones = Tensor::ones((bsz, n), DType::F32, &dev)?;
+                    let pred_x = nets.denoiser.forward(
+                        &z_t,
+                        &t,
+                        &text,
+                        &text_mask,
+                        Some((&sx_tok, &ones)),
+                        None,
+                    )?;
+                    let (s_gen, _) = nets.style_encoder.encode(&nets.vae.decode(&pred_x)?)?;
+                    let l_sty = (s_gen - sx)?.sqr()?.sum(D::Minus1)?.sqrt()?.mean_all()?;
+                    Ok((recon + (l_sty * recipe.style_loss_weight)?)?)
                 }
-                let style = Tensor::stack(&codes, 0)?;
-                let keep: Vec<f32> = (0..bsz)
-                    .flat_map(|_| {
-                        let k = if rng.uniform() < recipe.style_dropout { 0.0 } else { 1.0 };
-                        std::iter::repeat_n(k, n)
-                    })
-                    .collect();
-                let style_mask = Tensor::from_vec(keep, (bsz, n), &dev)?;
-                let pred = nets.denoiser.forward(&z_t, &t, &text, &text_mask, Some((&style, &style_mask)), None)?;
-                let recon = candle_nn::loss::mse(&pred, &z0)?;
-                // Style preservation: with another clip's style s_x, the decoded result's style code
-                // should match s_x (the paper's L_sty, λ = 0.01).
-                let other: Vec<Window> = (0..bsz).map(|_| sampler.window(frames, rng)).collect();
-                let xo = windows_tensor(&other, &dev)?;
-                let (sx, _) = nets.style_encoder.encode(&xo)?;
-                let sx = sx.detach();
-                let sx_tok = sx.unsqueeze(1)?.broadcast_as((bsz, n, sx.dim(1)?))?.contiguous()?;
-                let ones = Tensor::ones((bsz, n), DType::F32, &dev)?;
-                let pred_x = nets.denoiser.forward(&z_t, &t, &text, &text_mask, Some((&sx_tok, &ones)), None)?;
-                let (s_gen, _) = nets.style_encoder.encode(&nets.vae.decode(&pred_x)?)?;
-                let l_sty = (s_gen - sx)?.sqr()?.sum(D::Minus1)?.sqrt()?.mean_all()?;
-                Ok((recon + (l_sty * recipe.style_loss_weight)?)?)
+                Stage::Classifiers => unreachable!("handled above"),
             }
-            Stage::Classifiers => unreachable!("handled above"),
-        }
-    })?;
+        },
+    )?;
     if stage == Stage::Sam {
         export_model(&b.varmap, &o.config, &o.run.join("model"), &summary)?;
     }
@@ -340,7 +462,12 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
 }
 
 /// Write the model directory from a full VarMap.
-pub fn export_model(varmap: &VarMap, cfg: &ModelConfig, dir: &Path, summary: &RunSummary) -> anyhow::Result<()> {
+pub fn export_model(
+    varmap: &VarMap,
+    cfg: &ModelConfig,
+    dir: &Path,
+    summary: &RunSummary,
+) -> anyhow::Result<()> {
     let tensors: HashMap<String, Tensor> = varmap
         .data()
         .lock()
@@ -348,23 +475,45 @@ pub fn export_model(varmap: &VarMap, cfg: &ModelConfig, dir: &Path, summary: &Ru
         .iter()
         .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
         .collect();
-    let source = WeightsSource::Files { dir: dir.to_path_buf(), random_seed: None };
-    let model = Model::from_tensors(cfg.clone(), tensors, source, &Device::Cpu).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let source = WeightsSource::Files {
+        dir: dir.to_path_buf(),
+        random_seed: None,
+    };
+    let model = Model::from_tensors(cfg.clone(), tensors, source, &Device::Cpu)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     model.save(dir).map_err(|e| anyhow::anyhow!("{e}"))?;
-    std::fs::write(dir.join("training_summary.json"), serde_json::to_string_pretty(summary)?)?;
+    std::fs::write(
+        dir.join("training_summary.json"),
+        serde_json::to_string_pretty(summary)?,
+    )?;
     Ok(())
 }
 
-fn train_classifiers(store: &FeatureStore, o: &StageOptions, ro: RunOptions) -> anyhow::Result<RunSummary> {
+fn train_classifiers(
+    store: &FeatureStore,
+    o: &StageOptions,
+    ro: RunOptions,
+) -> anyhow::Result<RunSummary> {
     let mut last = None;
     let mut maps = Vec::new();
     for target in [Target::Style, Target::Content] {
         let mut r = ro.clone();
         r.out = ro.out.join(target.name());
         let t = classifier::train(store, target, o.batch, &r)?;
-        let acc = classifier::clip_accuracy(store, &t.classifier, crate::io::dataset::Split::HeldOutTake)?;
-        eprintln!("{} classifier: held-out-take clip accuracy {:.3}", target.name(), acc);
-        std::fs::write(r.out.join("accuracy.json"), serde_json::to_string(&serde_json::json!({"held_out_take_accuracy": acc}))?)?;
+        let acc = classifier::clip_accuracy(
+            store,
+            &t.classifier,
+            crate::io::dataset::Split::HeldOutTake,
+        )?;
+        eprintln!(
+            "{} classifier: held-out-take clip accuracy {:.3}",
+            target.name(),
+            acc
+        );
+        std::fs::write(
+            r.out.join("accuracy.json"),
+            serde_json::to_string(&serde_json::json!({"held_out_take_accuracy": acc}))?,
+        )?;
         maps.push(t.summary.checkpoint.clone());
         last = Some(t.summary);
     }

@@ -1,0 +1,416 @@
+//! `flexmogen eval`: DESIGN.md's protocol on the held-out takes and the held-out pairs, with a Real row
+//! and the baselines (no style: w_s = 0; one global style vector for the whole sequence; a copy of the
+//! reference clip), single style at several lengths and two styles switching at the mid-point. Every
+//! number is a mean over seeds with its 95 % confidence interval.
+
+use super::captions;
+use super::classifier::{self, Classifier, Target};
+use super::data_build::FeatureStore;
+use super::metrics::{
+    foot_skating_ratio, frechet_distance, mean_ci95, switch_measures, top_k_accuracy,
+};
+use crate::inference::text::TextEncoder;
+use crate::inference::{Model, SampleOptions};
+use crate::io::dataset::{Split, HELD_OUT_PAIRS, STYLES};
+use crate::motion::features::{self, Features, FEATURE_DIM};
+use anyhow::Context;
+use candle_core::{Device, Tensor, D};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    pub model: PathBuf,
+    pub data: PathBuf,
+    pub classifiers: PathBuf,
+    pub out: PathBuf,
+    /// Test cases per split.
+    pub cases: usize,
+    pub seeds: Vec<u64>,
+    /// DDIM steps per generation (fewer than the app's 100 to keep the evaluation affordable).
+    pub steps: usize,
+    pub single_lengths: Vec<usize>,
+    pub switch_lengths: Vec<usize>,
+}
+
+struct Judges {
+    style: Classifier,
+    content: Classifier,
+    mean: Vec<f32>,
+    std: Vec<f32>,
+}
+
+impl Judges {
+    fn tensor(&self, f: &Features) -> anyhow::Result<Tensor> {
+        let x: Vec<f32> = f
+            .data
+            .chunks(FEATURE_DIM)
+            .flat_map(|r| {
+                r.iter()
+                    .zip(&self.mean)
+                    .zip(&self.std)
+                    .map(|((v, m), s)| (v - m) / s)
+            })
+            .collect();
+        Ok(Tensor::from_vec(
+            x,
+            (1, f.frames, FEATURE_DIM),
+            &Device::Cpu,
+        )?)
+    }
+
+    fn probs(&self, clf: &Classifier, f: &Features) -> anyhow::Result<Vec<f32>> {
+        let logits = clf.forward(&self.tensor(f)?)?;
+        Ok(candle_nn::ops::softmax(&logits, D::Minus1)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    fn embed(&self, f: &Features) -> anyhow::Result<Vec<f32>> {
+        let a = self
+            .style
+            .embed(&self.tensor(f)?)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        let b = self
+            .content
+            .embed(&self.tensor(f)?)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        Ok(a.into_iter().chain(b).collect())
+    }
+}
+
+/// A clip's raw features, looped (by repeating the clip) or cut to `frames`.
+fn fit_length(store: &FeatureStore, clip: usize, frames: usize) -> Features {
+    let rows = store.clip(clip);
+    let n = rows.len() / FEATURE_DIM;
+    let data = (0..frames)
+        .flat_map(|f| {
+            rows[(f % n) * FEATURE_DIM..(f % n + 1) * FEATURE_DIM]
+                .iter()
+                .copied()
+        })
+        .collect();
+    Features { data, frames }
+}
+
+#[derive(Clone, Debug)]
+struct Case {
+    content: usize,
+    style: usize,
+    /// A real clip of (content, style): the Real row.
+    real: usize,
+    /// A clip of the same style performing another content: the style reference.
+    reference: usize,
+    /// For two-style sequences: a reference of another style.
+    second: usize,
+}
+
+fn cases(store: &FeatureStore, split: Split, count: usize) -> Vec<Case> {
+    let clips = &store.index.clips;
+    let takes: Vec<usize> = (0..clips.len())
+        .filter(|&i| clips[i].split == Split::HeldOutTake && !clips[i].mirrored)
+        .collect();
+    let pool: Vec<usize> = (0..clips.len())
+        .filter(|&i| clips[i].split == split && !clips[i].mirrored && clips[i].frames >= 60)
+        .collect();
+    let mut out = Vec::new();
+    let mut k = 0usize;
+    while out.len() < count && k < pool.len() * 4 {
+        // Spread the cases over the split's pairs by striding through the sorted pool.
+        let real = pool[(k * 7919) % pool.len()];
+        k += 1;
+        let (c, s) = (clips[real].content, clips[real].style);
+        if split == Split::HeldOutPair
+            && !HELD_OUT_PAIRS.contains(&(crate::io::dataset::CONTENTS[c], STYLES[s]))
+        {
+            continue;
+        }
+        let reference = takes
+            .iter()
+            .copied()
+            .find(|&i| clips[i].style == s && clips[i].content != c && clips[i].frames >= 60);
+        let second = takes
+            .iter()
+            .copied()
+            .find(|&i| {
+                clips[i].style != s
+                    && clips[i].content != c
+                    && clips[i].frames >= 60
+                    && (clips[i].style + k).is_multiple_of(3)
+            })
+            .or_else(|| {
+                takes
+                    .iter()
+                    .copied()
+                    .find(|&i| clips[i].style != s && clips[i].frames >= 60)
+            });
+        if let (Some(reference), Some(second)) = (reference, second) {
+            if out.iter().any(|o: &Case| o.real == real) {
+                continue;
+            }
+            out.push(Case {
+                content: c,
+                style: s,
+                real,
+                reference,
+                second,
+            });
+        }
+    }
+    out
+}
+
+/// Per row of one seed: style probabilities, their labels, content probabilities, embeddings, skating.
+#[derive(Default)]
+struct SeedRow {
+    style: Vec<Vec<f32>>,
+    labels: Vec<usize>,
+    content: Vec<Vec<f32>>,
+    embed: Vec<Vec<f32>>,
+    skate: Vec<f64>,
+}
+
+#[derive(Default)]
+struct Row {
+    sra1: Vec<f64>,
+    sra2: Vec<f64>,
+    sra3: Vec<f64>,
+    content: Vec<f64>,
+    fid: Vec<f64>,
+    skate: Vec<f64>,
+}
+
+fn cell(v: &[f64]) -> String {
+    let (m, h) = mean_ci95(v);
+    if h.is_nan() {
+        format!("{m:.3}")
+    } else {
+        format!("{m:.3} ± {h:.3}")
+    }
+}
+
+pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
+    let store = FeatureStore::open(&o.data)?;
+    let model = Model::load(&o.model).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let judges = Judges {
+        style: classifier::load(&o.classifiers, Target::Style)?,
+        content: classifier::load(&o.classifiers, Target::Content)?,
+        mean: store.mean.clone(),
+        std: store.std.clone(),
+    };
+    let mut text =
+        TextEncoder::load(TextEncoder::default_dir()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Evaluation\n");
+    let _ = writeln!(
+        md,
+        "Model `{}`; {} cases per split, seeds {:?}, {} DDIM steps, w_c = 2, w_s = 1. Mean ± 95 % CI over seeds. \
+         Generated by `flexmogen eval` (DESIGN.md protocol; see `src/train/eval.rs`).\n",
+        o.model.display(),
+        o.cases,
+        o.seeds,
+        o.steps
+    );
+    if model.is_random_init() {
+        let _ = writeln!(md, "**The model's weights are random-initialized.**\n");
+    }
+    let sample = |cond: &crate::inference::Conditions,
+                  frames: usize,
+                  seed: u64,
+                  ws: f32|
+     -> anyhow::Result<Features> {
+        let mut opts = SampleOptions::default();
+        opts.ddim.steps = o.steps;
+        opts.ddim.seed = seed;
+        opts.guidance.w_style = ws;
+        model
+            .generate(cond, frames, &opts, &mut |_| {}, &|| false)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    };
+    for split in [Split::HeldOutTake, Split::HeldOutPair] {
+        let cs = cases(&store, split, o.cases);
+        if cs.is_empty() {
+            let _ = writeln!(
+                md,
+                "## {split:?}\n\nNo clips of this split in the data set.\n"
+            );
+            continue;
+        }
+        let _ = writeln!(md, "## {:?} ({} cases)\n", split, cs.len());
+        for &frames in &o.single_lengths {
+            let real_emb: Vec<Vec<f32>> = cs
+                .iter()
+                .map(|c| judges.embed(&fit_length(&store, c.real, frames)))
+                .collect::<anyhow::Result<_>>()?;
+            let names = ["Real", "Ours", "No style (w_s = 0)", "Copy of reference"];
+            let mut rows: Vec<Row> = (0..names.len()).map(|_| Row::default()).collect();
+            for &seed in &o.seeds {
+                let mut per_row: Vec<SeedRow> =
+                    (0..names.len()).map(|_| SeedRow::default()).collect();
+                for c in &cs {
+                    let emb = text
+                        .encode(&[captions::canonical(c.content)])
+                        .map_err(|e| anyhow::anyhow!("{e}"))?[0];
+                    let code = model
+                        .encode_style(&fit_length(
+                            &store,
+                            c.reference,
+                            store.index.clips[c.reference].frames,
+                        ))
+                        .map_err(|e| anyhow::anyhow!("{e}"))?;
+                    let mut cond = model.conditions(frames);
+                    cond.set_text(0..cond.tokens, &emb);
+                    cond.set_style(0..cond.tokens, &code);
+                    let outs = [
+                        fit_length(&store, c.real, frames),
+                        sample(&cond, frames, seed, 1.0)?,
+                        sample(&cond, frames, seed, 0.0)?,
+                        fit_length(&store, c.reference, frames),
+                    ];
+                    for (r, f) in outs.iter().enumerate() {
+                        let row = &mut per_row[r];
+                        row.style.push(judges.probs(&judges.style, f)?);
+                        row.labels.push(c.style);
+                        row.content.push(judges.probs(&judges.content, f)?);
+                        row.embed.push(judges.embed(f)?);
+                        let motion =
+                            features::decode(f, 30.0, Default::default()).context("decode")?;
+                        row.skate.push(foot_skating_ratio(&motion) as f64);
+                    }
+                }
+                for (
+                    r,
+                    SeedRow {
+                        style: sp,
+                        labels,
+                        content: cp,
+                        embed: emb,
+                        skate,
+                    },
+                ) in per_row.into_iter().enumerate()
+                {
+                    let contents: Vec<usize> = cs.iter().map(|c| c.content).collect();
+                    rows[r].sra1.push(top_k_accuracy(&sp, &labels, 1) as f64);
+                    rows[r].sra2.push(top_k_accuracy(&sp, &labels, 2) as f64);
+                    rows[r].sra3.push(top_k_accuracy(&sp, &labels, 3) as f64);
+                    rows[r]
+                        .content
+                        .push(top_k_accuracy(&cp, &contents, 1) as f64);
+                    rows[r].fid.push(frechet_distance(&emb, &real_emb));
+                    rows[r]
+                        .skate
+                        .push(skate.iter().sum::<f64>() / skate.len() as f64);
+                }
+            }
+            let _ = writeln!(md, "### Single style, {frames} frames\n");
+            let _ = writeln!(md, "| row | SRA top-1 | top-2 | top-3 | content acc | FID | foot skating |\n|---|---|---|---|---|---|---|");
+            for (name, r) in names.iter().zip(&rows) {
+                let _ = writeln!(
+                    md,
+                    "| {name} | {} | {} | {} | {} | {} | {} |",
+                    cell(&r.sra1),
+                    cell(&r.sra2),
+                    cell(&r.sra3),
+                    cell(&r.content),
+                    cell(&r.fid),
+                    cell(&r.skate)
+                );
+            }
+            let _ = writeln!(md);
+        }
+        for &frames in &o.switch_lengths {
+            let b = frames / 2;
+            let names = ["Ours (two references)", "One global style vector"];
+            let mut stats: Vec<[Vec<f64>; 5]> = (0..2).map(|_| Default::default()).collect();
+            for &seed in &o.seeds {
+                let mut acc: Vec<[Vec<f64>; 5]> = (0..2).map(|_| Default::default()).collect();
+                for c in &cs {
+                    let emb = text
+                        .encode(&[captions::canonical(c.content)])
+                        .map_err(|e| anyhow::anyhow!("{e}"))?[0];
+                    let ca = model
+                        .encode_style(&fit_length(
+                            &store,
+                            c.reference,
+                            store.index.clips[c.reference].frames,
+                        ))
+                        .map_err(|e| anyhow::anyhow!("{e}"))?;
+                    let cb = model
+                        .encode_style(&fit_length(
+                            &store,
+                            c.second,
+                            store.index.clips[c.second].frames,
+                        ))
+                        .map_err(|e| anyhow::anyhow!("{e}"))?;
+                    let (sa, sb) = (c.style, store.index.clips[c.second].style);
+                    let global: Vec<f32> = ca.iter().zip(&cb).map(|(x, y)| 0.5 * (x + y)).collect();
+                    for (r, acc_r) in acc.iter_mut().enumerate() {
+                        let mut cond = model.conditions(frames);
+                        cond.set_text(0..cond.tokens, &emb);
+                        let bt = b / 4;
+                        if r == 0 {
+                            cond.set_style(0..bt, &ca);
+                            cond.set_style(bt..cond.tokens, &cb);
+                        } else {
+                            cond.set_style(0..cond.tokens, &global);
+                        }
+                        let f = sample(&cond, frames, seed, 1.0)?;
+                        let seg = |s: usize, e: usize| Features {
+                            data: f.data[s * FEATURE_DIM..e * FEATURE_DIM].to_vec(),
+                            frames: e - s,
+                        };
+                        let pa = judges.probs(&judges.style, &seg(0, b))?;
+                        let pb = judges.probs(&judges.style, &seg(b, frames))?;
+                        let mut windows = Vec::new();
+                        let mut start = 0;
+                        while start + 41 <= frames {
+                            let p = judges.probs(&judges.style, &seg(start, start + 41))?;
+                            windows.push((start + 20, p[sa], p[sb]));
+                            start += 4;
+                        }
+                        let m = switch_measures(&windows, b, (pa[sa], pa[sb]), (pb[sa], pb[sb]));
+                        acc_r[0].push(top_k_accuracy(&[pa], &[sa], 1) as f64);
+                        acc_r[1].push(top_k_accuracy(&[pb], &[sb], 1) as f64);
+                        acc_r[2].push(m.leak as f64);
+                        acc_r[3].push(m.delay.unwrap_or(f32::NAN) as f64);
+                        acc_r[4].push(m.delay.is_none() as u8 as f64);
+                    }
+                }
+                for (r, a) in acc.iter().enumerate() {
+                    for (k, v) in a.iter().enumerate() {
+                        let vals: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+                        let mean = if vals.is_empty() {
+                            f64::NAN
+                        } else {
+                            vals.iter().sum::<f64>() / vals.len() as f64
+                        };
+                        stats[r][k].push(mean);
+                    }
+                }
+            }
+            let _ = writeln!(md, "### Two styles switching at frame {b} of {frames}\n");
+            let _ = writeln!(md, "| row | segment SRA [0,b) | segment SRA [b,N) | leak | mean delay (frames) | fail |\n|---|---|---|---|---|---|");
+            for (name, s) in names.iter().zip(&stats) {
+                let delay: Vec<f64> = s[3].iter().copied().filter(|x| x.is_finite()).collect();
+                let _ = writeln!(
+                    md,
+                    "| {name} | {} | {} | {} | {} | {} |",
+                    cell(&s[0]),
+                    cell(&s[1]),
+                    cell(&s[2]),
+                    if delay.is_empty() {
+                        "—".into()
+                    } else {
+                        cell(&delay)
+                    },
+                    cell(&s[4])
+                );
+            }
+            let _ = writeln!(md);
+        }
+    }
+    crate::io::write_atomic(&o.out, md.as_bytes())?;
+    Ok(md)
+}

@@ -1,0 +1,73 @@
+//! Every training stage runs on a tiny config over the fixture clips, lowers its loss, resumes from its
+//! checkpoint, and the last stage writes a model directory that inference loads.
+
+use flexmogen::inference::{Model, ModelConfig};
+use flexmogen::train::data_build::build;
+use flexmogen::train::runner::{RunOptions, LOSS_LOG};
+use flexmogen::train::stages::{train_stage, Recipe, Stage, StageOptions};
+
+fn losses(dir: &std::path::Path) -> Vec<f32> {
+    std::fs::read_to_string(dir.join(LOSS_LOG))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
+    let data = tempfile::tempdir().unwrap();
+    build(std::path::Path::new("tests/fixtures/bandai"), data.path()).unwrap();
+    let run = tempfile::tempdir().unwrap();
+    let opts = |steps: usize, resume: bool| StageOptions {
+        data: data.path().to_path_buf(),
+        run: run.path().to_path_buf(),
+        config: ModelConfig::tiny(),
+        batch: 4,
+        max_frames: 64,
+        text_dir: flexmogen::inference::text::TextEncoder::default_dir(),
+        recipe: Recipe::default(),
+        run_opts: RunOptions {
+            max_steps: steps,
+            lr: 3e-3,
+            warmup: 5,
+            log_every: 1,
+            quiet: true,
+            resume,
+            ..Default::default()
+        },
+    };
+    for stage in [Stage::Vae, Stage::Style, Stage::T2m, Stage::Sam] {
+        let s = train_stage(stage, &opts(120, false)).unwrap();
+        assert_eq!(s.steps, 120);
+        if stage == Stage::Sam {
+            // SAM starts as an exact no-op (zero gates), so a short run moves its loss too little to
+            // compare; what must hold is that its gates left zero (checked on the exported model below).
+            continue;
+        }
+        let l = losses(&run.path().join(stage.name()));
+        let head: f32 = l[..30].iter().sum::<f32>() / 30.0;
+        let tail: f32 = l[l.len() - 30..].iter().sum::<f32>() / 30.0;
+        assert!(tail < head, "{}: loss {head} → {tail}", stage.name());
+    }
+    // Resuming continues from the checkpoint's step count.
+    let s = train_stage(Stage::Sam, &opts(130, true)).unwrap();
+    assert_eq!(s.steps, 130);
+    let model = Model::load(&run.path().join("model")).unwrap();
+    assert!(!model.is_random_init());
+    let gate = model
+        .tensors()
+        .iter()
+        .find(|(k, _)| k.starts_with("denoiser.sam.") && k.contains("k_gate"))
+        .unwrap()
+        .1;
+    let moved = gate
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(moved > 0.0, "SAM gates are still zero after training");
+}
