@@ -1,5 +1,6 @@
 //! FlexMoGen Studio: text- and style-driven character motion authoring.
 
+pub mod app;
 pub mod io;
 pub mod motion;
 pub mod timeline;

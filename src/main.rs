@@ -15,6 +15,12 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    /// App only: show the median UI frame time in the status bar.
+    #[arg(long, global = true)]
+    profile_ui: bool,
+    /// App only: a stand-in generator (rest poses, no model) to try the generation controls.
+    #[arg(long)]
+    simulate_generation: bool,
 }
 
 #[derive(Subcommand)]
@@ -54,13 +60,37 @@ enum DataCommand {
     },
 }
 
+/// The authoring app on the demo project, offering to restore an autosave if the last session did
+/// not close cleanly.
+fn run_app(profile_ui: bool, simulate: bool) -> anyhow::Result<()> {
+    use flexmogen::app::generation::{GenerationBackend, SimulatedBackend, UnavailableBackend};
+    use flexmogen::timeline::project;
+    let backend: Box<dyn GenerationBackend> = if simulate {
+        Box::new(SimulatedBackend {
+            step_time: std::time::Duration::from_millis(20),
+        })
+    } else {
+        Box::new(UnavailableBackend)
+    };
+    let mut config = flexmogen::app::AppConfig::new(backend);
+    let recovery = project::recovery_path();
+    config.recovered = match project::load_recovery_from(&recovery) {
+        Ok(r) => r,
+        Err(e) => {
+            // A broken autosave must not stop the app; say so and start fresh.
+            eprintln!("warning: ignoring the recovery file: {e}");
+            None
+        }
+    };
+    config.recovery_path = Some(recovery);
+    config.profile_ui = profile_ui;
+    flexmogen::app::run(config)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
-        None => {
-            eprintln!("the authoring app is not built yet; see `flexmogen --help` for the commands that work");
-            Ok(())
-        }
+        None => run_app(cli.profile_ui, cli.simulate_generation),
         Some(Command::Inspect { file, json }) => cli::inspect(&file).map_err(Into::into).map(|i| {
             if json {
                 println!(

@@ -1,0 +1,365 @@
+//! Every user-level command and its keyboard shortcut, declared in ONE table ([`BINDINGS`]) like
+//! rerun's `re_ui/src/command.rs`. Menus are generated from the same table, so a menu entry and its
+//! shortcut can never disagree. Widgets never act on commands themselves: they send an
+//! [`AppCommand`] over the app's channel, drained once per frame.
+
+use std::path::PathBuf;
+
+use eframe::egui::{self, Key, KeyboardShortcut, Modifiers};
+
+use crate::timeline::Edit;
+
+/// Commands that have a name, a menu entry and (maybe) a shortcut.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum UICommand {
+    New,
+    Open,
+    Save,
+    SaveAs,
+    ExportBvh,
+    ExportGlb,
+    ExportGltf,
+    ImportStyle,
+    Undo,
+    Redo,
+    Duplicate,
+    SplitAtPlayhead,
+    Delete,
+    SelectAll,
+    PlayPause,
+    StepBack,
+    StepForward,
+    StepBack10,
+    StepForward10,
+    GoToStart,
+    GoToEnd,
+    FrameViewport,
+    ToggleSeconds,
+    ToggleSnap,
+    Generate,
+    ShowShortcuts,
+}
+
+/// Which top-level menu a command is listed in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Menu {
+    File,
+    Edit,
+    View,
+    Playback,
+    Help,
+}
+
+impl UICommand {
+    /// Every command, in menu order.
+    pub const ALL: [UICommand; 26] = [
+        UICommand::New,
+        UICommand::Open,
+        UICommand::Save,
+        UICommand::SaveAs,
+        UICommand::ImportStyle,
+        UICommand::ExportBvh,
+        UICommand::ExportGlb,
+        UICommand::ExportGltf,
+        UICommand::Undo,
+        UICommand::Redo,
+        UICommand::Duplicate,
+        UICommand::SplitAtPlayhead,
+        UICommand::Delete,
+        UICommand::SelectAll,
+        UICommand::Generate,
+        UICommand::ToggleSeconds,
+        UICommand::ToggleSnap,
+        UICommand::FrameViewport,
+        UICommand::PlayPause,
+        UICommand::StepBack,
+        UICommand::StepForward,
+        UICommand::StepBack10,
+        UICommand::StepForward10,
+        UICommand::GoToStart,
+        UICommand::GoToEnd,
+        UICommand::ShowShortcuts,
+    ];
+
+    /// Menu text.
+    pub fn text(self) -> &'static str {
+        match self {
+            UICommand::New => "New",
+            UICommand::Open => "Open…",
+            UICommand::Save => "Save",
+            UICommand::SaveAs => "Save As…",
+            UICommand::ExportBvh => "Export BVH…",
+            UICommand::ExportGlb => "Export GLB…",
+            UICommand::ExportGltf => "Export glTF…",
+            UICommand::ImportStyle => "Import style clip…",
+            UICommand::Undo => "Undo",
+            UICommand::Redo => "Redo",
+            UICommand::Duplicate => "Duplicate",
+            UICommand::SplitAtPlayhead => "Split at playhead",
+            UICommand::Delete => "Delete",
+            UICommand::SelectAll => "Select all",
+            UICommand::PlayPause => "Play / pause",
+            UICommand::StepBack => "Step back one frame",
+            UICommand::StepForward => "Step forward one frame",
+            UICommand::StepBack10 => "Step back 10 frames",
+            UICommand::StepForward10 => "Step forward 10 frames",
+            UICommand::GoToStart => "Go to start",
+            UICommand::GoToEnd => "Go to end",
+            UICommand::FrameViewport => "Frame character in viewport",
+            UICommand::ToggleSeconds => "Ruler in seconds",
+            UICommand::ToggleSnap => "Snapping",
+            UICommand::Generate => "Generate",
+            UICommand::ShowShortcuts => "Keyboard shortcuts",
+        }
+    }
+
+    pub fn menu(self) -> Menu {
+        use UICommand::*;
+        match self {
+            New | Open | Save | SaveAs | ExportBvh | ExportGlb | ExportGltf | ImportStyle => {
+                Menu::File
+            }
+            Undo | Redo | Duplicate | SplitAtPlayhead | Delete | SelectAll | Generate => Menu::Edit,
+            ToggleSeconds | ToggleSnap | FrameViewport => Menu::View,
+            PlayPause | StepBack | StepForward | StepBack10 | StepForward10 | GoToStart
+            | GoToEnd => Menu::Playback,
+            ShowShortcuts => Menu::Help,
+        }
+    }
+
+    /// Commands whose shortcuts a focused text field handles itself (its own undo, select all).
+    pub fn is_text_editing(self) -> bool {
+        matches!(
+            self,
+            UICommand::Undo | UICommand::Redo | UICommand::SelectAll
+        )
+    }
+
+    /// The first shortcut bound to this command (the one menus show).
+    pub fn primary_shortcut(self) -> Option<KeyboardShortcut> {
+        BINDINGS
+            .iter()
+            .find(|b| b.command == self)
+            .map(|b| b.shortcut)
+    }
+}
+
+/// One row of the shortcut table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Binding {
+    pub command: UICommand,
+    pub shortcut: KeyboardShortcut,
+}
+
+const fn bind(command: UICommand, modifiers: Modifiers, key: Key) -> Binding {
+    Binding {
+        command,
+        shortcut: KeyboardShortcut::new(modifiers, key),
+    }
+}
+
+const NONE: Modifiers = Modifiers::NONE;
+const CMD: Modifiers = Modifiers::COMMAND;
+const SHIFT: Modifiers = Modifiers::SHIFT;
+const CMD_SHIFT: Modifiers = Modifiers::COMMAND.plus(Modifiers::SHIFT);
+
+/// THE shortcut table. A command may have several rows (redo: ctrl+shift+z and ctrl+y); the first row
+/// is the one menus show.
+pub const BINDINGS: &[Binding] = &[
+    bind(UICommand::New, CMD, Key::N),
+    bind(UICommand::Open, CMD, Key::O),
+    bind(UICommand::Save, CMD, Key::S),
+    bind(UICommand::SaveAs, CMD_SHIFT, Key::S),
+    bind(UICommand::ExportBvh, CMD, Key::E),
+    bind(UICommand::ImportStyle, CMD, Key::I),
+    bind(UICommand::Undo, CMD, Key::Z),
+    bind(UICommand::Redo, CMD_SHIFT, Key::Z),
+    bind(UICommand::Redo, CMD, Key::Y),
+    bind(UICommand::Duplicate, CMD, Key::D),
+    bind(UICommand::SplitAtPlayhead, NONE, Key::S),
+    bind(UICommand::Delete, NONE, Key::Delete),
+    bind(UICommand::Delete, NONE, Key::Backspace),
+    bind(UICommand::SelectAll, CMD, Key::A),
+    bind(UICommand::PlayPause, NONE, Key::Space),
+    bind(UICommand::StepBack, NONE, Key::ArrowLeft),
+    bind(UICommand::StepForward, NONE, Key::ArrowRight),
+    bind(UICommand::StepBack10, SHIFT, Key::ArrowLeft),
+    bind(UICommand::StepForward10, SHIFT, Key::ArrowRight),
+    bind(UICommand::GoToStart, NONE, Key::Home),
+    bind(UICommand::GoToEnd, NONE, Key::End),
+    bind(UICommand::FrameViewport, NONE, Key::F),
+    bind(UICommand::Generate, CMD, Key::G),
+    bind(UICommand::ShowShortcuts, NONE, Key::F1),
+];
+
+/// Bare keys (no ctrl/cmd/alt) type text, so they are ignored while a text field has focus; shift
+/// alone does not make a key safe (shift+← selects text).
+pub fn is_bare(shortcut: &KeyboardShortcut) -> bool {
+    let m = shortcut.modifiers;
+    !(m.command || m.ctrl || m.mac_cmd || m.alt || matches!(shortcut.logical_key, Key::F1))
+}
+
+/// Number of modifiers, to try the most specific shortcut first: egui's logical matching lets a
+/// pattern without shift match a press with shift, so ctrl+z would otherwise eat ctrl+shift+z.
+fn specificity(m: Modifiers) -> u8 {
+    u8::from(m.shift) + u8::from(m.alt) + u8::from(m.command || m.ctrl || m.mac_cmd)
+}
+
+/// Consume this frame's shortcut presses and return their commands. `typing` (a text field has
+/// keyboard focus) disables bare-key shortcuts so the keys reach the text field.
+pub fn consume_shortcuts(input: &mut egui::InputState, typing: bool) -> Vec<UICommand> {
+    let mut order: Vec<&Binding> = BINDINGS.iter().collect();
+    order.sort_by_key(|b| std::cmp::Reverse(specificity(b.shortcut.modifiers)));
+    let mut out = Vec::new();
+    for b in order {
+        if typing && (is_bare(&b.shortcut) || b.command.is_text_editing()) {
+            continue;
+        }
+        if input.consume_shortcut(&b.shortcut) {
+            out.push(b.command);
+        }
+    }
+    out
+}
+
+/// Export formats (the menu's three export entries).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExportFormat {
+    Bvh,
+    Glb,
+    Gltf,
+}
+
+impl ExportFormat {
+    pub fn extension(self) -> &'static str {
+        match self {
+            ExportFormat::Bvh => "bvh",
+            ExportFormat::Glb => "glb",
+            ExportFormat::Gltf => "gltf",
+        }
+    }
+}
+
+/// What widgets ask the app to do. Paths are `Option`s: `None` opens a file dialog (off the UI thread)
+/// that sends the same command back with `Some(path)`, so everything behind a dialog is also reachable
+/// with a path (tests, and machines without a portal).
+#[derive(Clone, Debug, PartialEq)]
+pub enum AppCommand {
+    Ui(UICommand),
+    /// One undo step.
+    Edit(Edit),
+    /// The running total of a drag, applied to the state at drag start (see `Editor::update_gesture`).
+    GestureUpdate(Edit),
+    GestureEnd,
+    GestureCancel,
+    /// Add a text clip and open its prompt for typing (double-click on a text lane).
+    AddTextClipAndEdit {
+        track: usize,
+        start: i64,
+        end: i64,
+    },
+    Open(Option<PathBuf>),
+    SaveAs(Option<PathBuf>),
+    Export(ExportFormat, Option<PathBuf>),
+    ImportStyle(Option<PathBuf>),
+    /// A fresh random seed (one undo step, as every sampler change).
+    NewSeed,
+    CancelGeneration,
+    SetAutoGenerate(bool),
+    /// Answer of the recovery modal.
+    Restore(bool),
+    /// Answer of the unsaved-changes modal.
+    Confirm(Confirmation),
+    /// Close the window (through the unsaved-changes guard).
+    Quit,
+    /// A file dialog came back without a path.
+    DialogClosed,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Confirmation {
+    Save,
+    Discard,
+    Cancel,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashSet;
+
+    #[test]
+    fn no_shortcut_is_bound_twice() {
+        let mut seen = HashSet::new();
+        for b in BINDINGS {
+            let m = b.shortcut.modifiers;
+            let key = (m.shift, m.alt, m.command, b.shortcut.logical_key);
+            assert!(seen.insert(key), "{:?} bound twice", b.shortcut);
+        }
+    }
+
+    #[test]
+    fn every_bound_command_is_listed() {
+        for b in BINDINGS {
+            assert!(UICommand::ALL.contains(&b.command));
+        }
+        let all: HashSet<_> = UICommand::ALL.iter().collect();
+        assert_eq!(all.len(), UICommand::ALL.len());
+    }
+
+    fn press(ctx: &egui::Context, modifiers: Modifiers, key: Key, typing: bool) -> Vec<UICommand> {
+        let mut raw = egui::RawInput::default();
+        raw.events.push(egui::Event::ModifiersChanged(modifiers));
+        raw.events.push(egui::Event::Key {
+            key,
+            physical_key: None,
+            pressed: true,
+            repeat: false,
+            modifiers,
+        });
+        let mut got = Vec::new();
+        let mut out = ctx.run_ui(raw, |ui| {
+            got = ui.input_mut(|i| consume_shortcuts(i, typing));
+        });
+        out.textures_delta.clear();
+        got
+    }
+
+    #[test]
+    fn shortcuts_dispatch_and_bare_keys_are_ignored_while_typing() {
+        let ctx = egui::Context::default();
+        assert_eq!(
+            press(&ctx, NONE, Key::Space, false),
+            vec![UICommand::PlayPause]
+        );
+        assert_eq!(press(&ctx, NONE, Key::Space, true), vec![]);
+        assert_eq!(press(&ctx, NONE, Key::S, true), vec![]);
+        assert_eq!(press(&ctx, NONE, Key::Delete, true), vec![]);
+        assert_eq!(press(&ctx, SHIFT, Key::ArrowLeft, true), vec![]);
+        // Modified shortcuts still work while typing (save while editing a prompt).
+        assert_eq!(press(&ctx, CMD, Key::S, true), vec![UICommand::Save]);
+        // The text field's own undo wins while typing.
+        assert_eq!(press(&ctx, CMD, Key::Z, true), vec![]);
+    }
+
+    #[test]
+    fn the_more_specific_shortcut_wins() {
+        let ctx = egui::Context::default();
+        assert_eq!(press(&ctx, CMD_SHIFT, Key::Z, false), vec![UICommand::Redo]);
+        assert_eq!(press(&ctx, CMD, Key::Z, false), vec![UICommand::Undo]);
+        assert_eq!(
+            press(&ctx, CMD_SHIFT, Key::S, false),
+            vec![UICommand::SaveAs]
+        );
+        assert_eq!(press(&ctx, CMD, Key::S, false), vec![UICommand::Save]);
+        assert_eq!(
+            press(&ctx, NONE, Key::S, false),
+            vec![UICommand::SplitAtPlayhead]
+        );
+        assert_eq!(
+            press(&ctx, SHIFT, Key::ArrowRight, false),
+            vec![UICommand::StepForward10]
+        );
+        assert_eq!(press(&ctx, CMD, Key::Y, false), vec![UICommand::Redo]);
+    }
+}

@@ -1,0 +1,333 @@
+//! Generation as the app sees it: a [`GenerationBackend`] starts a job from a compiled timeline and
+//! reports progress over a channel; [`GenerationController`] owns the debounce, cancel-and-restart and
+//! the preview slot. The real inference worker plugs in by implementing the trait (a small adapter),
+//! nothing in the UI changes. No numeric work here: backends produce motion, the app stores it.
+
+use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, TryRecvError};
+use std::sync::Arc;
+use std::time::Duration;
+
+use crate::motion::Motion;
+use crate::timeline::{changed_range, CompiledTimeline};
+
+/// What one job is asked to do.
+#[derive(Clone, Debug)]
+pub struct GenerationRequest {
+    pub compiled: CompiledTimeline,
+    /// Frames whose conditions changed since the last finished result: a backend may regenerate only
+    /// these (inpainting the rest from `previous`); `None` means the whole timeline.
+    pub range: Option<Range<u32>>,
+    /// The last finished result, the context for a partial regeneration.
+    pub previous: Option<Arc<Motion>>,
+}
+
+/// Reports of a job, in order; the last is `Finished`, `Failed` or `Cancelled`.
+#[derive(Clone, Debug)]
+pub enum GenerationEvent {
+    /// Step `step` of `steps` done; `preview` is the decoded x̂0 prediction when the backend has one.
+    Progress {
+        step: u32,
+        steps: u32,
+        preview: Option<Arc<Motion>>,
+    },
+    /// The whole timeline's motion (also outside a partial range).
+    Finished(Arc<Motion>),
+    Failed(String),
+    Cancelled,
+}
+
+/// Called by the backend after each event so the UI wakes up (the app passes `ctx.request_repaint`).
+pub type Notify = Arc<dyn Fn() + Send + Sync>;
+
+/// A running job: its event stream and a cancel flag the backend polls between steps.
+pub struct JobHandle {
+    pub events: Receiver<GenerationEvent>,
+    pub cancel: Arc<AtomicBool>,
+}
+
+impl JobHandle {
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Starts generation jobs. Implementations must not block: run the work on a thread (or a worker)
+/// and return at once.
+pub trait GenerationBackend: Send {
+    /// Shown beside the Generate button, so the user knows what produces the motion.
+    fn name(&self) -> &str;
+    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle;
+}
+
+/// The default until the inference worker is wired in: every job fails at once with a clear reason.
+pub struct UnavailableBackend;
+
+impl GenerationBackend for UnavailableBackend {
+    fn name(&self) -> &str {
+        "no model wired in yet"
+    }
+    fn start(&mut self, _request: GenerationRequest, notify: Notify) -> JobHandle {
+        let (tx, rx) = mpsc::channel();
+        let _ = tx.send(GenerationEvent::Failed(
+            "the model is not wired into the app yet (use `flexmogen generate` once it lands)"
+                .into(),
+        ));
+        notify();
+        JobHandle {
+            events: rx,
+            cancel: Arc::new(AtomicBool::new(false)),
+        }
+    }
+}
+
+/// Pretends to denoise: `steps` ticks of `step_time` on a thread, rest poses of the model skeleton as
+/// "previews" and result. For exercising the UI (`--simulate-generation`) and in tests; labelled as
+/// such in the UI so nobody mistakes it for the model.
+pub struct SimulatedBackend {
+    pub step_time: Duration,
+}
+
+impl GenerationBackend for SimulatedBackend {
+    fn name(&self) -> &str {
+        "simulated (rest pose, no model)"
+    }
+    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle {
+        let (tx, rx) = mpsc::channel();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let flag = cancel.clone();
+        let step_time = self.step_time;
+        std::thread::spawn(move || {
+            let c = &request.compiled;
+            let motion = Arc::new(Motion::rest(
+                crate::motion::model::skeleton(),
+                c.fps as f32,
+                c.frames as usize,
+            ));
+            let steps = c.sampler.steps.max(1);
+            for step in 1..=steps {
+                std::thread::sleep(step_time);
+                if flag.load(Ordering::Relaxed) {
+                    let _ = tx.send(GenerationEvent::Cancelled);
+                    notify();
+                    return;
+                }
+                let preview = (step % 10 == 0).then(|| motion.clone());
+                if tx
+                    .send(GenerationEvent::Progress {
+                        step,
+                        steps,
+                        preview,
+                    })
+                    .is_err()
+                {
+                    return;
+                }
+                notify();
+            }
+            let _ = tx.send(GenerationEvent::Finished(motion));
+            notify();
+        });
+        JobHandle { events: rx, cancel }
+    }
+}
+
+/// The latest motion the viewport should show: a denoising preview or the finished result.
+#[derive(Clone, Debug, Default)]
+pub struct PreviewSlot {
+    pub motion: Option<Arc<Motion>>,
+    /// True once `motion` is a finished result (not an x̂0 preview).
+    pub is_final: bool,
+    /// Bumped on every change so a renderer can tell when to re-upload.
+    pub version: u64,
+}
+
+/// Progress of the running job, for the progress bar.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    pub step: u32,
+    pub steps: u32,
+    /// Seconds since the job started.
+    pub elapsed: f64,
+}
+
+impl Progress {
+    pub fn fraction(&self) -> f32 {
+        self.step as f32 / self.steps.max(1) as f32
+    }
+    /// Linear estimate of the time left, once a step has been timed.
+    pub fn eta_seconds(&self) -> Option<f64> {
+        (self.step > 0).then(|| {
+            self.elapsed / f64::from(self.step) * f64::from(self.steps - self.step.min(self.steps))
+        })
+    }
+}
+
+struct Running {
+    handle: JobHandle,
+    started: f64,
+    compiled: CompiledTimeline,
+    progress: Option<Progress>,
+}
+
+/// Debounce, cancel-and-restart and result bookkeeping. Times are the UI's clock in seconds
+/// (`egui::InputState::time`), passed in so tests drive it without sleeping.
+pub struct GenerationController {
+    backend: Box<dyn GenerationBackend>,
+    pub auto: bool,
+    /// Seconds between the last edit and an automatic start.
+    pub debounce: f64,
+    deadline: Option<f64>,
+    running: Option<Running>,
+    /// Conditions of the last finished result, to compute the changed range against.
+    finished: Option<CompiledTimeline>,
+    pub result: Option<Arc<Motion>>,
+    pub preview: PreviewSlot,
+    pub last_error: Option<String>,
+    /// Range asked of the last started job (`None`: whole timeline).
+    pub last_range: Option<Range<u32>>,
+    pub jobs_started: u32,
+}
+
+impl GenerationController {
+    pub fn new(backend: Box<dyn GenerationBackend>) -> Self {
+        GenerationController {
+            backend,
+            auto: true,
+            debounce: 0.4,
+            deadline: None,
+            running: None,
+            finished: None,
+            result: None,
+            preview: PreviewSlot::default(),
+            last_error: None,
+            last_range: None,
+            jobs_started: 0,
+        }
+    }
+
+    pub fn backend_name(&self) -> &str {
+        self.backend.name()
+    }
+
+    pub fn is_running(&self) -> bool {
+        self.running.is_some()
+    }
+
+    pub fn progress(&self) -> Option<Progress> {
+        self.running.as_ref().and_then(|r| r.progress)
+    }
+
+    /// Seconds until an automatic start is due, if one is.
+    pub fn pending_in(&self, now: f64) -> Option<f64> {
+        self.deadline.map(|d| (d - now).max(0.0))
+    }
+
+    /// The document changed. A running job is now stale: cancel it; with auto on, (re)start after the
+    /// debounce.
+    pub fn on_edit(&mut self, now: f64) {
+        if let Some(r) = self.running.take() {
+            r.handle.cancel();
+            if !self.auto {
+                self.last_error = Some("cancelled: the timeline changed".into());
+            }
+        }
+        if self.auto {
+            self.deadline = Some(now + self.debounce);
+        }
+    }
+
+    /// Start now (the Generate button), cancelling a running job.
+    pub fn start(&mut self, compiled: &CompiledTimeline, now: f64, notify: Notify) {
+        if let Some(r) = self.running.take() {
+            r.handle.cancel();
+        }
+        self.deadline = None;
+        let range = match (&self.finished, &self.result) {
+            (Some(old), Some(_))
+                if old.frames == compiled.frames && old.sampler == compiled.sampler =>
+            {
+                // Nothing changed gives None: regenerate everything (the user asked for it).
+                changed_range(old, compiled).map(|r| r.start as u32..r.end as u32)
+            }
+            _ => None,
+        };
+        let request = GenerationRequest {
+            compiled: compiled.clone(),
+            range: range.clone(),
+            previous: self.result.clone(),
+        };
+        self.last_range = range;
+        self.last_error = None;
+        self.jobs_started += 1;
+        let handle = self.backend.start(request, notify);
+        self.running = Some(Running {
+            handle,
+            started: now,
+            compiled: compiled.clone(),
+            progress: None,
+        });
+    }
+
+    pub fn cancel(&mut self) {
+        self.deadline = None;
+        if let Some(r) = self.running.take() {
+            r.handle.cancel();
+            self.last_error = Some("generation cancelled".into());
+        }
+    }
+
+    /// Once per frame: start a due job and drain events without blocking. Returns true when something
+    /// changed (the caller repaints).
+    pub fn poll(&mut self, compiled: &CompiledTimeline, now: f64, notify: Notify) -> bool {
+        let mut changed = false;
+        if self.deadline.is_some_and(|d| now >= d) {
+            self.start(compiled, now, notify);
+            changed = true;
+        }
+        let Some(r) = self.running.as_mut() else {
+            return changed;
+        };
+        loop {
+            match r.handle.events.try_recv() {
+                Ok(GenerationEvent::Progress {
+                    step,
+                    steps,
+                    preview,
+                }) => {
+                    r.progress = Some(Progress {
+                        step,
+                        steps,
+                        elapsed: now - r.started,
+                    });
+                    if let Some(m) = preview {
+                        self.preview.motion = Some(m);
+                        self.preview.is_final = false;
+                        self.preview.version += 1;
+                    }
+                }
+                Ok(GenerationEvent::Finished(m)) => {
+                    let r = self.running.take().expect("running");
+                    self.finished = Some(r.compiled);
+                    self.result = Some(m.clone());
+                    self.preview.motion = Some(m);
+                    self.preview.is_final = true;
+                    self.preview.version += 1;
+                    return true;
+                }
+                Ok(GenerationEvent::Failed(e)) => {
+                    self.running = None;
+                    self.last_error = Some(e);
+                    return true;
+                }
+                Ok(GenerationEvent::Cancelled) | Err(TryRecvError::Disconnected) => {
+                    self.running = None;
+                    return true;
+                }
+                Err(TryRecvError::Empty) => return changed,
+            }
+            changed = true;
+        }
+    }
+}

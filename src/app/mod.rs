@@ -1,0 +1,915 @@
+//! FlexMoGen Studio, the eframe app. Structure after rerun's viewer:
+//!
+//! - state in plain structs: the document and its history ([`Editor`]), view state
+//!   ([`TimelineView`]), the style library, the generation controller, the status log;
+//! - widgets read that state (and mutate view state) but send every document change, file action and
+//!   generation request as an [`AppCommand`] over one mpsc channel, drained once per frame in
+//!   [`Studio::handle_commands`];
+//! - every shortcut is declared once in [`commands::BINDINGS`]; menus are generated from it;
+//! - file dialogs, project I/O, imports, exports and generation run off the UI thread and report back
+//!   through channels polled with `try_recv`, so the UI never blocks.
+//!
+//! The central panel is a placeholder for the 3D viewport (built elsewhere); it reads
+//! [`Studio::preview`](generation::PreviewSlot) and the playhead.
+
+pub mod commands;
+pub mod generation;
+pub mod library;
+mod panels;
+pub mod timeline_widget;
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::Arc;
+
+use eframe::egui;
+
+use crate::motion::Motion;
+use crate::timeline::project::{self, Recovered};
+use crate::timeline::{ClipId, CompiledTimeline, Edit, Editor, Timeline, TimelineView};
+
+use commands::{AppCommand, Confirmation, ExportFormat, UICommand};
+use generation::{GenerationBackend, GenerationController, Notify};
+use library::StyleLibrary;
+use timeline_widget::{InlineEdit, TimelineWidget};
+
+/// How long a new, empty document is (10 s at 30 fps).
+pub const NEW_DOCUMENT_FRAMES: u32 = 300;
+/// Recent files kept in the File menu.
+const MAX_RECENT: usize = 8;
+
+/// The folder holding `styles/` and the model: `$FLEXMOGEN_ASSETS`, else `assets/` beside the
+/// executable, else the source tree's (for `cargo run`).
+pub fn default_assets_dir() -> PathBuf {
+    if let Some(p) = std::env::var_os("FLEXMOGEN_ASSETS").filter(|p| !p.is_empty()) {
+        return PathBuf::from(p);
+    }
+    if let Some(dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(|d| d.join("assets")))
+        .filter(|d| d.join("styles").is_dir())
+    {
+        return dir;
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets")
+}
+
+/// How the app is started (the binary fills it from the environment; tests with temp paths).
+pub struct AppConfig {
+    pub assets_dir: PathBuf,
+    /// Where autosaves go; `None` disables autosave.
+    pub recovery_path: Option<PathBuf>,
+    pub autosave_seconds: f64,
+    pub backend: Box<dyn GenerationBackend>,
+    /// A recovery file found at start: offered for restore in a modal.
+    pub recovered: Option<Recovered>,
+    /// Show UI frame times in the status bar.
+    pub profile_ui: bool,
+}
+
+impl AppConfig {
+    pub fn new(backend: Box<dyn GenerationBackend>) -> Self {
+        AppConfig {
+            assets_dir: default_assets_dir(),
+            recovery_path: None,
+            autosave_seconds: 60.0,
+            backend,
+            recovered: None,
+            profile_ui: false,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Severity {
+    Info,
+    Error,
+}
+
+/// The status bar's message log (errors red, confirmations plain).
+#[derive(Debug, Default)]
+pub struct StatusLog {
+    pub messages: Vec<(Severity, String)>,
+}
+
+impl StatusLog {
+    pub fn info(&mut self, m: impl Into<String>) {
+        self.push(Severity::Info, m.into());
+    }
+    pub fn error(&mut self, m: impl Into<String>) {
+        self.push(Severity::Error, m.into());
+    }
+    fn push(&mut self, s: Severity, m: String) {
+        self.messages.push((s, m));
+        if self.messages.len() > 50 {
+            self.messages.remove(0);
+        }
+    }
+    pub fn last(&self) -> Option<&(Severity, String)> {
+        self.messages.last()
+    }
+}
+
+/// An action that would drop unsaved changes, waiting for the user's answer.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Guarded {
+    New,
+    Open(Option<PathBuf>),
+    Quit,
+}
+
+/// The modal on screen, if any.
+#[derive(Debug)]
+pub enum ModalState {
+    Recovery(Box<Recovered>),
+    Unsaved(Guarded),
+    Shortcuts,
+}
+
+/// Results of background work.
+enum TaskDone {
+    Loaded {
+        path: PathBuf,
+        result: Result<Box<Timeline>, String>,
+    },
+    Saved {
+        path: PathBuf,
+        snapshot: Box<Timeline>,
+        result: Result<(), String>,
+    },
+    Exported {
+        path: PathBuf,
+        result: Result<(), String>,
+    },
+    Autosaved(Result<PathBuf, String>),
+}
+
+/// Requests to the viewport (which lands later); it reads and clears them.
+#[derive(Clone, Debug, Default)]
+pub struct ViewportRequests {
+    /// Bumped by the "frame character" shortcut.
+    pub frame_character: u64,
+}
+
+/// Ring buffer of UI frame times, allocated once.
+#[derive(Debug)]
+pub struct FrameTimes {
+    ms: [f32; 120],
+    n: usize,
+}
+
+impl FrameTimes {
+    pub fn push(&mut self, ms: f32) {
+        self.ms[self.n % self.ms.len()] = ms;
+        self.n += 1;
+    }
+    pub fn median(&self) -> Option<f32> {
+        let k = self.n.min(self.ms.len());
+        if k == 0 {
+            return None;
+        }
+        let mut v = self.ms;
+        let s = &mut v[..k];
+        s.sort_by(f32::total_cmp);
+        Some(s[k / 2])
+    }
+}
+
+/// The whole app state. Public fields so tests (and the viewport) can read it.
+pub struct Studio {
+    pub editor: Editor,
+    /// The project file, `None` until saved (the demo too).
+    pub path: Option<PathBuf>,
+    pub compiled: CompiledTimeline,
+    pub view: TimelineView,
+    pub timeline_ui: TimelineWidget,
+    pub library: StyleLibrary,
+    pub generation: GenerationController,
+    pub status: StatusLog,
+    pub modal: Option<ModalState>,
+    pub recent: Vec<PathBuf>,
+    pub viewport: ViewportRequests,
+    pub frame_times: FrameTimes,
+    pub profile_ui: bool,
+    assets_dir: PathBuf,
+    tx: Sender<AppCommand>,
+    rx: Receiver<AppCommand>,
+    task_tx: Sender<TaskDone>,
+    task_rx: Receiver<TaskDone>,
+    /// Background file tasks still running (shown as a spinner; tests wait on it).
+    pub busy: usize,
+    /// Set when the document was restored from a recovery file: unsaved although history is clean.
+    force_dirty: bool,
+    /// Run after the save that the unsaved-changes modal asked for.
+    after_save: Option<Guarded>,
+    recovery_path: Option<PathBuf>,
+    autosave_seconds: f64,
+    last_autosave: f64,
+    autosaved: Option<Timeline>,
+    play_accum: f64,
+    /// Inspector prompt buffer: edits commit on Enter / focus loss, as one undo step.
+    inspector_prompt: Option<(ClipId, String)>,
+    title: String,
+    allow_close: bool,
+    ctx: Option<egui::Context>,
+    started: bool,
+}
+
+impl Studio {
+    /// The app on the demo project, with `assets_dir/..` as its project dir so `assets/styles/…`
+    /// references resolve.
+    pub fn new(config: AppConfig) -> Self {
+        let mut demo = Timeline::demo();
+        demo.set_project_dir(config.assets_dir.parent().map(Path::to_path_buf));
+        let (tx, rx) = mpsc::channel();
+        let (task_tx, task_rx) = mpsc::channel();
+        let compiled = demo.compile();
+        let mut s = Studio {
+            editor: Editor::new(demo),
+            path: None,
+            compiled,
+            view: TimelineView::default(),
+            timeline_ui: TimelineWidget::default(),
+            library: StyleLibrary::new(),
+            generation: GenerationController::new(config.backend),
+            status: StatusLog::default(),
+            modal: config.recovered.map(|r| ModalState::Recovery(Box::new(r))),
+            recent: Vec::new(),
+            viewport: ViewportRequests::default(),
+            frame_times: FrameTimes {
+                ms: [0.0; 120],
+                n: 0,
+            },
+            profile_ui: config.profile_ui,
+            assets_dir: config.assets_dir,
+            tx,
+            rx,
+            task_tx,
+            task_rx,
+            busy: 0,
+            force_dirty: false,
+            after_save: None,
+            recovery_path: config.recovery_path,
+            autosave_seconds: config.autosave_seconds,
+            last_autosave: 0.0,
+            autosaved: None,
+            play_accum: 0.0,
+            inspector_prompt: None,
+            title: String::new(),
+            allow_close: false,
+            ctx: None,
+            started: false,
+        };
+        s.status.info(
+            "Demo project loaded. Double-click a lane to add a clip; drag styles from the library.",
+        );
+        s
+    }
+
+    pub fn timeline(&self) -> &Timeline {
+        self.editor.timeline()
+    }
+
+    pub fn is_dirty(&self) -> bool {
+        self.force_dirty || self.editor.is_dirty()
+    }
+
+    /// The sender widgets use; also for tests and the real worker's adapters.
+    pub fn sender(&self) -> Sender<AppCommand> {
+        self.tx.clone()
+    }
+
+    /// The latest preview motion, for the viewport.
+    pub fn preview(&self) -> Option<&Arc<Motion>> {
+        self.generation.preview.motion.as_ref()
+    }
+
+    /// Window title: file name, a dot when dirty.
+    pub fn window_title(&self) -> String {
+        let name = self.path.as_ref().and_then(|p| p.file_name()).map_or_else(
+            || "demo (unsaved)".to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let dirty = if self.is_dirty() { "* " } else { "" };
+        format!("{dirty}{name} — FlexMoGen Studio")
+    }
+
+    fn wake(&self) -> impl Fn() + Send + Sync + 'static {
+        let ctx = self.ctx.clone();
+        move || {
+            if let Some(c) = &ctx {
+                c.request_repaint();
+            }
+        }
+    }
+
+    fn notify(&self) -> Notify {
+        Arc::new(self.wake())
+    }
+
+    /// One frame of the whole app inside `ui` (the eframe root, or a test harness).
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        let t0 = std::time::Instant::now();
+        let ctx = ui.ctx().clone();
+        if self.ctx.is_none() {
+            self.ctx = Some(ctx.clone());
+        }
+        if !self.started {
+            self.started = true;
+            let dir = self.assets_dir.join("styles");
+            let wake = self.wake();
+            self.library.scan_shipped(dir, wake);
+            let w = ui.available_width();
+            TimelineWidget::fit(&mut self.view, self.editor.timeline(), w);
+        }
+        let now = ui.input(|i| i.time);
+
+        // Shortcuts first (bare keys only when no text field has focus), then the panels.
+        if self.modal.is_none() {
+            let typing = ctx.egui_wants_keyboard_input();
+            let cmds = ui.input_mut(|i| commands::consume_shortcuts(i, typing));
+            for c in cmds {
+                let _ = self.tx.send(AppCommand::Ui(c));
+            }
+        }
+        self.poll_background(now);
+        self.playback(ui, now);
+
+        self.panels(ui);
+        self.modals(ui);
+        self.handle_commands(now);
+        self.close_guard(&ctx);
+        self.autosave(now);
+
+        let title = self.window_title();
+        if title != self.title {
+            ctx.send_viewport_cmd(egui::ViewportCommand::Title(title.clone()));
+            self.title = title;
+        }
+        if let Some(wait) = self.generation.pending_in(now) {
+            ctx.request_repaint_after(std::time::Duration::from_secs_f64(wait + 0.01));
+        }
+        if self.busy > 0 || self.library.is_checking() {
+            ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
+        self.frame_times.push(t0.elapsed().as_secs_f32() * 1000.0);
+    }
+
+    fn playback(&mut self, ui: &egui::Ui, _now: f64) {
+        if !self.view.playing {
+            self.play_accum = 0.0;
+            return;
+        }
+        let dt = ui.input(|i| i.stable_dt).min(0.1) as f64;
+        self.play_accum += dt * f64::from(self.timeline().fps());
+        let whole = self.play_accum.floor();
+        if whole >= 1.0 {
+            self.play_accum -= whole;
+            self.view.advance(self.editor.timeline(), whole as u32);
+        }
+        ui.ctx().request_repaint();
+    }
+
+    fn poll_background(&mut self, now: f64) {
+        let notify = self.notify();
+        self.generation.poll(&self.compiled, now, notify);
+        for (path, result) in self.library.poll() {
+            let name = path.display();
+            match result {
+                Ok(frames) => self.status.info(format!(
+                    "Imported {name} ({frames} frames, {:.1} s on the model skeleton)",
+                    frames as f32 / 30.0
+                )),
+                Err(e) => self
+                    .status
+                    .error(format!("Cannot use {name} as a style reference: {e}")),
+            }
+        }
+        while let Ok(t) = self.task_rx.try_recv() {
+            self.busy = self.busy.saturating_sub(1);
+            self.task_done(t, now);
+        }
+    }
+
+    fn task_done(&mut self, t: TaskDone, now: f64) {
+        match t {
+            TaskDone::Loaded { path, result } => match result {
+                Ok(tl) => {
+                    self.replace_document(*tl, Some(path.clone()), now);
+                    self.push_recent(&path);
+                    self.status.info(format!("Opened {}", path.display()));
+                }
+                Err(e) => self.status.error(e),
+            },
+            TaskDone::Saved {
+                path,
+                snapshot,
+                result,
+            } => match result {
+                Ok(()) => {
+                    if *self.editor.timeline() == *snapshot {
+                        self.editor.mark_saved();
+                        self.force_dirty = false;
+                    }
+                    self.path = Some(path.clone());
+                    self.push_recent(&path);
+                    self.status.info(format!("Saved {}", path.display()));
+                    if let Some(g) = self.after_save.take() {
+                        self.run_guarded(g);
+                    }
+                }
+                Err(e) => {
+                    self.after_save = None;
+                    self.status.error(e);
+                }
+            },
+            TaskDone::Exported { path, result } => match result {
+                Ok(()) => self.status.info(format!("Exported {}", path.display())),
+                Err(e) => self.status.error(e),
+            },
+            TaskDone::Autosaved(r) => {
+                if let Err(e) = r {
+                    self.status.error(format!("Autosave failed: {e}"));
+                }
+            }
+        }
+    }
+
+    fn push_recent(&mut self, path: &Path) {
+        self.recent.retain(|p| p != path);
+        self.recent.insert(0, path.to_path_buf());
+        self.recent.truncate(MAX_RECENT);
+    }
+
+    fn replace_document(&mut self, tl: Timeline, path: Option<PathBuf>, now: f64) {
+        self.editor = Editor::new(tl);
+        self.path = path;
+        self.force_dirty = false;
+        self.timeline_ui.editing = None;
+        self.inspector_prompt = None;
+        self.view.selection.clear();
+        self.view.sync(self.editor.timeline());
+        let w = self
+            .ctx
+            .as_ref()
+            .map_or(1280.0, |c| c.content_rect().width());
+        TimelineWidget::fit(&mut self.view, self.editor.timeline(), w);
+        self.document_changed(now);
+    }
+
+    /// Recompile; a change of conditions restarts generation (debounced, when auto is on).
+    fn document_changed(&mut self, now: f64) {
+        let compiled = self.editor.timeline().compile();
+        if compiled != self.compiled {
+            self.compiled = compiled;
+            self.generation.on_edit(now);
+        }
+        self.view.sync(self.editor.timeline());
+    }
+
+    /// Drain the command channel: the one place that changes the document.
+    pub fn handle_commands(&mut self, now: f64) {
+        while let Ok(c) = self.rx.try_recv() {
+            self.command(c, now);
+        }
+    }
+
+    fn command(&mut self, c: AppCommand, now: f64) {
+        match c {
+            AppCommand::Ui(u) => self.ui_command(u, now),
+            AppCommand::Edit(e) => {
+                let what = edit_name(&e);
+                match self.editor.apply(e) {
+                    Ok(a) => {
+                        self.view.select_created(&a);
+                        self.document_changed(now);
+                    }
+                    Err(err) => self.status.error(format!("Cannot {what}: {err}")),
+                }
+            }
+            AppCommand::GestureUpdate(e) => {
+                // A drag against a wall fails harmlessly: the previous preview stays.
+                if self.editor.update_gesture(e).is_ok() {
+                    self.document_changed(now);
+                }
+            }
+            AppCommand::GestureEnd => {
+                self.editor.end_gesture();
+            }
+            AppCommand::GestureCancel => {
+                self.editor.cancel_gesture();
+                self.document_changed(now);
+            }
+            AppCommand::AddTextClipAndEdit { track, start, end } => {
+                match self.editor.apply(Edit::AddTextClip {
+                    track,
+                    start,
+                    end,
+                    prompt: String::new(),
+                }) {
+                    Ok(a) => {
+                        self.view.select_created(&a);
+                        if let Some(&id) = a.created.first() {
+                            self.timeline_ui.editing = Some(InlineEdit::new(id, String::new()));
+                        }
+                        self.document_changed(now);
+                    }
+                    Err(err) => self.status.error(format!("Cannot add a text clip: {err}")),
+                }
+            }
+            AppCommand::Open(p) => self.guard(Guarded::Open(p)),
+            AppCommand::SaveAs(None) => {
+                self.dialog(Dialog::SaveProject, |p| AppCommand::SaveAs(Some(p)))
+            }
+            AppCommand::SaveAs(Some(p)) => self.save_to(p, true),
+            AppCommand::Export(f, None) => {
+                self.dialog(Dialog::Export(f), move |p| AppCommand::Export(f, Some(p)))
+            }
+            AppCommand::Export(f, Some(p)) => self.export(f, p),
+            AppCommand::ImportStyle(None) => {
+                self.dialog(Dialog::ImportStyle, |p| AppCommand::ImportStyle(Some(p)))
+            }
+            AppCommand::ImportStyle(Some(p)) => {
+                let wake = self.wake();
+                self.status.info(format!("Checking {} …", p.display()));
+                self.library.import(p, wake);
+            }
+            AppCommand::NewSeed => {
+                use std::hash::BuildHasher;
+                let seed = std::collections::hash_map::RandomState::new().hash_one(now.to_bits())
+                    % 1_000_000;
+                let mut s = *self.timeline().sampler();
+                s.seed = seed;
+                self.command(AppCommand::Edit(Edit::SetSampler(s)), now);
+            }
+            AppCommand::CancelGeneration => self.generation.cancel(),
+            AppCommand::SetAutoGenerate(on) => self.generation.auto = on,
+            AppCommand::Restore(yes) => {
+                if let Some(ModalState::Recovery(r)) = self.modal.take() {
+                    if yes {
+                        let Recovered { timeline, project } = *r;
+                        self.replace_document(timeline, project, now);
+                        self.force_dirty = true;
+                        self.status.info("Restored the autosaved work; save it to keep it.");
+                    } else {
+                        self.discard_recovery();
+                        self.status.info("Discarded the autosaved work.");
+                    }
+                }
+            }
+            AppCommand::Confirm(answer) => {
+                if let Some(ModalState::Unsaved(g)) = self.modal.take() {
+                    match answer {
+                        Confirmation::Save => {
+                            self.after_save = Some(g);
+                            self.ui_command(UICommand::Save, now);
+                        }
+                        Confirmation::Discard => self.run_guarded(g),
+                        Confirmation::Cancel => {}
+                    }
+                }
+            }
+            AppCommand::Quit => self.guard(Guarded::Quit),
+            AppCommand::DialogClosed => self.status.info(
+                "No file chosen. (No dialog appeared? This desktop may lack a file-chooser portal: \
+                 import styles by path in the library panel.)",
+            ),
+        }
+    }
+
+    fn ui_command(&mut self, u: UICommand, now: f64) {
+        let sel = self.view.selected();
+        let frames = self.timeline().frames();
+        match u {
+            UICommand::New => self.guard(Guarded::New),
+            UICommand::Open => self.guard(Guarded::Open(None)),
+            UICommand::Save => match self.path.clone() {
+                Some(p) => self.save_to(p, false),
+                None => self.command(AppCommand::SaveAs(None), now),
+            },
+            UICommand::SaveAs => self.command(AppCommand::SaveAs(None), now),
+            UICommand::ExportBvh => self.command(AppCommand::Export(ExportFormat::Bvh, None), now),
+            UICommand::ExportGlb => self.command(AppCommand::Export(ExportFormat::Glb, None), now),
+            UICommand::ExportGltf => {
+                self.command(AppCommand::Export(ExportFormat::Gltf, None), now)
+            }
+            UICommand::ImportStyle => self.command(AppCommand::ImportStyle(None), now),
+            UICommand::Undo => {
+                self.timeline_ui.editing = None;
+                if self.editor.undo() {
+                    self.document_changed(now);
+                }
+            }
+            UICommand::Redo => {
+                self.timeline_ui.editing = None;
+                if self.editor.redo() {
+                    self.document_changed(now);
+                }
+            }
+            UICommand::Duplicate if !sel.is_empty() => {
+                self.command(AppCommand::Edit(Edit::Duplicate { ids: sel }), now)
+            }
+            UICommand::Delete if !sel.is_empty() => {
+                self.command(AppCommand::Edit(Edit::Delete { ids: sel }), now)
+            }
+            UICommand::Duplicate | UICommand::Delete => self
+                .status
+                .info("Select a clip first (click it on the timeline)."),
+            UICommand::SplitAtPlayhead => {
+                let ph = self.view.playhead;
+                let under: Vec<ClipId> = self
+                    .timeline()
+                    .clips_at(ph)
+                    .into_iter()
+                    .filter(|id| sel.contains(id))
+                    .collect();
+                let ids = (!under.is_empty()).then_some(under);
+                self.command(AppCommand::Edit(Edit::SplitAt { ids, frame: ph }), now);
+            }
+            UICommand::SelectAll => {
+                self.view.selection = self.timeline().clip_ids().into_iter().collect();
+            }
+            UICommand::PlayPause => self.view.playing = !self.view.playing,
+            UICommand::StepBack => self.view.playhead = self.view.playhead.saturating_sub(1),
+            UICommand::StepBack10 => self.view.playhead = self.view.playhead.saturating_sub(10),
+            UICommand::StepForward => {
+                self.view.playhead = (self.view.playhead + 1).min(frames.saturating_sub(1))
+            }
+            UICommand::StepForward10 => {
+                self.view.playhead = (self.view.playhead + 10).min(frames.saturating_sub(1))
+            }
+            UICommand::GoToStart => self.view.playhead = 0,
+            UICommand::GoToEnd => self.view.playhead = frames.saturating_sub(1),
+            UICommand::FrameViewport => self.viewport.frame_character += 1,
+            UICommand::ToggleSeconds => {
+                self.timeline_ui.show_seconds = !self.timeline_ui.show_seconds
+            }
+            UICommand::ToggleSnap => self.view.snap.enabled = !self.view.snap.enabled,
+            UICommand::Generate => {
+                let notify = self.notify();
+                self.generation.start(&self.compiled, now, notify);
+            }
+            UICommand::ShowShortcuts => self.modal = Some(ModalState::Shortcuts),
+        }
+    }
+
+    /// Run `g` now, or ask first when it would drop unsaved changes.
+    fn guard(&mut self, g: Guarded) {
+        if self.is_dirty() {
+            self.modal = Some(ModalState::Unsaved(g));
+        } else {
+            self.run_guarded(g);
+        }
+    }
+
+    fn run_guarded(&mut self, g: Guarded) {
+        let now = self.ctx.as_ref().map_or(0.0, |c| c.input(|i| i.time));
+        match g {
+            Guarded::New => {
+                let mut tl = Timeline::new(NEW_DOCUMENT_FRAMES);
+                tl.set_project_dir(None);
+                self.replace_document(tl, None, now);
+                self.status.info("New project.");
+            }
+            Guarded::Open(None) => self.dialog(Dialog::OpenProject, |p| AppCommand::Open(Some(p))),
+            Guarded::Open(Some(path)) => {
+                // Opening counts as confirmed now; load off the UI thread.
+                self.force_dirty = false;
+                let tx = self.task_tx.clone();
+                let wake = self.wake();
+                self.busy += 1;
+                std::thread::spawn(move || {
+                    let result = project::load(&path)
+                        .map(Box::new)
+                        .map_err(|e| e.to_string());
+                    let _ = tx.send(TaskDone::Loaded { path, result });
+                    wake();
+                });
+            }
+            Guarded::Quit => {
+                self.discard_recovery();
+                self.allow_close = true;
+                if let Some(c) = &self.ctx {
+                    c.send_viewport_cmd(egui::ViewportCommand::Close);
+                }
+            }
+        }
+    }
+
+    /// Save (or Save As: relocate references to the new folder first) on a thread.
+    fn save_to(&mut self, path: PathBuf, save_as: bool) {
+        let path = std::path::absolute(&path).unwrap_or(path);
+        if save_as {
+            self.editor.relocate(Some(project::project_dir_of(&path)));
+        }
+        let snapshot = Box::new(self.editor.timeline().clone());
+        let tx = self.task_tx.clone();
+        let wake = self.wake();
+        let recovery = self.recovery_path.clone();
+        self.busy += 1;
+        std::thread::spawn(move || {
+            let result = project::save(&path, &snapshot).map_err(|e| e.to_string());
+            if result.is_ok() {
+                if let Some(r) = recovery {
+                    let _ = project::discard_recovery_at(&r);
+                }
+            }
+            let _ = tx.send(TaskDone::Saved {
+                path,
+                snapshot,
+                result,
+            });
+            wake();
+        });
+    }
+
+    fn export(&mut self, format: ExportFormat, path: PathBuf) {
+        let Some(motion) = self.generation.result.clone() else {
+            self.status.error(
+                "Nothing to export yet: generate the motion first (Generate in the right panel).",
+            );
+            return;
+        };
+        let tx = self.task_tx.clone();
+        let wake = self.wake();
+        self.busy += 1;
+        std::thread::spawn(move || {
+            let result = match format {
+                ExportFormat::Bvh => crate::io::bvh::write_file(
+                    &path,
+                    &motion,
+                    &crate::io::bvh::default_layout(&motion.skeleton),
+                ),
+                ExportFormat::Glb => crate::io::gltf::write_glb(&path, &motion),
+                ExportFormat::Gltf => crate::io::gltf::write_gltf(&path, &motion),
+            }
+            .map_err(|e| e.to_string());
+            let _ = tx.send(TaskDone::Exported { path, result });
+            wake();
+        });
+    }
+
+    /// A file dialog on a thread; the chosen path comes back as a command.
+    fn dialog(&mut self, kind: Dialog, then: impl FnOnce(PathBuf) -> AppCommand + Send + 'static) {
+        let tx = self.tx.clone();
+        let wake = self.wake();
+        let start_dir = self
+            .path
+            .as_ref()
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+            .or_else(|| self.timeline().project_dir().map(Path::to_path_buf));
+        let styles = self.assets_dir.join("styles");
+        self.status.info("Waiting for the file dialog…");
+        std::thread::spawn(move || {
+            let d = rfd::FileDialog::new();
+            let d = match &start_dir {
+                Some(dir) => d.set_directory(dir),
+                None => d,
+            };
+            let chosen = match kind {
+                Dialog::OpenProject => d.add_filter("FlexMoGen project", &["json"]).pick_file(),
+                Dialog::SaveProject => d
+                    .add_filter("FlexMoGen project", &["json"])
+                    .set_file_name("project.json")
+                    .save_file(),
+                Dialog::ImportStyle => d
+                    .set_directory(&styles)
+                    .add_filter("BVH motion", &["bvh"])
+                    .pick_file(),
+                Dialog::Export(f) => d
+                    .add_filter(f.extension(), &[f.extension()])
+                    .set_file_name(format!("motion.{}", f.extension()))
+                    .save_file(),
+            };
+            match chosen {
+                Some(p) => {
+                    let _ = tx.send(then(p));
+                }
+                None => {
+                    let _ = tx.send(AppCommand::DialogClosed);
+                }
+            }
+            wake();
+        });
+    }
+
+    fn discard_recovery(&mut self) {
+        if let Some(r) = self.recovery_path.clone() {
+            // Small and best effort; a failure only means the offer comes back next start.
+            std::thread::spawn(move || {
+                let _ = project::discard_recovery_at(&r);
+            });
+        }
+    }
+
+    fn autosave(&mut self, now: f64) {
+        let Some(path) = self.recovery_path.clone() else {
+            return;
+        };
+        if now - self.last_autosave < self.autosave_seconds || !self.is_dirty() {
+            return;
+        }
+        self.last_autosave = now;
+        if self.autosaved.as_ref() == Some(self.editor.timeline()) {
+            return;
+        }
+        let snapshot = self.editor.timeline().clone();
+        self.autosaved = Some(snapshot.clone());
+        let project = self.path.clone();
+        let tx = self.task_tx.clone();
+        self.busy += 1;
+        std::thread::spawn(move || {
+            let r = project::save_recovery_to(&path, &snapshot, project.as_deref())
+                .map(|()| path)
+                .map_err(|e| e.to_string());
+            let _ = tx.send(TaskDone::Autosaved(r));
+        });
+    }
+
+    /// Closing the window with unsaved changes asks first.
+    fn close_guard(&mut self, ctx: &egui::Context) {
+        if ctx.input(|i| i.viewport().close_requested()) && !self.allow_close {
+            if self.is_dirty() {
+                ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
+                self.modal = Some(ModalState::Unsaved(Guarded::Quit));
+            } else {
+                self.discard_recovery();
+            }
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Dialog {
+    OpenProject,
+    SaveProject,
+    ImportStyle,
+    Export(ExportFormat),
+}
+
+/// What an edit does, for error messages ("Cannot split at frame 12: …").
+fn edit_name(e: &Edit) -> &'static str {
+    match e {
+        Edit::AddTextClip { .. } => "add a text clip",
+        Edit::AddStyleClip { .. } => "add a style clip",
+        Edit::Move { .. } => "move",
+        Edit::ResizeStart { .. } | Edit::ResizeEnd { .. } => "resize",
+        Edit::SplitAt { .. } => "split",
+        Edit::Duplicate { .. } => "duplicate",
+        Edit::Delete { .. } => "delete",
+        Edit::SetPrompt { .. } => "set the prompt",
+        Edit::SetStrength { .. } => "set the strength",
+        Edit::SetReference { .. } => "set the reference",
+        Edit::MoveToLane { .. } => "move to that lane",
+        Edit::SetMute { .. } | Edit::SetSolo { .. } => "change the lane",
+        Edit::AddTextTrack { .. } | Edit::RemoveTextTrack { .. } | Edit::RenameTextTrack { .. } => {
+            "change the text tracks"
+        }
+        Edit::SetLoop { .. } => "set the loop",
+        Edit::SetLength { .. } => "change the length",
+        Edit::SetSampler(_) => "change the sampler",
+    }
+}
+
+/// The eframe wrapper.
+pub struct StudioApp {
+    pub studio: Studio,
+}
+
+impl eframe::App for StudioApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.studio.ui(ui);
+    }
+
+    fn on_exit(&mut self) {
+        if !self.studio.is_dirty() {
+            if let Some(r) = &self.studio.recovery_path {
+                let _ = project::discard_recovery_at(r);
+            }
+        }
+    }
+}
+
+/// Open the app window (the binary's no-argument path).
+pub fn run(config: AppConfig) -> anyhow::Result<()> {
+    let options = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_title("FlexMoGen Studio")
+            .with_inner_size([1280.0, 800.0])
+            .with_min_inner_size([800.0, 500.0]),
+        depth_buffer: 24,
+        renderer: eframe::Renderer::Wgpu,
+        ..Default::default()
+    };
+    eframe::run_native(
+        "FlexMoGen Studio",
+        options,
+        Box::new(move |cc| {
+            cc.egui_ctx.set_theme(egui::Theme::Dark);
+            Ok(Box::new(StudioApp {
+                studio: Studio::new(config),
+            }))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("cannot open the window: {e}"))
+}
