@@ -1,0 +1,367 @@
+//! UI tests that drive the real widgets through egui_kittest: clips are found by their accesskit
+//! labels and moved with raw pointer events, as a user would.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use eframe::egui::{self, Event, Key, Modifiers, PointerButton, Pos2};
+use egui_kittest::kittest::Queryable;
+use egui_kittest::Harness;
+
+use flexmogen::app::commands::{AppCommand, UICommand};
+use flexmogen::app::generation::SimulatedBackend;
+use flexmogen::app::{AppConfig, Studio};
+use flexmogen::timeline::{BodyPart, ClipRef, LaneId, Timeline};
+
+fn studio(dir: &std::path::Path) -> Studio {
+    let mut c = AppConfig::new(Box::new(SimulatedBackend {
+        step_time: Duration::from_millis(1),
+    }));
+    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    c.recovery_path = Some(dir.join("recovery.json"));
+    let mut s = Studio::new(c);
+    s.generation.auto = false;
+    s
+}
+
+fn harness(dir: &std::path::Path) -> Harness<'static, Studio> {
+    Harness::builder()
+        .with_size([1280.0, 800.0])
+        .with_step_dt(1.0 / 60.0)
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), studio(dir))
+}
+
+/// Step until `done` holds (background threads: library checks, saves, loads).
+fn wait(h: &mut Harness<'static, Studio>, what: &str, done: impl Fn(&Studio) -> bool) {
+    for _ in 0..500 {
+        h.step();
+        if done(h.state()) {
+            h.step();
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    panic!("timed out waiting for {what}");
+}
+
+fn library_ready(s: &Studio) -> bool {
+    s.library.entries.len() >= 7 && !s.library.is_checking()
+}
+
+fn x_of(h: &Harness<'static, Studio>, lane_left: f32, frame: f32) -> f32 {
+    let v = &h.state().view;
+    lane_left + (frame - v.scroll_frame) * v.pixels_per_frame
+}
+
+fn press(h: &Harness<'static, Studio>, pos: Pos2, pressed: bool, modifiers: Modifiers) {
+    h.event(Event::PointerButton {
+        pos,
+        button: PointerButton::Primary,
+        pressed,
+        modifiers,
+    });
+}
+
+fn double_click(h: &mut Harness<'static, Studio>, pos: Pos2) {
+    h.hover_at(pos);
+    for _ in 0..2 {
+        press(h, pos, true, Modifiers::NONE);
+        press(h, pos, false, Modifiers::NONE);
+    }
+    h.step();
+}
+
+/// Press, move in a few steps, release: a real drag.
+fn drag(h: &mut Harness<'static, Studio>, from: Pos2, to: Pos2) {
+    h.hover_at(from);
+    h.drag_at(from);
+    for k in 1..=4 {
+        h.hover_at(from + (to - from) * (k as f32 / 4.0));
+    }
+    h.drop_at(to);
+    h.step();
+    h.step();
+}
+
+fn text_clips(t: &Timeline) -> Vec<(u32, u32, String)> {
+    t.text_tracks()[0]
+        .clips
+        .iter()
+        .map(|c| (c.start, c.end, c.prompt.clone()))
+        .collect()
+}
+
+fn lane_rect(h: &Harness<'static, Studio>, label: &str) -> egui::Rect {
+    h.get_by_label(label).rect()
+}
+
+#[test]
+fn author_a_timeline_with_the_real_widgets() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+
+    // A new, empty document (the demo is not dirty, so no modal).
+    h.state()
+        .sender()
+        .send(AppCommand::Ui(UICommand::New))
+        .unwrap();
+    h.step();
+    h.step();
+    let empty = h.state().timeline().clone();
+    assert!(text_clips(&empty).is_empty());
+
+    // Double-click the text lane at frame 30: a clip appears with its prompt open for typing.
+    let lane = lane_rect(&h, "text track 0");
+    let at = Pos2::new(x_of(&h, lane.left(), 30.4), lane.center().y);
+    double_click(&mut h, at);
+    h.step();
+    h.step();
+    assert_eq!(h.state().timeline().text_tracks()[0].clips.len(), 1);
+    assert!(
+        h.state().timeline_ui.editing.is_some(),
+        "inline editor open"
+    );
+    h.event(Event::Text("a person walks".into()));
+    h.step();
+    // Bare-key shortcuts do nothing while typing.
+    h.key_press(Key::Space);
+    h.step();
+    assert!(!h.state().view.playing, "space typed, not play");
+    h.key_press(Key::Enter);
+    h.step();
+    h.step();
+    let clips = text_clips(h.state().timeline());
+    assert_eq!(clips, vec![(30, 90, "a person walks".into())]);
+    h.get_by_label("text clip: a person walks");
+
+    // Drag it 40 frames right: one undo step.
+    let before_drag = h.state().timeline().clone();
+    let c = h.get_by_label("text clip: a person walks").rect();
+    let ppf = h.state().view.pixels_per_frame;
+    drag(&mut h, c.center(), c.center() + egui::vec2(40.0 * ppf, 0.0));
+    assert_eq!(
+        text_clips(h.state().timeline()),
+        vec![(70, 130, "a person walks".into())]
+    );
+    assert!(!h.state().editor.in_gesture(), "gesture closed on release");
+
+    // Resize its right edge 20 frames longer.
+    let c = h.get_by_label("text clip: a person walks").rect();
+    let edge = Pos2::new(c.right() - 2.0, c.center().y);
+    drag(&mut h, edge, edge + egui::vec2(20.0 * ppf, 0.0));
+    assert_eq!(
+        text_clips(h.state().timeline()),
+        vec![(70, 150, "a person walks".into())]
+    );
+
+    // Click in the ruler to put the playhead at frame 100, select the clip, press S.
+    let ruler = h.get_by_label("timeline ruler").rect();
+    let at = Pos2::new(x_of(&h, ruler.left(), 100.0), ruler.center().y);
+    h.hover_at(at);
+    press(&h, at, true, Modifiers::NONE);
+    press(&h, at, false, Modifiers::NONE);
+    h.step();
+    assert_eq!(h.state().view.playhead, 100);
+    // Let the double-click window pass, so the next click is a single click.
+    h.run_steps(30);
+    h.get_by_label("text clip: a person walks").click();
+    h.step();
+    h.key_press(Key::S);
+    h.step();
+    h.step();
+    assert_eq!(
+        text_clips(h.state().timeline()),
+        vec![
+            (70, 100, "a person walks".into()),
+            (100, 150, "a person walks".into())
+        ]
+    );
+    let after_split = h.state().timeline().clone();
+
+    // Undo split, resize and drag: the drag was exactly one step.
+    for _ in 0..3 {
+        h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+        h.step();
+    }
+    h.step();
+    assert_eq!(
+        *h.state().timeline(),
+        before_drag,
+        "three undos: before the drag"
+    );
+    // Then the prompt and the added clip.
+    for _ in 0..2 {
+        h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+        h.step();
+    }
+    h.step();
+    assert_eq!(
+        *h.state().timeline(),
+        empty,
+        "undo back to the empty document"
+    );
+    for _ in 0..5 {
+        h.key_press_modifiers(Modifiers::COMMAND | Modifiers::SHIFT, Key::Z);
+        h.step();
+    }
+    h.step();
+    assert_eq!(
+        *h.state().timeline(),
+        after_split,
+        "redo back to the same document"
+    );
+
+    // Drag "elderly" from the library onto the legs lane.
+    let lib = h.get_by_label_contains("elderly").rect();
+    let legs = lane_rect(&h, "legs lane");
+    let target = Pos2::new(x_of(&h, legs.left(), 200.0), legs.center().y);
+    drag(&mut h, lib.center(), target);
+    let legs_clips = &h.state().timeline().part_lane(BodyPart::Legs).clips;
+    assert_eq!(legs_clips.len(), 1, "dropped on the legs lane");
+    assert!(legs_clips[0].reference.ends_with("elderly.bvh"));
+    assert!((198..=202).contains(&legs_clips[0].start));
+    h.get_by_label_contains("style clip on legs lane: elderly");
+
+    // The context menu of the spine lane adds a style clip from the library too.
+    let spine = lane_rect(&h, "spine lane");
+    let at = Pos2::new(x_of(&h, spine.left(), 20.0), spine.center().y);
+    h.hover_at(at);
+    h.event(Event::PointerButton {
+        pos: at,
+        button: PointerButton::Secondary,
+        pressed: true,
+        modifiers: Modifiers::NONE,
+    });
+    h.event(Event::PointerButton {
+        pos: at,
+        button: PointerButton::Secondary,
+        pressed: false,
+        modifiers: Modifiers::NONE,
+    });
+    h.step();
+    h.step();
+    h.get_by_label("Add style clip here").hover();
+    h.step();
+    h.step();
+    h.get_by_label("active").click();
+    h.step();
+    h.step();
+    let spine_clips = &h.state().timeline().part_lane(BodyPart::Spine).clips;
+    assert_eq!(spine_clips.len(), 1, "added from the context menu");
+    assert!(spine_clips[0].reference.ends_with("active.bvh"));
+
+    // Save to a temp path, open it again: the same document.
+    let path = dir.path().join("proj").join("scene.json");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    h.state()
+        .sender()
+        .send(AppCommand::SaveAs(Some(path.clone())))
+        .unwrap();
+    wait(&mut h, "the save", |s| s.busy == 0 && !s.is_dirty());
+    assert!(path.exists());
+    let saved = h.state().timeline().clone();
+    h.state()
+        .sender()
+        .send(AppCommand::Ui(UICommand::New))
+        .unwrap();
+    h.step();
+    h.step();
+    assert!(h.state().timeline().text_tracks()[0].clips.is_empty());
+    h.state()
+        .sender()
+        .send(AppCommand::Open(Some(path.clone())))
+        .unwrap();
+    wait(&mut h, "the load", |s| s.busy == 0 && s.path.is_some());
+    assert_eq!(*h.state().timeline(), saved, "reopened equal");
+    let (lane, clip) = h
+        .state()
+        .timeline()
+        .clip(h.state().timeline().part_lane(BodyPart::Legs).clips[0].id)
+        .unwrap();
+    assert_eq!(lane, LaneId::Part(BodyPart::Legs));
+    if let ClipRef::Style(s) = clip {
+        assert!(h
+            .state()
+            .timeline()
+            .resolve_reference(&s.reference)
+            .exists());
+    }
+}
+
+#[test]
+fn unsaved_changes_ask_before_new_and_errors_reach_the_status_bar() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    // Make the demo dirty: delete a clip with the Delete key.
+    h.get_by_label("text clip: a person walks forward").click();
+    h.step();
+    h.key_press(Key::Delete);
+    h.step();
+    h.step();
+    assert!(h.state().is_dirty());
+    assert!(h.state().window_title().starts_with('*'));
+    h.key_press_modifiers(Modifiers::COMMAND, Key::N);
+    h.step();
+    h.step();
+    h.get_by_label("Unsaved changes");
+    h.get_by_label("Cancel").click();
+    h.step();
+    h.step();
+    assert!(h.state().modal.is_none());
+    assert_eq!(
+        h.state().timeline().text_tracks()[0].clips.len(),
+        1,
+        "work kept"
+    );
+
+    // Opening a broken file shows its name and the reason, and keeps the document.
+    let bad = dir.path().join("broken.json");
+    std::fs::write(&bad, "{ not json").unwrap();
+    h.key_press_modifiers(Modifiers::COMMAND, Key::N);
+    h.step();
+    h.step();
+    h.get_by_label("Discard").click();
+    h.step();
+    h.step();
+    assert!(h.state().timeline().text_tracks()[0].clips.is_empty());
+    h.state()
+        .sender()
+        .send(AppCommand::Open(Some(bad.clone())))
+        .unwrap();
+    wait(&mut h, "the failed load", |s| {
+        s.busy == 0 && s.status.last().is_some_and(|m| m.1.contains("broken.json"))
+    });
+    assert_eq!(
+        h.state().status.last().unwrap().0,
+        flexmogen::app::Severity::Error
+    );
+
+    // Importing a file that is not BVH is refused with the file and reason.
+    let not_bvh = dir.path().join("nope.bvh");
+    std::fs::write(&not_bvh, "hello").unwrap();
+    h.state()
+        .sender()
+        .send(AppCommand::ImportStyle(Some(not_bvh)))
+        .unwrap();
+    wait(&mut h, "the import check", |s| {
+        s.status
+            .last()
+            .is_some_and(|m| m.1.starts_with("Cannot use"))
+    });
+    assert!(h.state().status.last().unwrap().1.contains("nope.bvh"));
+}
+
+#[test]
+fn ui_frames_are_fast() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    for _ in 0..60 {
+        h.step();
+    }
+    let median = h.state().frame_times.median().unwrap();
+    // Generous for debug builds on a busy CI machine; release frames are far below.
+    assert!(median < 16.0, "median UI frame {median:.2} ms");
+}
