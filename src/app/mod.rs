@@ -321,6 +321,8 @@ impl Studio {
             self.library.scan_shipped(dir, wake);
             let w = ui.available_width();
             TimelineWidget::fit(&mut self.view, self.editor.timeline(), w);
+            // With auto-regenerate on, the opened document is generated right away.
+            self.generation.on_edit(ui.input(|i| i.time));
         }
         let now = ui.input(|i| i.time);
 

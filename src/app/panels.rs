@@ -261,15 +261,17 @@ impl Studio {
                 EntryState::Invalid(_) => ("invalid".to_string(), false),
             };
             let origin = if e.shipped { "" } else { " · imported" };
-            let label = RichText::new(format!("{}   {detail}{origin}", e.name));
-            let label = if matches!(e.state, EntryState::Invalid(_)) {
-                label.color(ERROR_RED)
+            let name = RichText::new(&e.name);
+            let name = if matches!(e.state, EntryState::Invalid(_)) {
+                name.color(ERROR_RED)
             } else {
-                label
+                name
             };
-            let r = ui.add_sized(
-                [ui.available_width(), 22.0],
-                egui::Button::selectable(selected, label).sense(egui::Sense::click_and_drag()),
+            let r = ui.add(
+                egui::Button::selectable(selected, name)
+                    .right_text(RichText::new(format!("{detail}{origin}")).weak())
+                    .min_size(egui::vec2(ui.available_width(), 22.0))
+                    .sense(egui::Sense::click_and_drag()),
             );
             let r = match &e.state {
                 EntryState::Invalid(why) => r.on_hover_text(why.as_str()),
