@@ -365,3 +365,49 @@ fn ui_frames_are_fast() {
     // Generous for debug builds on a busy CI machine; release frames are far below.
     assert!(median < 16.0, "median UI frame {median:.2} ms");
 }
+
+#[test]
+fn autosave_writes_recovery_and_the_next_start_offers_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let recovery = dir.path().join("recovery.json");
+    let mut c = AppConfig::new(Box::new(SimulatedBackend {
+        step_time: Duration::from_millis(1),
+    }));
+    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    c.recovery_path = Some(recovery.clone());
+    c.autosave_seconds = 0.5;
+    let mut s = Studio::new(c);
+    s.generation.auto = false;
+    let mut h = Harness::builder()
+        .with_size([1280.0, 800.0])
+        .with_step_dt(1.0 / 60.0)
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s);
+    wait(&mut h, "the style library", library_ready);
+    h.get_by_label("text clip: a person walks forward").click();
+    h.step();
+    h.key_press(Key::Delete);
+    wait(&mut h, "the autosave", |_| recovery.exists());
+    let edited = h.state().timeline().clone();
+
+    // Next start: the modal offers the autosave; Restore brings it back, unsaved.
+    let rec = flexmogen::timeline::project::load_recovery_from(&recovery)
+        .unwrap()
+        .expect("a recovery file");
+    let mut c = AppConfig::new(Box::new(SimulatedBackend {
+        step_time: Duration::from_millis(1),
+    }));
+    c.recovery_path = Some(recovery.clone());
+    c.recovered = Some(rec);
+    let mut h = Harness::builder()
+        .with_size([1280.0, 800.0])
+        .with_step_dt(1.0 / 60.0)
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), Studio::new(c));
+    h.step();
+    h.get_by_label("Restore unsaved work?");
+    h.get_by_label("Restore").click();
+    h.step();
+    h.step();
+    assert!(h.state().modal.is_none());
+    assert_eq!(*h.state().timeline(), edited);
+    assert!(h.state().is_dirty(), "restored work is unsaved until saved");
+}
