@@ -3,3 +3,4 @@
 pub mod io;
 pub mod motion;
 pub mod train;
+pub mod viewport;
