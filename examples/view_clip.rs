@@ -1,6 +1,6 @@
 //! Minimal viewer: plays one BVH clip in the viewport.
 //!
-//! `cargo run --example view_clip -- FILE.bvh [--profile [FRAMES]]`
+//! `cargo run --example view_clip -- FILE.bvh [--profile [FRAMES]] [--msaa N] [--no-ghosts]`
 //! Dataset-2 (Bandai) files load onto the model skeleton; other BVH files load as they are.
 //! `--profile` repaints continuously without vsync and prints frame-time statistics every FRAMES
 //! frames (default 300) to stderr.
@@ -15,11 +15,15 @@ use std::time::Instant;
 struct Args {
     path: PathBuf,
     profile: Option<usize>,
+    msaa: u32,
+    ghosts: bool,
 }
 
 fn parse_args() -> Result<Args, String> {
     let mut path = None;
     let mut profile = None;
+    let mut msaa = 4;
+    let mut ghosts = true;
     let mut it = std::env::args().skip(1).peekable();
     while let Some(a) = it.next() {
         if a == "--profile" {
@@ -28,14 +32,27 @@ fn parse_args() -> Result<Args, String> {
                 it.next();
             }
             profile = Some(n.unwrap_or(300));
+        } else if a == "--msaa" {
+            msaa = it
+                .next()
+                .and_then(|s| s.parse().ok())
+                .ok_or("--msaa needs 1, 2 or 4")?;
+        } else if a == "--no-ghosts" {
+            ghosts = false;
         } else if path.is_none() {
             path = Some(PathBuf::from(a));
         } else {
             return Err(format!("unexpected argument {a}"));
         }
     }
-    let path = path.ok_or("usage: view_clip FILE.bvh [--profile [FRAMES]]")?;
-    Ok(Args { path, profile })
+    let path =
+        path.ok_or("usage: view_clip FILE.bvh [--profile [FRAMES]] [--msaa N] [--no-ghosts]")?;
+    Ok(Args {
+        path,
+        profile,
+        msaa,
+        ghosts,
+    })
 }
 
 fn load(path: &Path) -> Result<Motion, String> {
@@ -135,9 +152,9 @@ impl eframe::App for ViewClip {
         egui::Panel::top("view_clip_bar").show(ui, |ui| {
             ui.horizontal(|ui| {
                 let label = if self.playback.playing {
-                    "⏸ Pause"
+                    "Pause"
                 } else {
-                    "▶ Play"
+                    "Play"
                 };
                 if ui.button(label).clicked() {
                     self.playback.toggle();
@@ -208,7 +225,11 @@ fn main() -> Result<(), String> {
         ..Default::default()
     };
     // The viewport draws in egui's pass: give it 4x MSAA and a depth buffer.
-    PassConfig::RECOMMENDED.apply(&mut options);
+    PassConfig {
+        msaa_samples: args.msaa,
+        ..PassConfig::RECOMMENDED
+    }
+    .apply(&mut options);
     // egui's dithering costs a noticeable share of a frame on a software rasterizer.
     options.dithering = false;
     let pass = PassConfig::of(&options);
@@ -216,6 +237,8 @@ fn main() -> Result<(), String> {
         options.wgpu_options.surface.present_mode = eframe::wgpu::PresentMode::AutoNoVsync;
     }
     let profile = args.profile;
+    let mut scene_options = SceneOptions::default();
+    scene_options.ghosts.enabled = args.ghosts;
     eframe::run_native(
         "flexmogen-view-clip",
         options,
@@ -234,7 +257,7 @@ fn main() -> Result<(), String> {
                 playback,
                 motion,
                 name,
-                options: SceneOptions::default(),
+                options: scene_options,
                 viewport: {
                     let mut v = Viewport::new(rs, pass)?;
                     v.follow = true; // clips walk out of a fixed frame in a few seconds

@@ -186,7 +186,7 @@ impl Gpu {
             back,
         );
 
-        let (verts, idx) = geometry::capsule_mesh(12, 4);
+        let (verts, idx) = geometry::capsule_mesh(10, 3);
         Gpu {
             sample_count,
             encode_srgb: !color_format.is_srgb(),
