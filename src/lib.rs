@@ -6,3 +6,4 @@ pub mod io;
 pub mod motion;
 pub mod timeline;
 pub mod train;
+pub mod viewport;
