@@ -191,11 +191,11 @@ fn style_slots_follow_lane_then_track_then_none() {
     input.parts.root = vec![style(0, 40, r, 1.0)];
     let s = compile(&input);
     for k in 0..100 {
-        for part in STYLE_PARTS {
-            let got = &s.style_at(k)[part.range()];
+        for part in StyleSlot::ALL {
+            let got = &s.style_at(k)[slot_range(part)];
             let lane = match part {
-                StylePart::LeftArm if (25..75).contains(&k) => Some(l),
-                StylePart::Root | StylePart::Trajectory if k < 10 => Some(r),
+                StyleSlot::LeftArm if (25..75).contains(&k) => Some(l),
+                StyleSlot::Root if k < 10 => Some(r),
                 _ => None,
             };
             let want = lane.or((k < 50).then_some(w));
@@ -216,24 +216,52 @@ fn style_slots_follow_lane_then_track_then_none() {
 }
 
 #[test]
-fn style_part_slots_are_the_documented_order() {
-    let names: Vec<_> = STYLE_PARTS.iter().map(|p| p.name()).collect();
+fn style_slots_are_the_networks_order() {
+    let names: Vec<_> = StyleSlot::ALL.iter().map(|p| p.name()).collect();
     assert_eq!(
         names,
         [
-            "legs",
+            "left_leg",
+            "right_leg",
             "spine",
             "left_arm",
             "right_arm",
-            "root",
-            "trajectory"
+            "root"
         ]
     );
-    for (i, p) in STYLE_PARTS.iter().enumerate() {
-        assert_eq!(p.slot(), i);
-        assert_eq!(p.range(), i * 64..(i + 1) * 64);
+    for (i, p) in StyleSlot::ALL.iter().enumerate() {
+        assert_eq!(p.index(), i);
+        assert_eq!(slot_range(*p), i * 64..(i + 1) * 64);
     }
     assert_eq!(NUM_STYLE_PARTS * PART_DIM, STYLE_DIM);
+    use flexmogen::motion::model::BodyPart;
+    assert_eq!(lane_of(StyleSlot::LeftLeg), BodyPart::Legs);
+    assert_eq!(lane_of(StyleSlot::RightLeg), BodyPart::Legs);
+    assert_eq!(lane_of(StyleSlot::Root), BodyPart::Root);
+    assert_eq!(lane_of(StyleSlot::Spine), BodyPart::Spine);
+}
+
+#[test]
+fn legs_lane_fills_both_leg_slots_at_their_code_positions() {
+    // A code whose slot i holds the value i: the Score must copy slot by slot, not reorder.
+    let mut c = [0.0; STYLE_DIM];
+    for (i, x) in c.iter_mut().enumerate() {
+        *x = (i / PART_DIM) as f32 + 1.0;
+    }
+    let mut input = ScoreInput {
+        frames: 16,
+        ..Default::default()
+    };
+    input.parts.legs = vec![style(0, 16, StyleCode(c), 1.0)];
+    let s = compile(&input);
+    for k in 0..s.tokens {
+        assert!(s.has_part_style(k, StyleSlot::LeftLeg));
+        assert!(s.has_part_style(k, StyleSlot::RightLeg));
+        assert!(!s.has_part_style(k, StyleSlot::Spine));
+        assert!(s.style_at(k)[0..64].iter().all(|&v| v == 1.0));
+        assert!(s.style_at(k)[64..128].iter().all(|&v| v == 2.0));
+        assert!(s.style_at(k)[128..].iter().all(|&v| v == 0.0));
+    }
 }
 
 #[test]
@@ -269,8 +297,8 @@ fn strength_zero_equals_no_style_and_scales_from_null() {
     lane_off.parts.spine = vec![style(0, 80, code(5.0), 0.0)];
     let s = compile(&lane_off);
     for k in 0..20 {
-        for part in STYLE_PARTS {
-            assert_eq!(s.has_part_style(k, part), part != StylePart::Spine);
+        for part in StyleSlot::ALL {
+            assert_eq!(s.has_part_style(k, part), part != StyleSlot::Spine);
         }
     }
 }
@@ -383,7 +411,7 @@ fn slice_takes_token_rows() {
         assert_eq!(part.text_at(k), s.text_at(k + 10));
         assert_eq!(part.style_at(k), s.style_at(k + 10));
         assert_eq!(part.text_mask[k], s.text_mask[k + 10]);
-        for p in STYLE_PARTS {
+        for p in StyleSlot::ALL {
             assert_eq!(part.has_part_style(k, p), s.has_part_style(k + 10, p));
         }
     }

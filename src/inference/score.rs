@@ -12,8 +12,8 @@
 //!   frame so that an interval running to the end always reaches it.
 //! - **Overlap.** Within one track (text, whole-body style, or one part lane) the interval later in
 //!   the list wins where intervals overlap (the timeline lists later-added clips last, on top).
-//! - **Style per part.** For each of the six code slots ([`STYLE_PARTS`]) the clip in force on that
-//!   slot's lane wins, else the whole-body style track, else "no style" (masked, null code).
+//! - **Style per part.** For each of the six code slots ([`StyleSlot::ALL`], the networks' order) the
+//!   clip in force on that slot's lane ([`lane_of`]) wins, else the whole-body style track, else "no style" (masked, null code).
 //! - **Strength.** `null + strength · (code − null)`: 1 is the clip's code, 0 is "no style" (masked,
 //!   exactly as if no clip were in force on that track — but it still overrides the fallback, so a
 //!   strength-0 clip on a lane removes style from that part). Values above 1 extrapolate.
@@ -35,71 +35,28 @@ pub const STYLE_DIM: usize = 384;
 /// Width of one body part's slice of a style code.
 pub const PART_DIM: usize = 64;
 /// Number of slices in a style code.
-pub const NUM_STYLE_PARTS: usize = 6;
+pub const NUM_STYLE_PARTS: usize = crate::inference::config::STYLE_SLOTS;
 
-/// One 64-wide slot of the style code.
-///
-/// The paper's code is "five body parts … together with a root component, 6 × 64 = 384". Our five body
-/// parts are [`BodyPart::ALL`] (legs, spine, left arm, right arm, root = Hips), which fill slots 0–4
-/// in that order; slot 5 is the paper's root component, the style of the root *trajectory* (how the
-/// character travels: bounce, sway, speed changes), which `BodyPart::Root` also owns ("Hips and the
-/// root trajectory"). Both root slots therefore follow the `root` lane, and the five lanes of the
-/// project file address all six slots. The style encoder must emit its code in this order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum StylePart {
-    Legs,
-    Spine,
-    LeftArm,
-    RightArm,
-    Root,
-    Trajectory,
+/// The slots of a style code are the networks' own [`StyleSlot`]s, in [`StyleSlot::ALL`] order
+/// (`[LeftLeg, RightLeg, Spine, LeftArm, RightArm, Root]`): the Score must lay codes out exactly as
+/// the style encoder emits them and SAM reads them, so there is no second table here. A lane drives
+/// the slots [`StyleSlot::for_part`] gives it (`legs` → both leg slots, `root` → the root slot).
+pub use crate::inference::style::StyleSlot;
+
+/// The range of `slot` within a 384-wide code.
+pub fn slot_range(slot: StyleSlot) -> Range<usize> {
+    slot.index() * PART_DIM..(slot.index() + 1) * PART_DIM
 }
 
-/// The slots of a style code, in storage order (slot `i` is `code[64 i .. 64 (i + 1)]`).
-pub const STYLE_PARTS: [StylePart; NUM_STYLE_PARTS] = [
-    StylePart::Legs,
-    StylePart::Spine,
-    StylePart::LeftArm,
-    StylePart::RightArm,
-    StylePart::Root,
-    StylePart::Trajectory,
-];
-
-impl StylePart {
-    /// Index of this slot in [`STYLE_PARTS`].
-    pub fn slot(self) -> usize {
-        self as usize
-    }
-
-    /// The range of this slot within a 384-wide code.
-    pub fn range(self) -> Range<usize> {
-        self.slot() * PART_DIM..(self.slot() + 1) * PART_DIM
-    }
-
-    /// The timeline lane that drives this slot.
-    pub fn lane(self) -> BodyPart {
-        match self {
-            StylePart::Legs => BodyPart::Legs,
-            StylePart::Spine => BodyPart::Spine,
-            StylePart::LeftArm => BodyPart::LeftArm,
-            StylePart::RightArm => BodyPart::RightArm,
-            StylePart::Root | StylePart::Trajectory => BodyPart::Root,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            StylePart::Legs => "legs",
-            StylePart::Spine => "spine",
-            StylePart::LeftArm => "left_arm",
-            StylePart::RightArm => "right_arm",
-            StylePart::Root => "root",
-            StylePart::Trajectory => "trajectory",
-        }
-    }
+/// The timeline lane that drives `slot` (the inverse of [`StyleSlot::for_part`]).
+pub fn lane_of(slot: StyleSlot) -> BodyPart {
+    BodyPart::ALL
+        .into_iter()
+        .find(|p| StyleSlot::for_part(*p).contains(&slot))
+        .expect("every style slot belongs to one body-part lane")
 }
 
-/// A 384-d style code: six 64-d slices in [`STYLE_PARTS`] order.
+/// A 384-d style code: six 64-d slices in [`StyleSlot::ALL`] order.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StyleCode(pub [f32; STYLE_DIM]);
 
@@ -107,8 +64,8 @@ impl StyleCode {
     /// The null code, "no style": zero, the mean of the style VAE's N(0, I) prior.
     pub const NULL: StyleCode = StyleCode([0.0; STYLE_DIM]);
 
-    pub fn part(&self, part: StylePart) -> &[f32] {
-        &self.0[part.range()]
+    pub fn part(&self, slot: StyleSlot) -> &[f32] {
+        &self.0[slot_range(slot)]
     }
 }
 
@@ -255,7 +212,7 @@ pub struct Score {
     pub text: Vec<f32>,
     /// Per token: a prompt is in force.
     pub text_mask: Vec<bool>,
-    /// `tokens × 384`, row-major, slots in [`STYLE_PARTS`] order; the null code where masked.
+    /// `tokens × 384`, row-major, slots in [`StyleSlot::ALL`] order; the null code where masked.
     pub style: Vec<f32>,
     /// `tokens × 6`, row-major: slot `p` of token `k` carries style.
     pub style_mask: Vec<bool>,
@@ -400,13 +357,13 @@ impl Score {
         let mut style = Vec::with_capacity(tokens * STYLE_DIM);
         let mut style_mask = Vec::with_capacity(tokens * NUM_STYLE_PARTS);
         for k in 0..tokens {
-            for part in STYLE_PARTS {
-                let (lane, lane_of) = &lanes[&part.lane()];
-                let in_force = match lane_of[k] {
+            for slot in StyleSlot::ALL {
+                let (lane, in_lane) = &lanes[&lane_of(slot)];
+                let in_force = match in_lane[k] {
                     Some(i) => Some(&lane[i]),
                     None => whole[k].map(|i| &input.style[i]),
                 };
-                let r = part.range();
+                let r = slot_range(slot);
                 match in_force {
                     Some(iv) if iv.strength > 0.0 => {
                         let s = iv.strength;
@@ -445,9 +402,9 @@ impl Score {
         &self.style[k * STYLE_DIM..(k + 1) * STYLE_DIM]
     }
 
-    /// Whether slot `part` of token `k` carries style.
-    pub fn has_part_style(&self, k: usize, part: StylePart) -> bool {
-        self.style_mask[k * NUM_STYLE_PARTS + part.slot()]
+    /// Whether `slot` of token `k` carries style.
+    pub fn has_part_style(&self, k: usize, slot: StyleSlot) -> bool {
+        self.style_mask[k * NUM_STYLE_PARTS + slot.index()]
     }
 
     /// Per token: any slot carries style.
