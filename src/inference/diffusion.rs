@@ -209,6 +209,14 @@ impl Default for DdimOptions {
     }
 }
 
+/// Latent inpainting for sub-range regeneration: tokens with `keep[k]` are pinned to `latent`.
+pub struct Inpaint<'a> {
+    /// The previous result's clean latent, same shape as the one sampled.
+    pub latent: &'a Tensor,
+    /// Per token: keep the previous latent (`true`) or regenerate (`false`).
+    pub keep: &'a [bool],
+}
+
 /// DDIM (Song et al.) for an x̂0 predictor, from `z_T ~ N(0, I)` of `shape` drawn from `seed`. Calls
 /// `on_step` after every step and checks `cancel` before every step (→ [`InferenceError::Cancelled`]).
 /// Returns the last x̂0 (ᾱ_prev = 1 at the last step, so it equals z_0).
@@ -221,6 +229,25 @@ pub fn ddim_sample(
     on_step: &mut dyn FnMut(&StepPreview),
     cancel: &dyn Fn() -> bool,
 ) -> std::result::Result<Tensor, InferenceError> {
+    ddim_sample_inpaint(model, sched, shape, opts, None, dev, on_step, cancel)
+}
+
+/// [`ddim_sample`] with optional inpainting (RePaint-style, without resampling): before every step the
+/// kept tokens of `z_t` are replaced by the previous latent re-noised to that step with the seed's
+/// initial noise, `√ᾱ_t z_prev + √(1−ᾱ_t) ε_T`, so the edited tokens are denoised in the context of
+/// the old motion; x̂0 (previews and the result) carries the previous latent exactly on kept tokens.
+/// Using the same ε as the first sample means an unedited re-run reproduces the old trajectory.
+#[allow(clippy::too_many_arguments)]
+pub fn ddim_sample_inpaint(
+    model: &dyn X0Predictor,
+    sched: &NoiseSchedule,
+    shape: &[usize],
+    opts: &DdimOptions,
+    inpaint: Option<&Inpaint>,
+    dev: &Device,
+    on_step: &mut dyn FnMut(&StepPreview),
+    cancel: &dyn Fn() -> bool,
+) -> std::result::Result<Tensor, InferenceError> {
     if opts.steps == 0 {
         return Err(InferenceError::BadInput(
             "sampling needs at least 1 step".into(),
@@ -229,14 +256,48 @@ pub fn ddim_sample(
     let ts = ddim_timesteps(sched.train_steps(), opts.steps);
     let mut rng = SeededRng::new(opts.seed);
     let mut z = rng.randn(shape, dev)?;
+    // (1, N, 1) masks: 1 where the previous latent is kept.
+    let pin = match inpaint {
+        Some(ip) => {
+            if ip.latent.dims() != shape {
+                return Err(InferenceError::BadInput(format!(
+                    "inpainting latent is {:?}, the sequence is {:?}",
+                    ip.latent.dims(),
+                    shape
+                )));
+            }
+            if shape.len() != 3 || ip.keep.len() != shape[1] {
+                return Err(InferenceError::BadInput(format!(
+                    "inpainting mask has {} tokens, the sequence {:?}",
+                    ip.keep.len(),
+                    shape
+                )));
+            }
+            let m: Vec<f32> = ip.keep.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
+            let keep = Tensor::from_vec(m, (1, shape[1], 1), dev)?;
+            let free = (1.0 - &keep)?;
+            Some((ip.latent.clone(), z.clone(), keep, free))
+        }
+        None => None,
+    };
+    let pin_x0 = |x0: Tensor| -> std::result::Result<Tensor, InferenceError> {
+        Ok(match &pin {
+            Some((prev, _, keep, free)) => (x0.broadcast_mul(free)? + prev.broadcast_mul(keep)?)?,
+            None => x0,
+        })
+    };
     let n = ts.len();
     let mut x0 = z.clone();
     for (i, &t) in ts.iter().enumerate() {
         if cancel() {
             return Err(InferenceError::Cancelled);
         }
-        x0 = model.predict_x0(&z, t)?;
         let a_t = sched.alpha_bar(t);
+        if let Some((prev, eps0, keep, free)) = &pin {
+            let known = sched.q_sample(prev, eps0, t)?;
+            z = (z.broadcast_mul(free)? + known.broadcast_mul(keep)?)?;
+        }
+        x0 = pin_x0(model.predict_x0(&z, t)?)?;
         let a_prev = if i + 1 < n {
             sched.alpha_bar(ts[i + 1])
         } else {

@@ -52,13 +52,14 @@ pub mod style;
 pub mod text;
 pub mod vae;
 pub mod weights;
+pub mod worker;
 
 pub use chunked::{forward_chunked, prepare_rows, GuidedDenoiser, Row};
 pub use config::{ModelConfig, Schedule, STYLE_SLOTS, TEXT_DIM};
 pub use denoiser::{Denoiser, Prepared};
 pub use diffusion::{
-    ddim_sample, ddim_timesteps, DdimOptions, Guidance, NoiseSchedule, SeededRng, StepPreview,
-    X0Predictor,
+    ddim_sample, ddim_sample_inpaint, ddim_timesteps, DdimOptions, Guidance, Inpaint,
+    NoiseSchedule, SeededRng, StepPreview, X0Predictor,
 };
 pub use style::{StyleDecoder, StyleEncoder, StyleSlot};
 pub use vae::MotionVae;
@@ -390,6 +391,19 @@ impl Model {
         on_step: &mut dyn FnMut(&StepPreview),
         cancel: &dyn Fn() -> bool,
     ) -> Result<Tensor, InferenceError> {
+        self.sample_inpaint(cond, opts, None, on_step, cancel)
+    }
+
+    /// [`Self::sample`] keeping the tokens `inpaint.keep` of a previous latent (sub-range
+    /// regeneration, see [`ddim_sample_inpaint`]).
+    pub fn sample_inpaint(
+        &self,
+        cond: &Conditions,
+        opts: &SampleOptions,
+        inpaint: Option<&Inpaint>,
+        on_step: &mut dyn FnMut(&StepPreview),
+        cancel: &dyn Fn() -> bool,
+    ) -> Result<Tensor, InferenceError> {
         cond.check(&self.config)?;
         let g = GuidedDenoiser::new(
             &self.nets.denoiser,
@@ -398,11 +412,12 @@ impl Model {
             opts.chunk_tokens,
             &self.device,
         )?;
-        ddim_sample(
+        ddim_sample_inpaint(
             &g,
             &self.schedule,
             &[1, cond.tokens, self.config.latent_dim()],
             &opts.ddim,
+            inpaint,
             &self.device,
             on_step,
             cancel,

@@ -1,0 +1,521 @@
+//! The background inference worker: one thread that owns the text embedder and a style-code cache,
+//! runs one job at a time (Score → conditions → DDIM → decode → poses) and reports over a channel.
+//! The app and the CLI both go through it, so there is one generation code path. No UI types.
+//!
+//! * Cancel: the job's flag is checked before every DDIM step (the sampler's cancel closure), so a
+//!   cancelled job stops within one step and reports [`JobEvent::Cancelled`].
+//! * Previews: x̂0 is decoded (VAE → features → poses) every `preview_every` steps or interval; the
+//!   decode costs about one denoiser pass, so previews are rationed rather than sent every step.
+//! * Sub-range regeneration: with [`JobRequest::regenerate`] the tokens outside the edited frames are
+//!   pinned to the previous result's latent ([`super::ddim_sample_inpaint`]).
+//! * Style codes are narrower than 64 per slot in small configs (tests): a code of `6 × w` values is
+//!   stored slot by slot in the first `w` values of each 64-wide Score slot, and read back the same
+//!   way, so the Score's layout stays [`StyleSlot`] order for every config.
+
+use super::score::{
+    ClipScoreInput, PartLanes, Score, ScoreError, ScoreInput, StyleCode, StyleCoder, StyleInterval,
+    StyleSlot, TextEmbedder, TextInterval, NUM_STYLE_PARTS, PART_DIM, STYLE_DIM,
+};
+use super::{
+    Conditions, DdimOptions, Guidance, InferenceError, Inpaint, Model, SampleOptions, StepPreview,
+};
+use crate::io::IoError;
+use crate::motion::features::{self, FeatureError, RootStart};
+use crate::motion::model::BodyPart;
+use crate::motion::Motion;
+use crate::timeline::CompiledTimeline;
+use candle_core::Tensor;
+use std::collections::HashMap;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime};
+
+/// Frames per second of generated motion (the model's rate).
+pub const FPS: f32 = 30.0;
+
+/// The conditions of a job: style as clip paths (resolved on the worker, cached) or as codes.
+#[derive(Clone, Debug)]
+pub enum JobInput {
+    Clips(ClipScoreInput),
+    Resolved(ScoreInput),
+}
+
+impl JobInput {
+    pub fn frames(&self) -> usize {
+        match self {
+            JobInput::Clips(c) => c.frames,
+            JobInput::Resolved(s) => s.frames,
+        }
+    }
+}
+
+/// DDIM and guidance settings of one job.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SamplerOptions {
+    pub steps: usize,
+    pub w_content: f32,
+    pub w_style: f32,
+    pub seed: u64,
+}
+
+impl Default for SamplerOptions {
+    fn default() -> Self {
+        SamplerOptions {
+            steps: 100,
+            w_content: 2.0,
+            w_style: 1.0,
+            seed: 0,
+        }
+    }
+}
+
+/// How often to decode and send a preview.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PreviewEvery {
+    Never,
+    /// Every `n` steps (and the last).
+    Steps(usize),
+    /// At most once per interval.
+    Interval(Duration),
+}
+
+/// A previous result whose latent is kept outside `frames` (sub-range regeneration).
+#[derive(Clone, Debug)]
+pub struct Regenerate {
+    /// Frames to regenerate, `[start, end)`; widened to whole latent tokens.
+    pub frames: Range<usize>,
+    /// The previous result's clean latent `(1, N, C)` ([`JobEvent::Done`]'s).
+    pub latent: Tensor,
+}
+
+#[derive(Clone, Debug)]
+pub struct JobRequest {
+    /// The conditions; their `frames` is the length generated.
+    pub input: JobInput,
+    pub sampler: SamplerOptions,
+    pub preview_every: PreviewEvery,
+    pub regenerate: Option<Regenerate>,
+}
+
+impl JobRequest {
+    /// A job for a compiled timeline (the app and `flexmogen generate PROJECT.json`).
+    pub fn from_compiled(c: &CompiledTimeline) -> Self {
+        JobRequest {
+            input: JobInput::Clips(clip_score_input(c)),
+            sampler: SamplerOptions {
+                steps: c.sampler.steps as usize,
+                w_content: c.sampler.w_content,
+                w_style: c.sampler.w_style,
+                seed: c.sampler.seed,
+            },
+            preview_every: PreviewEvery::Steps(10),
+            regenerate: None,
+        }
+    }
+}
+
+/// The Score input of a compiled timeline: its intervals with the resolved reference paths; the
+/// clip strength passes through.
+pub fn clip_score_input(c: &CompiledTimeline) -> ClipScoreInput {
+    let style = |v: &[crate::timeline::StyleInterval]| -> Vec<StyleInterval<PathBuf>> {
+        v.iter()
+            .map(|s| StyleInterval {
+                start: i64::from(s.start),
+                end: i64::from(s.end),
+                code: s.reference.clone(),
+                strength: s.strength,
+            })
+            .collect()
+    };
+    let mut parts = PartLanes::default();
+    for p in BodyPart::ALL {
+        *parts.lane_mut(p) = style(c.part(p));
+    }
+    ClipScoreInput {
+        frames: c.frames as usize,
+        text: c
+            .text
+            .iter()
+            .map(|t| TextInterval {
+                start: i64::from(t.start),
+                end: i64::from(t.end),
+                prompt: t.prompt.clone(),
+            })
+            .collect(),
+        style: style(&c.style),
+        parts,
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerError {
+    #[error(transparent)]
+    Score(#[from] ScoreError),
+    #[error(transparent)]
+    Inference(#[from] InferenceError),
+    #[error("decoding the generated features: {0}")]
+    Features(#[from] FeatureError),
+    #[error("invalid job: {0}")]
+    BadRequest(String),
+    #[error("the worker thread has stopped")]
+    Stopped,
+    #[error("generation crashed: {0}")]
+    Panicked(String),
+}
+
+/// Reports of a job, in order; the last is `Done`, `Failed` or `Cancelled`.
+#[derive(Debug)]
+pub enum JobEvent {
+    /// Step `step` (1-based) of `steps` is done.
+    Progress {
+        step: usize,
+        steps: usize,
+        elapsed: Duration,
+    },
+    /// The decoded x̂0 after step `step` (1-based).
+    Preview {
+        motion: Motion,
+        step: usize,
+    },
+    /// The result and its clean latent (keep it for a later sub-range regeneration).
+    Done {
+        motion: Motion,
+        latent: Tensor,
+    },
+    Failed(WorkerError),
+    Cancelled,
+}
+
+/// A started job: its events and a cancel flag.
+pub struct JobHandle {
+    pub events: Receiver<JobEvent>,
+    pub cancel: Arc<AtomicBool>,
+}
+
+impl JobHandle {
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+
+    /// Blocks until the job ends, passing every event to `f`; returns the last one.
+    pub fn wait(self, mut f: impl FnMut(&JobEvent)) -> JobEvent {
+        for e in self.events.iter() {
+            f(&e);
+            if matches!(
+                e,
+                JobEvent::Done { .. } | JobEvent::Failed(_) | JobEvent::Cancelled
+            ) {
+                return e;
+            }
+        }
+        JobEvent::Failed(WorkerError::Stopped)
+    }
+}
+
+/// Called after every event is sent (the app passes `ctx.request_repaint`).
+pub type Notify = Arc<dyn Fn() + Send + Sync>;
+
+struct Job {
+    request: JobRequest,
+    events: Sender<JobEvent>,
+    cancel: Arc<AtomicBool>,
+    notify: Option<Notify>,
+}
+
+/// The background thread. Jobs run one after another; cancel a stale job before starting the next.
+pub struct Worker {
+    jobs: Option<Sender<Job>>,
+    thread: Option<JoinHandle<()>>,
+    model: Arc<Model>,
+}
+
+impl Worker {
+    /// Starts the thread; `text` is the text encoder ([`super::text::TextEncoder`]) or a fake.
+    pub fn spawn(model: Arc<Model>, text: impl TextEmbedder + Send + 'static) -> Worker {
+        let (tx, rx) = mpsc::channel::<Job>();
+        let m = model.clone();
+        let thread = std::thread::Builder::new()
+            .name("flexmogen-inference".into())
+            .spawn(move || {
+                let mut text = text;
+                let mut coder = ModelStyleCoder::new(m.clone());
+                for job in rx {
+                    run_job(&m, &mut text, &mut coder, job);
+                }
+            })
+            .expect("spawning the inference thread");
+        Worker {
+            jobs: Some(tx),
+            thread: Some(thread),
+            model,
+        }
+    }
+
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    pub fn start(&self, request: JobRequest) -> JobHandle {
+        self.start_notify(request, None)
+    }
+
+    /// [`Self::start`], calling `notify` after each event.
+    pub fn start_notify(&self, request: JobRequest, notify: Option<Notify>) -> JobHandle {
+        self.start_with(request, Arc::new(AtomicBool::new(false)), notify)
+    }
+
+    /// [`Self::start_notify`] with a cancel flag the caller already shares (an adapter's own).
+    pub fn start_with(
+        &self,
+        request: JobRequest,
+        cancel: Arc<AtomicBool>,
+        notify: Option<Notify>,
+    ) -> JobHandle {
+        let (tx, rx) = mpsc::channel();
+        let job = Job {
+            request,
+            events: tx.clone(),
+            cancel: cancel.clone(),
+            notify: notify.clone(),
+        };
+        let sent = self.jobs.as_ref().is_some_and(|j| j.send(job).is_ok());
+        if !sent {
+            let _ = tx.send(JobEvent::Failed(WorkerError::Stopped));
+            if let Some(n) = notify {
+                n();
+            }
+        }
+        JobHandle { events: rx, cancel }
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        // Closing the queue ends the thread after its current job; do not wait for it (the UI
+        // must not block on a long job at exit).
+        self.jobs.take();
+        self.thread.take();
+    }
+}
+
+fn run_job(model: &Model, text: &mut dyn TextEmbedder, coder: &mut ModelStyleCoder, job: Job) {
+    let send = |e: JobEvent| {
+        let _ = job.events.send(e);
+        if let Some(n) = &job.notify {
+            n();
+        }
+    };
+    if job.cancel.load(Ordering::Relaxed) {
+        send(JobEvent::Cancelled);
+        return;
+    }
+    // A bug in one job (or in a caller's embedder) must not take the thread and every later job
+    // with it: report it as this job's failure.
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        generate(model, text, coder, &job.request, &job.cancel, &send)
+    }))
+    .unwrap_or_else(|p| {
+        let why = p
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| p.downcast_ref::<&str>().copied())
+            .unwrap_or("unknown panic");
+        Err(WorkerError::Panicked(why.to_string()))
+    });
+    match result {
+        Ok((motion, latent)) => send(JobEvent::Done { motion, latent }),
+        Err(WorkerError::Inference(InferenceError::Cancelled)) => send(JobEvent::Cancelled),
+        Err(e) => send(JobEvent::Failed(e)),
+    }
+}
+
+/// Score conditions → the model's per-token [`Conditions`] (slot widths as in the module doc).
+pub fn conditions_from_score(model: &Model, score: &Score) -> Result<Conditions, WorkerError> {
+    let mut c = model.conditions(score.tokens * model.config.frames_per_token);
+    if c.tokens != score.tokens || c.text_dim != super::TEXT_DIM {
+        return Err(WorkerError::BadRequest(format!(
+            "score has {} tokens, the model wants {} tokens of {}-d text",
+            score.tokens, c.tokens, c.text_dim
+        )));
+    }
+    let w = model.config.style.part_width;
+    if w > PART_DIM {
+        return Err(WorkerError::BadRequest(format!(
+            "the model's style slots are {w} wide, the Score holds {PART_DIM}"
+        )));
+    }
+    c.text.copy_from_slice(&score.text);
+    c.has_text.copy_from_slice(&score.text_mask);
+    for k in 0..score.tokens {
+        let code = score.style_at(k);
+        for s in StyleSlot::ALL {
+            let dst = k * c.style_dim + s.index() * w;
+            let src = s.index() * PART_DIM;
+            c.style[dst..dst + w].copy_from_slice(&code[src..src + w]);
+        }
+        c.has_style[k] = score.style_mask[k * NUM_STYLE_PARTS..(k + 1) * NUM_STYLE_PARTS]
+            .iter()
+            .any(|&b| b);
+    }
+    Ok(c)
+}
+
+/// Token mask of a regeneration: `true` (keep) outside `frames` widened to whole tokens.
+pub fn keep_mask(tokens: usize, frames: &Range<usize>, frames_per_token: usize) -> Vec<bool> {
+    let a = frames.start / frames_per_token;
+    let b = frames.end.div_ceil(frames_per_token);
+    (0..tokens).map(|k| k < a || k >= b).collect()
+}
+
+fn features_to_motion(f: &features::Features) -> Result<Motion, WorkerError> {
+    Ok(features::decode(f, FPS, RootStart::default())?)
+}
+
+fn generate(
+    model: &Model,
+    text: &mut dyn TextEmbedder,
+    coder: &mut ModelStyleCoder,
+    req: &JobRequest,
+    cancel: &AtomicBool,
+    send: &dyn Fn(JobEvent),
+) -> Result<(Motion, Tensor), WorkerError> {
+    let started = Instant::now();
+    let frames = req.input.frames();
+    if frames == 0 {
+        return Err(ScoreError::NoFrames.into());
+    }
+    if req.sampler.steps == 0 {
+        return Err(WorkerError::BadRequest("steps must be at least 1".into()));
+    }
+    let input = match &req.input {
+        JobInput::Clips(c) => c.resolve(coder)?,
+        JobInput::Resolved(s) => s.clone(),
+    };
+    let score = Score::compile(&input, text)?;
+    let cond = conditions_from_score(model, &score)?;
+    let opts = SampleOptions {
+        ddim: DdimOptions {
+            steps: req.sampler.steps,
+            eta: 0.0,
+            seed: req.sampler.seed,
+        },
+        guidance: Guidance {
+            w_content: req.sampler.w_content,
+            w_style: req.sampler.w_style,
+        },
+        ..SampleOptions::default()
+    };
+    let keep = req
+        .regenerate
+        .as_ref()
+        .map(|r| keep_mask(cond.tokens, &r.frames, model.config.frames_per_token));
+    let inpaint = match (&req.regenerate, &keep) {
+        (Some(r), Some(k)) => Some(Inpaint {
+            latent: &r.latent,
+            keep: k,
+        }),
+        _ => None,
+    };
+    let mut last_preview: Option<Instant> = None;
+    let mut preview_error: Option<WorkerError> = None;
+    let mut on_step = |s: &StepPreview| {
+        let step = s.step + 1;
+        send(JobEvent::Progress {
+            step,
+            steps: s.steps,
+            elapsed: started.elapsed(),
+        });
+        let due = match req.preview_every {
+            PreviewEvery::Never => false,
+            PreviewEvery::Steps(n) => step.is_multiple_of(n.max(1)) || step == s.steps,
+            PreviewEvery::Interval(d) => last_preview.is_none_or(|t| t.elapsed() >= d),
+        };
+        if !due || cancel.load(Ordering::Relaxed) || preview_error.is_some() {
+            return;
+        }
+        last_preview = Some(Instant::now());
+        let preview = model
+            .decode(s.x0, frames, opts.decode_chunk_tokens)
+            .map_err(WorkerError::from)
+            .and_then(|f| features_to_motion(&f));
+        match preview {
+            Ok(motion) => send(JobEvent::Preview { motion, step }),
+            Err(e) => preview_error = Some(e),
+        }
+    };
+    let check = || cancel.load(Ordering::Relaxed);
+    let z = model.sample_inpaint(&cond, &opts, inpaint.as_ref(), &mut on_step, &check)?;
+    if let Some(e) = preview_error {
+        return Err(e);
+    }
+    let f = model.decode(&z, frames, opts.decode_chunk_tokens)?;
+    Ok((features_to_motion(&f)?, z))
+}
+
+/// Style codes of reference BVH files through the model's style encoder: read → retarget onto the
+/// model skeleton → features → mean code. Cached by path and modification time, so editing the
+/// timeline does not re-encode, while re-saving a reference does.
+pub struct ModelStyleCoder {
+    model: Arc<Model>,
+    cache: HashMap<PathBuf, (Option<SystemTime>, StyleCode)>,
+}
+
+impl ModelStyleCoder {
+    pub fn new(model: Arc<Model>) -> Self {
+        ModelStyleCoder {
+            model,
+            cache: HashMap::new(),
+        }
+    }
+
+    /// Codes encoded so far (for tests and diagnostics).
+    pub fn cached(&self) -> usize {
+        self.cache.len()
+    }
+
+    fn encode(&self, path: &Path) -> anyhow::Result<StyleCode> {
+        let clip = crate::io::bvh::read_file(path)?;
+        let r = crate::io::retarget::retarget(path, &clip.motion)?;
+        let f = features::encode(&r.motion)
+            .map_err(|e| IoError::invalid(path, format!("feature encoding: {e}")))?;
+        let code = self
+            .model
+            .encode_style(&f)
+            .map_err(|e| IoError::invalid(path, format!("style encoder: {e}")))?;
+        let w = self.model.config.style.part_width;
+        if w > PART_DIM || code.len() != w * NUM_STYLE_PARTS {
+            anyhow::bail!(
+                "{}: the style encoder gave {} values, expected {} slots of at most {PART_DIM}",
+                path.display(),
+                code.len(),
+                NUM_STYLE_PARTS
+            );
+        }
+        let mut out = [0.0f32; STYLE_DIM];
+        for s in 0..NUM_STYLE_PARTS {
+            out[s * PART_DIM..s * PART_DIM + w].copy_from_slice(&code[s * w..(s + 1) * w]);
+        }
+        Ok(StyleCode(out))
+    }
+}
+
+impl StyleCoder for ModelStyleCoder {
+    fn style_code(&mut self, clip: &Path) -> anyhow::Result<StyleCode> {
+        let mtime = std::fs::metadata(clip)
+            .map_err(|e| IoError::io(clip, e))?
+            .modified()
+            .ok();
+        if let Some((t, c)) = self.cache.get(clip) {
+            if *t == mtime {
+                return Ok(*c);
+            }
+        }
+        let c = self.encode(clip)?;
+        self.cache.insert(clip.to_path_buf(), (mtime, c));
+        Ok(c)
+    }
+}

@@ -1,0 +1,263 @@
+//! The inference worker on a tiny random model: events, previews, cancel, determinism, reference
+//! errors, style codes from BVH files and sub-range regeneration by latent inpainting.
+
+use candle_core::Device;
+use flexmogen::inference::score::*;
+use flexmogen::inference::text::{TextEmbedding, TEXT_DIM};
+use flexmogen::inference::worker::*;
+use flexmogen::inference::{Model, ModelConfig};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+
+/// Deterministic stand-in for MiniLM: a unit vector picked from the prompt's bytes.
+struct FakeText;
+
+impl TextEmbedder for FakeText {
+    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
+        Ok(prompts
+            .iter()
+            .map(|p| {
+                let mut e = [0.0; TEXT_DIM];
+                let h = p
+                    .bytes()
+                    .fold(7usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize));
+                e[h % TEXT_DIM] = 1.0;
+                e
+            })
+            .collect())
+    }
+}
+
+fn worker() -> Worker {
+    let model = Model::random(&ModelConfig::tiny(), 3, &Device::Cpu).unwrap();
+    Worker::spawn(Arc::new(model), FakeText)
+}
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/bandai")
+        .join(name)
+}
+
+fn request(frames: usize, steps: usize, seed: u64) -> JobRequest {
+    JobRequest {
+        input: JobInput::Clips(ClipScoreInput {
+            frames,
+            text: vec![TextInterval {
+                start: 0,
+                end: frames as i64,
+                prompt: "a person walks forward".into(),
+            }],
+            ..Default::default()
+        }),
+        sampler: SamplerOptions {
+            steps,
+            seed,
+            ..Default::default()
+        },
+        preview_every: PreviewEvery::Never,
+        regenerate: None,
+    }
+}
+
+fn done(e: JobEvent) -> (flexmogen::motion::Motion, candle_core::Tensor) {
+    match e {
+        JobEvent::Done { motion, latent } => (motion, latent),
+        other => panic!("expected Done, got {other:?}"),
+    }
+}
+
+#[test]
+fn progress_per_step_previews_and_result() {
+    let w = worker();
+    let mut req = request(40, 6, 1);
+    req.preview_every = PreviewEvery::Steps(2);
+    let mut progress = Vec::new();
+    let mut previews = Vec::new();
+    let last = w.start(req).wait(|e| match e {
+        JobEvent::Progress { step, steps, .. } => progress.push((*step, *steps)),
+        JobEvent::Preview { motion, step } => previews.push((*step, motion.num_frames())),
+        _ => {}
+    });
+    assert_eq!(progress, (1..=6).map(|s| (s, 6)).collect::<Vec<_>>());
+    assert_eq!(previews, vec![(2, 40), (4, 40), (6, 40)]);
+    let (motion, latent) = done(last);
+    assert_eq!(motion.num_frames(), 40);
+    assert_eq!(motion.num_joints(), 21);
+    assert_eq!(latent.dims(), &[1, 10, ModelConfig::tiny().latent_dim()]);
+}
+
+#[test]
+fn cancel_stops_before_the_next_step() {
+    let w = worker();
+    let seen = Arc::new(AtomicUsize::new(0));
+    // The notify hook runs on the worker right after each event: cancelling there, after the 3rd
+    // progress event, must leave no 4th step.
+    let cancel_slot: Arc<std::sync::Mutex<Option<Arc<std::sync::atomic::AtomicBool>>>> =
+        Default::default();
+    let (s, c) = (seen.clone(), cancel_slot.clone());
+    let notify: Notify = Arc::new(move || {
+        if s.fetch_add(1, Ordering::SeqCst) + 1 == 3 {
+            if let Some(flag) = c.lock().unwrap().as_ref() {
+                flag.store(true, Ordering::SeqCst);
+            }
+        }
+    });
+    // The lock is held until the flag is installed, so the hook cannot run before it is there.
+    let h = {
+        let mut guard = cancel_slot.lock().unwrap();
+        let h = w.start_notify(request(40, 50, 1), Some(notify));
+        *guard = Some(h.cancel.clone());
+        h
+    };
+    let mut steps = 0;
+    let last = h.wait(|e| {
+        if matches!(e, JobEvent::Progress { .. }) {
+            steps += 1;
+        }
+    });
+    assert!(matches!(last, JobEvent::Cancelled), "{last:?}");
+    assert_eq!(steps, 3);
+}
+
+#[test]
+fn same_seed_same_motion_other_seed_differs() {
+    let w = worker();
+    let (a, za) = done(w.start(request(24, 4, 9)).wait(|_| {}));
+    let (b, zb) = done(w.start(request(24, 4, 9)).wait(|_| {}));
+    let (c, _) = done(w.start(request(24, 4, 10)).wait(|_| {}));
+    assert_eq!(a.rotations, b.rotations);
+    assert_eq!(a.translations, b.translations);
+    assert_eq!(
+        za.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        zb.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    );
+    assert_ne!(a.rotations, c.rotations);
+}
+
+#[test]
+fn missing_reference_fails_naming_the_file() {
+    let w = worker();
+    let mut req = request(24, 3, 0);
+    let missing = PathBuf::from("/nonexistent/styles/elderly_missing.bvh");
+    if let JobInput::Clips(c) = &mut req.input {
+        c.style = vec![StyleInterval {
+            start: 0,
+            end: 24,
+            code: missing.clone(),
+            strength: 1.0,
+        }];
+    }
+    match w.start(req).wait(|_| {}) {
+        JobEvent::Failed(e) => {
+            let msg = e.to_string();
+            assert!(msg.contains("elderly_missing.bvh"), "{msg}");
+        }
+        other => panic!("expected Failed, got {other:?}"),
+    }
+}
+
+#[test]
+fn style_codes_from_bvh_are_cached_and_usable() {
+    let model = Arc::new(Model::random(&ModelConfig::tiny(), 3, &Device::Cpu).unwrap());
+    let mut coder = ModelStyleCoder::new(model.clone());
+    let path = fixture("dataset-2_run_active_001.bvh");
+    let a = coder.style_code(&path).unwrap();
+    let b = coder.style_code(&path).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(coder.cached(), 1);
+    assert!(a.0.iter().all(|v| v.is_finite()));
+    // Tiny config: 8 values per slot, stored at the start of each 64-wide slot.
+    let w = model.config.style.part_width;
+    for s in StyleSlot::ALL {
+        assert!(a.part(s)[w..].iter().all(|&v| v == 0.0));
+    }
+
+    let w = Worker::spawn(model, FakeText);
+    let (plain, _) = done(w.start(request(24, 3, 0)).wait(|_| {}));
+    let mut req = request(24, 3, 0);
+    if let JobInput::Clips(c) = &mut req.input {
+        c.parts.legs = vec![StyleInterval {
+            start: 0,
+            end: 24,
+            code: path,
+            strength: 1.0,
+        }];
+    }
+    let (styled, _) = done(w.start(req).wait(|_| {}));
+    // SAM gates are zero at random init, so a style cannot move the output yet (up to rounding of
+    // the larger CFG batch).
+    for (a, b) in plain.rotations.iter().zip(&styled.rotations) {
+        assert!(
+            a.abs_diff_eq(*b, 1e-3) || a.abs_diff_eq(-*b, 1e-3),
+            "{a} vs {b}"
+        );
+    }
+}
+
+#[test]
+fn regenerating_a_range_keeps_the_latent_outside_it() {
+    let w = worker();
+    let frames = 240; // 60 tokens; tiny receptive field = 2 layers × K 2 = 4 tokens
+    let (_, prev) = done(w.start(request(frames, 5, 1)).wait(|_| {}));
+
+    // Edit the prompt over frames 100..140 (tokens 25..35) and regenerate only there.
+    let mut req = request(frames, 5, 1);
+    if let JobInput::Clips(c) = &mut req.input {
+        c.text = vec![
+            TextInterval {
+                start: 0,
+                end: 100,
+                prompt: "a person walks forward".into(),
+            },
+            TextInterval {
+                start: 100,
+                end: 140,
+                prompt: "a person waves with the right hand".into(),
+            },
+            TextInterval {
+                start: 140,
+                end: frames as i64,
+                prompt: "a person walks forward".into(),
+            },
+        ];
+    }
+    req.regenerate = Some(Regenerate {
+        frames: 100..140,
+        latent: prev.clone(),
+    });
+    let (_, next) = done(w.start(req).wait(|_| {}));
+    let p = prev.squeeze(0).unwrap().to_vec2::<f32>().unwrap();
+    let n = next.squeeze(0).unwrap().to_vec2::<f32>().unwrap();
+    for k in 0..60 {
+        if !(25..35).contains(&k) {
+            assert_eq!(
+                p[k], n[k],
+                "token {k} outside the range must be kept exactly"
+            );
+        }
+    }
+    let changed = (25..35).filter(|&k| p[k] != n[k]).count();
+    assert!(changed > 0, "the edited range must change");
+
+    // Decoded features far from the range (beyond the VAE's reach) match too.
+    let model = w.model();
+    let fp = model.decode(&prev, frames, 512).unwrap();
+    let fnx = model.decode(&next, frames, 512).unwrap();
+    let far = (0..60).chain(180..240);
+    for f in far {
+        for (a, b) in fp.row(f).iter().zip(fnx.row(f)) {
+            assert!((a - b).abs() < 1e-4, "frame {f}: {a} vs {b}");
+        }
+    }
+}
+
+#[test]
+fn keep_mask_widens_to_whole_tokens() {
+    assert_eq!(
+        keep_mask(6, &(5..9), 4),
+        vec![true, false, false, true, true, true]
+    );
+    assert_eq!(keep_mask(3, &(0..12), 4), vec![false; 3]);
+}
