@@ -98,7 +98,11 @@ impl<'a> Sampler<'a> {
     }
 
     /// Windows of the given splits (the evaluators also see the held-out pairs, never the held-out takes).
-    pub fn with_splits(store: &'a FeatureStore, cfg: SamplerConfig, splits: &[Split]) -> Sampler<'a> {
+    pub fn with_splits(
+        store: &'a FeatureStore,
+        cfg: SamplerConfig,
+        splits: &[Split],
+    ) -> Sampler<'a> {
         let clips = store
             .index
             .clips

@@ -48,7 +48,11 @@ pub struct Classifier {
 
 impl Classifier {
     pub fn new(target: Target, vb: VarBuilder) -> candle_core::Result<Self> {
-        let c = |stride| Conv1dConfig { padding: 2, stride, ..Default::default() };
+        let c = |stride| Conv1dConfig {
+            padding: 2,
+            stride,
+            ..Default::default()
+        };
         let convs = vec![
             conv1d(FEATURE_DIM, 128, 5, c(1), vb.pp("conv0"))?,
             conv1d(128, 128, 5, c(2), vb.pp("conv1"))?,
@@ -90,32 +94,56 @@ pub struct Trained {
 }
 
 /// Train one classifier on windows of 40–160 frames.
-pub fn train(store: &FeatureStore, target: Target, batch: usize, o: &RunOptions) -> anyhow::Result<Trained> {
+pub fn train(
+    store: &FeatureStore,
+    target: Target,
+    batch: usize,
+    o: &RunOptions,
+) -> anyhow::Result<Trained> {
     let dev = Device::Cpu;
     let mut varmap = VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
     let classifier = Classifier::new(target, vb.pp(target.name()))?;
-    let cfg = SamplerConfig { min_frames: 40, max_frames: 160, pair_prob: 0.0, blend_frames: 0 };
+    let cfg = SamplerConfig {
+        min_frames: 40,
+        max_frames: 160,
+        pair_prob: 0.0,
+        blend_frames: 0,
+    };
     let sampler = Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair]);
-    anyhow::ensure!(!sampler.clips.is_empty(), "no clips to train the {} classifier on", target.name());
+    anyhow::ensure!(
+        !sampler.clips.is_empty(),
+        "no clips to train the {} classifier on",
+        target.name()
+    );
     let vars = varmap.all_vars();
     let clf = classifier.clone();
-    let summary = runner::run(&format!("{} classifier", target.name()), o, &mut varmap, vars, |rng: &mut Rng, _| {
-        let windows = sampler.batch(batch, rng);
-        let frames = windows[0].frames;
-        let xs: Vec<&[f32]> = windows.iter().map(|w| w.x.as_slice()).collect();
-        let x = batch_tensor(&xs, frames, &dev)?;
-        let labels: Vec<u32> = windows
-            .iter()
-            .map(|w| match target {
-                Target::Style => w.style[0] as u32,
-                Target::Content => w.content[0] as u32,
-            })
-            .collect();
-        let y = Tensor::from_vec(labels, batch, &dev)?;
-        Ok(candle_nn::loss::cross_entropy(&clf.forward(&x)?, &y)?)
-    })?;
-    Ok(Trained { varmap, classifier, summary })
+    let summary = runner::run(
+        &format!("{} classifier", target.name()),
+        o,
+        &mut varmap,
+        vars,
+        |rng: &mut Rng, _| {
+            let windows = sampler.batch(batch, rng);
+            let frames = windows[0].frames;
+            let xs: Vec<&[f32]> = windows.iter().map(|w| w.x.as_slice()).collect();
+            let x = batch_tensor(&xs, frames, &dev)?;
+            let labels: Vec<u32> = windows
+                .iter()
+                .map(|w| match target {
+                    Target::Style => w.style[0] as u32,
+                    Target::Content => w.content[0] as u32,
+                })
+                .collect();
+            let y = Tensor::from_vec(labels, batch, &dev)?;
+            Ok(candle_nn::loss::cross_entropy(&clf.forward(&x)?, &y)?)
+        },
+    )?;
+    Ok(Trained {
+        varmap,
+        classifier,
+        summary,
+    })
 }
 
 /// Load a classifier saved with `VarMap::save` under the prefix `style.` or `content.`.
@@ -123,7 +151,8 @@ pub fn load(path: &Path, target: Target) -> anyhow::Result<Classifier> {
     let dev = Device::Cpu;
     let vb = unsafe { VarBuilder::from_mmaped_safetensors(&[path], DType::F32, &dev) }
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    Classifier::new(target, vb.pp(target.name())).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    Classifier::new(target, vb.pp(target.name()))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// Top-1 accuracy on whole clips of the given split (each clip classified as one sequence).
@@ -137,7 +166,12 @@ pub fn clip_accuracy(store: &FeatureStore, clf: &Classifier, split: Split) -> an
         let x: Vec<f32> = store
             .clip(i)
             .chunks(FEATURE_DIM)
-            .flat_map(|r| r.iter().zip(&store.mean).zip(&store.std).map(|((v, m), s)| (v - m) / s))
+            .flat_map(|r| {
+                r.iter()
+                    .zip(&store.mean)
+                    .zip(&store.std)
+                    .map(|((v, m), s)| (v - m) / s)
+            })
             .collect();
         let t = Tensor::from_vec(x, (1, e.frames, FEATURE_DIM), &dev)?;
         let pred = clf.forward(&t)?.argmax(D::Minus1)?.to_vec1::<u32>()?[0] as usize;
@@ -152,9 +186,19 @@ pub fn clip_accuracy(store: &FeatureStore, clf: &Classifier, split: Split) -> an
 }
 
 /// Random windows of a fixed seed, for tests: loss of the current weights on `count` batches.
-pub fn eval_loss(store: &FeatureStore, clf: &Classifier, batch: usize, seed: u64) -> anyhow::Result<f32> {
+pub fn eval_loss(
+    store: &FeatureStore,
+    clf: &Classifier,
+    batch: usize,
+    seed: u64,
+) -> anyhow::Result<f32> {
     let dev = Device::Cpu;
-    let cfg = SamplerConfig { min_frames: 40, max_frames: 160, pair_prob: 0.0, blend_frames: 0 };
+    let cfg = SamplerConfig {
+        min_frames: 40,
+        max_frames: 160,
+        pair_prob: 0.0,
+        blend_frames: 0,
+    };
     let sampler = Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair]);
     let mut rng = Rng(seed);
     let mut total = 0.0;

@@ -75,7 +75,8 @@ fn lr_at(o: &RunOptions, step: usize) -> f64 {
     if step < o.warmup {
         return o.lr * (step + 1) as f64 / o.warmup as f64;
     }
-    let p = ((step - o.warmup) as f64 / (o.max_steps.saturating_sub(o.warmup)).max(1) as f64).min(1.0);
+    let p =
+        ((step - o.warmup) as f64 / (o.max_steps.saturating_sub(o.warmup)).max(1) as f64).min(1.0);
     o.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * p).cos()))
 }
 
@@ -83,13 +84,19 @@ fn lr_at(o: &RunOptions, step: usize) -> f64 {
 pub fn resume_state(o: &RunOptions, varmap: &mut VarMap) -> anyhow::Result<RunState> {
     let ckpt = o.out.join(CHECKPOINT);
     if o.resume && ckpt.exists() {
-        varmap.load(&ckpt).with_context(|| format!("{}: cannot load checkpoint", ckpt.display()))?;
+        varmap
+            .load(&ckpt)
+            .with_context(|| format!("{}: cannot load checkpoint", ckpt.display()))?;
         let sp = o.out.join(STATE);
-        let state: RunState = serde_json::from_slice(&std::fs::read(&sp).with_context(|| sp.display().to_string())?)
-            .with_context(|| format!("{}: not a training state", sp.display()))?;
+        let state: RunState =
+            serde_json::from_slice(&std::fs::read(&sp).with_context(|| sp.display().to_string())?)
+                .with_context(|| format!("{}: not a training state", sp.display()))?;
         Ok(state)
     } else {
-        Ok(RunState { rng: o.seed, ..Default::default() })
+        Ok(RunState {
+            rng: o.seed,
+            ..Default::default()
+        })
     }
 }
 
@@ -97,9 +104,14 @@ pub fn save_checkpoint(o: &RunOptions, varmap: &VarMap, state: &RunState) -> any
     std::fs::create_dir_all(&o.out)?;
     // VarMap::save writes in place; write beside and rename so a kill mid-save keeps the old one.
     let tmp = o.out.join(format!("{CHECKPOINT}.tmp"));
-    varmap.save(&tmp).with_context(|| tmp.display().to_string())?;
+    varmap
+        .save(&tmp)
+        .with_context(|| tmp.display().to_string())?;
     std::fs::rename(&tmp, o.out.join(CHECKPOINT))?;
-    crate::io::write_atomic(&o.out.join(STATE), serde_json::to_string_pretty(state)?.as_bytes())?;
+    crate::io::write_atomic(
+        &o.out.join(STATE),
+        serde_json::to_string_pretty(state)?.as_bytes(),
+    )?;
     Ok(())
 }
 
@@ -113,7 +125,14 @@ pub fn run(
 ) -> anyhow::Result<RunSummary> {
     std::fs::create_dir_all(&o.out).with_context(|| o.out.display().to_string())?;
     let mut state = resume_state(o, varmap)?;
-    let mut opt = AdamW::new(vars, ParamsAdamW { lr: o.lr, weight_decay: o.weight_decay, ..Default::default() })?;
+    let mut opt = AdamW::new(
+        vars,
+        ParamsAdamW {
+            lr: o.lr,
+            weight_decay: o.weight_decay,
+            ..Default::default()
+        },
+    )?;
     let log_path = o.out.join(LOSS_LOG);
     let new_log = !(o.resume && log_path.exists());
     let mut log = std::fs::OpenOptions::new()
@@ -126,10 +145,16 @@ pub fn run(
     if new_log {
         writeln!(log, "step,seconds,loss,ema_loss,lr")?;
     }
-    let bar = if o.quiet { ProgressBar::hidden() } else { ProgressBar::new(o.max_steps as u64) };
+    let bar = if o.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(o.max_steps as u64)
+    };
     bar.set_style(
-        ProgressStyle::with_template("{prefix} [{elapsed_precise}<{eta_precise}] {bar:30} {pos}/{len} {msg}")
-            .expect("valid template"),
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}<{eta_precise}] {bar:30} {pos}/{len} {msg}",
+        )
+        .expect("valid template"),
     );
     bar.set_prefix(name.to_string());
     bar.set_position(state.step as u64);
@@ -147,17 +172,33 @@ pub fn run(
         opt.set_learning_rate(lr_at(o, state.step));
         let loss = step_fn(&mut rng, state.step)?;
         let value = loss.to_scalar::<f32>()?;
-        anyhow::ensure!(value.is_finite(), "{name}: loss became {value} at step {}", state.step);
+        anyhow::ensure!(
+            value.is_finite(),
+            "{name}: loss became {value} at step {}",
+            state.step
+        );
         opt.backward_step(&loss)?;
         if first_loss.is_nan() {
             first_loss = value;
         }
-        state.ema_loss = if state.step == 0 || state.ema_loss == 0.0 { value } else { 0.98 * state.ema_loss + 0.02 * value };
+        state.ema_loss = if state.step == 0 || state.ema_loss == 0.0 {
+            value
+        } else {
+            0.98 * state.ema_loss + 0.02 * value
+        };
         state.last_loss = value;
         state.step += 1;
         state.seconds = seconds_before + start.elapsed().as_secs_f64();
         if state.step % o.log_every == 0 {
-            writeln!(log, "{},{:.1},{:.6},{:.6},{:.3e}", state.step, state.seconds, value, state.ema_loss, lr_at(o, state.step))?;
+            writeln!(
+                log,
+                "{},{:.1},{:.6},{:.6},{:.3e}",
+                state.step,
+                state.seconds,
+                value,
+                state.ema_loss,
+                lr_at(o, state.step)
+            )?;
             bar.set_message(format!("loss {:.4} (ema {:.4})", value, state.ema_loss));
         }
         bar.set_position(state.step as u64);
