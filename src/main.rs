@@ -63,16 +63,23 @@ enum DataCommand {
 /// The authoring app on the demo project, offering to restore an autosave if the last session did
 /// not close cleanly.
 fn run_app(profile_ui: bool, simulate: bool) -> anyhow::Result<()> {
-    use flexmogen::app::generation::{GenerationBackend, SimulatedBackend, UnavailableBackend};
+    use flexmogen::app::generation::{GenerationBackend, SimulatedBackend};
+    use flexmogen::app::worker_backend::{ModelPaths, WorkerBackend};
     use flexmogen::timeline::project;
+    let assets = flexmogen::app::default_assets_dir();
     let backend: Box<dyn GenerationBackend> = if simulate {
         Box::new(SimulatedBackend {
             step_time: std::time::Duration::from_millis(20),
         })
     } else {
-        Box::new(UnavailableBackend)
+        // Loads on its own thread; the app shows "loading model…" until it is ready.
+        Box::new(WorkerBackend::spawn_loading(
+            ModelPaths::under(&assets),
+            None,
+        ))
     };
     let mut config = flexmogen::app::AppConfig::new(backend);
+    config.assets_dir = assets;
     let recovery = project::recovery_path();
     config.recovered = match project::load_recovery_from(&recovery) {
         Ok(r) => r,

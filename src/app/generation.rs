@@ -58,6 +58,11 @@ impl JobHandle {
 pub trait GenerationBackend: Send {
     /// Shown beside the Generate button, so the user knows what produces the motion.
     fn name(&self) -> &str;
+    /// A state line that may change (e.g. "loading model…", which weights are in use); the app logs
+    /// each change in the status bar.
+    fn status(&self) -> Option<String> {
+        None
+    }
     fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle;
 }
 
@@ -209,6 +214,10 @@ impl GenerationController {
 
     pub fn backend_name(&self) -> &str {
         self.backend.name()
+    }
+
+    pub fn backend_status(&self) -> Option<String> {
+        self.backend.status()
     }
 
     pub fn is_running(&self) -> bool {

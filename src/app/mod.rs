@@ -9,14 +9,17 @@
 //! - file dialogs, project I/O, imports, exports and generation run off the UI thread and report back
 //!   through channels polled with `try_recv`, so the UI never blocks.
 //!
-//! The central panel is a placeholder for the 3D viewport (built elsewhere); it reads
-//! [`Studio::preview`](generation::PreviewSlot) and the playhead.
+//! The central panel is the 3D viewport ([`view3d`]): it shows [`Studio::preview`]
+//! (generation::PreviewSlot) at the playhead. The real model runs behind
+//! [`worker_backend::WorkerBackend`], loaded off the UI thread at startup.
 
 pub mod commands;
 pub mod generation;
 pub mod library;
 mod panels;
 pub mod timeline_widget;
+pub mod view3d;
+pub mod worker_backend;
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver, Sender};
@@ -139,7 +142,8 @@ enum TaskDone {
     },
     Exported {
         path: PathBuf,
-        result: Result<(), String>,
+        /// Frames written.
+        result: Result<usize, String>,
     },
     Autosaved(Result<PathBuf, String>),
 }
@@ -191,6 +195,13 @@ pub struct Studio {
     pub viewport: ViewportRequests,
     pub frame_times: FrameTimes,
     pub profile_ui: bool,
+    pub view3d: view3d::View3d,
+    /// Real-time playback clock of the playhead (30 fps, loop region aware).
+    pub player: crate::viewport::Playback,
+    /// Export only the loop region (when there is one) instead of the whole timeline.
+    pub export_loop_only: bool,
+    /// The backend's state line last logged, to log each change once.
+    backend_status: Option<String>,
     assets_dir: PathBuf,
     tx: Sender<AppCommand>,
     rx: Receiver<AppCommand>,
@@ -206,7 +217,6 @@ pub struct Studio {
     autosave_seconds: f64,
     last_autosave: f64,
     autosaved: Option<Timeline>,
-    play_accum: f64,
     /// Inspector prompt buffer: edits commit on Enter / focus loss, as one undo step.
     inspector_prompt: Option<(ClipId, String)>,
     title: String,
@@ -241,6 +251,10 @@ impl Studio {
                 n: 0,
             },
             profile_ui: config.profile_ui,
+            view3d: view3d::View3d::default(),
+            player: crate::viewport::Playback::new(0, crate::timeline::DEFAULT_FPS as f32),
+            export_loop_only: false,
+            backend_status: None,
             assets_dir: config.assets_dir,
             tx,
             rx,
@@ -253,7 +267,6 @@ impl Studio {
             autosave_seconds: config.autosave_seconds,
             last_autosave: 0.0,
             autosaved: None,
-            play_accum: 0.0,
             inspector_prompt: None,
             title: String::new(),
             allow_close: false,
@@ -357,24 +370,44 @@ impl Studio {
         self.frame_times.push(t0.elapsed().as_secs_f32() * 1000.0);
     }
 
+    /// Space plays the playhead in real time through the viewport's clock, looping inside the loop
+    /// region if there is one, else the whole timeline.
     fn playback(&mut self, ui: &egui::Ui, _now: f64) {
         if !self.view.playing {
-            self.play_accum = 0.0;
             return;
         }
-        let dt = ui.input(|i| i.stable_dt).min(0.1) as f64;
-        self.play_accum += dt * f64::from(self.timeline().fps());
-        let whole = self.play_accum.floor();
-        if whole >= 1.0 {
-            self.play_accum -= whole;
-            self.view.advance(self.editor.timeline(), whole as u32);
+        let doc = self.editor.timeline();
+        let (s, e) = doc.loop_region().unwrap_or((0, doc.frames()));
+        let p = &mut self.player;
+        p.fps = doc.fps() as f32;
+        p.frames = e.saturating_sub(s) as usize;
+        p.looping = true;
+        p.playing = true;
+        let ph = self.view.playhead;
+        if ph < s || ph >= e {
+            p.seek(0);
+        } else if p.frame() != (ph - s) as usize {
+            p.seek((ph - s) as usize); // the user moved the playhead
         }
+        let dt = ui.input(|i| i.stable_dt).min(0.1) as f64;
+        self.view.playhead = s + p.advance(dt) as u32;
         ui.ctx().request_repaint();
     }
 
     fn poll_background(&mut self, now: f64) {
         let notify = self.notify();
         self.generation.poll(&self.compiled, now, notify);
+        let status = self.generation.backend_status();
+        if status.is_some() && status != self.backend_status {
+            if let Some(line) = &status {
+                if line.starts_with(worker_backend::RANDOM_WEIGHTS) || line.starts_with("cannot") {
+                    self.status.error(line.clone());
+                } else {
+                    self.status.info(line.clone());
+                }
+            }
+            self.backend_status = status;
+        }
         for (path, result) in self.library.poll() {
             let name = path.display();
             match result {
@@ -426,7 +459,9 @@ impl Studio {
                 }
             },
             TaskDone::Exported { path, result } => match result {
-                Ok(()) => self.status.info(format!("Exported {}", path.display())),
+                Ok(frames) => self
+                    .status
+                    .info(format!("Exported {} ({frames} frames)", path.display())),
                 Err(e) => self.status.error(e),
             },
             TaskDone::Autosaved(r) => {
@@ -732,10 +767,18 @@ impl Studio {
             );
             return;
         };
+        let region = self
+            .timeline()
+            .loop_region()
+            .filter(|_| self.export_loop_only);
         let tx = self.task_tx.clone();
         let wake = self.wake();
         self.busy += 1;
         std::thread::spawn(move || {
+            let motion = match region {
+                Some((s, e)) => Arc::new(motion.slice(s as usize, e as usize)),
+                None => motion,
+            };
             let result = match format {
                 ExportFormat::Bvh => crate::io::bvh::write_file(
                     &path,
@@ -745,6 +788,7 @@ impl Studio {
                 ExportFormat::Glb => crate::io::gltf::write_glb(&path, &motion),
                 ExportFormat::Gltf => crate::io::gltf::write_gltf(&path, &motion),
             }
+            .map(|()| motion.num_frames())
             .map_err(|e| e.to_string());
             let _ = tx.send(TaskDone::Exported { path, result });
             wake();
@@ -894,23 +938,25 @@ impl eframe::App for StudioApp {
 
 /// Open the app window (the binary's no-argument path).
 pub fn run(config: AppConfig) -> anyhow::Result<()> {
-    let options = eframe::NativeOptions {
+    let mut options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("FlexMoGen Studio")
             .with_inner_size([1280.0, 800.0])
             .with_min_inner_size([800.0, 500.0]),
-        depth_buffer: 24,
         renderer: eframe::Renderer::Wgpu,
         ..Default::default()
     };
+    // The viewport draws in egui's own pass: its pipelines must match the pass's MSAA and depth.
+    crate::viewport::PassConfig::RECOMMENDED.apply(&mut options);
+    let pass = crate::viewport::PassConfig::of(&options);
     eframe::run_native(
         "FlexMoGen Studio",
         options,
         Box::new(move |cc| {
             cc.egui_ctx.set_theme(egui::Theme::Dark);
-            Ok(Box::new(StudioApp {
-                studio: Studio::new(config),
-            }))
+            let mut studio = Studio::new(config);
+            studio.view3d.attach(cc.wgpu_render_state.as_ref(), pass);
+            Ok(Box::new(StudioApp { studio }))
         }),
     )
     .map_err(|e| anyhow::anyhow!("cannot open the window: {e}"))

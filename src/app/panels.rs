@@ -63,7 +63,7 @@ impl Studio {
                     self.generation_panel(ui, &tx);
                 });
             });
-        egui::CentralPanel::default().show(ui, |ui| self.viewport_placeholder(ui));
+        egui::CentralPanel::default().show(ui, |ui| self.viewport_panel(ui));
     }
 
     fn command_button(&self, ui: &mut Ui, cmd: UICommand, tx: &Sender<AppCommand>) {
@@ -112,6 +112,7 @@ impl Studio {
     fn menu_bar(&mut self, ui: &mut Ui, tx: &Sender<AppCommand>) {
         ui.menu_button("File", |ui| {
             self.menu_items(ui, Menu::File, tx);
+            ui.checkbox(&mut self.export_loop_only, "Export the loop region only");
             ui.menu_button("Recent", |ui| {
                 if self.recent.is_empty() {
                     ui.label(RichText::new("no recent projects").weak());
@@ -659,41 +660,25 @@ impl Studio {
                 .weak()
                 .small(),
         );
+        if let Some(line) = self.generation.backend_status() {
+            ui.label(RichText::new(line).weak().small());
+        }
     }
 
-    fn viewport_placeholder(&mut self, ui: &mut Ui) {
-        let rect = ui.available_rect_before_wrap();
-        let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 4.0, Color32::from_gray(22));
-        painter.rect_stroke(
-            rect.shrink(1.0),
-            4.0,
-            egui::Stroke::new(1.0, Color32::from_gray(50)),
-            egui::StrokeKind::Inside,
-        );
-        let preview = match (
-            &self.generation.preview.motion,
-            self.generation.preview.is_final,
-        ) {
-            (Some(m), true) => format!("result ready: {} frames", m.num_frames()),
-            (Some(_), false) => "denoising preview available".to_string(),
+    fn viewport_panel(&mut self, ui: &mut Ui) {
+        let motion = self.generation.preview.motion.clone();
+        let label = match (&motion, self.generation.preview.is_final) {
+            (Some(m), true) => format!("result · {} frames", m.num_frames()),
+            (Some(_), false) => "denoising preview".to_string(),
             (None, _) => "no motion generated yet".to_string(),
         };
-        painter.text(
-            rect.center() - egui::vec2(0.0, 12.0),
-            egui::Align2::CENTER_CENTER,
-            "3D viewport",
-            egui::FontId::proportional(22.0),
-            Color32::from_gray(140),
+        self.view3d.ui(
+            ui,
+            motion.as_deref(),
+            self.view.playhead as usize,
+            self.viewport.frame_character,
+            &label,
         );
-        painter.text(
-            rect.center() + egui::vec2(0.0, 16.0),
-            egui::Align2::CENTER_CENTER,
-            format!("(the renderer lands separately) · {preview}"),
-            egui::FontId::proportional(13.0),
-            Color32::from_gray(110),
-        );
-        ui.allocate_rect(rect, egui::Sense::hover());
     }
 
     pub(super) fn modals(&mut self, ui: &mut Ui) {

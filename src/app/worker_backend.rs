@@ -1,0 +1,208 @@
+//! The real generation backend: the inference [`Worker`] behind the app's [`GenerationBackend`].
+//! Loading the model and the text encoder takes seconds, so it happens on a thread at startup; jobs
+//! started meanwhile wait for it on their forwarding thread, never on the UI thread. Each job gets a
+//! small forwarding thread that turns worker events into the app's and keeps the last result's
+//! latent, so a later partial regeneration can inpaint around the edited range.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+
+use candle_core::Tensor;
+
+use super::generation::{GenerationBackend, GenerationEvent, GenerationRequest, JobHandle, Notify};
+use crate::inference::text::TextEncoder;
+use crate::inference::worker::{JobEvent, JobRequest, PreviewEvery, Regenerate, Worker};
+use crate::inference::{Model, ModelConfig};
+use crate::motion::Motion;
+
+/// Shown when no trained weights were found: the output then only has the shape of motion.
+pub const RANDOM_WEIGHTS: &str = "random weights: output is not trained motion";
+
+enum Load {
+    Loading,
+    Ready(Arc<Worker>),
+    Failed(String),
+}
+
+struct Shared {
+    load: Mutex<Load>,
+    ready: Condvar,
+    /// One-line state for the UI ("loading model…", the weights in use, or why it failed).
+    status: Mutex<String>,
+    /// The last finished result and its latent, for inpainting.
+    last: Mutex<Option<(Arc<Motion>, Tensor)>>,
+}
+
+/// Where the model and the text encoder are loaded from.
+#[derive(Clone, Debug)]
+pub struct ModelPaths {
+    pub model_dir: PathBuf,
+    pub text_dir: PathBuf,
+}
+
+impl ModelPaths {
+    /// `assets/models/default` and `assets/text_encoder` under `assets`.
+    pub fn under(assets: &Path) -> Self {
+        ModelPaths {
+            model_dir: assets.join("models").join("default"),
+            text_dir: assets.join("text_encoder"),
+        }
+    }
+}
+
+/// Loads the model (or a seeded random one of [`ModelConfig::default_cpu`] when the folder is
+/// missing) and the text encoder. Shared with the CLI so both say the same thing about weights.
+pub fn load_model(dir: &Path) -> Result<(Model, String), String> {
+    let model = Model::load_or_random(dir, &ModelConfig::default_cpu(), 0)
+        .map_err(|e| format!("cannot load the model from {}: {e}", dir.display()))?;
+    let line = if model.is_random_init() {
+        if dir.exists() {
+            format!(
+                "{RANDOM_WEIGHTS} ({} holds untrained weights)",
+                dir.display()
+            )
+        } else {
+            format!("{RANDOM_WEIGHTS} (no model at {})", dir.display())
+        }
+    } else {
+        format!("model {}", dir.display())
+    };
+    Ok((model, line))
+}
+
+pub struct WorkerBackend {
+    shared: Arc<Shared>,
+}
+
+impl WorkerBackend {
+    /// Starts loading on a thread and returns at once; `wake` is called when loading ends.
+    pub fn spawn_loading(paths: ModelPaths, wake: Option<Notify>) -> Self {
+        let shared = Arc::new(Shared {
+            load: Mutex::new(Load::Loading),
+            ready: Condvar::new(),
+            status: Mutex::new("loading model…".into()),
+            last: Mutex::new(None),
+        });
+        let s = shared.clone();
+        std::thread::spawn(move || {
+            let result = load_model(&paths.model_dir).and_then(|(model, line)| {
+                let text = TextEncoder::load(&paths.text_dir)
+                    .map_err(|e| format!("cannot load the text encoder: {e}"))?;
+                Ok((Worker::spawn(Arc::new(model), text), line))
+            });
+            let (state, line) = match result {
+                Ok((w, line)) => (Load::Ready(Arc::new(w)), line),
+                Err(e) => (Load::Failed(e.clone()), e),
+            };
+            *s.status.lock().expect("status lock") = line;
+            *s.load.lock().expect("load lock") = state;
+            s.ready.notify_all();
+            if let Some(w) = wake {
+                w();
+            }
+        });
+        WorkerBackend { shared }
+    }
+
+    /// A backend over a worker that is already running (tests, embedding).
+    pub fn with_worker(worker: Worker, status: impl Into<String>) -> Self {
+        WorkerBackend {
+            shared: Arc::new(Shared {
+                load: Mutex::new(Load::Ready(Arc::new(worker))),
+                ready: Condvar::new(),
+                status: Mutex::new(status.into()),
+                last: Mutex::new(None),
+            }),
+        }
+    }
+}
+
+/// Blocks (on the job's thread) until loading ends or the job is cancelled.
+fn wait_ready(shared: &Shared, cancel: &AtomicBool) -> Option<Result<Arc<Worker>, String>> {
+    let mut g = shared.load.lock().expect("load lock");
+    loop {
+        match &*g {
+            Load::Ready(w) => return Some(Ok(w.clone())),
+            Load::Failed(e) => return Some(Err(e.clone())),
+            Load::Loading if cancel.load(Ordering::Relaxed) => return None,
+            Load::Loading => {
+                g = shared
+                    .ready
+                    .wait_timeout(g, Duration::from_millis(100))
+                    .expect("load lock")
+                    .0;
+            }
+        }
+    }
+}
+
+impl GenerationBackend for WorkerBackend {
+    fn name(&self) -> &str {
+        "FlexMoGen model (inference worker)"
+    }
+
+    fn status(&self) -> Option<String> {
+        Some(self.shared.status.lock().expect("status lock").clone())
+    }
+
+    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle {
+        let (tx, rx) = mpsc::channel();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let flag = cancel.clone();
+        let shared = self.shared.clone();
+        std::thread::spawn(move || {
+            let send = |e: GenerationEvent| {
+                let _ = tx.send(e);
+                notify();
+            };
+            let worker = match wait_ready(&shared, &flag) {
+                None => return send(GenerationEvent::Cancelled),
+                Some(Err(e)) => return send(GenerationEvent::Failed(e)),
+                Some(Ok(w)) => w,
+            };
+            let mut job = JobRequest::from_compiled(&request.compiled);
+            // A preview decode costs about one denoiser pass: a few per second is enough to watch.
+            job.preview_every = PreviewEvery::Interval(Duration::from_millis(250));
+            if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
+                let last = shared.last.lock().expect("last lock");
+                if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {
+                    if m.num_frames() == request.compiled.frames as usize {
+                        job.regenerate = Some(Regenerate {
+                            frames: range.start as usize..range.end as usize,
+                            latent: latent.clone(),
+                        });
+                    }
+                }
+            }
+            let h = worker.start_with(job, flag, None);
+            for e in h.events.iter() {
+                match e {
+                    JobEvent::Progress { step, steps, .. } => send(GenerationEvent::Progress {
+                        step: step as u32,
+                        steps: steps as u32,
+                        preview: None,
+                    }),
+                    JobEvent::Preview { motion, step } => send(GenerationEvent::Progress {
+                        step: step as u32,
+                        steps: request.compiled.sampler.steps.max(1),
+                        preview: Some(Arc::new(motion)),
+                    }),
+                    JobEvent::Done { motion, latent } => {
+                        let m = Arc::new(motion);
+                        *shared.last.lock().expect("last lock") = Some((m.clone(), latent));
+                        return send(GenerationEvent::Finished(m));
+                    }
+                    JobEvent::Failed(e) => return send(GenerationEvent::Failed(e.to_string())),
+                    JobEvent::Cancelled => return send(GenerationEvent::Cancelled),
+                }
+            }
+            send(GenerationEvent::Failed(
+                "the inference worker stopped".into(),
+            ));
+        });
+        JobHandle { events: rx, cancel }
+    }
+}
