@@ -204,3 +204,160 @@ pub fn data_build(src: &Path, out: &Path) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(&r)?);
     Ok(())
 }
+
+/// What `flexmogen generate` is asked for: a project file, or a prompt with an optional style.
+pub struct GenerateArgs {
+    pub project: Option<std::path::PathBuf>,
+    pub text: Option<String>,
+    pub style: Option<std::path::PathBuf>,
+    pub frames: Option<usize>,
+    pub out: std::path::PathBuf,
+    pub seed: Option<u64>,
+    pub steps: Option<usize>,
+    pub w_content: Option<f32>,
+    pub w_style: Option<f32>,
+    pub model: Option<std::path::PathBuf>,
+}
+
+fn output_ext(out: &Path) -> Result<String, IoError> {
+    let ext = out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "bvh" | "glb" | "gltf" => Ok(ext),
+        _ => Err(IoError::invalid(
+            out,
+            "unsupported output format (use .bvh, .glb or .gltf)",
+        )),
+    }
+}
+
+/// Writes `motion` in the format of `out`'s extension (atomically: the io writers are).
+pub fn write_motion(out: &Path, motion: &flexmogen::motion::Motion) -> Result<(), IoError> {
+    match output_ext(out)?.as_str() {
+        "bvh" => bvh::write_file(out, motion, &bvh::default_layout(&model::skeleton())),
+        "glb" => flexmogen::io::gltf::write_glb(out, motion),
+        _ => flexmogen::io::gltf::write_gltf(out, motion),
+    }
+}
+
+/// `flexmogen generate`: the app's code path (project → compile → worker → model), with a
+/// progress bar on stderr. Returns the confirmation line.
+pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
+    use anyhow::Context;
+    use flexmogen::inference::score::{ClipScoreInput, StyleInterval, TextInterval};
+    use flexmogen::inference::worker::{JobEvent, JobInput, JobRequest, PreviewEvery, Worker};
+    output_ext(&a.out)?;
+    let mut job = match (&a.project, &a.text) {
+        (Some(p), None) => {
+            if a.style.is_some() || a.frames.is_some() {
+                anyhow::bail!("--style and --frames go with --text; a project sets its own");
+            }
+            let tl = flexmogen::timeline::project::load(p)?;
+            JobRequest::from_compiled(&tl.compile())
+        }
+        (None, Some(prompt)) => {
+            let frames = a
+                .frames
+                .context("--text needs --frames N (30 frames = 1 s)")?;
+            if frames == 0 {
+                anyhow::bail!("--frames must be at least 1");
+            }
+            let end = frames as i64;
+            let input = ClipScoreInput {
+                frames,
+                text: vec![TextInterval {
+                    start: 0,
+                    end,
+                    prompt: prompt.clone(),
+                }],
+                style: a
+                    .style
+                    .iter()
+                    .map(|s| StyleInterval {
+                        start: 0,
+                        end,
+                        code: s.clone(),
+                        strength: 1.0,
+                    })
+                    .collect(),
+                ..Default::default()
+            };
+            JobRequest {
+                input: JobInput::Clips(input),
+                sampler: Default::default(),
+                preview_every: PreviewEvery::Never,
+                regenerate: None,
+            }
+        }
+        (Some(_), Some(_)) => anyhow::bail!("give either PROJECT.json or --text, not both"),
+        (None, None) => anyhow::bail!("give PROJECT.json or --text \"...\" --frames N"),
+    };
+    job.preview_every = PreviewEvery::Never;
+    let s = &mut job.sampler;
+    s.seed = a.seed.unwrap_or(s.seed);
+    s.steps = a.steps.unwrap_or(s.steps);
+    s.w_content = a.w_content.unwrap_or(s.w_content);
+    s.w_style = a.w_style.unwrap_or(s.w_style);
+
+    let dir = a.model.clone().unwrap_or_else(|| {
+        flexmogen::app::default_assets_dir()
+            .join("models")
+            .join("default")
+    });
+    let (m, line) = flexmogen::app::worker_backend::load_model(&dir).map_err(anyhow::Error::msg)?;
+    if m.is_random_init() {
+        eprintln!("warning: {line}");
+    } else {
+        eprintln!("using {line}");
+    }
+    let text = flexmogen::inference::text::TextEncoder::load(
+        flexmogen::inference::text::TextEncoder::default_dir(),
+    )?;
+    let worker = Worker::spawn(std::sync::Arc::new(m), text);
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(job.sampler.steps as u64),
+        indicatif::ProgressDrawTarget::stderr(),
+    );
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps  {elapsed}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message("denoising");
+    let last = worker.start(job).wait(|e| {
+        if let JobEvent::Progress { step, .. } = e {
+            bar.set_position(*step as u64);
+        }
+    });
+    bar.finish_and_clear();
+    match last {
+        JobEvent::Done { motion, .. } => {
+            write_motion(&a.out, &motion)?;
+            Ok(format!(
+                "wrote {}: {} frames at {} fps on the model skeleton",
+                a.out.display(),
+                motion.num_frames(),
+                motion.fps
+            ))
+        }
+        JobEvent::Failed(e) => Err(e.into()),
+        other => anyhow::bail!("generation ended unexpectedly: {other:?}"),
+    }
+}
+
+/// `flexmogen bench`: speed and memory of the default-size networks (random weights: the cost does
+/// not depend on the values).
+pub fn bench(json: bool) -> anyhow::Result<()> {
+    use flexmogen::inference::{bench, Model, ModelConfig};
+    let model = Model::random(&ModelConfig::default_cpu(), 0, &candle_core::Device::Cpu)?;
+    let r = bench::run(&model, &bench::BenchOptions::default())?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!("{r}");
+    }
+    Ok(())
+}

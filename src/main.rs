@@ -34,6 +34,44 @@ enum Command {
     },
     /// Retarget a BVH file onto the model skeleton (30 fps) and write .bvh, .glb or .gltf.
     Convert { input: PathBuf, output: PathBuf },
+    /// Generate motion from a project file, or from a prompt (and an optional style reference).
+    ///
+    /// Uses the weights in assets/models/default (random-initialized, with a warning, when missing).
+    Generate {
+        /// The project file (JSON); omit it with --text.
+        project: Option<PathBuf>,
+        /// Output file: .bvh, .glb or .gltf.
+        #[arg(long)]
+        out: PathBuf,
+        /// The prompt, for a generation without a project file.
+        #[arg(long)]
+        text: Option<String>,
+        /// A whole-body style reference (BVH), with --text.
+        #[arg(long)]
+        style: Option<PathBuf>,
+        /// Length in frames at 30 fps, with --text.
+        #[arg(long)]
+        frames: Option<usize>,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// DDIM sampling steps (default: the project's, else 100).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Content (text) guidance weight w_c.
+        #[arg(long)]
+        wc: Option<f32>,
+        /// Style guidance weight w_s.
+        #[arg(long)]
+        ws: Option<f32>,
+        /// Model folder (config.json + model.safetensors) instead of assets/models/default.
+        #[arg(long)]
+        model: Option<PathBuf>,
+    },
+    /// Generation speed and memory of the default-size networks on this machine.
+    Bench {
+        #[arg(long)]
+        json: bool,
+    },
     /// The training data set: check it, or build the training features.
     Data {
         #[command(subcommand)]
@@ -111,6 +149,31 @@ fn main() -> ExitCode {
         Some(Command::Convert { input, output }) => cli::convert(&input, &output)
             .map_err(Into::into)
             .map(|msg| eprintln!("{msg}")),
+        Some(Command::Generate {
+            project,
+            out,
+            text,
+            style,
+            frames,
+            seed,
+            steps,
+            wc,
+            ws,
+            model,
+        }) => cli::generate(&cli::GenerateArgs {
+            project,
+            text,
+            style,
+            frames,
+            out,
+            seed,
+            steps,
+            w_content: wc,
+            w_style: ws,
+            model,
+        })
+        .map(|msg| eprintln!("{msg}")),
+        Some(Command::Bench { json }) => cli::bench(json),
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),
             DataCommand::Build { src, out } => cli::data_build(&src, &out),
