@@ -15,6 +15,12 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    /// App only: show the median UI frame time in the status bar.
+    #[arg(long, global = true)]
+    profile_ui: bool,
+    /// App only: a stand-in generator (rest poses, no model) to try the generation controls.
+    #[arg(long)]
+    simulate_generation: bool,
 }
 
 #[derive(Subcommand)]
@@ -78,6 +84,44 @@ enum Command {
         #[arg(long)]
         quick: bool,
     },
+    /// Generate motion from a project file, or from a prompt (and an optional style reference).
+    ///
+    /// Uses the weights in assets/models/default (random-initialized, with a warning, when missing).
+    Generate {
+        /// The project file (JSON); omit it with --text.
+        project: Option<PathBuf>,
+        /// Output file: .bvh, .glb or .gltf.
+        #[arg(long)]
+        out: PathBuf,
+        /// The prompt, for a generation without a project file.
+        #[arg(long)]
+        text: Option<String>,
+        /// A whole-body style reference (BVH), with --text.
+        #[arg(long)]
+        style: Option<PathBuf>,
+        /// Length in frames at 30 fps, with --text.
+        #[arg(long)]
+        frames: Option<usize>,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// DDIM sampling steps (default: the project's, else 100).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Content (text) guidance weight w_c.
+        #[arg(long)]
+        wc: Option<f32>,
+        /// Style guidance weight w_s.
+        #[arg(long)]
+        ws: Option<f32>,
+        /// Model folder (config.json + model.safetensors) instead of assets/models/default.
+        #[arg(long)]
+        model: Option<PathBuf>,
+    },
+    /// Generation speed and memory of the default-size networks on this machine.
+    Bench {
+        #[arg(long)]
+        json: bool,
+    },
     /// The training data set: check it, or build the training features.
     Data {
         #[command(subcommand)]
@@ -104,13 +148,44 @@ enum DataCommand {
     },
 }
 
+/// The authoring app on the demo project, offering to restore an autosave if the last session did
+/// not close cleanly.
+fn run_app(profile_ui: bool, simulate: bool) -> anyhow::Result<()> {
+    use flexmogen::app::generation::{GenerationBackend, SimulatedBackend};
+    use flexmogen::app::worker_backend::{ModelPaths, WorkerBackend};
+    use flexmogen::timeline::project;
+    let assets = flexmogen::app::default_assets_dir();
+    let backend: Box<dyn GenerationBackend> = if simulate {
+        Box::new(SimulatedBackend {
+            step_time: std::time::Duration::from_millis(20),
+        })
+    } else {
+        // Loads on its own thread; the app shows "loading model…" until it is ready.
+        Box::new(WorkerBackend::spawn_loading(
+            ModelPaths::under(&assets),
+            None,
+        ))
+    };
+    let mut config = flexmogen::app::AppConfig::new(backend);
+    config.assets_dir = assets;
+    let recovery = project::recovery_path();
+    config.recovered = match project::load_recovery_from(&recovery) {
+        Ok(r) => r,
+        Err(e) => {
+            // A broken autosave must not stop the app; say so and start fresh.
+            eprintln!("warning: ignoring the recovery file: {e}");
+            None
+        }
+    };
+    config.recovery_path = Some(recovery);
+    config.profile_ui = profile_ui;
+    flexmogen::app::run(config)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command {
-        None => {
-            eprintln!("the authoring app is not built yet; see `flexmogen --help` for the commands that work");
-            Ok(())
-        }
+        None => run_app(cli.profile_ui, cli.simulate_generation),
         Some(Command::Inspect { file, json }) => cli::inspect(&file).map_err(Into::into).map(|i| {
             if json {
                 println!(
@@ -176,6 +251,31 @@ fn main() -> ExitCode {
             };
             flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
         }
+        Some(Command::Generate {
+            project,
+            out,
+            text,
+            style,
+            frames,
+            seed,
+            steps,
+            wc,
+            ws,
+            model,
+        }) => cli::generate(&cli::GenerateArgs {
+            project,
+            text,
+            style,
+            frames,
+            out,
+            seed,
+            steps,
+            w_content: wc,
+            w_style: ws,
+            model,
+        })
+        .map(|msg| eprintln!("{msg}")),
+        Some(Command::Bench { json }) => cli::bench(json),
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),
             DataCommand::Build { src, out } => cli::data_build(&src, &out),
