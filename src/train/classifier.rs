@@ -87,6 +87,28 @@ pub fn batch_tensor(x: &[&[f32]], frames: usize, dev: &Device) -> candle_core::R
     Tensor::from_vec(flat, (x.len(), frames, FEATURE_DIM), dev)
 }
 
+/// The windows the evaluators learn from: 40–160 frames of single clips, held-out takes excluded.
+fn judge_sampler(store: &FeatureStore) -> Sampler<'_> {
+    let cfg = SamplerConfig {
+        min_frames: 40,
+        max_frames: 160,
+        pair_prob: 0.0,
+        blend_frames: 0,
+    };
+    Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair])
+}
+
+/// Each window's label for `target` (single-clip windows: the first frame's).
+fn window_labels(windows: &[super::batch::Window], target: Target) -> Vec<u32> {
+    windows
+        .iter()
+        .map(|w| match target {
+            Target::Style => w.style[0] as u32,
+            Target::Content => w.content[0] as u32,
+        })
+        .collect()
+}
+
 pub struct Trained {
     pub varmap: VarMap,
     pub classifier: Classifier,
@@ -104,13 +126,7 @@ pub fn train(
     let mut varmap = VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
     let classifier = Classifier::new(target, vb.pp(target.name()))?;
-    let cfg = SamplerConfig {
-        min_frames: 40,
-        max_frames: 160,
-        pair_prob: 0.0,
-        blend_frames: 0,
-    };
-    let sampler = Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair]);
+    let sampler = judge_sampler(store);
     anyhow::ensure!(
         !sampler.clips.is_empty(),
         "no clips to train the {} classifier on",
@@ -128,13 +144,7 @@ pub fn train(
             let frames = windows[0].frames;
             let xs: Vec<&[f32]> = windows.iter().map(|w| w.x.as_slice()).collect();
             let x = batch_tensor(&xs, frames, &dev)?;
-            let labels: Vec<u32> = windows
-                .iter()
-                .map(|w| match target {
-                    Target::Style => w.style[0] as u32,
-                    Target::Content => w.content[0] as u32,
-                })
-                .collect();
+            let labels = window_labels(&windows, target);
             let y = Tensor::from_vec(labels, batch, &dev)?;
             Ok(candle_nn::loss::cross_entropy(&clf.forward(&x)?, &y)?)
         },
@@ -193,26 +203,14 @@ pub fn eval_loss(
     seed: u64,
 ) -> anyhow::Result<f32> {
     let dev = Device::Cpu;
-    let cfg = SamplerConfig {
-        min_frames: 40,
-        max_frames: 160,
-        pair_prob: 0.0,
-        blend_frames: 0,
-    };
-    let sampler = Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair]);
+    let sampler = judge_sampler(store);
     let mut rng = Rng(seed);
     let mut total = 0.0;
     for _ in 0..4 {
         let windows = sampler.batch(batch, &mut rng);
         let xs: Vec<&[f32]> = windows.iter().map(|w| w.x.as_slice()).collect();
         let x = batch_tensor(&xs, windows[0].frames, &dev)?;
-        let labels: Vec<u32> = windows
-            .iter()
-            .map(|w| match clf.target {
-                Target::Style => w.style[0] as u32,
-                Target::Content => w.content[0] as u32,
-            })
-            .collect();
+        let labels = window_labels(&windows, clf.target);
         let y = Tensor::from_vec(labels, batch, &dev)?;
         total += candle_nn::loss::cross_entropy(&clf.forward(&x)?, &y)?.to_scalar::<f32>()?;
     }
