@@ -159,6 +159,21 @@ fn build_nets(
     Ok(Built { varmap, nets })
 }
 
+/// Replace the variables selected by `pick` with the tensors of the same name in `path`.
+fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<()> {
+    let saved = candle_core::safetensors::load(path, &Device::Cpu)
+        .with_context(|| format!("{}: cannot load", path.display()))?;
+    let data = varmap.data().lock().expect("varmap lock");
+    for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
+        let t = saved
+            .get(name)
+            .with_context(|| format!("{}: no tensor {name}", path.display()))?;
+        var.set(&t.to_device(var.device())?)
+            .with_context(|| format!("{}: {name} has the wrong shape", path.display()))?;
+    }
+    Ok(())
+}
+
 fn stage_vars(varmap: &VarMap, stage: Stage) -> Vec<Var> {
     let data = varmap.data().lock().expect("varmap lock");
     let mut named: Vec<(&String, &Var)> = data.iter().filter(|(n, _)| stage.trains(n)).collect();
@@ -242,6 +257,14 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
     }
     let from = if resuming { None } else { prev.as_deref() };
     let mut b = build_nets(&o.config, &store, from, &dev)?;
+    if stage == Stage::Sam && !resuming {
+        // The style stage may have been resumed after t2m copied its weights: take the style
+        // encoder from its owner, so more style training reaches SAM without retraining t2m.
+        let style_ckpt = o.run.join(Stage::Style.name()).join(CHECKPOINT);
+        if style_ckpt.exists() {
+            overlay(&b.varmap, &style_ckpt, |n| Stage::Style.trains(n))?;
+        }
+    }
     let scfg = SamplerConfig {
         min_frames: 32,
         max_frames: o.max_frames,
