@@ -411,3 +411,114 @@ fn autosave_writes_recovery_and_the_next_start_offers_it() {
     assert_eq!(*h.state().timeline(), edited);
     assert!(h.state().is_dirty(), "restored work is unsaved until saved");
 }
+
+/// A file dropped from the file manager, as the native integration hands it over.
+#[derive(Debug)]
+struct Dropped(PathBuf);
+
+impl egui::DroppedFile for Dropped {
+    fn path(&self) -> &std::path::Path {
+        &self.0
+    }
+    fn bytes(&self) -> Result<Vec<u8>, String> {
+        std::fs::read(&self.0).map_err(|e| e.to_string())
+    }
+}
+
+fn drop_files(h: &mut Harness<'static, Studio>, at: Pos2, files: &[PathBuf]) {
+    h.hover_at(at);
+    h.step();
+    for f in files {
+        h.input_mut()
+            .dropped_files
+            .push(std::sync::Arc::new(Dropped(f.clone())));
+    }
+    h.step();
+}
+
+fn fixtures(dir: &str) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> =
+        std::fs::read_dir(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "bvh"))
+            .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn files_dropped_from_the_file_manager_join_the_library_or_say_why_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let before_doc = h.state().timeline().clone();
+    let before_lib = h.state().library.entries.len();
+
+    // Every malformed file, dropped onto the legs lane: one error naming each file, no new entry,
+    // no clip, the document untouched.
+    let bad = fixtures("tests/fixtures/malformed");
+    assert!(bad.len() >= 60);
+    let legs = lane_rect(&h, "legs lane");
+    let at = Pos2::new(x_of(&h, legs.left(), 100.0), legs.center().y);
+    drop_files(&mut h, at, &bad);
+    wait(&mut h, "the checks", |s| !s.library.is_checking());
+    let s = h.state();
+    assert_eq!(
+        s.library.entries.len(),
+        before_lib,
+        "no entry for a bad file"
+    );
+    assert_eq!(*s.timeline(), before_doc, "a bad file changes nothing");
+    let errors: Vec<&String> = s
+        .status
+        .messages
+        .iter()
+        .filter(|(sev, _)| *sev == flexmogen::app::Severity::Error)
+        .map(|(_, m)| m)
+        .collect();
+    // The log keeps the last 50 messages: each of those errors names its file.
+    assert!(errors.len() >= 25, "{} errors", errors.len());
+    for m in &errors {
+        assert!(
+            bad.iter()
+                .any(|p| m.contains(&*p.file_name().unwrap().to_string_lossy())),
+            "error names its file: {m}"
+        );
+    }
+
+    // The CMU clips (another skeleton), dropped onto the spine lane at frame 30: each becomes a
+    // library entry and a clip on that lane, one after another.
+    let cmu = fixtures("tests/fixtures/cmu");
+    let spine = lane_rect(&h, "spine lane");
+    let at = Pos2::new(x_of(&h, spine.left(), 30.0), spine.center().y);
+    drop_files(&mut h, at, &cmu);
+    wait(&mut h, "the CMU checks", |s| {
+        !s.library.is_checking() && s.timeline().part_lane(BodyPart::Spine).clips.len() == cmu.len()
+    });
+    let s = h.state();
+    assert_eq!(s.library.entries.len(), before_lib + cmu.len());
+    let clips = &s.timeline().part_lane(BodyPart::Spine).clips;
+    let mut starts: Vec<u32> = clips.iter().map(|c| c.start).collect();
+    starts.sort();
+    assert!(
+        (29..=31).contains(&starts[0]),
+        "first clip at the drop frame: {starts:?}"
+    );
+    for p in &cmu {
+        assert!(clips
+            .iter()
+            .any(|c| c.reference.ends_with(p.file_name().unwrap())));
+    }
+
+    // Dropped anywhere else (the viewport), a clip only joins the library.
+    let n = h.state().library.entries.len();
+    let elsewhere = fixtures("tests/fixtures/bandai");
+    drop_files(&mut h, Pos2::new(640.0, 200.0), &elsewhere[..1]);
+    wait(&mut h, "the library check", |s| !s.library.is_checking());
+    assert_eq!(h.state().library.entries.len(), n + 1);
+    assert_eq!(
+        h.state().timeline().part_lane(BodyPart::Spine).clips.len(),
+        cmu.len()
+    );
+}

@@ -262,6 +262,12 @@ pub enum AppCommand {
     SaveAs(Option<PathBuf>),
     Export(ExportFormat, Option<PathBuf>),
     ImportStyle(Option<PathBuf>),
+    /// Files dropped from the file manager: projects open, BVH files join the library and, when
+    /// dropped on a style lane at a frame, become clips there once they pass the check.
+    DropFiles {
+        paths: Vec<PathBuf>,
+        target: Option<(crate::timeline::LaneId, i64)>,
+    },
     /// A fresh random seed (one undo step, as every sampler change).
     NewSeed,
     CancelGeneration,

@@ -133,7 +133,21 @@ impl StyleLibrary {
                 Ok(frames) => EntryState::Ready { frames: *frames },
                 Err(e) => EntryState::Invalid(e.clone()),
             };
-            match self.entries.iter_mut().find(|e| e.path == c.path) {
+            let pos = self.entries.iter().position(|e| e.path == c.path);
+            match pos.map(|i| &mut self.entries[i]) {
+                // A failed import that this import listed goes away again: a bad file leaves the
+                // library as it was (the status bar says why).
+                Some(e) if c.user && c.result.is_err() && e.state == EntryState::Checking => {
+                    self.entries.remove(pos.expect("found"));
+                    if let Some(sel) = self.selected {
+                        let removed = pos.expect("found");
+                        self.selected = match sel.cmp(&removed) {
+                            std::cmp::Ordering::Less => Some(sel),
+                            std::cmp::Ordering::Equal => None,
+                            std::cmp::Ordering::Greater => Some(sel - 1),
+                        };
+                    }
+                }
                 Some(e) => e.state = state,
                 None => self.entries.push(LibraryEntry {
                     name: style_name(&c.path),

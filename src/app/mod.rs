@@ -217,6 +217,8 @@ pub struct Studio {
     autosave_seconds: f64,
     last_autosave: f64,
     autosaved: Option<Timeline>,
+    /// Files dropped on a style lane, waiting for their library check: (file, lane, start frame).
+    pending_drops: Vec<(PathBuf, crate::timeline::LaneId, i64)>,
     /// Inspector prompt buffer: edits commit on Enter / focus loss, as one undo step.
     inspector_prompt: Option<(ClipId, String)>,
     title: String,
@@ -268,6 +270,7 @@ impl Studio {
             last_autosave: 0.0,
             autosaved: None,
             inspector_prompt: None,
+            pending_drops: Vec::new(),
             title: String::new(),
             allow_close: false,
             ctx: None,
@@ -347,6 +350,22 @@ impl Studio {
                 let _ = self.tx.send(AppCommand::Ui(c));
             }
         }
+        let (dropped, pointer) = ui.input(|i| {
+            let paths: Vec<PathBuf> = i
+                .raw
+                .dropped_files
+                .iter()
+                .map(|f| f.path().to_path_buf())
+                .collect();
+            (paths, i.pointer.latest_pos())
+        });
+        if !dropped.is_empty() {
+            let target = pointer.and_then(|p| self.timeline_ui.file_drop_target(p));
+            let _ = self.tx.send(AppCommand::DropFiles {
+                paths: dropped,
+                target,
+            });
+        }
         self.poll_background(now);
         self.playback(ui, now);
 
@@ -409,12 +428,30 @@ impl Studio {
             self.backend_status = status;
         }
         for (path, result) in self.library.poll() {
+            let placements: Vec<_> = self
+                .pending_drops
+                .iter()
+                .filter(|(p, _, _)| *p == path)
+                .map(|&(_, lane, start)| (lane, start))
+                .collect();
+            self.pending_drops.retain(|(p, _, _)| *p != path);
             let name = path.display();
             match result {
-                Ok(frames) => self.status.info(format!(
-                    "Imported {name} ({frames} frames, {:.1} s on the model skeleton)",
-                    frames as f32 / 30.0
-                )),
+                Ok(frames) => {
+                    self.status.info(format!(
+                        "Imported {name} ({frames} frames, {:.1} s on the model skeleton)",
+                        frames as f32 / 30.0
+                    ));
+                    for (lane, start) in placements {
+                        let _ = self.tx.send(AppCommand::Edit(Edit::AddStyleClip {
+                            lane,
+                            start,
+                            end: start + timeline_widget::NEW_STYLE_FRAMES,
+                            reference: path.clone(),
+                            strength: 1.0,
+                        }));
+                    }
+                }
                 Err(e) => self
                     .status
                     .error(format!("Cannot use {name} as a style reference: {e}")),
@@ -570,6 +607,28 @@ impl Studio {
                 let wake = self.wake();
                 self.status.info(format!("Checking {} …", p.display()));
                 self.library.import(p, wake);
+            }
+            AppCommand::DropFiles { paths, target } => {
+                let mut next = target;
+                for p in paths {
+                    let is_project = p
+                        .extension()
+                        .is_some_and(|e| e.eq_ignore_ascii_case("json"));
+                    if is_project {
+                        self.guard(Guarded::Open(Some(p)));
+                        continue;
+                    }
+                    // The library check (read + retarget, off the UI thread) decides; a clip is
+                    // placed only when it passes, so a bad file changes nothing but the log.
+                    let p = std::path::absolute(&p).unwrap_or(p);
+                    if let Some((lane, start)) = next {
+                        self.pending_drops.push((p.clone(), lane, start));
+                        next = Some((lane, start + timeline_widget::NEW_STYLE_FRAMES));
+                    }
+                    self.status.info(format!("Checking {} …", p.display()));
+                    let wake = self.wake();
+                    self.library.import(p, wake);
+                }
             }
             AppCommand::NewSeed => {
                 use std::hash::BuildHasher;

@@ -131,10 +131,12 @@ pub struct TimelineWidget {
     drag: Option<DragOp>,
     /// Selection anchor for shift-click (the last clicked clip).
     anchor: Option<ClipId>,
+    /// Style lanes as laid out in the last frame, for files dropped from outside egui.
+    file_targets: Vec<(Rect, LaneId, Mapping)>,
 }
 
 /// Pixel ↔ frame mapping of one frame of the widget.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 struct Mapping {
     left: f32,
     ppf: f32,
@@ -191,6 +193,15 @@ fn send(tx: &Sender<AppCommand>, c: AppCommand) {
 
 impl TimelineWidget {
     /// Height the widget wants for `doc`.
+    /// The style lane and frame under `pos` in the last frame's layout (where a file dropped from
+    /// the file manager lands), if any.
+    pub fn file_drop_target(&self, pos: Pos2) -> Option<(LaneId, i64)> {
+        self.file_targets
+            .iter()
+            .find(|(r, _, _)| r.contains(pos))
+            .map(|(_, lane, map)| (*lane, map.frame(pos.x).round().max(0.0) as i64))
+    }
+
     pub fn desired_height(doc: &Timeline) -> f32 {
         RULER_HEIGHT + LANE_HEIGHT * doc.lanes().len() as f32 + SCROLLBAR_HEIGHT + 4.0
     }
@@ -281,6 +292,8 @@ impl TimelineWidget {
 
         // ---- lanes: background, headers, clips ----
         let mut open_menu_for_lane = None;
+        self.file_targets.clear();
+        let files_hovering = ui.input(|i| !i.raw.hovered_files.is_empty());
         for (row, &lane) in lanes.iter().enumerate() {
             let top = ruler.bottom() + row as f32 * LANE_HEIGHT;
             let lane_rect = Rect::from_min_max(
@@ -357,7 +370,9 @@ impl TimelineWidget {
                 self.drag = None;
             }
             if !lane.is_text() {
-                if bg.dnd_hover_payload::<StyleDrag>().is_some() {
+                self.file_targets.push((lane_rect, lane, map));
+                if bg.dnd_hover_payload::<StyleDrag>().is_some() || (files_hovering && bg.hovered())
+                {
                     painter.rect_stroke(
                         lane_rect.shrink(1.0),
                         3.0,
