@@ -3,7 +3,7 @@
 
 use flexmogen::io::bvh::{self, BvhClip};
 use flexmogen::io::retarget::{self, RetargetReport};
-use flexmogen::io::IoError;
+use flexmogen::io::{IoError, MotionFormat};
 use flexmogen::motion::model;
 use serde::Serialize;
 use std::path::Path;
@@ -265,28 +265,13 @@ pub struct GenerateArgs {
     pub model: Option<std::path::PathBuf>,
 }
 
-fn output_ext(out: &Path) -> Result<String, IoError> {
-    let ext = out
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
-    match ext.as_str() {
-        "bvh" | "glb" | "gltf" => Ok(ext),
-        _ => Err(IoError::invalid(
-            out,
-            "unsupported output format (use .bvh, .glb or .gltf)",
-        )),
-    }
+fn output_ext(out: &Path) -> Result<MotionFormat, IoError> {
+    MotionFormat::from_path(out)
 }
 
-/// Writes `motion` in the format of `out`'s extension (atomically: the io writers are).
+/// Writes `motion` in the format of `out`'s extension (atomically, through the app's export path).
 pub fn write_motion(out: &Path, motion: &flexmogen::motion::Motion) -> Result<(), IoError> {
-    match output_ext(out)?.as_str() {
-        "bvh" => bvh::write_file(out, motion, &bvh::default_layout(&model::skeleton())),
-        "glb" => flexmogen::io::gltf::write_glb(out, motion),
-        _ => flexmogen::io::gltf::write_gltf(out, motion),
-    }
+    flexmogen::io::export_motion(out, output_ext(out)?, motion)
 }
 
 /// `flexmogen generate`: the app's code path (project → compile → worker → model), with a

@@ -222,23 +222,8 @@ pub fn consume_shortcuts(input: &mut egui::InputState, typing: bool) -> Vec<UICo
     out
 }
 
-/// Export formats (the menu's three export entries).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ExportFormat {
-    Bvh,
-    Glb,
-    Gltf,
-}
-
-impl ExportFormat {
-    pub fn extension(self) -> &'static str {
-        match self {
-            ExportFormat::Bvh => "bvh",
-            ExportFormat::Glb => "glb",
-            ExportFormat::Gltf => "gltf",
-        }
-    }
-}
+/// Export formats (the menu's three export entries): the io module's.
+pub use crate::io::MotionFormat as ExportFormat;
 
 /// What widgets ask the app to do. Paths are `Option`s: `None` opens a file dialog (off the UI thread)
 /// that sends the same command back with `Some(path)`, so everything behind a dialog is also reachable

@@ -838,17 +838,9 @@ impl Studio {
                 Some((s, e)) => Arc::new(motion.slice(s as usize, e as usize)),
                 None => motion,
             };
-            let result = match format {
-                ExportFormat::Bvh => crate::io::bvh::write_file(
-                    &path,
-                    &motion,
-                    &crate::io::bvh::default_layout(&motion.skeleton),
-                ),
-                ExportFormat::Glb => crate::io::gltf::write_glb(&path, &motion),
-                ExportFormat::Gltf => crate::io::gltf::write_gltf(&path, &motion),
-            }
-            .map(|()| motion.num_frames())
-            .map_err(|e| e.to_string());
+            let result = crate::io::export_motion(&path, format, &motion)
+                .map(|()| motion.num_frames())
+                .map_err(|e| e.to_string());
             let _ = tx.send(TaskDone::Exported { path, result });
             wake();
         });

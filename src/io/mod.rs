@@ -8,6 +8,56 @@ pub mod retarget;
 
 pub use error::IoError;
 
+/// The formats motion is exported in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MotionFormat {
+    Bvh,
+    Glb,
+    Gltf,
+}
+
+impl MotionFormat {
+    pub fn extension(self) -> &'static str {
+        match self {
+            MotionFormat::Bvh => "bvh",
+            MotionFormat::Glb => "glb",
+            MotionFormat::Gltf => "gltf",
+        }
+    }
+
+    /// The format named by `path`'s extension (any case).
+    pub fn from_path(path: &Path) -> Result<Self, IoError> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .unwrap_or_default();
+        match ext.as_str() {
+            "bvh" => Ok(MotionFormat::Bvh),
+            "glb" => Ok(MotionFormat::Glb),
+            "gltf" => Ok(MotionFormat::Gltf),
+            _ => Err(IoError::invalid(
+                path,
+                "unsupported output format (use .bvh, .glb or .gltf)",
+            )),
+        }
+    }
+}
+
+/// Export `motion` (atomically). The app and the CLI both write through here, so the same motion
+/// gives the same bytes from either.
+pub fn export_motion(
+    path: &Path,
+    format: MotionFormat,
+    motion: &crate::motion::Motion,
+) -> Result<(), IoError> {
+    match format {
+        MotionFormat::Bvh => bvh::write_file(path, motion, &bvh::default_layout(&motion.skeleton)),
+        MotionFormat::Glb => gltf::write_glb(path, motion),
+        MotionFormat::Gltf => gltf::write_gltf(path, motion),
+    }
+}
+
 use std::io::Write;
 use std::path::Path;
 

@@ -1,0 +1,114 @@
+//! The app's export and `flexmogen generate` on the same project give byte-identical files: the app
+//! runs its real worker backend (a tiny random model, the shipped text encoder) through the UI.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use candle_core::Device;
+use egui_kittest::Harness;
+use flexmogen::app::commands::{AppCommand, ExportFormat, UICommand};
+use flexmogen::app::worker_backend::{ModelPaths, WorkerBackend};
+use flexmogen::app::{AppConfig, Studio};
+use flexmogen::inference::{Model, ModelConfig};
+
+fn assets() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets")
+}
+
+fn wait(h: &mut Harness<'static, Studio>, what: &str, done: impl Fn(&Studio) -> bool) {
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(120) {
+        h.step();
+        if done(h.state()) {
+            h.step();
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    panic!("timed out waiting for {what}");
+}
+
+fn write_project(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir.join("styles")).unwrap();
+    std::fs::copy(
+        assets().join("styles/elderly.bvh"),
+        dir.join("styles/elderly.bvh"),
+    )
+    .unwrap();
+    let p = dir.join("scene.json");
+    std::fs::write(
+        &p,
+        r#"{ "version": 1, "frames": 64, "seed": 11,
+  "sampler": { "steps": 4, "w_content": 2.0, "w_style": 1.5 },
+  "text":  [ { "start": 0, "end": 40, "prompt": "a person walks forward" },
+             { "start": 40, "end": 64, "prompt": "a person jumps" } ],
+  "style": [ { "start": 0, "end": 64, "clip": "styles/elderly.bvh" } ],
+  "parts": { "left_arm": [], "right_arm": [], "spine": [], "legs": [], "root": [] } }"#,
+    )
+    .unwrap();
+    p
+}
+
+#[test]
+fn app_export_equals_cli_generate_byte_for_byte() {
+    let tmp = tempfile::tempdir().unwrap();
+    let model_dir = tmp.path().join("model");
+    Model::random(&ModelConfig::tiny(), 3, &Device::Cpu)
+        .unwrap()
+        .save(&model_dir)
+        .unwrap();
+    let project = write_project(tmp.path());
+
+    let backend = WorkerBackend::spawn_loading(
+        ModelPaths {
+            model_dir: model_dir.clone(),
+            text_dir: assets().join("text_encoder"),
+        },
+        None,
+    );
+    let mut c = AppConfig::new(Box::new(backend));
+    c.assets_dir = assets();
+    let mut studio = Studio::new(c);
+    studio.generation.auto = false;
+    let mut h = Harness::builder()
+        .with_size([1280.0, 800.0])
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), studio);
+    h.step();
+    let send = |h: &Harness<'static, Studio>, c: AppCommand| h.state().sender().send(c).unwrap();
+    send(&h, AppCommand::Open(Some(project.clone())));
+    wait(&mut h, "the project", |s| s.busy == 0 && s.path.is_some());
+    send(&h, AppCommand::Ui(UICommand::Generate));
+    wait(&mut h, "the generation", |s| {
+        s.generation.result.is_some() && !s.generation.is_running()
+    });
+
+    for format in [ExportFormat::Bvh, ExportFormat::Glb, ExportFormat::Gltf] {
+        let ext = format.extension();
+        let from_app = tmp.path().join(format!("app.{ext}"));
+        send(&h, AppCommand::Export(format, Some(from_app.clone())));
+        wait(&mut h, "the export", |s| s.busy == 0 && from_app.exists());
+
+        let from_cli = tmp.path().join(format!("cli.{ext}"));
+        let out = Command::new(env!("CARGO_BIN_EXE_flexmogen"))
+            .arg("generate")
+            .arg(&project)
+            .arg("--out")
+            .arg(&from_cli)
+            .arg("--model")
+            .arg(&model_dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let (a, b) = (
+            std::fs::read(&from_app).unwrap(),
+            std::fs::read(&from_cli).unwrap(),
+        );
+        assert!(a.len() > 1000, "{ext}: {} bytes", a.len());
+        assert!(a == b, "{ext}: the app's export differs from the CLI's");
+    }
+}
