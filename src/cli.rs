@@ -392,3 +392,19 @@ pub fn bench(json: bool) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// `flexmogen bench --viewport`: the renderer on a shipped reference clip (retargeted), offscreen.
+pub fn bench_viewport(json: bool) -> anyhow::Result<()> {
+    use flexmogen::viewport::bench;
+    let path = flexmogen::app::default_assets_dir().join("styles/normal.bvh");
+    let clip = bvh::read_file(&path)?;
+    let motion = retarget::retarget(&path, &clip.motion)?.motion;
+    let r =
+        bench::run(&motion, &bench::ViewportBenchOptions::default()).map_err(anyhow::Error::msg)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        print!("{r}");
+    }
+    Ok(())
+}

@@ -18,6 +18,12 @@ struct Cli {
     /// App only: show the median UI frame time in the status bar.
     #[arg(long, global = true)]
     profile_ui: bool,
+    /// App only: close after this many seconds (with --profile-ui, print the frame report first).
+    #[arg(long, value_name = "SECONDS")]
+    quit_after: Option<f64>,
+    /// App only: start playing (looping) at once.
+    #[arg(long)]
+    play: bool,
     /// App only: a stand-in generator (rest poses, no model) to try the generation controls.
     #[arg(long)]
     simulate_generation: bool,
@@ -121,6 +127,9 @@ enum Command {
     Bench {
         #[arg(long)]
         json: bool,
+        /// The 3D viewport renderer instead (offscreen 1280×720, on the adapter wgpu picks).
+        #[arg(long)]
+        viewport: bool,
     },
     /// The training data set: check it, or build the training features.
     Data {
@@ -150,7 +159,8 @@ enum DataCommand {
 
 /// The authoring app on the demo project, offering to restore an autosave if the last session did
 /// not close cleanly.
-fn run_app(profile_ui: bool, simulate: bool) -> anyhow::Result<()> {
+fn run_app(cli: &Cli) -> anyhow::Result<()> {
+    let simulate = cli.simulate_generation;
     use flexmogen::app::generation::{GenerationBackend, SimulatedBackend};
     use flexmogen::app::worker_backend::{ModelPaths, WorkerBackend};
     use flexmogen::timeline::project;
@@ -178,14 +188,16 @@ fn run_app(profile_ui: bool, simulate: bool) -> anyhow::Result<()> {
         }
     };
     config.recovery_path = Some(recovery);
-    config.profile_ui = profile_ui;
+    config.profile_ui = cli.profile_ui;
+    config.quit_after = cli.quit_after;
+    config.play = cli.play;
     flexmogen::app::run(config)
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let result: anyhow::Result<()> = match cli.command {
-        None => run_app(cli.profile_ui, cli.simulate_generation),
+    let mut cli = Cli::parse();
+    let result: anyhow::Result<()> = match cli.command.take() {
+        None => run_app(&cli),
         Some(Command::Inspect { file, json }) => cli::inspect(&file).map_err(Into::into).map(|i| {
             if json {
                 println!(
@@ -275,7 +287,11 @@ fn main() -> ExitCode {
             model,
         })
         .map(|msg| eprintln!("{msg}")),
-        Some(Command::Bench { json }) => cli::bench(json),
+        Some(Command::Bench {
+            json,
+            viewport: true,
+        }) => cli::bench_viewport(json),
+        Some(Command::Bench { json, .. }) => cli::bench(json),
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),
             DataCommand::Build { src, out } => cli::data_build(&src, &out),

@@ -17,6 +17,7 @@ pub mod commands;
 pub mod generation;
 pub mod library;
 mod panels;
+pub mod profile;
 pub mod timeline_widget;
 pub mod view3d;
 pub mod worker_backend;
@@ -66,8 +67,11 @@ pub struct AppConfig {
     pub backend: Box<dyn GenerationBackend>,
     /// A recovery file found at start: offered for restore in a modal.
     pub recovered: Option<Recovered>,
-    /// Show UI frame times in the status bar.
+    /// Show UI frame times in the status bar and report them on stderr.
     pub profile_ui: bool,
+    pub quit_after: Option<f64>,
+    /// Start playing at once.
+    pub play: bool,
 }
 
 impl AppConfig {
@@ -79,6 +83,8 @@ impl AppConfig {
             backend,
             recovered: None,
             profile_ui: false,
+            quit_after: None,
+            play: false,
         }
     }
 }
@@ -195,6 +201,10 @@ pub struct Studio {
     pub viewport: ViewportRequests,
     pub frame_times: FrameTimes,
     pub profile_ui: bool,
+    /// Frame and preview timings (`--profile-ui`).
+    pub profile: profile::UiProfile,
+    /// Close the window after this many seconds (`--quit-after`, for scripted profiling).
+    pub quit_after: Option<f64>,
     pub view3d: view3d::View3d,
     /// Real-time playback clock of the playhead (30 fps, loop region aware).
     pub player: crate::viewport::Playback,
@@ -240,7 +250,10 @@ impl Studio {
             editor: Editor::new(demo),
             path: None,
             compiled,
-            view: TimelineView::default(),
+            view: TimelineView {
+                playing: config.play,
+                ..TimelineView::default()
+            },
             timeline_ui: TimelineWidget::default(),
             library: StyleLibrary::new(),
             generation: GenerationController::new(config.backend),
@@ -253,6 +266,8 @@ impl Studio {
                 n: 0,
             },
             profile_ui: config.profile_ui,
+            profile: profile::UiProfile::default(),
+            quit_after: config.quit_after,
             view3d: view3d::View3d::default(),
             player: crate::viewport::Playback::new(0, crate::timeline::DEFAULT_FPS as f32),
             export_loop_only: false,
@@ -386,7 +401,26 @@ impl Studio {
         if self.busy > 0 || self.library.is_checking() {
             ctx.request_repaint_after(std::time::Duration::from_millis(100));
         }
-        self.frame_times.push(t0.elapsed().as_secs_f32() * 1000.0);
+        let build_ms = t0.elapsed().as_secs_f32() * 1000.0;
+        self.frame_times.push(build_ms);
+        if self.profile_ui {
+            let generating = self.generation.is_running();
+            self.profile
+                .preview(self.generation.preview.version, generating, t0);
+            self.profile.frame(t0, build_ms, generating);
+            // Repaint continuously so intervals measure what a frame costs, not idle waits.
+            ctx.request_repaint();
+        }
+        if let Some(q) = self.quit_after {
+            if now >= q {
+                if self.profile_ui {
+                    eprintln!("{}", self.profile.report());
+                }
+                self.quit_after = None;
+                self.allow_close = true;
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+        }
     }
 
     /// Space plays the playhead in real time through the viewport's clock, looping inside the loop
@@ -989,6 +1023,12 @@ impl eframe::App for StudioApp {
 
 /// Open the app window (the binary's no-argument path).
 pub fn run(config: AppConfig) -> anyhow::Result<()> {
+    // The compute pool (candle's matmuls) runs below the UI thread's priority, so a generation
+    // cannot starve the window; built before anything else touches rayon.
+    let _ = rayon::ThreadPoolBuilder::new()
+        .thread_name(|i| format!("flexmogen-compute-{i}"))
+        .start_handler(|_| crate::inference::worker::lower_thread_priority())
+        .build_global();
     let mut options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("FlexMoGen Studio")
@@ -998,7 +1038,18 @@ pub fn run(config: AppConfig) -> anyhow::Result<()> {
         ..Default::default()
     };
     // The viewport draws in egui's own pass: its pipelines must match the pass's MSAA and depth.
-    crate::viewport::PassConfig::RECOMMENDED.apply(&mut options);
+    let mut pass_config = crate::viewport::PassConfig::for_default_adapter();
+    // Overrides: FLEXMOGEN_MSAA=1|4 (samples), FLEXMOGEN_VSYNC=0 (no vsync, for frame timing).
+    if let Some(n) = std::env::var("FLEXMOGEN_MSAA")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        pass_config.msaa_samples = n;
+    }
+    if std::env::var("FLEXMOGEN_VSYNC").is_ok_and(|v| v == "0") {
+        options.wgpu_options.surface.present_mode = eframe::wgpu::PresentMode::AutoNoVsync;
+    }
+    pass_config.apply(&mut options);
     let pass = crate::viewport::PassConfig::of(&options);
     eframe::run_native(
         "FlexMoGen Studio",

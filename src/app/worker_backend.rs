@@ -165,7 +165,8 @@ impl GenerationBackend for WorkerBackend {
             };
             let mut job = JobRequest::from_compiled(&request.compiled);
             // A preview decode costs about one denoiser pass: a few per second is enough to watch.
-            job.preview_every = PreviewEvery::Interval(Duration::from_millis(250));
+            // Checked after each step, so 200 ms plus one step keeps previews within 250 ms.
+            job.preview_every = PreviewEvery::Interval(Duration::from_millis(200));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
                 if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {

@@ -233,6 +233,16 @@ pub struct Worker {
     model: Arc<Model>,
 }
 
+/// Lower the calling thread's scheduling priority (nice 10; Linux: per thread). Generation is
+/// background work: where it shares the cores with the UI (and a software renderer), the UI wins.
+pub fn lower_thread_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority has no memory effects; `who = 0` is the calling thread on Linux.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+    }
+}
+
 impl Worker {
     /// Starts the thread; `text` is the text encoder ([`super::text::TextEncoder`]) or a fake.
     pub fn spawn(model: Arc<Model>, text: impl TextEmbedder + Send + 'static) -> Worker {
@@ -241,6 +251,7 @@ impl Worker {
         let thread = std::thread::Builder::new()
             .name("flexmogen-inference".into())
             .spawn(move || {
+                lower_thread_priority();
                 let mut text = text;
                 let mut coder = ModelStyleCoder::new(m.clone());
                 for job in rx {

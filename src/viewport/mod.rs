@@ -14,6 +14,7 @@
 //! plain data drawn, built from a `Motion`), [`geometry`] (CPU-side GPU data), `render` (wgpu).
 //! Only `render` and [`Viewport`] touch the GPU or egui input.
 
+pub mod bench;
 pub mod camera;
 pub mod geometry;
 pub mod playback;
@@ -53,6 +54,21 @@ impl PassConfig {
         msaa_samples: 4,
         depth_bits: 24,
     };
+
+    /// [`Self::RECOMMENDED`], without MSAA where the default adapter is a software renderer
+    /// (lavapipe, llvmpipe, SwiftShader): there 4× MSAA doubles the viewport's frame time
+    /// (`flexmogen bench --viewport`). Probes the adapter once (tens of ms).
+    pub fn for_default_adapter() -> PassConfig {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+        let software =
+            pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+                .map(|a| a.get_info().device_type == wgpu::DeviceType::Cpu)
+                .unwrap_or(false);
+        PassConfig {
+            msaa_samples: if software { 1 } else { 4 },
+            ..Self::RECOMMENDED
+        }
+    }
 
     /// The configuration `options` will give egui's pass.
     pub fn of(options: &eframe::NativeOptions) -> PassConfig {
@@ -197,6 +213,7 @@ impl Viewport {
             capsules,
             opaque,
             overlay,
+            background: true,
         };
         ui.painter()
             .add(egui_wgpu::Callback::new_paint_callback(rect, callback));

@@ -22,13 +22,17 @@ pub struct Gpu {
     /// The target is not sRGB, so shaders gamma-encode their linear result.
     pub encode_srgb: bool,
     layout: wgpu::BindGroupLayout,
-    background: wgpu::RenderPipeline,
+    sky: wgpu::RenderPipeline,
+    ground: wgpu::RenderPipeline,
     overlay: wgpu::RenderPipeline,
     capsule_opaque: wgpu::RenderPipeline,
     capsule_ghost: wgpu::RenderPipeline,
     mesh_vertices: wgpu::Buffer,
     mesh_indices: wgpu::Buffer,
     mesh_index_count: u32,
+    /// The ghosts' coarser capsule, after the full one in the same buffers: (first index, index
+    /// count, base vertex). Ghosts are faint and many; a software renderer pays per triangle.
+    ghost_mesh: (u32, u32, i32),
 }
 
 fn buffer_with(
@@ -125,14 +129,24 @@ impl Gpu {
             })
         };
         use wgpu::CompareFunction::{Always, Less, LessEqual};
-        let background = make(
-            "viewport background",
-            "vs_background",
-            "fs_background",
+        let sky = make(
+            "viewport sky",
+            "vs_sky",
+            "fs_sky",
+            &[],
+            None,
+            false,
+            Always,
+            None,
+        );
+        let ground = make(
+            "viewport ground",
+            "vs_ground",
+            "fs_ground",
             &[],
             None,
             true,
-            Always,
+            LessEqual,
             None,
         );
         let overlay_layout = wgpu::VertexBufferLayout {
@@ -186,12 +200,18 @@ impl Gpu {
             back,
         );
 
-        let (verts, idx) = geometry::capsule_mesh(10, 3);
+        let (mut verts, mut idx) = geometry::capsule_mesh(10, 3);
+        let (ghost_verts, ghost_idx) = geometry::capsule_mesh(6, 2);
+        let ghost_mesh = (idx.len() as u32, ghost_idx.len() as u32, verts.len() as i32);
+        let mesh_index_count = idx.len() as u32;
+        verts.extend(ghost_verts);
+        idx.extend(ghost_idx);
         Gpu {
             sample_count,
             encode_srgb: !color_format.is_srgb(),
             layout,
-            background,
+            sky,
+            ground,
             overlay,
             capsule_opaque,
             capsule_ghost,
@@ -207,7 +227,8 @@ impl Gpu {
                 bytemuck::cast_slice(&idx),
                 wgpu::BufferUsages::INDEX,
             ),
-            mesh_index_count: idx.len() as u32,
+            mesh_index_count,
+            ghost_mesh,
         }
     }
 }
@@ -302,10 +323,12 @@ pub struct FrameCallback {
     pub capsules: Vec<CapsuleInstance>,
     pub opaque: u32,
     pub overlay: Vec<OverlayVertex>,
+    /// Draw the sky and ground grid (off only to measure the rest).
+    pub background: bool,
 }
 
 impl FrameCallback {
-    fn upload(&self, queue: &wgpu::Queue) {
+    pub(super) fn upload(&self, queue: &wgpu::Queue) {
         queue.write_buffer(&self.buffers.globals, 0, bytemuck::bytes_of(&self.globals));
         if !self.capsules.is_empty() {
             queue.write_buffer(
@@ -324,11 +347,15 @@ impl FrameCallback {
     }
 
     /// Draw into egui's pass; egui has already set the viewport and scissor to our rect.
-    fn draw(&self, pass: &mut wgpu::RenderPass<'static>) {
+    pub(super) fn draw(&self, pass: &mut wgpu::RenderPass<'static>) {
         let g = &self.gpu;
         pass.set_bind_group(0, &self.buffers.bind_group, &[]);
-        pass.set_pipeline(&g.background);
-        pass.draw(0..3, 0..1);
+        if self.background {
+            pass.set_pipeline(&g.sky);
+            pass.draw(0..6, 0..1);
+            pass.set_pipeline(&g.ground);
+            pass.draw(0..6, 0..1);
+        }
         if !self.overlay.is_empty() {
             pass.set_pipeline(&g.overlay);
             pass.set_vertex_buffer(0, self.buffers.overlay.slice(..));
@@ -345,7 +372,8 @@ impl FrameCallback {
             }
             if n > self.opaque {
                 pass.set_pipeline(&g.capsule_ghost);
-                pass.draw_indexed(0..g.mesh_index_count, 0, self.opaque..n);
+                let (first, count, base) = g.ghost_mesh;
+                pass.draw_indexed(first..first + count, base, self.opaque..n);
             }
         }
     }

@@ -16,9 +16,14 @@ struct Globals {
 
 fn encode(c: vec3<f32>) -> vec3<f32> {
     if (g.output.x > 0.5) {
-        let lo = c * 12.92;
-        let hi = 1.055 * pow(c, vec3<f32>(1.0 / 2.4)) - 0.055;
-        return select(hi, lo, c <= vec3<f32>(0.0031308));
+        // sRGB encoding without pow (costly in a software renderer): a fit of 1.055 c^(1/2.4) − 0.055
+        // by square roots, within 0.003 over [0, 1], linear below 0.0031308 as the standard.
+        let x = max(c, vec3<f32>(0.0));
+        let s1 = sqrt(x);
+        let s2 = sqrt(s1);
+        let s3 = sqrt(s2);
+        let hi = 0.585122381 * s1 + 0.783140355 * s2 - 0.368262736 * s3;
+        return select(hi, x * 12.92, x <= vec3<f32>(0.0031308));
     }
     return c;
 }
@@ -27,24 +32,56 @@ const SKY_TOP: vec3<f32> = vec3<f32>(0.030, 0.036, 0.048);
 const HORIZON: vec3<f32> = vec3<f32>(0.070, 0.075, 0.085);
 const GROUND: vec3<f32> = vec3<f32>(0.038, 0.040, 0.045);
 
-// ---------------------------------------------------------------- background: sky + ground grid
+// ---------------------------------------------------------------- background: sky, then the ground
+// The sky is a screen triangle behind everything; the ground is real geometry (a quad the size of
+// the grid's fade radius), so its depth comes from the rasterizer: a per-pixel ray cast writing
+// frag_depth cost a software renderer more than the whole skeleton.
 
-struct BgOut {
+struct SkyOut {
     @builtin(position) pos: vec4<f32>,
-    // Homogeneous world points on the near and far planes: linear in screen space, so they can be
-    // interpolated and divided per pixel instead of unprojecting per pixel.
-    @location(0) near_h: vec4<f32>,
-    @location(1) far_h: vec4<f32>,
+    @location(0) color: vec3<f32>,
 };
 
 @vertex
-fn vs_background(@builtin(vertex_index) i: u32) -> BgOut {
-    // One triangle covering the screen.
-    let xy = vec2<f32>(f32((i << 1u) & 2u), f32(i & 2u)) * 2.0 - 1.0;
-    var o: BgOut;
-    o.pos = vec4<f32>(xy, 0.0, 1.0);
-    o.near_h = g.inv_view_proj * vec4<f32>(xy, 0.0, 1.0);
-    o.far_h = g.inv_view_proj * vec4<f32>(xy, 0.9999, 1.0);
+fn vs_sky(@builtin(vertex_index) i: u32) -> SkyOut {
+    // Two triangles covering the screen, on the far plane, coloured per corner by the elevation of
+    // the view ray there: the orbit camera never rolls, so the gradient runs top to bottom and the
+    // fragment shader only passes the colour on (a per-pixel gradient cost ~4 ms in lavapipe).
+    let corners = array<vec2<f32>, 6>(
+        vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, -1.0), vec2<f32>(1.0, 1.0),
+        vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, 1.0), vec2<f32>(-1.0, 1.0),
+    );
+    let xy = corners[i];
+    let near_h = g.inv_view_proj * vec4<f32>(xy, 0.0, 1.0);
+    let far_h = g.inv_view_proj * vec4<f32>(xy, 0.9999, 1.0);
+    let dir = normalize(far_h.xyz / far_h.w - near_h.xyz / near_h.w);
+    var o: SkyOut;
+    o.pos = vec4<f32>(xy, 1.0, 1.0);
+    o.color = encode(mix(HORIZON, SKY_TOP, sqrt(clamp(dir.y, 0.0, 1.0))));
+    return o;
+}
+
+@fragment
+fn fs_sky(in: SkyOut) -> @location(0) vec4<f32> {
+    return vec4<f32>(in.color, 1.0);
+}
+
+struct GroundOut {
+    @builtin(position) pos: vec4<f32>,
+    @location(0) world: vec3<f32>,
+};
+
+@vertex
+fn vs_ground(@builtin(vertex_index) i: u32) -> GroundOut {
+    // Two triangles: a square of half-size = fade radius around the camera target.
+    let corners = array<vec2<f32>, 6>(
+        vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, -1.0), vec2<f32>(1.0, 1.0),
+        vec2<f32>(-1.0, -1.0), vec2<f32>(1.0, 1.0), vec2<f32>(-1.0, 1.0),
+    );
+    let c = g.grid.zw + corners[i] * g.grid.x;
+    var o: GroundOut;
+    o.world = vec3<f32>(c.x, 0.0, c.y);
+    o.pos = g.view_proj * vec4<f32>(o.world, 1.0);
     return o;
 }
 
@@ -63,49 +100,25 @@ fn axis_line(v: f32) -> f32 {
     return 1.0 - clamp(abs(v) / (1.5 * w), 0.0, 1.0);
 }
 
-struct BgFrag {
-    @location(0) color: vec4<f32>,
-    @builtin(frag_depth) depth: f32,
-};
-
 @fragment
-fn fs_background(in: BgOut) -> BgFrag {
-    let p0 = in.near_h.xyz / in.near_h.w;
-    let dir = normalize(in.far_h.xyz / in.far_h.w - p0);
-    let eye = g.eye.xyz;
-
-    // Sky: gradient by elevation of the view ray.
-    let up = clamp(dir.y, 0.0, 1.0);
-    var sky = mix(HORIZON, SKY_TOP, sqrt(up));
-
-    var out: BgFrag;
-    out.color = vec4<f32>(encode(sky), 1.0);
-    out.depth = 1.0;
-
-    let t = -eye.y / dir.y;
-    // Derivatives must be taken in uniform control flow, so compute the hit for every pixel.
-    let hit = eye + dir * max(t, 0.0);
-    let xz = hit.xz;
+fn fs_ground(in: GroundOut) -> @location(0) vec4<f32> {
+    let xz = in.world.xz;
     let s = g.grid.y;
     let minor = grid_lines(xz, s);
     let major = grid_lines(xz, s * 10.0);
     let ax_x = axis_line(xz.y); // the X axis is the line z = 0
     let ax_z = axis_line(xz.x);
-    if (t > 0.0 && abs(dir.y) > 1e-5) {
-        let dist = length(hit.xz - g.grid.zw);
-        let fade = 1.0 - smoothstep(0.25 * g.grid.x, g.grid.x, dist);
-        var c = GROUND;
-        c = mix(c, vec3<f32>(0.09, 0.095, 0.105), minor * 0.6);
-        c = mix(c, vec3<f32>(0.22, 0.23, 0.25), major * 0.8);
-        c = mix(c, vec3<f32>(0.75, 0.16, 0.14), ax_x);
-        c = mix(c, vec3<f32>(0.16, 0.30, 0.80), ax_z);
-        // Grazing angles fade into the horizon haze too.
-        let graze = smoothstep(0.0, 0.12, abs(dir.y));
-        out.color = vec4<f32>(encode(mix(HORIZON, c, fade * graze)), 1.0);
-        let clip = g.view_proj * vec4<f32>(hit, 1.0);
-        out.depth = clamp(clip.z / clip.w, 0.0, 1.0);
-    }
-    return out;
+    let dist = length(xz - g.grid.zw);
+    let fade = 1.0 - smoothstep(0.25 * g.grid.x, g.grid.x, dist);
+    var c = GROUND;
+    c = mix(c, vec3<f32>(0.09, 0.095, 0.105), minor * 0.6);
+    c = mix(c, vec3<f32>(0.22, 0.23, 0.25), major * 0.8);
+    c = mix(c, vec3<f32>(0.75, 0.16, 0.14), ax_x);
+    c = mix(c, vec3<f32>(0.16, 0.30, 0.80), ax_z);
+    // Grazing angles fade into the horizon haze too.
+    let to_eye = g.eye.xyz - in.world;
+    let graze = smoothstep(0.0, 0.12, abs(to_eye.y) * inverseSqrt(dot(to_eye, to_eye)));
+    return vec4<f32>(encode(mix(HORIZON, c, fade * graze)), 1.0);
 }
 
 // ---------------------------------------------------------------- ground overlays

@@ -1,0 +1,230 @@
+//! `flexmogen bench --viewport`: the 3D renderer alone, offscreen, on the adapter wgpu picks (Mesa's
+//! lavapipe on a machine without a GPU), so its frame cost is measured apart from egui and the window
+//! system. Each frame builds the scene from the motion at the next frame (CPU), uploads, draws and
+//! waits for the GPU: the whole cost of a new pose on screen.
+
+use super::geometry;
+use super::render::{Buffers, FrameCallback, Gpu};
+use super::scene::{self, SceneOptions};
+use super::OrbitCamera;
+use crate::motion::Motion;
+use eframe::egui_wgpu::wgpu;
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct ViewportBenchOptions {
+    pub width: u32,
+    pub height: u32,
+    /// Timed frames per configuration (after 10 warm-up frames).
+    pub frames: usize,
+}
+
+impl Default for ViewportBenchOptions {
+    fn default() -> Self {
+        ViewportBenchOptions {
+            width: 1280,
+            height: 720,
+            frames: 120,
+        }
+    }
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ViewportBenchRow {
+    pub msaa: u32,
+    pub ghosts: bool,
+    /// What was drawn: "all", or the parts left out.
+    pub drawn: &'static str,
+    pub instances: usize,
+    pub median_ms: f64,
+    pub p90_ms: f64,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ViewportBenchReport {
+    pub adapter: String,
+    pub width: u32,
+    pub height: u32,
+    pub rows: Vec<ViewportBenchRow>,
+}
+
+impl std::fmt::Display for ViewportBenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "viewport offscreen {}×{} on {}",
+            self.width, self.height, self.adapter
+        )?;
+        for r in &self.rows {
+            writeln!(
+                f,
+                "  msaa {}  ghosts {:<5}  {:<22} {:>4} capsules  median {:6.2} ms ({:5.1} fps)  p90 {:6.2} ms",
+                r.msaa,
+                r.ghosts,
+                r.drawn,
+                r.instances,
+                r.median_ms,
+                1000.0 / r.median_ms,
+                r.p90_ms
+            )?;
+        }
+        Ok(())
+    }
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
+/// Render `motion` frame after frame at MSAA 4 and 1, with and without ghosts.
+pub fn run(motion: &Motion, o: &ViewportBenchOptions) -> Result<ViewportBenchReport, String> {
+    if motion.num_frames() == 0 {
+        return Err("the motion has no frames".into());
+    }
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .map_err(|e| format!("no GPU adapter: {e}"))?;
+    let info = adapter.get_info();
+    let (device, queue) =
+        pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor::default()))
+            .map_err(|e| format!("cannot open the adapter: {e}"))?;
+    // What egui's surface gets on lavapipe: not sRGB, so the shaders encode (the costlier path).
+    let color_format = wgpu::TextureFormat::Bgra8Unorm;
+    let depth_format = wgpu::TextureFormat::Depth24Plus;
+    let size = wgpu::Extent3d {
+        width: o.width,
+        height: o.height,
+        depth_or_array_layers: 1,
+    };
+    let aspect = o.width as f32 / o.height.max(1) as f32;
+    let mut rows = Vec::new();
+    for msaa in [4u32, 1] {
+        let gpu = Arc::new(Gpu::new(&device, color_format, msaa, depth_format));
+        let target = |format, samples, usage| {
+            device
+                .create_texture(&wgpu::TextureDescriptor {
+                    label: Some("bench target"),
+                    size,
+                    mip_level_count: 1,
+                    sample_count: samples,
+                    dimension: wgpu::TextureDimension::D2,
+                    format,
+                    usage,
+                    view_formats: &[],
+                })
+                .create_view(&wgpu::TextureViewDescriptor::default())
+        };
+        let color = target(color_format, msaa, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        let resolve = (msaa > 1).then(|| {
+            target(
+                color_format,
+                1,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            )
+        });
+        let depth = target(depth_format, msaa, wgpu::TextureUsages::RENDER_ATTACHMENT);
+        // Everything, then without ghosts, then one part left out at a time: where the time goes.
+        let configs: &[(bool, &'static str)] = if msaa > 1 {
+            &[
+                (true, "all"),
+                (false, "all"),
+                (true, "no background"),
+                (true, "no overlay"),
+                (true, "no capsules"),
+                (true, "nothing (clear+resolve)"),
+            ]
+        } else {
+            &[(true, "all"), (false, "all")]
+        };
+        for &(ghosts, drawn) in configs {
+            let mut opts = SceneOptions::default();
+            opts.ghosts.enabled = ghosts;
+            let mut buffers = Buffers::new(&device, &gpu);
+            let mut camera = OrbitCamera::default();
+            if let Some(b) = scene::from_motion(motion, 0, &opts).bounds() {
+                camera.frame(b, aspect);
+            }
+            let mut times = Vec::with_capacity(o.frames);
+            let mut instances = 0;
+            for i in 0..o.frames + 10 {
+                let t = Instant::now();
+                let scene = scene::from_motion(motion, i % motion.num_frames(), &opts);
+                let (mut capsules, mut opaque) = geometry::capsule_instances(&scene);
+                let mut overlay = geometry::overlay_vertices(&scene);
+                if drawn.contains("capsules") || drawn.starts_with("nothing") {
+                    capsules.clear();
+                    opaque = 0;
+                }
+                if drawn.contains("overlay") || drawn.starts_with("nothing") {
+                    overlay.clear();
+                }
+                let background = !(drawn.contains("background") || drawn.starts_with("nothing"));
+                buffers.reserve(&device, capsules.len(), overlay.len());
+                let mut globals = geometry::globals(&camera, aspect);
+                globals.output[0] = f32::from(u8::from(gpu.encode_srgb));
+                instances = capsules.len();
+                let frame = FrameCallback {
+                    gpu: gpu.clone(),
+                    buffers: buffers.clone(),
+                    globals,
+                    capsules,
+                    opaque,
+                    overlay,
+                    background,
+                };
+                frame.upload(&queue);
+                let mut enc =
+                    device.create_command_encoder(&wgpu::CommandEncoderDescriptor::default());
+                {
+                    let pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("bench pass"),
+                        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                            view: &color,
+                            depth_slice: None,
+                            resolve_target: resolve.as_ref(),
+                            ops: wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                                store: wgpu::StoreOp::Store,
+                            },
+                        })],
+                        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                            view: &depth,
+                            depth_ops: Some(wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(1.0),
+                                store: wgpu::StoreOp::Discard,
+                            }),
+                            stencil_ops: None,
+                        }),
+                        ..Default::default()
+                    });
+                    let mut pass = pass.forget_lifetime();
+                    frame.draw(&mut pass);
+                }
+                queue.submit([enc.finish()]);
+                device
+                    .poll(wgpu::PollType::wait_indefinitely())
+                    .map_err(|e| format!("the GPU did not finish: {e}"))?;
+                if i >= 10 {
+                    times.push(t.elapsed().as_secs_f64() * 1000.0);
+                }
+            }
+            rows.push(ViewportBenchRow {
+                msaa,
+                ghosts,
+                drawn,
+                instances,
+                median_ms: quantile(&mut times, 0.5),
+                p90_ms: quantile(&mut times, 0.9),
+            });
+        }
+    }
+    Ok(ViewportBenchReport {
+        adapter: format!("{} ({:?}, {:?})", info.name, info.device_type, info.backend),
+        width: o.width,
+        height: o.height,
+        rows,
+    })
+}
