@@ -39,6 +39,90 @@ impl PlanCache {
     }
 }
 
+/// The CFG rows in batch order, `[G(∅,∅), G(c,∅)?, G(∅,s)?]` (the order [`Guidance::combine`] reads).
+pub fn cfg_rows(has_content: bool, has_style: bool) -> Vec<Row> {
+    let mut rows = vec![Row {
+        text: false,
+        style: false,
+    }];
+    if has_content {
+        rows.push(Row {
+            text: true,
+            style: false,
+        });
+    }
+    if has_style {
+        rows.push(Row {
+            text: false,
+            style: true,
+        });
+    }
+    rows
+}
+
+/// The raw per-row inputs of [`Denoiser::prepare`] for one batch of CFG rows.
+#[derive(Clone, Debug)]
+pub struct RowInputs {
+    /// `(R, N, text_dim)`: the sequence's text embeddings, the same in every row.
+    pub text: Tensor,
+    /// `(R, N)`: 1 where the token has text and the row keeps text.
+    pub text_mask: Tensor,
+    /// `((R, N, style_dim) codes, (R, N) mask)`; `None` when no row has style anywhere.
+    pub style: Option<(Tensor, Tensor)>,
+    /// `(1, N)` GPE of the full sequence.
+    pub gpe: Tensor,
+}
+
+impl RowInputs {
+    pub fn new(
+        den: &Denoiser,
+        cond: &Conditions,
+        rows: &[Row],
+        dev: &Device,
+    ) -> std::result::Result<Self, InferenceError> {
+        let n = cond.tokens;
+        let r = rows.len();
+        let mut text = Vec::with_capacity(r * cond.text.len());
+        let mut tmask = Vec::with_capacity(r * n);
+        let mut style = Vec::with_capacity(r * cond.style.len());
+        let mut smask = Vec::with_capacity(r * n);
+        for row in rows {
+            text.extend_from_slice(&cond.text);
+            tmask.extend(cond.has_text.iter().map(|&h| (h && row.text) as u8 as f32));
+            style.extend_from_slice(&cond.style);
+            smask.extend(
+                cond.has_style
+                    .iter()
+                    .map(|&h| (h && row.style) as u8 as f32),
+            );
+        }
+        let any_style = smask.iter().any(|&m| m > 0.0);
+        let style = if any_style {
+            Some((
+                Tensor::from_vec(style, (r, n, cond.style_dim), dev)?,
+                Tensor::from_vec(smask, (r, n), dev)?,
+            ))
+        } else {
+            None
+        };
+        Ok(RowInputs {
+            text: Tensor::from_vec(text, (r, n, cond.text_dim), dev)?,
+            text_mask: Tensor::from_vec(tmask, (r, n), dev)?,
+            style,
+            gpe: den.gpe_tensor(n, 0, n, dev)?,
+        })
+    }
+
+    pub fn prepare(&self, den: &Denoiser) -> Result<Prepared> {
+        den.prepare(
+            &self.text,
+            &self.text_mask,
+            self.style.as_ref().map(|(s, m)| (s, m)),
+            &self.gpe,
+        )
+    }
+}
+
 /// Builds the step-independent inputs for the given rows (one batch row each) of `cond`.
 pub fn prepare_rows(
     den: &Denoiser,
@@ -46,34 +130,7 @@ pub fn prepare_rows(
     rows: &[Row],
     dev: &Device,
 ) -> std::result::Result<Prepared, InferenceError> {
-    let n = cond.tokens;
-    let r = rows.len();
-    let mut text = Vec::with_capacity(r * cond.text.len());
-    let mut tmask = Vec::with_capacity(r * n);
-    let mut style = Vec::with_capacity(r * cond.style.len());
-    let mut smask = Vec::with_capacity(r * n);
-    for row in rows {
-        text.extend_from_slice(&cond.text);
-        tmask.extend(cond.has_text.iter().map(|&h| (h && row.text) as u8 as f32));
-        style.extend_from_slice(&cond.style);
-        smask.extend(
-            cond.has_style
-                .iter()
-                .map(|&h| (h && row.style) as u8 as f32),
-        );
-    }
-    let any_style = smask.iter().any(|&m| m > 0.0);
-    let text = Tensor::from_vec(text, (r, n, cond.text_dim), dev)?;
-    let tmask = Tensor::from_vec(tmask, (r, n), dev)?;
-    let g = den.gpe_tensor(n, 0, n, dev)?;
-    let prep = if any_style {
-        let style = Tensor::from_vec(style, (r, n, cond.style_dim), dev)?;
-        let smask = Tensor::from_vec(smask, (r, n), dev)?;
-        den.prepare(&text, &tmask, Some((&style, &smask)), &g)?
-    } else {
-        den.prepare(&text, &tmask, None, &g)?
-    };
-    Ok(prep)
+    Ok(RowInputs::new(den, cond, rows, dev)?.prepare(den)?)
 }
 
 /// Denoiser over all rows of `prep` for latent `z` `(1 or R, N, C)` at step `t`, in cores of `chunk`
@@ -138,25 +195,9 @@ impl<'a> GuidedDenoiser<'a> {
     ) -> std::result::Result<Self, InferenceError> {
         let has_content = guidance.w_content != 0.0 && cond.has_text.iter().any(|&h| h);
         let has_style = guidance.w_style != 0.0 && cond.has_style.iter().any(|&h| h);
-        let mut rows = vec![Row {
-            text: false,
-            style: false,
-        }];
-        if has_content {
-            rows.push(Row {
-                text: true,
-                style: false,
-            });
-        }
-        if has_style {
-            rows.push(Row {
-                text: false,
-                style: true,
-            });
-        }
         Ok(Self {
             den,
-            prep: prepare_rows(den, cond, &rows, dev)?,
+            prep: prepare_rows(den, cond, &cfg_rows(has_content, has_style), dev)?,
             has_content,
             has_style,
             guidance,
