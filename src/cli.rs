@@ -407,3 +407,25 @@ pub fn bench(json: bool) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// `flexmogen bench --reference-dump DIR`: one denoiser forward of a trained model for the PyTorch
+/// reference (`benches/torch_reference.py`). Prints the timing JSON it wrote.
+pub fn reference_dump(
+    dir: &Path,
+    model: Option<std::path::PathBuf>,
+    repeats: usize,
+) -> anyhow::Result<()> {
+    use flexmogen::inference::{reference, text::TextEncoder, Model};
+    let assets = flexmogen::app::default_assets_dir();
+    let model_dir = model.unwrap_or_else(|| assets.join("models").join("default"));
+    let m = Model::load(&model_dir)?;
+    if m.is_random_init() {
+        anyhow::bail!("{}: no trained weights", model_dir.display());
+    }
+    let mut text = TextEncoder::load(TextEncoder::default_dir())?;
+    let mut opts = reference::DumpOptions::with_assets(&assets);
+    opts.repeats = repeats;
+    let t = reference::dump(&m, &mut text, &model_dir.display().to_string(), dir, &opts)?;
+    println!("{}", serde_json::to_string_pretty(&t)?);
+    Ok(())
+}

@@ -118,9 +118,21 @@ enum Command {
         model: Option<PathBuf>,
     },
     /// Generation speed and memory of the default-size networks on this machine.
+    ///
+    /// With --reference-dump DIR: instead, one denoiser forward of a trained model (inputs, output
+    /// and timing) for the PyTorch reference, benches/torch_reference.py.
     Bench {
         #[arg(long)]
         json: bool,
+        /// Write DIR/inputs.safetensors, DIR/output.safetensors and DIR/candle_timing.json.
+        #[arg(long, value_name = "DIR")]
+        reference_dump: Option<PathBuf>,
+        /// Model folder for --reference-dump (default assets/models/default).
+        #[arg(long, requires = "reference_dump")]
+        model: Option<PathBuf>,
+        /// Timed forwards for --reference-dump (the median is reported).
+        #[arg(long, default_value_t = 20, requires = "reference_dump")]
+        repeats: usize,
     },
     /// The training data set: check it, or build the training features.
     Data {
@@ -275,7 +287,17 @@ fn main() -> ExitCode {
             model,
         })
         .map(|msg| eprintln!("{msg}")),
-        Some(Command::Bench { json }) => cli::bench(json),
+        Some(Command::Bench {
+            json,
+            reference_dump: None,
+            ..
+        }) => cli::bench(json),
+        Some(Command::Bench {
+            reference_dump: Some(dir),
+            model,
+            repeats,
+            ..
+        }) => cli::reference_dump(&dir, model, repeats),
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),
             DataCommand::Build { src, out } => cli::data_build(&src, &out),

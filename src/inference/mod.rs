@@ -47,6 +47,7 @@ pub mod chunked;
 pub mod config;
 pub mod denoiser;
 pub mod diffusion;
+pub mod reference;
 pub mod score;
 pub mod style;
 pub mod text;
