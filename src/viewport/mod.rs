@@ -60,10 +60,19 @@ impl PassConfig {
     /// (`flexmogen bench --viewport`). Probes the adapter once (tens of ms).
     pub fn for_default_adapter() -> PassConfig {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
-        let software =
+        let info =
             pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-                .map(|a| a.get_info().device_type == wgpu::DeviceType::Cpu)
-                .unwrap_or(false);
+                .map(|a| a.get_info())
+                .ok();
+        let software = info
+            .as_ref()
+            .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu);
+        if let Some(i) = info.as_ref().filter(|_| software) {
+            eprintln!(
+                "viewport: software renderer ({}): MSAA off (FLEXMOGEN_MSAA=4 turns it on)",
+                i.name
+            );
+        }
         PassConfig {
             msaa_samples: if software { 1 } else { 4 },
             ..Self::RECOMMENDED
