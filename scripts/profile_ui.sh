@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Frame timings of the app under a private Xvfb with Mesa's software Vulkan (lavapipe): the demo
-# project (400 frames, 100 steps) generates on start while the playhead plays with ghosts on; after
+# project (400 frames, 100 steps) generates on start (add --play to play it meanwhile, ghosts on); after
 # SECONDS the app prints its --profile-ui report (frame build and interval, while generating and
 # idle, and the gaps between previews) and closes.
 # Usage: scripts/profile_ui.sh [SECONDS] [APP ARGS...]   (needs xvfb, mesa-vulkan-drivers, libvulkan1)
@@ -11,7 +11,7 @@ disp=:$((90 + RANDOM % 100))
 Xvfb "$disp" -screen 0 1280x800x24 >/dev/null 2>&1 & xpid=$!
 sleep 1
 rt=$(mktemp -d); chmod 700 "$rt"
-DISPLAY=$disp XDG_RUNTIME_DIR=$rt "$bin" --profile-ui --play --quit-after "$secs" "$@" 2>&1 \
+DISPLAY=$disp XDG_RUNTIME_DIR=$rt "$bin" --profile-ui --quit-after "$secs" "$@" 2>&1 \
   | grep -v "^\[" ; rc=${PIPESTATUS[0]}
 kill "$xpid" 2>/dev/null; wait 2>/dev/null
 rm -rf "$rt"

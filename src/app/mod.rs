@@ -408,8 +408,6 @@ impl Studio {
             self.profile
                 .preview(self.generation.preview.version, generating, t0);
             self.profile.frame(t0, build_ms, generating);
-            // Repaint continuously so intervals measure what a frame costs, not idle waits.
-            ctx.request_repaint();
         }
         if let Some(q) = self.quit_after {
             if now >= q {

@@ -1,7 +1,8 @@
 //! `--profile-ui`: how long frames take while the app works, so "the UI never blocks" is a number.
 //! Records each frame's build time (inside `Studio::ui`) and the interval between frames (build plus
-//! the wgpu paint, the viewport included, as the window repaints continuously while profiling), split
-//! by whether a generation is running, and the gaps between denoising previews.
+//! the wgpu paint, the viewport included; while playing the window repaints continuously, so this is
+//! what a frame costs; otherwise it includes waits for events), split by whether a generation is
+//! running, and the gaps between denoising previews. Profiling changes nothing the app does.
 
 use std::time::Instant;
 
