@@ -410,6 +410,9 @@ impl Studio {
             self.profile.frame(t0, build_ms, generating);
         }
         if let Some(q) = self.quit_after {
+            ctx.request_repaint_after(std::time::Duration::from_secs_f64(
+                (q - now).max(0.0) + 0.01,
+            ));
             if now >= q {
                 if self.profile_ui {
                     eprintln!("{}", self.profile.report());

@@ -155,8 +155,13 @@ impl GenerationBackend for WorkerBackend {
         let shared = self.shared.clone();
         std::thread::spawn(move || {
             let send = |e: GenerationEvent| {
+                // Wake the UI for previews and endings only: a repaint per step would have the window
+                // (on a software renderer: the same two cores) compete with the denoiser it shows.
+                let wake = !matches!(&e, GenerationEvent::Progress { preview: None, .. });
                 let _ = tx.send(e);
-                notify();
+                if wake {
+                    notify();
+                }
             };
             let worker = match wait_ready(&shared, &flag) {
                 None => return send(GenerationEvent::Cancelled),
@@ -165,8 +170,9 @@ impl GenerationBackend for WorkerBackend {
             };
             let mut job = JobRequest::from_compiled(&request.compiled);
             // A preview decode costs about one denoiser pass: a few per second is enough to watch.
-            // Checked after each step, so 200 ms plus one step keeps previews within 250 ms.
-            job.preview_every = PreviewEvery::Interval(Duration::from_millis(200));
+            // Checked after each step, so 150 ms plus one step and the decode keeps previews near
+            // 250 ms apart (measured with scripts/profile_ui.sh).
+            job.preview_every = PreviewEvery::Interval(Duration::from_millis(150));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
                 if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {
