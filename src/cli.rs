@@ -385,10 +385,28 @@ pub fn bench(json: bool) -> anyhow::Result<()> {
     use flexmogen::inference::{bench, Model, ModelConfig};
     let model = Model::random(&ModelConfig::default_cpu(), 0, &candle_core::Device::Cpu)?;
     let r = bench::run(&model, &bench::BenchOptions::default())?;
+    // The shipped text encoder: one new prompt (uncached), median of 20 after 3 warm-ups.
+    let text = flexmogen::inference::text::TextEncoder::load(
+        flexmogen::inference::text::TextEncoder::default_dir(),
+    )?;
+    let mut ms = Vec::new();
+    for i in 0..23 {
+        let prompt = format!("a person walks forward and turns left, take {i}");
+        let t = std::time::Instant::now();
+        text.encode_uncached(&[prompt.as_str()])?;
+        if i >= 3 {
+            ms.push(t.elapsed().as_secs_f64() * 1000.0);
+        }
+    }
+    ms.sort_by(f64::total_cmp);
+    let text_ms = ms[ms.len() / 2];
     if json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        let mut v = serde_json::to_value(&r)?;
+        v["text_prompt_ms"] = serde_json::json!(text_ms);
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("{r}");
+        println!("text encoder, one prompt (uncached): {text_ms:.1} ms median");
     }
     Ok(())
 }
