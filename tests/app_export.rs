@@ -1,9 +1,11 @@
 //! The app's export and `flexmogen generate` on the same project give byte-identical files: the app
 //! runs its real worker backend (a tiny random model, the shipped text encoder) through the UI.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use candle_core::Device;
 use egui_kittest::Harness;
@@ -17,16 +19,7 @@ fn assets() -> PathBuf {
 }
 
 fn wait(h: &mut Harness<'static, Studio>, what: &str, done: impl Fn(&Studio) -> bool) {
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(120) {
-        h.step();
-        if done(h.state()) {
-            h.step();
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("timed out waiting for {what}");
+    common::wait_until(h, what, Duration::from_secs(120), done);
 }
 
 fn write_project(dir: &Path) -> PathBuf {

@@ -1,6 +1,8 @@
 //! UI tests that drive the real widgets through egui_kittest: clips are found by their accesskit
 //! labels and moved with raw pointer events, as a user would.
 
+mod common;
+
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -33,15 +35,7 @@ fn harness(dir: &std::path::Path) -> Harness<'static, Studio> {
 
 /// Step until `done` holds (background threads: library checks, saves, loads).
 fn wait(h: &mut Harness<'static, Studio>, what: &str, done: impl Fn(&Studio) -> bool) {
-    for _ in 0..500 {
-        h.step();
-        if done(h.state()) {
-            h.step();
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("timed out waiting for {what}");
+    common::wait_until(h, what, Duration::from_secs(30), done);
 }
 
 fn library_ready(s: &Studio) -> bool {
