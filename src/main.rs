@@ -89,6 +89,12 @@ enum Command {
         /// Only 200-frame sequences (quick check).
         #[arg(long)]
         quick: bool,
+        /// Content guidance w_c of the generated rows.
+        #[arg(long, default_value_t = 2.0)]
+        wc: f32,
+        /// Style guidance w_s of the generated rows (the No-style row uses 0).
+        #[arg(long, default_value_t = 1.0)]
+        ws: f32,
     },
     /// Generate motion from a project file, or from a prompt (and an optional style reference).
     ///
@@ -257,6 +263,8 @@ fn main() -> ExitCode {
             seeds,
             steps,
             quick,
+            wc,
+            ws,
         }) => {
             let o = flexmogen::train::eval::EvalOptions {
                 classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
@@ -271,6 +279,10 @@ fn main() -> ExitCode {
                     vec![200]
                 } else {
                     vec![200, 400, 800]
+                },
+                guidance: flexmogen::inference::diffusion::Guidance {
+                    w_content: wc,
+                    w_style: ws,
                 },
             };
             flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
