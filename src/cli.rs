@@ -265,13 +265,9 @@ pub struct GenerateArgs {
     pub model: Option<std::path::PathBuf>,
 }
 
-fn output_ext(out: &Path) -> Result<MotionFormat, IoError> {
-    MotionFormat::from_path(out)
-}
-
 /// Writes `motion` in the format of `out`'s extension (atomically, through the app's export path).
 pub fn write_motion(out: &Path, motion: &flexmogen::motion::Motion) -> Result<(), IoError> {
-    flexmogen::io::export_motion(out, output_ext(out)?, motion)
+    flexmogen::io::export_motion(out, MotionFormat::from_path(out)?, motion)
 }
 
 /// `flexmogen generate`: the app's code path (project → compile → worker → model), with a
@@ -280,7 +276,7 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     use anyhow::Context;
     use flexmogen::inference::score::{ClipScoreInput, StyleInterval, TextInterval};
     use flexmogen::inference::worker::{JobEvent, JobInput, JobRequest, PreviewEvery, Worker};
-    output_ext(&a.out)?;
+    MotionFormat::from_path(&a.out)?;
     let mut job = match (&a.project, &a.text) {
         (Some(p), None) => {
             if a.style.is_some() || a.frames.is_some() {

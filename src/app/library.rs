@@ -102,8 +102,9 @@ impl StyleLibrary {
         });
     }
 
-    /// Import a user clip: listed at once as "checking", validated on a thread.
-    pub fn import(&mut self, path: PathBuf, wake: impl Fn() + Send + 'static) {
+    /// Import a user clip: listed at once as "checking", validated on a thread. Returns the
+    /// absolute path the entry (and the check's result) goes by.
+    pub fn import(&mut self, path: PathBuf, wake: impl Fn() + Send + 'static) -> PathBuf {
         let path = std::path::absolute(&path).unwrap_or(path);
         if !self.entries.iter().any(|e| e.path == path) {
             self.entries.push(LibraryEntry {
@@ -114,15 +115,17 @@ impl StyleLibrary {
             });
         }
         let tx = self.tx.clone();
+        let checked = path.clone();
         std::thread::spawn(move || {
-            let result = validate(&path);
+            let result = validate(&checked);
             let _ = tx.send(Checked {
-                path,
+                path: checked,
                 result,
                 user: true,
             });
             wake();
         });
+        path
     }
 
     /// Apply finished checks; returns the user imports that finished, for status messages.
@@ -133,22 +136,22 @@ impl StyleLibrary {
                 Ok(frames) => EntryState::Ready { frames: *frames },
                 Err(e) => EntryState::Invalid(e.clone()),
             };
-            let pos = self.entries.iter().position(|e| e.path == c.path);
-            match pos.map(|i| &mut self.entries[i]) {
+            match self.entries.iter().position(|e| e.path == c.path) {
                 // A failed import that this import listed goes away again: a bad file leaves the
                 // library as it was (the status bar says why).
-                Some(e) if c.user && c.result.is_err() && e.state == EntryState::Checking => {
-                    self.entries.remove(pos.expect("found"));
-                    if let Some(sel) = self.selected {
-                        let removed = pos.expect("found");
-                        self.selected = match sel.cmp(&removed) {
-                            std::cmp::Ordering::Less => Some(sel),
-                            std::cmp::Ordering::Equal => None,
-                            std::cmp::Ordering::Greater => Some(sel - 1),
-                        };
-                    }
+                Some(i)
+                    if c.user
+                        && c.result.is_err()
+                        && self.entries[i].state == EntryState::Checking =>
+                {
+                    self.entries.remove(i);
+                    self.selected = self.selected.and_then(|s| match s.cmp(&i) {
+                        std::cmp::Ordering::Less => Some(s),
+                        std::cmp::Ordering::Equal => None,
+                        std::cmp::Ordering::Greater => Some(s - 1),
+                    });
                 }
-                Some(e) => e.state = state,
+                Some(i) => self.entries[i].state = state,
                 None => self.entries.push(LibraryEntry {
                     name: style_name(&c.path),
                     path: c.path.clone(),

@@ -639,9 +639,7 @@ impl Studio {
                 self.dialog(Dialog::ImportStyle, |p| AppCommand::ImportStyle(Some(p)))
             }
             AppCommand::ImportStyle(Some(p)) => {
-                let wake = self.wake();
-                self.status.info(format!("Checking {} …", p.display()));
-                self.library.import(p, wake);
+                self.import_style(p);
             }
             AppCommand::DropFiles { paths, target } => {
                 let mut next = target;
@@ -655,14 +653,11 @@ impl Studio {
                     }
                     // The library check (read + retarget, off the UI thread) decides; a clip is
                     // placed only when it passes, so a bad file changes nothing but the log.
-                    let p = std::path::absolute(&p).unwrap_or(p);
+                    let p = self.import_style(p);
                     if let Some((lane, start)) = next {
-                        self.pending_drops.push((p.clone(), lane, start));
+                        self.pending_drops.push((p, lane, start));
                         next = Some((lane, start + timeline_widget::NEW_STYLE_FRAMES));
                     }
-                    self.status.info(format!("Checking {} …", p.display()));
-                    let wake = self.wake();
-                    self.library.import(p, wake);
                 }
             }
             AppCommand::NewSeed => {
@@ -879,6 +874,13 @@ impl Studio {
             let _ = tx.send(TaskDone::Exported { path, result });
             wake();
         });
+    }
+
+    /// Start the library check of a user's style clip; returns the path its result will name.
+    fn import_style(&mut self, p: PathBuf) -> PathBuf {
+        self.status.info(format!("Checking {} …", p.display()));
+        let wake = self.wake();
+        self.library.import(p, wake)
     }
 
     /// A file dialog on a thread; the chosen path comes back as a command.

@@ -92,12 +92,6 @@ impl UiProfile {
         }
     }
 
-    pub fn median_build_ms(&self) -> Option<f32> {
-        self.build_busy
-            .quantile(0.5)
-            .or_else(|| self.build_idle.quantile(0.5))
-    }
-
     pub fn report(&self) -> String {
         [
             self.build_busy.line("frame build while generating"),

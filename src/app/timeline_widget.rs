@@ -192,7 +192,6 @@ fn send(tx: &Sender<AppCommand>, c: AppCommand) {
 }
 
 impl TimelineWidget {
-    /// Height the widget wants for `doc`.
     /// The style lane and frame under `pos` in the last frame's layout (where a file dropped from
     /// the file manager lands), if any.
     pub fn file_drop_target(&self, pos: Pos2) -> Option<(LaneId, i64)> {
@@ -202,6 +201,7 @@ impl TimelineWidget {
             .map(|(_, lane, map)| (*lane, map.frame(pos.x).round().max(0.0) as i64))
     }
 
+    /// Height the widget wants for `doc`.
     pub fn desired_height(doc: &Timeline) -> f32 {
         RULER_HEIGHT + LANE_HEIGHT * doc.lanes().len() as f32 + SCROLLBAR_HEIGHT + 4.0
     }

@@ -3,7 +3,6 @@
 //! system. Each frame builds the scene from the motion at the next frame (CPU), uploads, draws and
 //! waits for the GPU: the whole cost of a new pose on screen.
 
-use super::geometry;
 use super::render::{Buffers, FrameCallback, Gpu};
 use super::scene::{self, SceneOptions};
 use super::OrbitCamera;
@@ -30,12 +29,49 @@ impl Default for ViewportBenchOptions {
     }
 }
 
+/// What a benchmark frame draws: everything, or everything but one part, or nothing (the cost of
+/// clearing and resolving alone), so the report says where the time goes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum Drawn {
+    All,
+    NoBackground,
+    NoOverlay,
+    NoCapsules,
+    Nothing,
+}
+
+impl Drawn {
+    fn label(self) -> &'static str {
+        match self {
+            Drawn::All => "all",
+            Drawn::NoBackground => "no background",
+            Drawn::NoOverlay => "no overlay",
+            Drawn::NoCapsules => "no capsules",
+            Drawn::Nothing => "nothing (clear+resolve)",
+        }
+    }
+
+    /// Leave this configuration's parts out of `frame`.
+    fn apply(self, frame: &mut FrameCallback) {
+        use Drawn::*;
+        if matches!(self, NoCapsules | Nothing) {
+            frame.capsules.clear();
+            frame.opaque = 0;
+        }
+        if matches!(self, NoOverlay | Nothing) {
+            frame.overlay.clear();
+        }
+        if matches!(self, NoBackground | Nothing) {
+            frame.background = false;
+        }
+    }
+}
+
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ViewportBenchRow {
     pub msaa: u32,
     pub ghosts: bool,
-    /// What was drawn: "all", or the parts left out.
-    pub drawn: &'static str,
+    pub drawn: Drawn,
     pub instances: usize,
     pub median_ms: f64,
     pub p90_ms: f64,
@@ -62,7 +98,7 @@ impl std::fmt::Display for ViewportBenchReport {
                 "  msaa {}  ghosts {:<5}  {:<22} {:>4} capsules  median {:6.2} ms ({:5.1} fps)  p90 {:6.2} ms",
                 r.msaa,
                 r.ghosts,
-                r.drawn,
+                r.drawn.label(),
                 r.instances,
                 r.median_ms,
                 1000.0 / r.median_ms,
@@ -127,17 +163,17 @@ pub fn run(motion: &Motion, o: &ViewportBenchOptions) -> Result<ViewportBenchRep
         });
         let depth = target(depth_format, msaa, wgpu::TextureUsages::RENDER_ATTACHMENT);
         // Everything, then without ghosts, then one part left out at a time: where the time goes.
-        let configs: &[(bool, &'static str)] = if msaa > 1 {
+        let configs: &[(bool, Drawn)] = if msaa > 1 {
             &[
-                (true, "all"),
-                (false, "all"),
-                (true, "no background"),
-                (true, "no overlay"),
-                (true, "no capsules"),
-                (true, "nothing (clear+resolve)"),
+                (true, Drawn::All),
+                (false, Drawn::All),
+                (true, Drawn::NoBackground),
+                (true, Drawn::NoOverlay),
+                (true, Drawn::NoCapsules),
+                (true, Drawn::Nothing),
             ]
         } else {
-            &[(true, "all"), (false, "all")]
+            &[(true, Drawn::All), (false, Drawn::All)]
         };
         for &(ghosts, drawn) in configs {
             let mut opts = SceneOptions::default();
@@ -152,29 +188,10 @@ pub fn run(motion: &Motion, o: &ViewportBenchOptions) -> Result<ViewportBenchRep
             for i in 0..o.frames + 10 {
                 let t = Instant::now();
                 let scene = scene::from_motion(motion, i % motion.num_frames(), &opts);
-                let (mut capsules, mut opaque) = geometry::capsule_instances(&scene);
-                let mut overlay = geometry::overlay_vertices(&scene);
-                if drawn.contains("capsules") || drawn.starts_with("nothing") {
-                    capsules.clear();
-                    opaque = 0;
-                }
-                if drawn.contains("overlay") || drawn.starts_with("nothing") {
-                    overlay.clear();
-                }
-                let background = !(drawn.contains("background") || drawn.starts_with("nothing"));
-                buffers.reserve(&device, capsules.len(), overlay.len());
-                let mut globals = geometry::globals(&camera, aspect);
-                globals.output[0] = f32::from(u8::from(gpu.encode_srgb));
-                instances = capsules.len();
-                let frame = FrameCallback {
-                    gpu: gpu.clone(),
-                    buffers: buffers.clone(),
-                    globals,
-                    capsules,
-                    opaque,
-                    overlay,
-                    background,
-                };
+                let mut frame =
+                    FrameCallback::build(&gpu, &mut buffers, &device, &scene, &camera, aspect);
+                drawn.apply(&mut frame);
+                instances = frame.capsules.len();
                 frame.upload(&queue);
                 let mut enc =
                     device.create_command_encoder(&wgpu::CommandEncoderDescriptor::default());

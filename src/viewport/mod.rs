@@ -199,30 +199,24 @@ impl Viewport {
             }
         }
 
-        let (capsules, opaque) = geometry::capsule_instances(scene);
-        let overlay = geometry::overlay_vertices(scene);
-        self.buffers
-            .reserve(&self.device, capsules.len(), overlay.len());
+        let callback = render::FrameCallback::build(
+            &self.gpu,
+            &mut self.buffers,
+            &self.device,
+            scene,
+            &self.camera,
+            size[0] as f32 / size[1] as f32,
+        );
+        let instances = callback.capsules.len() as u32;
         self.stats = FrameStats {
-            instances: capsules.len() as u32,
-            overlay_vertices: overlay.len() as u32,
+            instances,
+            overlay_vertices: callback.overlay.len() as u32,
             draw_calls: 1
-                + u32::from(!overlay.is_empty())
-                + u32::from(opaque > 0)
-                + u32::from(capsules.len() as u32 > opaque),
+                + u32::from(!callback.overlay.is_empty())
+                + u32::from(callback.opaque > 0)
+                + u32::from(instances > callback.opaque),
             sample_count: self.gpu.sample_count,
             size,
-        };
-        let mut globals = geometry::globals(&self.camera, size[0] as f32 / size[1] as f32);
-        globals.output[0] = f32::from(u8::from(self.gpu.encode_srgb));
-        let callback = render::FrameCallback {
-            gpu: self.gpu.clone(),
-            buffers: self.buffers.clone(),
-            globals,
-            capsules,
-            opaque,
-            overlay,
-            background: true,
         };
         ui.painter()
             .add(egui_wgpu::Callback::new_paint_callback(rect, callback));

@@ -328,6 +328,32 @@ pub struct FrameCallback {
 }
 
 impl FrameCallback {
+    /// Everything to draw `scene` seen by `camera` at `aspect` (buffers grown as needed): the
+    /// widget and the offscreen benchmark build frames the same way.
+    pub(super) fn build(
+        gpu: &Arc<Gpu>,
+        buffers: &mut Buffers,
+        device: &wgpu::Device,
+        scene: &super::Scene,
+        camera: &super::OrbitCamera,
+        aspect: f32,
+    ) -> FrameCallback {
+        let (capsules, opaque) = geometry::capsule_instances(scene);
+        let overlay = geometry::overlay_vertices(scene);
+        buffers.reserve(device, capsules.len(), overlay.len());
+        let mut globals = geometry::globals(camera, aspect);
+        globals.output[0] = f32::from(u8::from(gpu.encode_srgb));
+        FrameCallback {
+            gpu: gpu.clone(),
+            buffers: buffers.clone(),
+            globals,
+            capsules,
+            opaque,
+            overlay,
+            background: true,
+        }
+    }
+
     pub(super) fn upload(&self, queue: &wgpu::Queue) {
         queue.write_buffer(&self.buffers.globals, 0, bytemuck::bytes_of(&self.globals));
         if !self.capsules.is_empty() {
