@@ -203,19 +203,45 @@ impl<'a> Sampler<'a> {
                 clip[f] = b;
             }
         }
-        let (mean, std) = (&self.store.mean, &self.store.std);
-        let x = raw
-            .chunks(FEATURE_DIM)
-            .flat_map(|r| r.iter().zip(mean).zip(std).map(|((v, m), s)| (v - m) / s))
-            .collect();
         Window {
-            x,
+            x: self.normalize(&raw),
             frames,
             content,
             style,
             caption,
             clip,
         }
+    }
+
+    /// Normalized features of a training clip of `style` performing another content than `content`
+    /// (`frames` rows, looped if short): the style reference SAM trains against, so the action must come
+    /// from the text. `None` when the split holds no such clip.
+    pub fn reference(
+        &self,
+        style: usize,
+        content: usize,
+        frames: usize,
+        rng: &mut Rng,
+    ) -> Option<Vec<f32>> {
+        let clips = &self.store.index.clips;
+        let pool: Vec<usize> = self
+            .clips
+            .iter()
+            .copied()
+            .filter(|&i| clips[i].style == style && clips[i].content != content)
+            .collect();
+        if pool.is_empty() {
+            return None;
+        }
+        let raw = self.take(pool[rng.below(pool.len())], frames, rng);
+        Some(self.normalize(&raw))
+    }
+
+    fn normalize(&self, raw: &[f32]) -> Vec<f32> {
+        let (mean, std) = (&self.store.mean, &self.store.std);
+        raw.chunks(FEATURE_DIM)
+            .flat_map(|r| r.iter().zip(mean).zip(std).map(|((v, m), s)| (v - m) / s))
+            .collect()
     }
 
     /// A batch of windows of one shared length.

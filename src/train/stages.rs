@@ -62,6 +62,9 @@ impl Stage {
     }
 }
 
+/// Shortest style reference SAM trains against: the app's references are whole clips.
+const REFERENCE_MIN_FRAMES: usize = 64;
+
 /// Loss weights and probabilities of the recipe (DESIGN.md and the paper).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Recipe {
@@ -72,6 +75,9 @@ pub struct Recipe {
     pub style_dropout: f32,
     pub style_loss_weight: f64,
     pub pair_prob: f32,
+    /// SAM: share of segments whose style code comes from another clip of the same style performing
+    /// another content (dataset 2's labels allow it), so the action cannot ride in on the style code.
+    pub cross_reference_prob: f32,
 }
 
 impl Default for Recipe {
@@ -84,6 +90,7 @@ impl Default for Recipe {
             style_dropout: 0.1,
             style_loss_weight: 0.01,
             pair_prob: 0.3,
+            cross_reference_prob: 0.75,
         }
     }
 }
@@ -399,7 +406,9 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
                             .forward(&z_t, &t, &text, &text_mask, None, None)?;
                         return Ok(candle_nn::loss::mse(&pred, &z0)?);
                     }
-                    // SAM: per-token style codes of each segment's own clip (its own style), 10 % dropped.
+                    // SAM: per-token style codes of each segment's style, 10 % dropped. Most segments take
+                    // theirs from a reference clip of the same style and another content (as the app and
+                    // the evaluation use it), the rest from their own clip.
                     let code_of = |x: &Tensor| -> candle_core::Result<Tensor> {
                         let (mu, logvar) = nets.style_encoder.encode(x)?;
                         Ok(
@@ -407,15 +416,30 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
                                 .detach(),
                         )
                     };
+                    let segment_code = |own: Tensor,
+                                        w: &Window,
+                                        at: usize,
+                                        rng: &mut Rng|
+                     -> candle_core::Result<Tensor> {
+                        if rng.uniform() < recipe.cross_reference_prob {
+                            let len = own.dim(1)?.max(REFERENCE_MIN_FRAMES);
+                            if let Some(r) = sampler.reference(w.style[at], w.content[at], len, rng)
+                            {
+                                return code_of(&Tensor::from_vec(r, (1, len, FEATURE_DIM), &dev)?);
+                            }
+                        }
+                        code_of(&own)
+                    };
                     let mut codes = Vec::with_capacity(bsz);
                     for (r, w) in ws.iter().enumerate() {
                         let xr = x.narrow(0, r, 1)?;
                         let split = (1..frames)
                             .find(|&f| w.clip[f] != w.clip[f - 1])
                             .unwrap_or(frames);
-                        let ca = code_of(&xr.narrow(1, 0, split)?)?;
+                        let ca = segment_code(xr.narrow(1, 0, split)?, w, 0, rng)?;
                         let per_token = if split < frames {
-                            let cb = code_of(&xr.narrow(1, split, frames - split)?)?;
+                            let cb =
+                                segment_code(xr.narrow(1, split, frames - split)?, w, split, rng)?;
                             let ka = split / TOKEN_FRAMES;
                             Tensor::cat(
                                 &[
