@@ -112,3 +112,28 @@ fn sampler_draws_token_aligned_windows_and_pairs() {
     }
     assert!(switches > 20, "pairs join two clips: {switches}");
 }
+
+#[test]
+fn sam_references_share_the_style_and_never_the_content() {
+    use flexmogen::io::dataset::STYLES;
+    use flexmogen::train::batch::{Rng, Sampler};
+    let out = tempfile::tempdir().unwrap();
+    build(std::path::Path::new("tests/fixtures/bandai"), out.path()).unwrap();
+    let store = FeatureStore::open(out.path()).unwrap();
+    let sampler = Sampler::new(&store, Default::default());
+    let idx = |list: &[&str], name: &str| list.iter().position(|s| *s == name).unwrap();
+    let (normal, active) = (idx(&STYLES, "normal"), idx(&STYLES, "active"));
+    let (turn_left, run) = (idx(&CONTENTS, "walk-turn-left"), idx(&CONTENTS, "run"));
+    let mut rng = Rng(5);
+    for _ in 0..20 {
+        // The fixtures' "normal" clips turn left and right: a left turn's reference is a right turn.
+        let (clip, x) = sampler.reference(normal, turn_left, 64, &mut rng).unwrap();
+        let e = &store.index.clips[clip];
+        assert_eq!((e.style, e.split), (normal, Split::Train));
+        assert_ne!(e.content, turn_left);
+        assert_eq!(x.len(), 64 * FEATURE_DIM);
+        assert!(x.iter().all(|v| v.is_finite()));
+    }
+    // "active" only runs (and its mirror runs too): no reference of another content exists.
+    assert!(sampler.reference(active, run, 64, &mut rng).is_none());
+}

@@ -214,15 +214,15 @@ impl<'a> Sampler<'a> {
     }
 
     /// Normalized features of a training clip of `style` performing another content than `content`
-    /// (`frames` rows, looped if short): the style reference SAM trains against, so the action must come
-    /// from the text. `None` when the split holds no such clip.
+    /// (`frames` rows, looped if short) and its index: the style reference SAM trains against, so the
+    /// action must come from the text. `None` when the split holds no such clip.
     pub fn reference(
         &self,
         style: usize,
         content: usize,
         frames: usize,
         rng: &mut Rng,
-    ) -> Option<Vec<f32>> {
+    ) -> Option<(usize, Vec<f32>)> {
         let clips = &self.store.index.clips;
         let pool: Vec<usize> = self
             .clips
@@ -233,8 +233,9 @@ impl<'a> Sampler<'a> {
         if pool.is_empty() {
             return None;
         }
-        let raw = self.take(pool[rng.below(pool.len())], frames, rng);
-        Some(self.normalize(&raw))
+        let clip = pool[rng.below(pool.len())];
+        let raw = self.take(clip, frames, rng);
+        Some((clip, self.normalize(&raw)))
     }
 
     fn normalize(&self, raw: &[f32]) -> Vec<f32> {

@@ -129,10 +129,13 @@ fn cases(store: &FeatureStore, split: Split, count: usize) -> Vec<Case> {
         {
             continue;
         }
-        let reference = takes
+        // Rotate through the style's other contents, so no single action stands for the style.
+        let refs: Vec<usize> = takes
             .iter()
             .copied()
-            .find(|&i| clips[i].style == s && clips[i].content != c && clips[i].frames >= 60);
+            .filter(|&i| clips[i].style == s && clips[i].content != c && clips[i].frames >= 60)
+            .collect();
+        let reference = (!refs.is_empty()).then(|| refs[(k * 31) % refs.len()]);
         let second = takes
             .iter()
             .copied()
@@ -162,6 +165,62 @@ fn cases(store: &FeatureStore, split: Split, count: usize) -> Vec<Case> {
         }
     }
     out
+}
+
+/// Linear probes on the style encoder's mean codes (DESIGN.md): fitted on training clips, scored on the
+/// held-out takes. Style should be near perfect; content near chance (0.10) when the code is free of the
+/// action.
+pub struct Probes {
+    pub style: f32,
+    pub content: f32,
+    pub train_clips: usize,
+    pub test_clips: usize,
+}
+
+pub fn code_probes(model: &Model, store: &FeatureStore) -> anyhow::Result<Probes> {
+    let clips = &store.index.clips;
+    let pick = |split: Split, stride: usize| -> Vec<usize> {
+        (0..clips.len())
+            .filter(|&i| clips[i].split == split && clips[i].frames >= 32)
+            .step_by(stride)
+            .collect()
+    };
+    let (train, test) = (pick(Split::Train, 4), pick(Split::HeldOutTake, 1));
+    let codes = |ids: &[usize]| -> anyhow::Result<Vec<Vec<f32>>> {
+        ids.iter()
+            .map(|&i| {
+                model
+                    .encode_style(&fit_length(store, i, clips[i].frames))
+                    .map_err(|e| anyhow::anyhow!("{e}"))
+            })
+            .collect()
+    };
+    let (xa, xb) = (codes(&train)?, codes(&test)?);
+    let labels = |ids: &[usize], content: bool| -> Vec<u32> {
+        ids.iter()
+            .map(|&i| if content { clips[i].content } else { clips[i].style } as u32)
+            .collect()
+    };
+    let style = super::metrics::linear_probe(
+        &xa,
+        &labels(&train, false),
+        &xb,
+        &labels(&test, false),
+        STYLES.len(),
+    )?;
+    let content = super::metrics::linear_probe(
+        &xa,
+        &labels(&train, true),
+        &xb,
+        &labels(&test, true),
+        crate::io::dataset::CONTENTS.len(),
+    )?;
+    Ok(Probes {
+        style,
+        content,
+        train_clips: train.len(),
+        test_clips: test.len(),
+    })
 }
 
 /// Per row of one seed: style probabilities, their labels, content probabilities, embeddings, skating.
@@ -234,6 +293,14 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             .generate(cond, frames, &opts, &mut |_| {}, &|| false)
             .map_err(|e| anyhow::anyhow!("{e}"))
     };
+    let probes = code_probes(&model, &store)?;
+    let _ = writeln!(
+        md,
+        "## Style-code probes\n\nLinear classifiers on the style encoder's mean codes, fitted on {} training \
+         clips, scored on {} held-out takes: style accuracy {:.3} (should be near 1), content accuracy {:.3} \
+         (near chance, 0.10, when the code carries no action).\n",
+        probes.train_clips, probes.test_clips, probes.style, probes.content
+    );
     for split in [Split::HeldOutTake, Split::HeldOutPair] {
         let cs = cases(&store, split, o.cases);
         if cs.is_empty() {

@@ -207,6 +207,61 @@ pub fn switch_measures(
     }
 }
 
+/// Test accuracy of a multinomial logistic regression (a linear probe) fitted on `(xa, ya)` by full-batch
+/// AdamW, inputs standardized with the training set's statistics.
+pub fn linear_probe(
+    xa: &[Vec<f32>],
+    ya: &[u32],
+    xb: &[Vec<f32>],
+    yb: &[u32],
+    classes: usize,
+) -> candle_core::Result<f32> {
+    use candle_core::{DType, Device, Module, Tensor, D};
+    use candle_nn::{Optimizer, VarBuilder, VarMap};
+    let dev = Device::Cpu;
+    let d = xa.first().map_or(0, |r| r.len());
+    if d == 0 || xb.is_empty() {
+        return Ok(f32::NAN);
+    }
+    let (mean, cov) = mean_cov(xa);
+    let var: Vec<f64> = (0..d).map(|i| cov[i * d + i]).collect();
+    let stack = |x: &[Vec<f32>]| {
+        let flat: Vec<f32> = x
+            .iter()
+            .flat_map(|r| {
+                r.iter()
+                    .zip(&mean)
+                    .zip(&var)
+                    .map(|((v, m), s)| ((*v as f64 - m) / s.sqrt().max(1e-6)) as f32)
+            })
+            .collect();
+        Tensor::from_vec(flat, (x.len(), d), &dev)
+    };
+    let (ta, tb) = (stack(xa)?, stack(xb)?);
+    let la = Tensor::from_slice(ya, ya.len(), &dev)?;
+    let varmap = VarMap::new();
+    let lin = candle_nn::linear(
+        d,
+        classes,
+        VarBuilder::from_varmap(&varmap, DType::F32, &dev),
+    )?;
+    let mut opt = candle_nn::AdamW::new(
+        varmap.all_vars(),
+        candle_nn::ParamsAdamW {
+            lr: 1e-2,
+            weight_decay: 1e-2,
+            ..Default::default()
+        },
+    )?;
+    for _ in 0..300 {
+        let loss = candle_nn::loss::cross_entropy(&lin.forward(&ta)?, &la)?;
+        opt.backward_step(&loss)?;
+    }
+    let pred = lin.forward(&tb)?.argmax(D::Minus1)?.to_vec1::<u32>()?;
+    let hits = pred.iter().zip(yb).filter(|(p, y)| p == y).count();
+    Ok(hits as f32 / yb.len() as f32)
+}
+
 /// Mean and half-width of the 95 % confidence interval (Student's t) of repeated measurements.
 pub fn mean_ci95(values: &[f64]) -> (f64, f64) {
     let n = values.len();
@@ -229,6 +284,31 @@ pub fn mean_ci95(values: &[f64]) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn linear_probe_reads_a_linear_label_and_not_noise() {
+        // Label = which of 4 directions a noisy 8-d point lies along; a second, unrelated label is random.
+        let mut r = crate::train::batch::Rng(11);
+        let mut data = |n: usize| -> (Vec<Vec<f32>>, Vec<u32>, Vec<u32>) {
+            let (mut x, mut y, mut z) = (vec![], vec![], vec![]);
+            for _ in 0..n {
+                let c = r.below(4);
+                let row: Vec<f32> = (0..8)
+                    .map(|d| (d == c) as u8 as f32 * 3.0 + r.normal())
+                    .collect();
+                x.push(row);
+                y.push(c as u32);
+                z.push(r.below(4) as u32);
+            }
+            (x, y, z)
+        };
+        let (xa, ya, za) = data(400);
+        let (xb, yb, zb) = data(200);
+        let real = linear_probe(&xa, &ya, &xb, &yb, 4).unwrap();
+        let noise = linear_probe(&xa, &za, &xb, &zb, 4).unwrap();
+        assert!(real > 0.9, "{real}");
+        assert!(noise < 0.4, "{noise}");
+    }
 
     #[test]
     fn top_k() {

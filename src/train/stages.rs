@@ -423,7 +423,8 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
                      -> candle_core::Result<Tensor> {
                         if rng.uniform() < recipe.cross_reference_prob {
                             let len = own.dim(1)?.max(REFERENCE_MIN_FRAMES);
-                            if let Some(r) = sampler.reference(w.style[at], w.content[at], len, rng)
+                            if let Some((_, r)) =
+                                sampler.reference(w.style[at], w.content[at], len, rng)
                             {
                                 return code_of(&Tensor::from_vec(r, (1, len, FEATURE_DIM), &dev)?);
                             }
