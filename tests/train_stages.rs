@@ -70,4 +70,19 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         .to_scalar::<f32>()
         .unwrap();
     assert!(moved > 0.0, "SAM gates are still zero after training");
+    // SAM fitted the style code's content eraser, kept it through the resume, and the model applies it.
+    let enc = &model.nets.style_encoder;
+    let e = enc.eraser_proj.abs().unwrap().max_all().unwrap();
+    assert!(e.to_scalar::<f32>().unwrap() > 0.0, "eraser not fitted");
+    let clip = flexmogen::motion::features::Features {
+        data: (0..64 * flexmogen::motion::features::FEATURE_DIM)
+            .map(|i| ((i % 97) as f32 * 0.37).sin())
+            .collect(),
+        frames: 64,
+    };
+    let (raw, erased) = (
+        model.raw_style_code(&clip).unwrap(),
+        model.encode_style(&clip).unwrap(),
+    );
+    assert!(raw.iter().zip(&erased).any(|(a, b)| (a - b).abs() > 1e-6));
 }

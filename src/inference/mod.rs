@@ -370,8 +370,23 @@ impl Model {
         Ok(self.nets.normalize(&x)?)
     }
 
-    /// Mean style code (384 values, [`StyleSlot`] order) of a reference clip (raw features).
+    /// Mean style code (384 values, [`StyleSlot`] order, the action erased) of a reference clip (raw
+    /// features).
     pub fn encode_style(&self, clip: &Features) -> Result<Vec<f32>, InferenceError> {
+        let enc = &self.nets.style_encoder;
+        let mean = self.raw_style_code(clip)?;
+        Ok(enc
+            .erase(&Tensor::from_vec(
+                mean,
+                (1, self.config.style_dim()),
+                &self.device,
+            )?)?
+            .flatten_all()?
+            .to_vec1()?)
+    }
+
+    /// The style encoder's mean code before the eraser (for the evaluation's probes).
+    pub fn raw_style_code(&self, clip: &Features) -> Result<Vec<f32>, InferenceError> {
         let x = self.features_tensor(clip)?;
         let (mean, _) = self.nets.style_encoder.encode(&x)?;
         Ok(mean.flatten_all()?.to_vec1()?)

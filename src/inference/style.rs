@@ -168,6 +168,10 @@ pub struct StyleEncoder {
     pub mixing: Vec<PartMixing>,
     pub ln_out: LayerNorm,
     pub head: Linear,
+    /// Per-slot concept eraser `x − E (x − c)` fitted after the style stage (`train::erase`): it takes
+    /// the linearly readable action out of the code. Zero (the identity) until fitted.
+    pub eraser_proj: Tensor,
+    pub eraser_center: Tensor,
     columns: Vec<Tensor>,
     mask: Tensor,
     width: usize,
@@ -223,6 +227,12 @@ impl StyleEncoder {
             mixing,
             ln_out: layer_norm(w, vb.pp("ln_out"))?,
             head: candle_nn::linear(w, 2 * w, vb.pp("head"))?,
+            eraser_proj: vb.get_with_hints((STYLE_SLOTS, w, w), "eraser.proj", Init::Const(0.0))?,
+            eraser_center: vb.get_with_hints(
+                (STYLE_SLOTS, w),
+                "eraser.center",
+                Init::Const(0.0),
+            )?,
             columns,
             mask: part_mask(&dev)?,
             width: w,
@@ -266,6 +276,21 @@ impl StyleEncoder {
         let mean = stats.narrow(D::Minus1, 0, w)?.reshape((b, s * w))?;
         let logvar = stats.narrow(D::Minus1, w, w)?.reshape((b, s * w))?;
         Ok((mean, logvar))
+    }
+}
+
+impl StyleEncoder {
+    /// A code `(B, 384)` with the eraser applied, slot by slot (so body-part mixing stays valid).
+    pub fn erase(&self, code: &Tensor) -> Result<Tensor> {
+        let (b, _) = code.dims2()?;
+        let (s, w) = (STYLE_SLOTS, self.width);
+        let d = code
+            .reshape((b, s, w))?
+            .broadcast_sub(&self.eraser_center.unsqueeze(0)?)?
+            .transpose(0, 1)?
+            .contiguous()?; // (6, B, w)
+        let e = d.matmul(&self.eraser_proj.transpose(1, 2)?)?;
+        code - e.transpose(0, 1)?.reshape((b, s * w))?
     }
 }
 

@@ -313,6 +313,12 @@ fn to_f32(
 }
 
 /// Loads and checks a model directory. With `expect`, the directory's config must equal it.
+/// Tensors added after models were first shipped, whose zero value keeps an older file's behaviour
+/// (the style code's eraser: zero is the identity).
+pub fn defaults_to_zero(name: &str) -> bool {
+    name.starts_with("style_encoder.eraser.")
+}
+
 pub fn load_dir(
     dir: &Path,
     expect: Option<&ModelConfig>,
@@ -342,10 +348,19 @@ pub fn load_dir(
     let expected = expected_tensors(&config)?;
     let mut tensors = HashMap::new();
     for (name, shape) in &expected {
-        let view = st.tensor(name).map_err(|_| WeightsError::MissingTensor {
-            path: path.clone(),
-            tensor: name.clone(),
-        })?;
+        let Ok(view) = st.tensor(name) else {
+            if defaults_to_zero(name) {
+                tensors.insert(
+                    name.clone(),
+                    Tensor::zeros(shape.as_slice(), DType::F32, dev)?,
+                );
+                continue;
+            }
+            return Err(WeightsError::MissingTensor {
+                path: path.clone(),
+                tensor: name.clone(),
+            });
+        };
         if view.shape() != shape.as_slice() {
             return Err(WeightsError::WrongShape {
                 path: path.clone(),

@@ -169,10 +169,11 @@ fn cases(store: &FeatureStore, split: Split, count: usize) -> Vec<Case> {
 
 /// Linear probes on the style encoder's mean codes (DESIGN.md): fitted on training clips, scored on the
 /// held-out takes. Style should be near perfect; content near chance (0.10) when the code is free of the
-/// action.
+/// action. Measured on the raw codes, on the codes as SAM sees them (the model's eraser applied), and,
+/// for a model without one, on codes erased by an eraser fitted here.
 pub struct Probes {
-    pub style: f32,
-    pub content: f32,
+    /// (style, content) accuracy per code variant, with its name.
+    pub rows: Vec<(&'static str, f32, f32)>,
     pub train_clips: usize,
     pub test_clips: usize,
 }
@@ -190,34 +191,70 @@ pub fn code_probes(model: &Model, store: &FeatureStore) -> anyhow::Result<Probes
         ids.iter()
             .map(|&i| {
                 model
-                    .encode_style(&fit_length(store, i, clips[i].frames))
+                    .raw_style_code(&fit_length(store, i, clips[i].frames))
                     .map_err(|e| anyhow::anyhow!("{e}"))
             })
             .collect()
     };
-    let (xa, xb) = (codes(&train)?, codes(&test)?);
-    let labels = |ids: &[usize], content: bool| -> Vec<u32> {
+    let labels = |ids: &[usize], content: bool| -> Vec<usize> {
         ids.iter()
-            .map(|&i| if content { clips[i].content } else { clips[i].style } as u32)
+            .map(|&i| {
+                if content {
+                    clips[i].content
+                } else {
+                    clips[i].style
+                }
+            })
             .collect()
     };
-    let style = super::metrics::linear_probe(
-        &xa,
-        &labels(&train, false),
-        &xb,
-        &labels(&test, false),
-        STYLES.len(),
-    )?;
-    let content = super::metrics::linear_probe(
-        &xa,
-        &labels(&train, true),
-        &xb,
-        &labels(&test, true),
-        crate::io::dataset::CONTENTS.len(),
-    )?;
+    let probe = |xa: &[Vec<f32>], xb: &[Vec<f32>], content: bool| -> anyhow::Result<f32> {
+        let u = |v: Vec<usize>| v.into_iter().map(|x| x as u32).collect::<Vec<_>>();
+        let classes = if content {
+            crate::io::dataset::CONTENTS.len()
+        } else {
+            STYLES.len()
+        };
+        Ok(super::metrics::linear_probe(
+            xa,
+            &u(labels(&train, content)),
+            xb,
+            &u(labels(&test, content)),
+            classes,
+        )?)
+    };
+    let (xa, xb) = (codes(&train)?, codes(&test)?);
+    let enc = &model.nets.style_encoder;
+    let (slots, w) = (enc.eraser_center.dim(0)?, enc.eraser_center.dim(1)?);
+    let model_eraser = super::erase::Eraser {
+        proj: enc.eraser_proj.flatten_all()?.to_vec1()?,
+        center: enc.eraser_center.flatten_all()?.to_vec1()?,
+    };
+    let mut variants: Vec<(&'static str, super::erase::Eraser)> = Vec::new();
+    let fitted = model_eraser.proj.iter().any(|&v| v != 0.0);
+    if fitted {
+        variants.push(("erased by the model's eraser (what SAM sees)", model_eraser));
+    } else {
+        let e = super::erase::fit(
+            &xa,
+            &labels(&train, true),
+            crate::io::dataset::CONTENTS.len(),
+            slots,
+            w,
+        );
+        variants.push(("erased by an eraser fitted here (the model has none)", e));
+    }
+    let mut rows = vec![(
+        "raw mean codes",
+        probe(&xa, &xb, false)?,
+        probe(&xa, &xb, true)?,
+    )];
+    for (name, e) in variants {
+        let ea: Vec<Vec<f32>> = xa.iter().map(|x| e.apply(x, slots, w)).collect();
+        let eb: Vec<Vec<f32>> = xb.iter().map(|x| e.apply(x, slots, w)).collect();
+        rows.push((name, probe(&ea, &eb, false)?, probe(&ea, &eb, true)?));
+    }
     Ok(Probes {
-        style,
-        content,
+        rows,
         train_clips: train.len(),
         test_clips: test.len(),
     })
@@ -297,10 +334,14 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
     let _ = writeln!(
         md,
         "## Style-code probes\n\nLinear classifiers on the style encoder's mean codes, fitted on {} training \
-         clips, scored on {} held-out takes: style accuracy {:.3} (should be near 1), content accuracy {:.3} \
-         (near chance, 0.10, when the code carries no action).\n",
-        probes.train_clips, probes.test_clips, probes.style, probes.content
+         clips, scored on {} held-out takes. Style should be near 1, content near chance (0.10) when the \
+         code carries no action.\n\n| codes | style probe | content probe |\n|---|---|---|",
+        probes.train_clips, probes.test_clips
     );
+    for (name, st, ct) in &probes.rows {
+        let _ = writeln!(md, "| {name} | {st:.3} | {ct:.3} |");
+    }
+    let _ = writeln!(md);
     for split in [Split::HeldOutTake, Split::HeldOutPair] {
         let cs = cases(&store, split, o.cases);
         if cs.is_empty() {

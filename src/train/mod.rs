@@ -5,6 +5,7 @@ pub mod captions;
 pub mod classifier;
 pub mod data_build;
 pub mod data_check;
+pub mod erase;
 pub mod eval;
 pub mod metrics;
 pub mod runner;

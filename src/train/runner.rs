@@ -4,7 +4,7 @@
 
 use super::batch::Rng;
 use anyhow::Context;
-use candle_core::Tensor;
+use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -80,12 +80,30 @@ fn lr_at(o: &RunOptions, step: usize) -> f64 {
     o.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * p).cos()))
 }
 
+/// Replace the variables selected by `pick` with the tensors of the same name in `path` (tensors that
+/// newer models added and whose zero is the identity may be missing: they keep their value).
+pub fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<()> {
+    let saved = candle_core::safetensors::load(path, &Device::Cpu)
+        .with_context(|| format!("{}: cannot load", path.display()))?;
+    let data = varmap.data().lock().expect("varmap lock");
+    for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
+        let Some(t) = saved.get(name) else {
+            if crate::inference::weights::defaults_to_zero(name) {
+                continue;
+            }
+            anyhow::bail!("{}: no tensor {name}", path.display());
+        };
+        var.set(&t.to_device(var.device())?)
+            .with_context(|| format!("{}: {name} has the wrong shape", path.display()))?;
+    }
+    Ok(())
+}
+
 /// Load `out/checkpoint.safetensors` into `varmap` and return the saved state, if resuming.
 pub fn resume_state(o: &RunOptions, varmap: &mut VarMap) -> anyhow::Result<RunState> {
     let ckpt = o.out.join(CHECKPOINT);
     if o.resume && ckpt.exists() {
-        varmap
-            .load(&ckpt)
+        overlay(varmap, &ckpt, |_| true)
             .with_context(|| format!("{}: cannot load checkpoint", ckpt.display()))?;
         let sp = o.out.join(STATE);
         let state: RunState =

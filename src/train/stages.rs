@@ -53,7 +53,8 @@ impl Stage {
         match self {
             Stage::Vae => name.starts_with("vae."),
             Stage::Style => {
-                name.starts_with("style_encoder.") || name.starts_with("style_decoder.")
+                (name.starts_with("style_encoder.") || name.starts_with("style_decoder."))
+                    && !name.starts_with("style_encoder.eraser.")
             }
             Stage::T2m => name.starts_with("denoiser.") && !name.starts_with("denoiser.sam."),
             Stage::Sam => name.starts_with("denoiser.sam."),
@@ -78,6 +79,8 @@ pub struct Recipe {
     /// SAM: share of segments whose style code comes from another clip of the same style performing
     /// another content (dataset 2's labels allow it), so the action cannot ride in on the style code.
     pub cross_reference_prob: f32,
+    /// SAM: fit the style code's content eraser (`train::erase`) before training.
+    pub erase_content: bool,
 }
 
 impl Default for Recipe {
@@ -91,6 +94,7 @@ impl Default for Recipe {
             style_loss_weight: 0.01,
             pair_prob: 0.3,
             cross_reference_prob: 0.75,
+            erase_content: true,
         }
     }
 }
@@ -154,8 +158,8 @@ fn build_nets(
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, dev);
     let nets = Networks::new(cfg, vb)?;
     if let Some(p) = from {
-        varmap
-            .load(p)
+        // Checkpoints from before the eraser existed lack it; it then stays zero (the identity).
+        runner::overlay(&varmap, p, |_| true)
             .with_context(|| format!("{}: cannot load the previous stage", p.display()))?;
     }
     varmap.set_one(
@@ -166,18 +170,40 @@ fn build_nets(
     Ok(Built { varmap, nets })
 }
 
-/// Replace the variables selected by `pick` with the tensors of the same name in `path`.
-fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<()> {
-    let saved = candle_core::safetensors::load(path, &Device::Cpu)
-        .with_context(|| format!("{}: cannot load", path.display()))?;
-    let data = varmap.data().lock().expect("varmap lock");
-    for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
-        let t = saved
-            .get(name)
-            .with_context(|| format!("{}: no tensor {name}", path.display()))?;
-        var.set(&t.to_device(var.device())?)
-            .with_context(|| format!("{}: {name} has the wrong shape", path.display()))?;
+/// Fits the style code's content eraser on the mean codes of the training clips (every second one) and
+/// stores it in the style encoder's `eraser.*` variables.
+fn fit_eraser(b: &mut Built, store: &FeatureStore, dev: &Device) -> anyhow::Result<()> {
+    let clips = &store.index.clips;
+    let ids: Vec<usize> = (0..clips.len())
+        .filter(|&i| clips[i].split == crate::io::dataset::Split::Train && clips[i].frames >= 32)
+        .step_by(2)
+        .collect();
+    let enc = &b.nets.style_encoder;
+    let mut codes = Vec::with_capacity(ids.len());
+    for &i in &ids {
+        let n = clips[i].frames;
+        let x = Tensor::from_slice(store.clip(i), (1, n, FEATURE_DIM), dev)?;
+        let (mu, _) = enc.encode(&b.nets.normalize(&x)?)?;
+        codes.push(mu.flatten_all()?.to_vec1::<f32>()?);
     }
+    let labels: Vec<usize> = ids.iter().map(|&i| clips[i].content).collect();
+    let w = enc.eraser_center.dim(1)?;
+    let slots = enc.eraser_center.dim(0)?;
+    let e = super::erase::fit(
+        &codes,
+        &labels,
+        crate::io::dataset::CONTENTS.len(),
+        slots,
+        w,
+    );
+    b.varmap.set_one(
+        "style_encoder.eraser.proj",
+        Tensor::from_vec(e.proj, (slots, w, w), dev)?,
+    )?;
+    b.varmap.set_one(
+        "style_encoder.eraser.center",
+        Tensor::from_vec(e.center, (slots, w), dev)?,
+    )?;
     Ok(())
 }
 
@@ -269,7 +295,21 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         // encoder from its owner, so more style training reaches SAM without retraining t2m.
         let style_ckpt = o.run.join(Stage::Style.name()).join(CHECKPOINT);
         if style_ckpt.exists() {
-            overlay(&b.varmap, &style_ckpt, |n| Stage::Style.trains(n))?;
+            runner::overlay(&b.varmap, &style_ckpt, |n| Stage::Style.trains(n))?;
+        }
+    }
+    if stage == Stage::Sam && o.recipe.erase_content {
+        // Fitted once per SAM run: also when resuming a checkpoint from before the eraser existed.
+        let ckpt = ro.out.join(CHECKPOINT);
+        let saved = resuming
+            && candle_core::safetensors::load(&ckpt, &dev)
+                .with_context(|| format!("{}: cannot load", ckpt.display()))?
+                .get("style_encoder.eraser.proj")
+                .map(|t| t.abs()?.max_all()?.to_scalar::<f32>())
+                .transpose()?
+                .is_some_and(|m| m != 0.0);
+        if !saved {
+            fit_eraser(&mut b, &store, &dev)?;
         }
     }
     let scfg = SamplerConfig {
@@ -410,11 +450,11 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
                     // theirs from a reference clip of the same style and another content (as the app and
                     // the evaluation use it), the rest from their own clip.
                     let code_of = |x: &Tensor| -> candle_core::Result<Tensor> {
-                        let (mu, logvar) = nets.style_encoder.encode(x)?;
-                        Ok(
-                            (&mu + (logvar * 0.5)?.exp()?.mul(&mu.randn_like(0.0, 1.0)?)?)?
-                                .detach(),
-                        )
+                        let enc = &nets.style_encoder;
+                        let (mu, logvar) = enc.encode(x)?;
+                        let code =
+                            (&mu + (logvar * 0.5)?.exp()?.mul(&mu.randn_like(0.0, 1.0)?)?)?;
+                        Ok(enc.erase(&code)?.detach())
                     };
                     let segment_code = |own: Tensor,
                                         w: &Window,
