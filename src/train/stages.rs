@@ -520,8 +520,9 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
                     let other: Vec<Window> =
                         (0..bsz).map(|_| sampler.window(frames, rng)).collect();
                     let xo = windows_tensor(&other, &dev)?;
-                    let (sx, _) = nets.style_encoder.encode(&xo)?;
-                    let sx = sx.detach();
+                    // Compared after the eraser: the other clip's action is not part of its style.
+                    let enc = &nets.style_encoder;
+                    let sx = enc.erase(&enc.encode(&xo)?.0)?.detach();
                     let sx_tok = sx
                         .unsqueeze(1)?
                         .broadcast_as((bsz, n, sx.dim(1)?))?
@@ -535,7 +536,7 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
                         Some((&sx_tok, &ones)),
                         None,
                     )?;
-                    let (s_gen, _) = nets.style_encoder.encode(&nets.vae.decode(&pred_x)?)?;
+                    let s_gen = enc.erase(&enc.encode(&nets.vae.decode(&pred_x)?)?.0)?;
                     let l_sty = (s_gen - sx)?.sqr()?.sum(D::Minus1)?.sqrt()?.mean_all()?;
                     Ok((recon + (l_sty * recipe.style_loss_weight)?)?)
                 }
