@@ -357,7 +357,13 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                 .iter()
                 .map(|c| judges.embed(&fit_length(&store, c.real, frames)))
                 .collect::<anyhow::Result<_>>()?;
-            let names = ["Real", "Ours", "No style (w_s = 0)", "Copy of reference"];
+            let names = [
+                "Real",
+                "Real through the VAE (encode, decode)",
+                "Ours",
+                "No style (w_s = 0)",
+                "Copy of reference",
+            ];
             let mut rows: Vec<Row> = (0..names.len()).map(|_| Row::default()).collect();
             for &seed in &o.seeds {
                 let mut per_row: Vec<SeedRow> =
@@ -376,8 +382,14 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                     let mut cond = model.conditions(frames);
                     cond.set_text(0..cond.tokens, &emb);
                     cond.set_style(0..cond.tokens, &code);
+                    let real = fit_length(&store, c.real, frames);
+                    let round_trip = model
+                        .encode_motion(&real)
+                        .and_then(|z| model.decode(&z, frames, 512))
+                        .map_err(|e| anyhow::anyhow!("{e}"))?;
                     let outs = [
-                        fit_length(&store, c.real, frames),
+                        real,
+                        round_trip,
                         sample(&cond, frames, seed, o.guidance.w_style)?,
                         sample(&cond, frames, seed, 0.0)?,
                         fit_length(&store, c.reference, frames),
