@@ -49,7 +49,7 @@ impl Stage {
     }
 
     /// Parameter-name prefixes this stage trains.
-    fn trains(self, name: &str) -> bool {
+    pub fn trains(self, name: &str) -> bool {
         match self {
             Stage::Vae => name.starts_with("vae."),
             Stage::Style => {
@@ -119,7 +119,7 @@ fn windows_tensor(ws: &[Window], dev: &Device) -> candle_core::Result<Tensor> {
 }
 
 /// Every caption's embedding, `(captions, 384)`, computed once per run with the shipped text encoder.
-fn caption_embeddings(text_dir: &Path, dev: &Device) -> anyhow::Result<Tensor> {
+pub(crate) fn caption_embeddings(text_dir: &Path, dev: &Device) -> anyhow::Result<Tensor> {
     let mut enc = TextEncoder::load(text_dir).map_err(|e| anyhow::anyhow!("{e}"))?;
     let table = caption_table();
     let prompts: Vec<&str> = table.iter().map(|(_, s)| *s).collect();
@@ -138,13 +138,13 @@ fn token_captions(ws: &[Window]) -> Vec<u32> {
         .collect()
 }
 
-struct Built {
-    varmap: VarMap,
-    nets: Networks,
+pub(crate) struct Built {
+    pub(crate) varmap: VarMap,
+    pub(crate) nets: Networks,
 }
 
 /// All networks in a fresh VarMap, normalization from the data set, weights from `from` if given.
-fn build_nets(
+pub(crate) fn build_nets(
     cfg: &ModelConfig,
     store: &FeatureStore,
     from: Option<&Path>,
@@ -181,7 +181,7 @@ fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow:
     Ok(())
 }
 
-fn stage_vars(varmap: &VarMap, stage: Stage) -> Vec<Var> {
+pub(crate) fn stage_vars(varmap: &VarMap, stage: Stage) -> Vec<Var> {
     let data = varmap.data().lock().expect("varmap lock");
     let mut named: Vec<(&String, &Var)> = data.iter().filter(|(n, _)| stage.trains(n)).collect();
     named.sort_by(|a, b| a.0.cmp(b.0));
@@ -240,6 +240,268 @@ fn standardize_latents(
     dw.set(&dw.as_tensor().broadcast_mul(&std.unsqueeze(0)?)?)?;
     db.set(&new_b)?;
     Ok((mean.to_vec1()?, std.to_vec1()?))
+}
+
+/// What the loss of one batch needs besides the batch: the networks, the sampler (SAM draws style
+/// references and other clips from it), the caption embeddings (all stages but `vae`), the recipe and
+/// the noise schedule. [`train_stage`] and the training benchmark (`train::bench`) share it, so the
+/// benchmark times the real training step.
+pub struct LossContext<'a> {
+    pub stage: Stage,
+    pub nets: &'a Networks,
+    pub sampler: &'a Sampler<'a>,
+    pub captions: Option<&'a Tensor>,
+    pub recipe: &'a Recipe,
+    pub schedule: &'a NoiseSchedule,
+    pub dev: &'a Device,
+}
+
+/// Named tensors of one step (inputs, random draws, detached intermediates), collected when asked for:
+/// the training benchmark dumps them so the PyTorch reference can recompute the same loss.
+pub type Record = Option<HashMap<String, Tensor>>;
+
+fn put(rec: &mut Record, name: impl Into<String>, t: &Tensor) {
+    if let Some(m) = rec {
+        m.insert(name.into(), t.clone());
+    }
+}
+
+/// `mu + exp(logvar / 2) · eps`, the VAE reparameterization; `eps` is recorded as `name`.
+fn reparam(
+    mu: &Tensor,
+    logvar: &Tensor,
+    rec: &mut Record,
+    name: &str,
+) -> candle_core::Result<Tensor> {
+    let eps = mu.randn_like(0.0, 1.0)?;
+    put(rec, name, &eps);
+    mu + (logvar * 0.5)?.exp()?.mul(&eps)?
+}
+
+/// The scalar training loss of stage `ctx.stage` on the batch `ws` (all windows of one length). Draws
+/// its randomness from `rng` (masks, dropout, diffusion steps, references) and candle's generator
+/// (Gaussian noise). Not for [`Stage::Classifiers`].
+pub fn batch_loss(
+    ctx: &LossContext,
+    ws: &[Window],
+    rng: &mut Rng,
+    rec: &mut Record,
+) -> anyhow::Result<Tensor> {
+    let (nets, recipe, dev) = (ctx.nets, ctx.recipe, ctx.dev);
+    let x = windows_tensor(ws, dev)?;
+    put(rec, "x", &x);
+    let (bsz, frames) = (ws.len(), ws[0].frames);
+    let captions = || {
+        ctx.captions
+            .context("this stage needs the caption embeddings")
+    };
+    match ctx.stage {
+        Stage::Vae => {
+            let (mu, logvar) = nets.vae.encode(&x)?;
+            let z = reparam(&mu, &logvar, rec, "eps")?;
+            let rec_x = nets.vae.decode(&z)?;
+            Ok((candle_nn::loss::mse(&rec_x, &x)? + (kl(&mu, &logvar)? * recipe.vae_kl)?)?)
+        }
+        Stage::Style => {
+            // Noise whole body parts (p = 0.3 each) in the encoder's input.
+            let mut mask = vec![0f32; bsz * FEATURE_DIM];
+            for r in 0..bsz {
+                for s in StyleSlot::ALL {
+                    if rng.uniform() < recipe.part_noise_prob {
+                        for c in s.feature_columns() {
+                            mask[r * FEATURE_DIM + c] = 1.0;
+                        }
+                    }
+                }
+            }
+            let m = Tensor::from_vec(mask, (bsz, 1, FEATURE_DIM), dev)?;
+            let noise = x.randn_like(0.0, 1.0)?;
+            put(rec, "part_mask", &m);
+            put(rec, "part_noise", &noise);
+            let noisy = (x.broadcast_mul(&(1.0 - &m)?)? + noise.broadcast_mul(&m)?)?;
+            let (mu, logvar) = nets.style_encoder.encode(&noisy)?;
+            let code = reparam(&mu, &logvar, rec, "eps")?;
+            let cap: Vec<u32> = ws.iter().map(|w| w.caption[0] as u32).collect();
+            let text = captions()?.index_select(&Tensor::from_vec(cap, bsz, dev)?, 0)?;
+            put(rec, "text", &text);
+            let traj = x.narrow(2, TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.len())?;
+            let rec_x = nets.style_decoder.forward(&traj, &code, &text)?;
+            Ok((candle_nn::loss::mse(&rec_x, &x)? + (kl(&mu, &logvar)? * recipe.style_kl)?)?)
+        }
+        Stage::T2m | Stage::Sam => {
+            let n = frames / TOKEN_FRAMES;
+            let (z0, _) = nets.vae.encode(&x)?;
+            let z0 = z0.detach();
+            put(rec, "z0", &z0);
+            let caps = token_captions(ws);
+            let text = captions()?
+                .index_select(&Tensor::from_vec(caps, bsz * n, dev)?, 0)?
+                .reshape((bsz, n, ()))?;
+            let keep: Vec<f32> = (0..bsz)
+                .flat_map(|_| {
+                    let k = if rng.uniform() < recipe.text_dropout {
+                        0.0
+                    } else {
+                        1.0
+                    };
+                    std::iter::repeat_n(k, n)
+                })
+                .collect();
+            let text_mask = Tensor::from_vec(keep, (bsz, n), dev)?;
+            let ts: Vec<usize> = (0..bsz)
+                .map(|_| rng.below(ctx.schedule.train_steps()))
+                .collect();
+            let a: Vec<f32> = ts
+                .iter()
+                .map(|&t| ctx.schedule.alpha_bar(t).sqrt() as f32)
+                .collect();
+            let s: Vec<f32> = ts
+                .iter()
+                .map(|&t| (1.0 - ctx.schedule.alpha_bar(t)).sqrt() as f32)
+                .collect();
+            let eps = z0.randn_like(0.0, 1.0)?;
+            let (a, s) = (
+                Tensor::from_vec(a, (bsz, 1, 1), dev)?,
+                Tensor::from_vec(s, (bsz, 1, 1), dev)?,
+            );
+            let z_t = (z0.broadcast_mul(&a)? + eps.broadcast_mul(&s)?)?;
+            let t = Tensor::from_vec(ts.iter().map(|&t| t as f32).collect::<Vec<_>>(), bsz, dev)?;
+            for (k, v) in [
+                ("text", &text),
+                ("text_mask", &text_mask),
+                ("t", &t),
+                ("signal_scale", &a),
+                ("noise_scale", &s),
+                ("noise", &eps),
+                ("z_t", &z_t),
+            ] {
+                put(rec, k, v);
+            }
+            if ctx.stage == Stage::T2m {
+                let pred = nets
+                    .denoiser
+                    .forward(&z_t, &t, &text, &text_mask, None, None)?;
+                return Ok(candle_nn::loss::mse(&pred, &z0)?);
+            }
+            sam_loss(ctx, ws, rng, rec, &x, &z0, &z_t, &t, &text, &text_mask)
+        }
+        Stage::Classifiers => anyhow::bail!("the classifiers have their own loss"),
+    }
+}
+
+/// SAM's part of [`batch_loss`], after the diffusion inputs are drawn.
+#[allow(clippy::too_many_arguments)]
+fn sam_loss(
+    ctx: &LossContext,
+    ws: &[Window],
+    rng: &mut Rng,
+    rec: &mut Record,
+    x: &Tensor,
+    z0: &Tensor,
+    z_t: &Tensor,
+    t: &Tensor,
+    text: &Tensor,
+    text_mask: &Tensor,
+) -> anyhow::Result<Tensor> {
+    let (nets, recipe, dev, sampler) = (ctx.nets, ctx.recipe, ctx.dev, ctx.sampler);
+    let (bsz, frames) = (ws.len(), ws[0].frames);
+    let n = frames / TOKEN_FRAMES;
+    // SAM: per-token style codes of each segment's style, 10 % dropped. Most segments take theirs
+    // from a reference clip of the same style and another content (as the app and the evaluation
+    // use it), the rest from their own clip. Segment k's encoder input and code noise are recorded
+    // as `segment.k.x` / `segment.k.eps`; row r's layout as `segments[r] = [a, b, tokens of a]`.
+    let mut segments = 0u32;
+    let mut segment_code = |own: Tensor,
+                            w: &Window,
+                            at: usize,
+                            rng: &mut Rng,
+                            rec: &mut Record|
+     -> candle_core::Result<(Tensor, u32)> {
+        let mut input = own;
+        if rng.uniform() < recipe.cross_reference_prob {
+            let len = input.dim(1)?.max(REFERENCE_MIN_FRAMES);
+            if let Some(r) = sampler.reference(w.style[at], w.content[at], len, rng) {
+                input = Tensor::from_vec(r, (1, len, FEATURE_DIM), dev)?;
+            }
+        }
+        let k = segments;
+        segments += 1;
+        put(rec, format!("segment.{k}.x"), &input);
+        let (mu, logvar) = nets.style_encoder.encode(&input)?;
+        Ok((
+            reparam(&mu, &logvar, rec, &format!("segment.{k}.eps"))?.detach(),
+            k,
+        ))
+    };
+    let mut codes = Vec::with_capacity(bsz);
+    let mut layout = Vec::with_capacity(bsz * 3);
+    for (r, w) in ws.iter().enumerate() {
+        let xr = x.narrow(0, r, 1)?;
+        let split = (1..frames)
+            .find(|&f| w.clip[f] != w.clip[f - 1])
+            .unwrap_or(frames);
+        let (ca, ia) = segment_code(xr.narrow(1, 0, split)?, w, 0, rng, rec)?;
+        let per_token = if split < frames {
+            let (cb, ib) = segment_code(xr.narrow(1, split, frames - split)?, w, split, rng, rec)?;
+            let ka = split / TOKEN_FRAMES;
+            layout.extend([ia, ib, ka as u32]);
+            Tensor::cat(
+                &[
+                    ca.broadcast_as((ka, ca.dim(1)?))?,
+                    cb.broadcast_as((n - ka, cb.dim(1)?))?,
+                ],
+                0,
+            )?
+        } else {
+            layout.extend([ia, ia, n as u32]);
+            ca.broadcast_as((n, ca.dim(1)?))?.contiguous()?
+        };
+        codes.push(per_token);
+    }
+    let style = Tensor::stack(&codes, 0)?;
+    let keep: Vec<f32> = (0..bsz)
+        .flat_map(|_| {
+            let k = if rng.uniform() < recipe.style_dropout {
+                0.0
+            } else {
+                1.0
+            };
+            std::iter::repeat_n(k, n)
+        })
+        .collect();
+    let style_mask = Tensor::from_vec(keep, (bsz, n), dev)?;
+    put(
+        rec,
+        "segments",
+        &Tensor::from_vec(layout, (bsz, 3), dev)?.to_dtype(DType::F32)?,
+    );
+    put(rec, "style", &style);
+    put(rec, "style_mask", &style_mask);
+    let pred = nets
+        .denoiser
+        .forward(z_t, t, text, text_mask, Some((&style, &style_mask)), None)?;
+    let recon = candle_nn::loss::mse(&pred, z0)?;
+    // Style preservation: with another clip's style s_x, the decoded result's style code should
+    // match s_x (the paper's L_sty, λ = 0.01).
+    let other: Vec<Window> = (0..bsz).map(|_| sampler.window(frames, rng)).collect();
+    let xo = windows_tensor(&other, dev)?;
+    put(rec, "other_x", &xo);
+    let (sx, _) = nets.style_encoder.encode(&xo)?;
+    let sx = sx.detach();
+    put(rec, "other_code", &sx);
+    let sx_tok = sx
+        .unsqueeze(1)?
+        .broadcast_as((bsz, n, sx.dim(1)?))?
+        .contiguous()?;
+    let ones = Tensor::ones((bsz, n), DType::F32, dev)?;
+    let pred_x = nets
+        .denoiser
+        .forward(z_t, t, text, text_mask, Some((&sx_tok, &ones)), None)?;
+    let (s_gen, _) = nets.style_encoder.encode(&nets.vae.decode(&pred_x)?)?;
+    let l_sty = (s_gen - sx)?.sqr()?.sum(D::Minus1)?.sqrt()?.mean_all()?;
+    put(rec, "recon_loss", &recon);
+    put(rec, "style_loss", &l_sty);
+    Ok((recon + (l_sty * recipe.style_loss_weight)?)?)
 }
 
 /// Run one stage; returns its summary (and writes `run/<stage>/`).
@@ -309,9 +571,16 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
     anyhow::ensure!(!vars.is_empty(), "stage {} has no parameters", stage.name());
     let nets = b.nets.clone();
     let schedule = NoiseSchedule::new(&o.config.diffusion);
-    let recipe = o.recipe.clone();
     let batch = o.batch;
-    let parts_cols: Vec<Vec<usize>> = StyleSlot::ALL.iter().map(|s| s.feature_columns()).collect();
+    let ctx = LossContext {
+        stage,
+        nets: &nets,
+        sampler: &sampler,
+        captions: captions.as_ref(),
+        recipe: &o.recipe,
+        schedule: &schedule,
+        dev: &dev,
+    };
     let summary = runner::run(
         stage.name(),
         &ro,
@@ -319,187 +588,7 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         vars,
         |rng: &mut Rng, _| {
             let ws = sampler.batch(batch, rng);
-            let x = windows_tensor(&ws, &dev)?;
-            let (bsz, frames) = (ws.len(), ws[0].frames);
-            match stage {
-                Stage::Vae => {
-                    let (mu, logvar) = nets.vae.encode(&x)?;
-                    let z = (&mu
-                        + (logvar.clone() * 0.5)?
-                            .exp()?
-                            .mul(&mu.randn_like(0.0, 1.0)?)?)?;
-                    let rec = nets.vae.decode(&z)?;
-                    Ok((candle_nn::loss::mse(&rec, &x)? + (kl(&mu, &logvar)? * recipe.vae_kl)?)?)
-                }
-                Stage::Style => {
-                    // Noise whole body parts (p = 0.3 each) in the encoder's input.
-                    let mut mask = vec![0f32; bsz * FEATURE_DIM];
-                    for r in 0..bsz {
-                        for cols in &parts_cols {
-                            if rng.uniform() < recipe.part_noise_prob {
-                                for &c in cols {
-                                    mask[r * FEATURE_DIM + c] = 1.0;
-                                }
-                            }
-                        }
-                    }
-                    let m = Tensor::from_vec(mask, (bsz, 1, FEATURE_DIM), &dev)?;
-                    let noisy = (x.broadcast_mul(&(1.0 - &m)?)?
-                        + x.randn_like(0.0, 1.0)?.broadcast_mul(&m)?)?;
-                    let (mu, logvar) = nets.style_encoder.encode(&noisy)?;
-                    let code = (&mu
-                        + (logvar.clone() * 0.5)?
-                            .exp()?
-                            .mul(&mu.randn_like(0.0, 1.0)?)?)?;
-                    let cap: Vec<u32> = ws.iter().map(|w| w.caption[0] as u32).collect();
-                    let text = captions
-                        .as_ref()
-                        .expect("captions")
-                        .index_select(&Tensor::from_vec(cap, bsz, &dev)?, 0)?;
-                    let traj = x.narrow(2, TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.len())?;
-                    let rec = nets.style_decoder.forward(&traj, &code, &text)?;
-                    Ok((candle_nn::loss::mse(&rec, &x)? + (kl(&mu, &logvar)? * recipe.style_kl)?)?)
-                }
-                Stage::T2m | Stage::Sam => {
-                    let n = frames / TOKEN_FRAMES;
-                    let (z0, _) = nets.vae.encode(&x)?;
-                    let z0 = z0.detach();
-                    let caps = token_captions(&ws);
-                    let text = captions
-                        .as_ref()
-                        .expect("captions")
-                        .index_select(&Tensor::from_vec(caps, bsz * n, &dev)?, 0)?
-                        .reshape((bsz, n, ()))?;
-                    let keep: Vec<f32> = (0..bsz)
-                        .flat_map(|_| {
-                            let k = if rng.uniform() < recipe.text_dropout {
-                                0.0
-                            } else {
-                                1.0
-                            };
-                            std::iter::repeat_n(k, n)
-                        })
-                        .collect();
-                    let text_mask = Tensor::from_vec(keep, (bsz, n), &dev)?;
-                    let ts: Vec<usize> = (0..bsz)
-                        .map(|_| rng.below(schedule.train_steps()))
-                        .collect();
-                    let a: Vec<f32> = ts
-                        .iter()
-                        .map(|&t| schedule.alpha_bar(t).sqrt() as f32)
-                        .collect();
-                    let s: Vec<f32> = ts
-                        .iter()
-                        .map(|&t| (1.0 - schedule.alpha_bar(t)).sqrt() as f32)
-                        .collect();
-                    let eps = z0.randn_like(0.0, 1.0)?;
-                    let z_t = (z0.broadcast_mul(&Tensor::from_vec(a, (bsz, 1, 1), &dev)?)?
-                        + eps.broadcast_mul(&Tensor::from_vec(s, (bsz, 1, 1), &dev)?)?)?;
-                    let t = Tensor::from_vec(
-                        ts.iter().map(|&t| t as f32).collect::<Vec<_>>(),
-                        bsz,
-                        &dev,
-                    )?;
-                    if stage == Stage::T2m {
-                        let pred = nets
-                            .denoiser
-                            .forward(&z_t, &t, &text, &text_mask, None, None)?;
-                        return Ok(candle_nn::loss::mse(&pred, &z0)?);
-                    }
-                    // SAM: per-token style codes of each segment's style, 10 % dropped. Most segments take
-                    // theirs from a reference clip of the same style and another content (as the app and
-                    // the evaluation use it), the rest from their own clip.
-                    let code_of = |x: &Tensor| -> candle_core::Result<Tensor> {
-                        let (mu, logvar) = nets.style_encoder.encode(x)?;
-                        Ok(
-                            (&mu + (logvar * 0.5)?.exp()?.mul(&mu.randn_like(0.0, 1.0)?)?)?
-                                .detach(),
-                        )
-                    };
-                    let segment_code = |own: Tensor,
-                                        w: &Window,
-                                        at: usize,
-                                        rng: &mut Rng|
-                     -> candle_core::Result<Tensor> {
-                        if rng.uniform() < recipe.cross_reference_prob {
-                            let len = own.dim(1)?.max(REFERENCE_MIN_FRAMES);
-                            if let Some(r) = sampler.reference(w.style[at], w.content[at], len, rng)
-                            {
-                                return code_of(&Tensor::from_vec(r, (1, len, FEATURE_DIM), &dev)?);
-                            }
-                        }
-                        code_of(&own)
-                    };
-                    let mut codes = Vec::with_capacity(bsz);
-                    for (r, w) in ws.iter().enumerate() {
-                        let xr = x.narrow(0, r, 1)?;
-                        let split = (1..frames)
-                            .find(|&f| w.clip[f] != w.clip[f - 1])
-                            .unwrap_or(frames);
-                        let ca = segment_code(xr.narrow(1, 0, split)?, w, 0, rng)?;
-                        let per_token = if split < frames {
-                            let cb =
-                                segment_code(xr.narrow(1, split, frames - split)?, w, split, rng)?;
-                            let ka = split / TOKEN_FRAMES;
-                            Tensor::cat(
-                                &[
-                                    ca.broadcast_as((ka, ca.dim(1)?))?,
-                                    cb.broadcast_as((n - ka, cb.dim(1)?))?,
-                                ],
-                                0,
-                            )?
-                        } else {
-                            ca.broadcast_as((n, ca.dim(1)?))?.contiguous()?
-                        };
-                        codes.push(per_token);
-                    }
-                    let style = Tensor::stack(&codes, 0)?;
-                    let keep: Vec<f32> = (0..bsz)
-                        .flat_map(|_| {
-                            let k = if rng.uniform() < recipe.style_dropout {
-                                0.0
-                            } else {
-                                1.0
-                            };
-                            std::iter::repeat_n(k, n)
-                        })
-                        .collect();
-                    let style_mask = Tensor::from_vec(keep, (bsz, n), &dev)?;
-                    let pred = nets.denoiser.forward(
-                        &z_t,
-                        &t,
-                        &text,
-                        &text_mask,
-                        Some((&style, &style_mask)),
-                        None,
-                    )?;
-                    let recon = candle_nn::loss::mse(&pred, &z0)?;
-                    // Style preservation: with another clip's style s_x, the decoded result's style code
-                    // should match s_x (the paper's L_sty, λ = 0.01).
-                    let other: Vec<Window> =
-                        (0..bsz).map(|_| sampler.window(frames, rng)).collect();
-                    let xo = windows_tensor(&other, &dev)?;
-                    let (sx, _) = nets.style_encoder.encode(&xo)?;
-                    let sx = sx.detach();
-                    let sx_tok = sx
-                        .unsqueeze(1)?
-                        .broadcast_as((bsz, n, sx.dim(1)?))?
-                        .contiguous()?;
-                    let ones = Tensor::ones((bsz, n), DType::F32, &dev)?;
-                    let pred_x = nets.denoiser.forward(
-                        &z_t,
-                        &t,
-                        &text,
-                        &text_mask,
-                        Some((&sx_tok, &ones)),
-                        None,
-                    )?;
-                    let (s_gen, _) = nets.style_encoder.encode(&nets.vae.decode(&pred_x)?)?;
-                    let l_sty = (s_gen - sx)?.sqr()?.sum(D::Minus1)?.sqrt()?.mean_all()?;
-                    Ok((recon + (l_sty * recipe.style_loss_weight)?)?)
-                }
-                Stage::Classifiers => unreachable!("handled above"),
-            }
+            batch_loss(&ctx, &ws, rng, &mut None)
         },
     )?;
     if stage == Stage::Sam {
