@@ -407,6 +407,46 @@ pub fn bench(json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+pub struct TrainBenchArgs {
+    pub json: bool,
+    pub data: std::path::PathBuf,
+    pub stages: Vec<flexmogen::train::stages::Stage>,
+    pub steps: usize,
+    pub warmup: usize,
+    pub dump: Option<std::path::PathBuf>,
+    pub model: Option<std::path::PathBuf>,
+}
+
+/// `flexmogen bench --train`: one training step per stage, forward / backward / AdamW.
+pub fn bench_train(a: &TrainBenchArgs) -> anyhow::Result<()> {
+    use flexmogen::train::bench::{self, StageShape, TrainBenchOptions};
+    use flexmogen::train::stages::Stage;
+    let mut o = TrainBenchOptions::new(a.data.clone());
+    o.model = Some(a.model.clone().unwrap_or_else(|| {
+        flexmogen::app::default_assets_dir()
+            .join("models")
+            .join("default")
+    }));
+    if !a.stages.is_empty() {
+        anyhow::ensure!(
+            !a.stages.contains(&Stage::Classifiers),
+            "--stage: vae, style, t2m or sam"
+        );
+        o.stages = a.stages.iter().map(|&s| StageShape::recipe(s)).collect();
+    }
+    anyhow::ensure!(a.steps > 0, "--steps must be at least 1");
+    o.repeats = a.steps;
+    o.warmup = a.warmup.max(usize::from(a.dump.is_some()));
+    o.dump = a.dump.clone();
+    let r = bench::run(&o)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+    } else {
+        println!("{r}");
+    }
+    Ok(())
+}
+
 /// `flexmogen bench --viewport`: the renderer on a shipped reference clip (retargeted), offscreen.
 pub fn bench_viewport(json: bool) -> anyhow::Result<()> {
     use flexmogen::viewport::bench;

@@ -142,12 +142,37 @@ enum Command {
         /// Write DIR/inputs.safetensors, DIR/output.safetensors and DIR/candle_timing.json.
         #[arg(long, value_name = "DIR")]
         reference_dump: Option<PathBuf>,
-        /// Model folder for --reference-dump (default assets/models/default).
-        #[arg(long, requires = "reference_dump")]
+        /// Model folder for --reference-dump and --train (default assets/models/default).
+        #[arg(long)]
         model: Option<PathBuf>,
         /// Timed forwards for --reference-dump (the median is reported).
         #[arg(long, default_value_t = 20, requires = "reference_dump")]
         repeats: usize,
+        /// One training step of each stage (vae, style, t2m, sam) at the recipe's batch shapes, split
+        /// into forward, backward and AdamW; benches/torch_train_reference.py compares it to PyTorch.
+        #[arg(long, conflicts_with_all = ["viewport", "reference_dump"])]
+        train: bool,
+        /// --train: the feature store to draw the batches from.
+        #[arg(
+            long,
+            value_name = "DIR",
+            default_value = "data/built",
+            requires = "train"
+        )]
+        data: PathBuf,
+        /// --train: only these stages (repeatable; default all four).
+        #[arg(long, value_enum, requires = "train")]
+        stage: Vec<flexmogen::train::stages::Stage>,
+        /// --train: timed steps per stage (median reported), after --warmup untimed ones.
+        #[arg(long, default_value_t = 5, requires = "train")]
+        steps: usize,
+        /// --train: untimed warm-up steps per stage.
+        #[arg(long, default_value_t = 2, requires = "train")]
+        warmup: usize,
+        /// --train: also write each stage's weights, batch, loss, gradients and post-AdamW weights to
+        /// DIR/<stage>/ for benches/torch_train_reference.py.
+        #[arg(long, value_name = "DIR", requires = "train")]
+        train_dump: Option<PathBuf>,
     },
     /// The training data set: check it, or build the training features.
     Data {
@@ -322,6 +347,25 @@ fn main() -> ExitCode {
             repeats,
             ..
         }) => cli::reference_dump(&dir, model, repeats),
+        Some(Command::Bench {
+            json,
+            train: true,
+            data,
+            stage,
+            steps,
+            warmup,
+            train_dump,
+            model,
+            ..
+        }) => cli::bench_train(&cli::TrainBenchArgs {
+            json,
+            data,
+            stages: stage,
+            steps,
+            warmup,
+            dump: train_dump,
+            model,
+        }),
         Some(Command::Bench { json, .. }) => cli::bench(json),
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),

@@ -1,6 +1,7 @@
 //! Training-side work: data set checks and building, training stages, evaluation.
 
 pub mod batch;
+pub mod bench;
 pub mod captions;
 pub mod classifier;
 pub mod data_build;

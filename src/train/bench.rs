@@ -1,0 +1,384 @@
+//! `flexmogen bench --train`: one full training step of each stage (vae, style, t2m, sam) at the shipped
+//! recipe's batch shapes, split into forward (the loss of one batch, [`stages::batch_loss`] — the very
+//! function `train_stage` runs), backward (`loss.backward()`) and the AdamW step. Every timed step draws
+//! the same batch (the sampler and the step's draws restart from one seed), so shapes and work are fixed;
+//! the median of `repeats` steps after `warmup` warm-ups is reported.
+//!
+//! With a dump folder it also writes, per stage, what the PyTorch reference
+//! (`benches/torch_train_reference.py`) needs to recompute the same step: the weights before the step,
+//! the batch and every random draw of the loss, the loss, the gradients and the weights after one AdamW
+//! step (see benches/README.md).
+
+use super::batch::{Rng, Sampler, SamplerConfig, Window};
+use super::data_build::FeatureStore;
+use super::stages::{self, batch_loss, LossContext, Recipe, Record, Stage};
+use crate::inference::{ModelConfig, NoiseSchedule};
+use anyhow::Context;
+use candle_core::{Device, Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// One stage's benchmark shape: the batch and window length of the shipped recipe
+/// (scripts/train_default.sh, scripts/train_session2.sh) and its learning rate.
+#[derive(Clone, Copy, Debug, serde::Serialize)]
+pub struct StageShape {
+    pub stage: Stage,
+    pub batch: usize,
+    pub frames: usize,
+    pub lr: f64,
+}
+
+impl StageShape {
+    /// The recipe's shape of `stage` (not for [`Stage::Classifiers`]).
+    pub fn recipe(stage: Stage) -> StageShape {
+        let (batch, frames, lr) = match stage {
+            Stage::Sam => (8, 120, 4e-4),
+            Stage::T2m => (16, 160, 4e-4),
+            _ => (16, 160, 1e-3),
+        };
+        StageShape {
+            stage,
+            batch,
+            frames,
+            lr,
+        }
+    }
+}
+
+pub struct TrainBenchOptions {
+    /// The feature store (`flexmogen data build` output).
+    pub data: PathBuf,
+    /// Model folder whose weights the networks start from (config.json + model.safetensors); `None`:
+    /// the default config with random weights (the cost does not depend on the values).
+    pub model: Option<PathBuf>,
+    pub text_dir: PathBuf,
+    pub stages: Vec<StageShape>,
+    pub warmup: usize,
+    pub repeats: usize,
+    pub seed: u64,
+    /// Write `DIR/<stage>/{weights,batch,grads,after}.safetensors` and `DIR/candle_train.json`.
+    pub dump: Option<PathBuf>,
+}
+
+impl TrainBenchOptions {
+    pub fn new(data: PathBuf) -> Self {
+        TrainBenchOptions {
+            data,
+            model: None,
+            text_dir: crate::inference::text::TextEncoder::default_dir(),
+            stages: [Stage::Vae, Stage::Style, Stage::T2m, Stage::Sam]
+                .into_iter()
+                .map(StageShape::recipe)
+                .collect(),
+            warmup: 2,
+            repeats: 5,
+            seed: 1,
+            dump: None,
+        }
+    }
+}
+
+/// Milliseconds of one part of the step: median and all samples.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Part {
+    pub median_ms: f64,
+    pub samples_ms: Vec<f64>,
+}
+
+impl Part {
+    fn new(mut samples_ms: Vec<f64>) -> Part {
+        let mut s = samples_ms.clone();
+        s.sort_by(f64::total_cmp);
+        let median_ms = if s.is_empty() {
+            f64::NAN
+        } else if s.len() % 2 == 1 {
+            s[s.len() / 2]
+        } else {
+            0.5 * (s[s.len() / 2 - 1] + s[s.len() / 2])
+        };
+        samples_ms.shrink_to_fit();
+        Part {
+            median_ms,
+            samples_ms,
+        }
+    }
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct StageTiming {
+    pub stage: &'static str,
+    pub batch: usize,
+    pub frames: usize,
+    /// Trained parameters (scalars) of the stage.
+    pub parameters: usize,
+    pub loss: f32,
+    /// Drawing the batch's windows from the store (not part of the step's three parts).
+    pub data: Part,
+    pub forward: Part,
+    pub backward: Part,
+    pub optimizer: Part,
+    /// Forward + backward + optimizer of each step.
+    pub step: Part,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrainBenchReport {
+    pub threads: usize,
+    pub warmup: usize,
+    pub repeats: usize,
+    pub weights: String,
+    pub load_average: f64,
+    pub stages: Vec<StageTiming>,
+    /// Sum of the stages' median steps.
+    pub total_step_ms: f64,
+}
+
+impl std::fmt::Display for TrainBenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "training step per stage, median of {} after {} warm-up, {} threads, weights {}, load {:.2}",
+            self.repeats, self.warmup, self.threads, self.weights, self.load_average
+        )?;
+        writeln!(
+            f,
+            "{:>6} {:>12} {:>10} {:>11} {:>11} {:>11} {:>11} {:>9}",
+            "stage",
+            "batch",
+            "params",
+            "forward ms",
+            "backward ms",
+            "AdamW ms",
+            "step ms",
+            "data ms"
+        )?;
+        for s in &self.stages {
+            writeln!(
+                f,
+                "{:>6} {:>12} {:>10} {:>11.1} {:>11.1} {:>11.1} {:>11.1} {:>9.1}",
+                s.stage,
+                format!("{} x {}", s.batch, s.frames),
+                s.parameters,
+                s.forward.median_ms,
+                s.backward.median_ms,
+                s.optimizer.median_ms,
+                s.step.median_ms,
+                s.data.median_ms
+            )?;
+        }
+        write!(f, "{:>6} total step {:.1} ms", "all", self.total_step_ms)
+    }
+}
+
+fn load_average() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The stage's trained variables with their names, sorted by name (the optimizer's order).
+fn named_vars(varmap: &candle_nn::VarMap, stage: Stage) -> Vec<(String, Var)> {
+    let data = varmap.data().lock().expect("varmap lock");
+    let mut v: Vec<(String, Var)> = data
+        .iter()
+        .filter(|(n, _)| stage.trains(n))
+        .map(|(n, v)| (n.clone(), v.clone()))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+fn save(map: &HashMap<String, Tensor>, path: &Path) -> anyhow::Result<()> {
+    candle_core::safetensors::save(map, path).with_context(|| path.display().to_string())
+}
+
+/// Benchmark every stage in `o.stages`.
+pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
+    let dev = Device::Cpu;
+    let store = FeatureStore::open(&o.data)?;
+    let (cfg, weights) = match &o.model {
+        Some(dir) => {
+            let p = dir.join("config.json");
+            let cfg: ModelConfig = serde_json::from_slice(
+                &std::fs::read(&p).with_context(|| p.display().to_string())?,
+            )
+            .with_context(|| format!("{}: not a model config", p.display()))?;
+            (cfg, Some(dir.join("model.safetensors")))
+        }
+        None => (ModelConfig::default_cpu(), None),
+    };
+    let needs_text = o.stages.iter().any(|s| s.stage != Stage::Vae);
+    let captions = if needs_text {
+        Some(stages::caption_embeddings(&o.text_dir, &dev)?)
+    } else {
+        None
+    };
+    let recipe = Recipe::default();
+    let schedule = NoiseSchedule::new(&cfg.diffusion);
+    if let Some(d) = &o.dump {
+        std::fs::create_dir_all(d).with_context(|| d.display().to_string())?;
+    }
+    let mut out = Vec::new();
+    for shape in &o.stages {
+        anyhow::ensure!(
+            shape.stage != Stage::Classifiers,
+            "the classifiers are not benchmarked"
+        );
+        // Fresh networks per stage, so every stage starts from the same weights.
+        let built = stages::build_nets(&cfg, &store, weights.as_deref(), &dev)?;
+        let sampler = Sampler::new(
+            &store,
+            SamplerConfig {
+                min_frames: shape.frames,
+                max_frames: shape.frames,
+                pair_prob: if matches!(shape.stage, Stage::T2m | Stage::Sam) {
+                    recipe.pair_prob
+                } else {
+                    0.0
+                },
+                blend_frames: 8,
+            },
+        );
+        anyhow::ensure!(
+            !sampler.clips.is_empty(),
+            "no training clips in {}",
+            o.data.display()
+        );
+        let ctx = LossContext {
+            stage: shape.stage,
+            nets: &built.nets,
+            sampler: &sampler,
+            captions: captions.as_ref(),
+            recipe: &recipe,
+            schedule: &schedule,
+            dev: &dev,
+        };
+        let named = named_vars(&built.varmap, shape.stage);
+        let vars: Vec<Var> = named.iter().map(|(_, v)| v.clone()).collect();
+        let parameters = vars.iter().map(|v| v.elem_count()).sum();
+        let mut opt = AdamW::new(
+            vars,
+            ParamsAdamW {
+                lr: shape.lr,
+                weight_decay: 0.01,
+                ..Default::default()
+            },
+        )?;
+        let dump_dir = o.dump.as_ref().map(|d| d.join(shape.stage.name()));
+        let (mut data, mut fwd, mut bwd, mut adam, mut step) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut loss_value = f32::NAN;
+        for i in 0..o.warmup + o.repeats {
+            let mut rng = Rng(o.seed);
+            let t = Instant::now();
+            let ws: Vec<Window> = (0..shape.batch)
+                .map(|_| sampler.window(shape.frames, &mut rng))
+                .collect();
+            let t_data = ms(t);
+            let dump_now = i == 0 && dump_dir.is_some();
+            let mut rec: Record = dump_now.then(HashMap::new);
+            if dump_now {
+                let d = dump_dir.as_ref().expect("dump dir");
+                std::fs::create_dir_all(d)?;
+                let all: HashMap<String, Tensor> = built
+                    .varmap
+                    .data()
+                    .lock()
+                    .expect("varmap lock")
+                    .iter()
+                    .map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?)))
+                    .collect::<candle_core::Result<_>>()?;
+                save(&all, &d.join("weights.safetensors"))?;
+            }
+            let t = Instant::now();
+            let loss = batch_loss(&ctx, &ws, &mut rng, &mut rec)?;
+            let value = loss.to_scalar::<f32>()?;
+            let t_fwd = ms(t);
+            let t = Instant::now();
+            let grads = loss.backward()?;
+            let t_bwd = ms(t);
+            let t = Instant::now();
+            opt.step(&grads)?;
+            let t_adam = ms(t);
+            anyhow::ensure!(value.is_finite(), "{}: loss is {value}", shape.stage.name());
+            if let (Some(mut rec), Some(d)) = (rec, dump_dir.as_ref()) {
+                rec.insert("loss".into(), loss.detach());
+                save(&rec, &d.join("batch.safetensors"))?;
+                let mut g = HashMap::new();
+                let mut after = HashMap::new();
+                for (name, v) in &named {
+                    let gv = grads
+                        .get(v.as_tensor())
+                        .with_context(|| format!("{name}: no gradient"))?;
+                    g.insert(name.clone(), gv.clone());
+                    after.insert(name.clone(), v.as_tensor().copy()?);
+                }
+                save(&g, &d.join("grads.safetensors"))?;
+                save(&after, &d.join("after.safetensors"))?;
+                std::fs::write(
+                    d.join("step.json"),
+                    serde_json::to_string_pretty(&serde_json::json!({
+                        "stage": shape.stage.name(),
+                        "batch": shape.batch,
+                        "frames": shape.frames,
+                        "lr": shape.lr,
+                        "weight_decay": 0.01,
+                        "beta1": 0.9,
+                        "beta2": 0.999,
+                        "eps": 1e-8,
+                        "recipe": recipe,
+                        "loss": value,
+                    }))?,
+                )?;
+            }
+            drop(grads);
+            if i >= o.warmup {
+                data.push(t_data);
+                fwd.push(t_fwd);
+                bwd.push(t_bwd);
+                adam.push(t_adam);
+                step.push(t_fwd + t_bwd + t_adam);
+                loss_value = value;
+            }
+        }
+        out.push(StageTiming {
+            stage: shape.stage.name(),
+            batch: shape.batch,
+            frames: shape.frames,
+            parameters,
+            loss: loss_value,
+            data: Part::new(data),
+            forward: Part::new(fwd),
+            backward: Part::new(bwd),
+            optimizer: Part::new(adam),
+            step: Part::new(step),
+        });
+    }
+    let total_step_ms = out.iter().map(|s| s.step.median_ms).sum();
+    let report = TrainBenchReport {
+        threads: candle_core::utils::get_num_threads(),
+        warmup: o.warmup,
+        repeats: o.repeats,
+        weights: match &weights {
+            Some(p) => p.display().to_string(),
+            None => "random (default config)".into(),
+        },
+        load_average: load_average(),
+        stages: out,
+        total_step_ms,
+    };
+    if let Some(d) = &o.dump {
+        std::fs::write(
+            d.join("candle_train.json"),
+            serde_json::to_string_pretty(&report)?,
+        )?;
+    }
+    Ok(report)
+}
