@@ -12,6 +12,7 @@
 use super::batch::{Rng, Sampler, SamplerConfig, Window};
 use super::data_build::FeatureStore;
 use super::stages::{self, batch_loss, LossContext, Recipe, Record, Stage};
+use crate::inference::style::{StyleSlot, TRAJECTORY_COLUMNS};
 use crate::inference::{ModelConfig, NoiseSchedule};
 use anyhow::Context;
 use candle_core::{Device, Tensor, Var};
@@ -51,8 +52,10 @@ pub struct TrainBenchOptions {
     /// The feature store (`flexmogen data build` output).
     pub data: PathBuf,
     /// Model folder whose weights the networks start from (config.json + model.safetensors); `None`:
-    /// the default config with random weights (the cost does not depend on the values).
+    /// `config` with random weights (the cost does not depend on the values).
     pub model: Option<PathBuf>,
+    /// Network sizes when `model` is `None`.
+    pub config: ModelConfig,
     pub text_dir: PathBuf,
     pub stages: Vec<StageShape>,
     pub warmup: usize,
@@ -67,6 +70,7 @@ impl TrainBenchOptions {
         TrainBenchOptions {
             data,
             model: None,
+            config: ModelConfig::default_cpu(),
             text_dir: crate::inference::text::TextEncoder::default_dir(),
             stages: [Stage::Vae, Stage::Style, Stage::T2m, Stage::Sam]
                 .into_iter()
@@ -212,7 +216,7 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
             .with_context(|| format!("{}: not a model config", p.display()))?;
             (cfg, Some(dir.join("model.safetensors")))
         }
-        None => (ModelConfig::default_cpu(), None),
+        None => (o.config.clone(), None),
     };
     let needs_text = o.stages.iter().any(|s| s.stage != Stage::Vae);
     let captions = if needs_text {
@@ -335,6 +339,13 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
                         "eps": 1e-8,
                         "recipe": recipe,
                         "loss": value,
+                        "config": cfg,
+                        "style_columns": StyleSlot::ALL
+                            .iter()
+                            .map(|s| (s.name(), s.feature_columns()))
+                            .collect::<Vec<_>>(),
+                        "trajectory_columns": [TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.end],
+                        "trained": named.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
                     }))?,
                 )?;
             }
@@ -368,7 +379,7 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
         repeats: o.repeats,
         weights: match &weights {
             Some(p) => p.display().to_string(),
-            None => "random (default config)".into(),
+            None => "random".into(),
         },
         load_average: load_average(),
         stages: out,
