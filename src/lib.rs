@@ -7,3 +7,21 @@ pub mod motion;
 pub mod timeline;
 pub mod train;
 pub mod viewport;
+
+/// Keep candle's element-wise kernels on the calling thread unless `CANDLE_NUM_THREADS` is set.
+/// Call once at start-up, before any tensor work.
+///
+/// candle 0.11 runs every element-wise op of ≥ 64 Ki elements on its own thread pool (size
+/// `CANDLE_NUM_THREADS`, default `RAYON_NUM_THREADS` or all cores), whose workers and caller spin-wait
+/// (25,000 spins) around each op, beside rayon's pool that runs the matrix products. On this 2-core
+/// machine the two pools' spinning threads take the cores from each other: `perf` put ~60 % of a t2m
+/// training step in `BarrierGuard::drop` and the pool workers' spin loop. With one element-wise thread
+/// (matrix products still on rayon's threads) the t2m step went from 1.8 s to 0.46 s and 100 sampling
+/// steps from 4.0 s to 2.2 s (benches/README.md). Results are bit-identical: the element-wise kernels
+/// compute each element on its own (tests/candle_threads.rs).
+pub fn configure_cpu_threads() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // Single-threaded at this point (start of main), so setting the environment is sound.
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
+}

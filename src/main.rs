@@ -238,6 +238,7 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    flexmogen::configure_cpu_threads();
     let mut cli = Cli::parse();
     let result: anyhow::Result<()> = match cli.command.take() {
         None => run_app(&cli),
