@@ -255,9 +255,10 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
             "no training clips in {}",
             o.data.display()
         );
+        let nets = stages::stage_networks(&built.varmap, &cfg, shape.stage, &dev)?;
         let ctx = LossContext {
             stage: shape.stage,
-            nets: &built.nets,
+            nets: &nets,
             sampler: &sampler,
             captions: captions.as_ref(),
             recipe: &recipe,

@@ -166,6 +166,34 @@ pub(crate) fn build_nets(
     Ok(Built { varmap, nets })
 }
 
+/// The networks as stage `stage` trains them: its own parameters are the VarMap's variables, every
+/// other parameter a constant view of the same storage (`detach`, so loads and `Var::set` still reach
+/// it). candle's backward computes the gradient of every variable the loss reaches, so with frozen
+/// parameters as variables SAM's step paid for the weight and bias gradients of the whole denoiser (both
+/// passes), the VAE decoder and the style encoder, which the optimizer then ignored.
+pub fn stage_networks(
+    varmap: &VarMap,
+    cfg: &ModelConfig,
+    stage: Stage,
+    dev: &Device,
+) -> candle_core::Result<Networks> {
+    let tensors: HashMap<String, Tensor> = varmap
+        .data()
+        .lock()
+        .expect("varmap lock")
+        .iter()
+        .map(|(name, var)| {
+            let t = if stage.trains(name) {
+                var.as_tensor().clone()
+            } else {
+                var.as_tensor().detach()
+            };
+            (name.clone(), t)
+        })
+        .collect();
+    Networks::new(cfg, VarBuilder::from_tensors(tensors, DType::F32, dev))
+}
+
 /// Replace the variables selected by `pick` with the tensors of the same name in `path`.
 fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<()> {
     let saved = candle_core::safetensors::load(path, &Device::Cpu)
@@ -569,7 +597,7 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
     };
     let vars = stage_vars(&b.varmap, stage);
     anyhow::ensure!(!vars.is_empty(), "stage {} has no parameters", stage.name());
-    let nets = b.nets.clone();
+    let nets = stage_networks(&b.varmap, &o.config, stage, &dev)?;
     let schedule = NoiseSchedule::new(&o.config.diffusion);
     let batch = o.batch;
     let ctx = LossContext {
