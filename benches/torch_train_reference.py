@@ -164,6 +164,15 @@ class Nets:
         stats = self.lin(pooled, "style_encoder.head").reshape(b, s, 2 * w)
         return stats[..., :w].reshape(b, s * w), stats[..., w:].reshape(b, s * w)
 
+    def erase(self, code):
+        """The style code's content eraser, per slot: x - E (x - c) (StyleEncoder::erase)."""
+        b = code.shape[0]
+        proj, center = self.p["style_encoder.eraser.proj"], self.p["style_encoder.eraser.center"]
+        s, w = center.shape
+        d = (code.reshape(b, s, w) - center[None]).transpose(0, 1)  # (s, b, w)
+        e = d @ proj.transpose(1, 2)
+        return code - e.transpose(0, 1).reshape(b, s * w)
+
     def style_decode(self, traj, code, text):
         cond = (self.lin(code, "style_decoder.code_proj")
                 + self.lin(text, "style_decoder.text_proj"))[:, None]
@@ -215,20 +224,20 @@ def stage_loss(stage, nets, b, rec, recipe):
         k = 0
         while f"segment.{k}.x" in b:
             mu, lv = nets.style_encode(b[f"segment.{k}.x"])
-            codes.append(mu + (lv * 0.5).exp() * b[f"segment.{k}.eps"])
+            codes.append(nets.erase(mu + (lv * 0.5).exp() * b[f"segment.{k}.eps"]))
             k += 1
         rows = []
         for r in range(bsz):
             a, bb, ka = (int(v) for v in b["segments"][r].tolist())
             rows.append(torch.cat([codes[a].expand(ka, -1), codes[bb].expand(n - ka, -1)], 0))
         style = torch.stack(rows, 0)
-        sx = nets.style_encode(b["other_x"])[0]
+        sx = nets.erase(nets.style_encode(b["other_x"])[0])
     rec["style"], rec["other_code"] = style, sx
     pred = nets.denoise(z_t, t, text, tm, style, b["style_mask"])
     recon = mse(pred, z0)
     sx_tok = sx[:, None].expand(bsz, n, sx.shape[1])
     pred_x = nets.denoise(z_t, t, text, tm, sx_tok, torch.ones(bsz, n))
-    s_gen = nets.style_encode(nets.vae_decode(pred_x))[0]
+    s_gen = nets.erase(nets.style_encode(nets.vae_decode(pred_x))[0])
     l_sty = ((s_gen - sx) ** 2).sum(-1).sqrt().mean()
     rec["recon_loss"], rec["style_loss"] = recon, l_sty
     return recon + l_sty * recipe["style_loss_weight"]

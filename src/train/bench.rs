@@ -236,7 +236,11 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
             "the classifiers are not benchmarked"
         );
         // Fresh networks per stage, so every stage starts from the same weights.
-        let built = stages::build_nets(&cfg, &store, weights.as_deref(), &dev)?;
+        let mut built = stages::build_nets(&cfg, &store, weights.as_deref(), &dev)?;
+        if shape.stage == Stage::Sam && recipe.erase_content {
+            // As `train_stage` does when SAM starts: the style codes go through the content eraser.
+            stages::fit_eraser(&mut built, &store, &dev)?;
+        }
         let sampler = Sampler::new(
             &store,
             SamplerConfig {

@@ -53,7 +53,8 @@ impl Stage {
         match self {
             Stage::Vae => name.starts_with("vae."),
             Stage::Style => {
-                name.starts_with("style_encoder.") || name.starts_with("style_decoder.")
+                (name.starts_with("style_encoder.") || name.starts_with("style_decoder."))
+                    && !name.starts_with("style_encoder.eraser.")
             }
             Stage::T2m => name.starts_with("denoiser.") && !name.starts_with("denoiser.sam."),
             Stage::Sam => name.starts_with("denoiser.sam."),
@@ -78,6 +79,8 @@ pub struct Recipe {
     /// SAM: share of segments whose style code comes from another clip of the same style performing
     /// another content (dataset 2's labels allow it), so the action cannot ride in on the style code.
     pub cross_reference_prob: f32,
+    /// SAM: fit the style code's content eraser (`train::erase`) before training.
+    pub erase_content: bool,
 }
 
 impl Default for Recipe {
@@ -91,6 +94,7 @@ impl Default for Recipe {
             style_loss_weight: 0.01,
             pair_prob: 0.3,
             cross_reference_prob: 0.75,
+            erase_content: true,
         }
     }
 }
@@ -154,8 +158,8 @@ pub(crate) fn build_nets(
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, dev);
     let nets = Networks::new(cfg, vb)?;
     if let Some(p) = from {
-        varmap
-            .load(p)
+        // Checkpoints from before the eraser existed lack it; it then stays zero (the identity).
+        runner::overlay(&varmap, p, |_| true)
             .with_context(|| format!("{}: cannot load the previous stage", p.display()))?;
     }
     varmap.set_one(
@@ -194,18 +198,40 @@ pub fn stage_networks(
     Networks::new(cfg, VarBuilder::from_tensors(tensors, DType::F32, dev))
 }
 
-/// Replace the variables selected by `pick` with the tensors of the same name in `path`.
-fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<()> {
-    let saved = candle_core::safetensors::load(path, &Device::Cpu)
-        .with_context(|| format!("{}: cannot load", path.display()))?;
-    let data = varmap.data().lock().expect("varmap lock");
-    for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
-        let t = saved
-            .get(name)
-            .with_context(|| format!("{}: no tensor {name}", path.display()))?;
-        var.set(&t.to_device(var.device())?)
-            .with_context(|| format!("{}: {name} has the wrong shape", path.display()))?;
+/// Fits the style code's content eraser on the mean codes of the training clips (every second one) and
+/// stores it in the style encoder's `eraser.*` variables.
+pub(crate) fn fit_eraser(b: &mut Built, store: &FeatureStore, dev: &Device) -> anyhow::Result<()> {
+    let clips = &store.index.clips;
+    let ids: Vec<usize> = (0..clips.len())
+        .filter(|&i| clips[i].split == crate::io::dataset::Split::Train && clips[i].frames >= 32)
+        .step_by(2)
+        .collect();
+    let enc = &b.nets.style_encoder;
+    let mut codes = Vec::with_capacity(ids.len());
+    for &i in &ids {
+        let n = clips[i].frames;
+        let x = Tensor::from_slice(store.clip(i), (1, n, FEATURE_DIM), dev)?;
+        let (mu, _) = enc.encode(&b.nets.normalize(&x)?)?;
+        codes.push(mu.flatten_all()?.to_vec1::<f32>()?);
     }
+    let labels: Vec<usize> = ids.iter().map(|&i| clips[i].content).collect();
+    let w = enc.eraser_center.dim(1)?;
+    let slots = enc.eraser_center.dim(0)?;
+    let e = super::erase::fit(
+        &codes,
+        &labels,
+        crate::io::dataset::CONTENTS.len(),
+        slots,
+        w,
+    );
+    b.varmap.set_one(
+        "style_encoder.eraser.proj",
+        Tensor::from_vec(e.proj, (slots, w, w), dev)?,
+    )?;
+    b.varmap.set_one(
+        "style_encoder.eraser.center",
+        Tensor::from_vec(e.center, (slots, w), dev)?,
+    )?;
     Ok(())
 }
 
@@ -448,18 +474,17 @@ fn sam_loss(
         let mut input = own;
         if rng.uniform() < recipe.cross_reference_prob {
             let len = input.dim(1)?.max(REFERENCE_MIN_FRAMES);
-            if let Some(r) = sampler.reference(w.style[at], w.content[at], len, rng) {
+            if let Some((_, r)) = sampler.reference(w.style[at], w.content[at], len, rng) {
                 input = Tensor::from_vec(r, (1, len, FEATURE_DIM), dev)?;
             }
         }
         let k = segments;
         segments += 1;
         put(rec, format!("segment.{k}.x"), &input);
-        let (mu, logvar) = nets.style_encoder.encode(&input)?;
-        Ok((
-            reparam(&mu, &logvar, rec, &format!("segment.{k}.eps"))?.detach(),
-            k,
-        ))
+        let enc = &nets.style_encoder;
+        let (mu, logvar) = enc.encode(&input)?;
+        let code = reparam(&mu, &logvar, rec, &format!("segment.{k}.eps"))?;
+        Ok((enc.erase(&code)?.detach(), k))
     };
     let mut codes = Vec::with_capacity(bsz);
     let mut layout = Vec::with_capacity(bsz * 3);
@@ -514,8 +539,9 @@ fn sam_loss(
     let other: Vec<Window> = (0..bsz).map(|_| sampler.window(frames, rng)).collect();
     let xo = windows_tensor(&other, dev)?;
     put(rec, "other_x", &xo);
-    let (sx, _) = nets.style_encoder.encode(&xo)?;
-    let sx = sx.detach();
+    // Compared after the eraser: the other clip's action is not part of its style.
+    let enc = &nets.style_encoder;
+    let sx = enc.erase(&enc.encode(&xo)?.0)?.detach();
     put(rec, "other_code", &sx);
     let sx_tok = sx
         .unsqueeze(1)?
@@ -525,7 +551,7 @@ fn sam_loss(
     let pred_x = nets
         .denoiser
         .forward(z_t, t, text, text_mask, Some((&sx_tok, &ones)), None)?;
-    let (s_gen, _) = nets.style_encoder.encode(&nets.vae.decode(&pred_x)?)?;
+    let s_gen = enc.erase(&enc.encode(&nets.vae.decode(&pred_x)?)?.0)?;
     let l_sty = (s_gen - sx)?.sqr()?.sum(D::Minus1)?.sqrt()?.mean_all()?;
     put(rec, "recon_loss", &recon);
     put(rec, "style_loss", &l_sty);
@@ -559,7 +585,21 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         // encoder from its owner, so more style training reaches SAM without retraining t2m.
         let style_ckpt = o.run.join(Stage::Style.name()).join(CHECKPOINT);
         if style_ckpt.exists() {
-            overlay(&b.varmap, &style_ckpt, |n| Stage::Style.trains(n))?;
+            runner::overlay(&b.varmap, &style_ckpt, |n| Stage::Style.trains(n))?;
+        }
+    }
+    if stage == Stage::Sam && o.recipe.erase_content {
+        // Fitted once per SAM run: also when resuming a checkpoint from before the eraser existed.
+        let ckpt = ro.out.join(CHECKPOINT);
+        let saved = resuming
+            && candle_core::safetensors::load(&ckpt, &dev)
+                .with_context(|| format!("{}: cannot load", ckpt.display()))?
+                .get("style_encoder.eraser.proj")
+                .map(|t| t.abs()?.max_all()?.to_scalar::<f32>())
+                .transpose()?
+                .is_some_and(|m| m != 0.0);
+        if !saved {
+            fit_eraser(&mut b, &store, &dev)?;
         }
     }
     let scfg = SamplerConfig {
