@@ -238,8 +238,15 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    flexmogen::configure_cpu_threads();
     let mut cli = Cli::parse();
+    // Training only: for sampling, candle's element-wise pool still pays off on long sequences
+    // (`flexmogen bench`: time(3,200)/time(200) 16.4 with it, 18.0 without; 200 frames equal).
+    if matches!(
+        cli.command,
+        Some(Command::Train { .. }) | Some(Command::Bench { train: true, .. })
+    ) {
+        flexmogen::configure_cpu_threads();
+    }
     let result: anyhow::Result<()> = match cli.command.take() {
         None => run_app(&cli),
         Some(Command::Inspect { file, json }) => cli::inspect(&file).map_err(Into::into).map(|i| {

@@ -3,7 +3,7 @@
 //! little below what this test measured when the model was shipped (see MODEL_CARD.md), so a change
 //! that breaks the model, its loading or the sampler fails here.
 
-use candle_core::{Device, Module, Tensor, D};
+use candle_core::{Device, Tensor, D};
 use flexmogen::inference::text::TextEncoder;
 use flexmogen::inference::{Model, SampleOptions};
 use flexmogen::io::dataset::{CONTENTS, STYLES};
@@ -69,11 +69,16 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
     );
     eprintln!("shipped model, {n} generations: SRA {sra:.3}, content {acc:.3}, skating {skate:.3}");
     assert!(sra >= SRA_MIN, "style accuracy {sra:.3} < {SRA_MIN}");
-    assert!(acc >= CONTENT_MIN, "content accuracy {acc:.3} < {CONTENT_MIN}");
+    assert!(
+        acc >= CONTENT_MIN,
+        "content accuracy {acc:.3} < {CONTENT_MIN}"
+    );
     assert!(skate <= SKATE_MAX, "foot skating {skate:.3} > {SKATE_MAX}");
 }
 
-// Measured when the model was shipped: see MODEL_CARD.md.
-const SRA_MIN: f64 = 0.0;
-const CONTENT_MIN: f64 = 0.0;
-const SKATE_MAX: f64 = 1.0;
+// Measured when the model was shipped (session 3): SRA 9/14 = 0.643, content 5/14 = 0.357, skating
+// 0.438 (session 2's model: 0.643, 0.071, 0.566). Two generations of margin each way, since other CPUs
+// take other matrix kernels.
+const SRA_MIN: f64 = 0.5;
+const CONTENT_MIN: f64 = 0.2;
+const SKATE_MAX: f64 = 0.5;
