@@ -63,6 +63,20 @@ impl Stage {
     }
 }
 
+/// A `(rows, tokens)` keep-mask: each row dropped whole with probability `p` (one draw per row).
+fn dropout_mask(
+    rng: &mut Rng,
+    rows: usize,
+    tokens: usize,
+    p: f32,
+    dev: &Device,
+) -> candle_core::Result<Tensor> {
+    let keep: Vec<f32> = (0..rows)
+        .flat_map(|_| std::iter::repeat_n(if rng.uniform() < p { 0.0 } else { 1.0 }, tokens))
+        .collect();
+    Tensor::from_vec(keep, (rows, tokens), dev)
+}
+
 /// Shortest style reference SAM trains against: the app's references are whole clips.
 const REFERENCE_MIN_FRAMES: usize = 64;
 
@@ -391,17 +405,7 @@ pub fn batch_loss(
             let text = captions()?
                 .index_select(&Tensor::from_vec(caps, bsz * n, dev)?, 0)?
                 .reshape((bsz, n, ()))?;
-            let keep: Vec<f32> = (0..bsz)
-                .flat_map(|_| {
-                    let k = if rng.uniform() < recipe.text_dropout {
-                        0.0
-                    } else {
-                        1.0
-                    };
-                    std::iter::repeat_n(k, n)
-                })
-                .collect();
-            let text_mask = Tensor::from_vec(keep, (bsz, n), dev)?;
+            let text_mask = dropout_mask(rng, bsz, n, recipe.text_dropout, dev)?;
             let ts: Vec<usize> = (0..bsz)
                 .map(|_| rng.below(ctx.schedule.train_steps()))
                 .collect();
@@ -512,17 +516,7 @@ fn sam_loss(
         codes.push(per_token);
     }
     let style = Tensor::stack(&codes, 0)?;
-    let keep: Vec<f32> = (0..bsz)
-        .flat_map(|_| {
-            let k = if rng.uniform() < recipe.style_dropout {
-                0.0
-            } else {
-                1.0
-            };
-            std::iter::repeat_n(k, n)
-        })
-        .collect();
-    let style_mask = Tensor::from_vec(keep, (bsz, n), dev)?;
+    let style_mask = dropout_mask(rng, bsz, n, recipe.style_dropout, dev)?;
     put(
         rec,
         "segments",
