@@ -122,7 +122,8 @@ pub fn cpu_secs() -> f64 {
     (tick(11) + tick(12)) / 100.0
 }
 
-fn load_average() -> Option<f64> {
+/// The 1-minute load average (benchmarks report it: timings on a busy machine are inflated).
+pub fn load_average() -> Option<f64> {
     std::fs::read_to_string("/proc/loadavg")
         .ok()?
         .split_whitespace()

@@ -373,23 +373,24 @@ impl Model {
     /// Mean style code (384 values, [`StyleSlot`] order, the action erased) of a reference clip (raw
     /// features).
     pub fn encode_style(&self, clip: &Features) -> Result<Vec<f32>, InferenceError> {
-        let enc = &self.nets.style_encoder;
-        let mean = self.raw_style_code(clip)?;
-        Ok(enc
-            .erase(&Tensor::from_vec(
-                mean,
-                (1, self.config.style_dim()),
-                &self.device,
-            )?)?
+        let mean = self.style_mean(clip)?;
+        Ok(self
+            .nets
+            .style_encoder
+            .erase(&mean)?
             .flatten_all()?
             .to_vec1()?)
     }
 
     /// The style encoder's mean code before the eraser (for the evaluation's probes).
     pub fn raw_style_code(&self, clip: &Features) -> Result<Vec<f32>, InferenceError> {
+        Ok(self.style_mean(clip)?.flatten_all()?.to_vec1()?)
+    }
+
+    /// `(1, 384)` mean code of a clip, before the eraser.
+    fn style_mean(&self, clip: &Features) -> Result<Tensor, InferenceError> {
         let x = self.features_tensor(clip)?;
-        let (mean, _) = self.nets.style_encoder.encode(&x)?;
-        Ok(mean.flatten_all()?.to_vec1()?)
+        Ok(self.nets.style_encoder.encode(&x)?.0)
     }
 
     /// VAE mean latent `(1, ceil(F/4), C)` of a clip (the last frame repeated to a multiple of 4).

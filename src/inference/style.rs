@@ -279,7 +279,15 @@ impl StyleEncoder {
     }
 }
 
+/// Parameter-name prefix of the style code's eraser in a model file.
+pub const ERASER_PREFIX: &str = "style_encoder.eraser.";
+
 impl StyleEncoder {
+    /// Whether the eraser has been fitted (it is all zeros, the identity, until then).
+    pub fn has_eraser(&self) -> Result<bool> {
+        Ok(self.eraser_proj.abs()?.max_all()?.to_scalar::<f32>()? != 0.0)
+    }
+
     /// A code `(B, 384)` with the eraser applied, slot by slot (so body-part mixing stays valid).
     pub fn erase(&self, code: &Tensor) -> Result<Tensor> {
         let (b, _) = code.dims2()?;

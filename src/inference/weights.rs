@@ -312,13 +312,13 @@ fn to_f32(
     Ok(vals)
 }
 
-/// Loads and checks a model directory. With `expect`, the directory's config must equal it.
 /// Tensors added after models were first shipped, whose zero value keeps an older file's behaviour
 /// (the style code's eraser: zero is the identity).
 pub fn defaults_to_zero(name: &str) -> bool {
-    name.starts_with("style_encoder.eraser.")
+    name.starts_with(super::style::ERASER_PREFIX)
 }
 
+/// Loads and checks a model directory. With `expect`, the directory's config must equal it.
 pub fn load_dir(
     dir: &Path,
     expect: Option<&ModelConfig>,

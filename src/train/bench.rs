@@ -176,27 +176,8 @@ impl std::fmt::Display for TrainBenchReport {
     }
 }
 
-fn load_average() -> f64 {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next()?.parse().ok())
-        .unwrap_or(f64::NAN)
-}
-
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
-}
-
-/// The stage's trained variables with their names, sorted by name (the optimizer's order).
-fn named_vars(varmap: &candle_nn::VarMap, stage: Stage) -> Vec<(String, Var)> {
-    let data = varmap.data().lock().expect("varmap lock");
-    let mut v: Vec<(String, Var)> = data
-        .iter()
-        .filter(|(n, _)| stage.trains(n))
-        .map(|(n, v)| (n.clone(), v.clone()))
-        .collect();
-    v.sort_by(|a, b| a.0.cmp(&b.0));
-    v
 }
 
 fn save(map: &HashMap<String, Tensor>, path: &Path) -> anyhow::Result<()> {
@@ -238,8 +219,9 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
         // Fresh networks per stage, so every stage starts from the same weights.
         let mut built = stages::build_nets(&cfg, &store, weights.as_deref(), &dev)?;
         if shape.stage == Stage::Sam && recipe.erase_content {
-            // As `train_stage` does when SAM starts: the style codes go through the content eraser.
-            stages::fit_eraser(&mut built, &store, &dev)?;
+            // As `train_stage` does when SAM starts: the style codes go through the content eraser
+            // (the weights' own, else one fitted now).
+            stages::ensure_eraser(&mut built, &store, &dev)?;
         }
         let sampler = Sampler::new(
             &store,
@@ -269,7 +251,7 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
             schedule: &schedule,
             dev: &dev,
         };
-        let named = named_vars(&built.varmap, shape.stage);
+        let named = stages::stage_named_vars(&built.varmap, shape.stage);
         let vars: Vec<Var> = named.iter().map(|(_, v)| v.clone()).collect();
         let parameters = vars.iter().map(|v| v.elem_count()).sum();
         let mut opt = AdamW::new(
@@ -386,7 +368,7 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
             Some(p) => p.display().to_string(),
             None => "random".into(),
         },
-        load_average: load_average(),
+        load_average: crate::inference::bench::load_average().unwrap_or(f64::NAN),
         stages: out,
         total_step_ms,
     };

@@ -230,8 +230,7 @@ pub fn code_probes(model: &Model, store: &FeatureStore) -> anyhow::Result<Probes
         center: enc.eraser_center.flatten_all()?.to_vec1()?,
     };
     let mut variants: Vec<(&'static str, super::erase::Eraser)> = Vec::new();
-    let fitted = model_eraser.proj.iter().any(|&v| v != 0.0);
-    if fitted {
+    if enc.has_eraser()? {
         variants.push(("erased by the model's eraser (what SAM sees)", model_eraser));
     } else {
         let e = super::erase::fit(

@@ -7,7 +7,7 @@ use super::batch::{caption_table, Rng, Sampler, SamplerConfig, Window, TOKEN_FRA
 use super::classifier::{self, Target};
 use super::data_build::FeatureStore;
 use super::runner::{self, RunOptions, RunSummary, CHECKPOINT};
-use crate::inference::style::{StyleSlot, TRAJECTORY_COLUMNS};
+use crate::inference::style::{StyleSlot, ERASER_PREFIX, TRAJECTORY_COLUMNS};
 use crate::inference::text::TextEncoder;
 use crate::inference::{
     Model, ModelConfig, Networks, NoiseSchedule, WeightsSource, NORM_MEAN, NORM_STD,
@@ -54,7 +54,7 @@ impl Stage {
             Stage::Vae => name.starts_with("vae."),
             Stage::Style => {
                 (name.starts_with("style_encoder.") || name.starts_with("style_decoder."))
-                    && !name.starts_with("style_encoder.eraser.")
+                    && !name.starts_with(ERASER_PREFIX)
             }
             Stage::T2m => name.starts_with("denoiser.") && !name.starts_with("denoiser.sam."),
             Stage::Sam => name.starts_with("denoiser.sam."),
@@ -212,9 +212,16 @@ pub fn stage_networks(
     Networks::new(cfg, VarBuilder::from_tensors(tensors, DType::F32, dev))
 }
 
-/// Fits the style code's content eraser on the mean codes of the training clips (every second one) and
-/// stores it in the style encoder's `eraser.*` variables.
-pub(crate) fn fit_eraser(b: &mut Built, store: &FeatureStore, dev: &Device) -> anyhow::Result<()> {
+/// Unless the style encoder already has one, fits the style code's content eraser on the mean codes of
+/// the training clips (every second one) and stores it in the style encoder's `eraser.*` variables.
+pub(crate) fn ensure_eraser(
+    b: &mut Built,
+    store: &FeatureStore,
+    dev: &Device,
+) -> anyhow::Result<()> {
+    if b.nets.style_encoder.has_eraser()? {
+        return Ok(());
+    }
     let clips = &store.index.clips;
     let ids: Vec<usize> = (0..clips.len())
         .filter(|&i| clips[i].split == crate::io::dataset::Split::Train && clips[i].frames >= 32)
@@ -239,21 +246,33 @@ pub(crate) fn fit_eraser(b: &mut Built, store: &FeatureStore, dev: &Device) -> a
         w,
     );
     b.varmap.set_one(
-        "style_encoder.eraser.proj",
+        format!("{ERASER_PREFIX}proj"),
         Tensor::from_vec(e.proj, (slots, w, w), dev)?,
     )?;
     b.varmap.set_one(
-        "style_encoder.eraser.center",
+        format!("{ERASER_PREFIX}center"),
         Tensor::from_vec(e.center, (slots, w), dev)?,
     )?;
     Ok(())
 }
 
-pub(crate) fn stage_vars(varmap: &VarMap, stage: Stage) -> Vec<Var> {
+fn stage_vars(varmap: &VarMap, stage: Stage) -> Vec<Var> {
+    stage_named_vars(varmap, stage)
+        .into_iter()
+        .map(|(_, v)| v)
+        .collect()
+}
+
+/// The stage's trained variables with their names, sorted by name (the optimizer's order).
+pub(crate) fn stage_named_vars(varmap: &VarMap, stage: Stage) -> Vec<(String, Var)> {
     let data = varmap.data().lock().expect("varmap lock");
-    let mut named: Vec<(&String, &Var)> = data.iter().filter(|(n, _)| stage.trains(n)).collect();
-    named.sort_by(|a, b| a.0.cmp(b.0));
-    named.into_iter().map(|(_, v)| v.clone()).collect()
+    let mut named: Vec<(String, Var)> = data
+        .iter()
+        .filter(|(n, _)| stage.trains(n))
+        .map(|(n, v)| (n.clone(), v.clone()))
+        .collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    named
 }
 
 /// Standardize the VAE latent space in place (per channel), so diffusion sees unit-scale latents:
@@ -583,18 +602,14 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         }
     }
     if stage == Stage::Sam && o.recipe.erase_content {
-        // Fitted once per SAM run: also when resuming a checkpoint from before the eraser existed.
-        let ckpt = ro.out.join(CHECKPOINT);
-        let saved = resuming
-            && candle_core::safetensors::load(&ckpt, &dev)
-                .with_context(|| format!("{}: cannot load", ckpt.display()))?
-                .get("style_encoder.eraser.proj")
-                .map(|t| t.abs()?.max_all()?.to_scalar::<f32>())
-                .transpose()?
-                .is_some_and(|m| m != 0.0);
-        if !saved {
-            fit_eraser(&mut b, &store, &dev)?;
+        // Fitted once per SAM run: a resumed checkpoint keeps its eraser, and one from before the
+        // eraser existed gets one.
+        if resuming {
+            runner::overlay(&b.varmap, &ro.out.join(CHECKPOINT), |n| {
+                n.starts_with(ERASER_PREFIX)
+            })?;
         }
+        ensure_eraser(&mut b, &store, &dev)?;
     }
     let scfg = SamplerConfig {
         min_frames: 32,
