@@ -263,6 +263,8 @@ pub struct GenerateArgs {
     pub w_content: Option<f32>,
     pub w_style: Option<f32>,
     pub model: Option<std::path::PathBuf>,
+    /// False turns the foot-contact cleanup off even where the project has it on.
+    pub foot_lock: bool,
 }
 
 /// Writes `motion` in the format of `out`'s extension (atomically, through the app's export path).
@@ -328,6 +330,7 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     s.steps = a.steps.unwrap_or(s.steps);
     s.w_content = a.w_content.unwrap_or(s.w_content);
     s.w_style = a.w_style.unwrap_or(s.w_style);
+    s.foot_lock &= a.foot_lock;
 
     let dir = a.model.clone().unwrap_or_else(|| {
         flexmogen::app::default_assets_dir()

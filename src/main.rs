@@ -95,6 +95,9 @@ enum Command {
         /// Style guidance w_s of the generated rows (the No-style row uses 0).
         #[arg(long, default_value_t = 1.0)]
         ws: f32,
+        /// Judge generated motion without the foot-contact cleanup the app applies.
+        #[arg(long)]
+        no_foot_lock: bool,
     },
     /// Generate motion from a project file, or from a prompt (and an optional style reference).
     ///
@@ -128,6 +131,9 @@ enum Command {
         /// Model folder (config.json + model.safetensors) instead of assets/models/default.
         #[arg(long)]
         model: Option<PathBuf>,
+        /// Export the motion as sampled, without the foot-contact cleanup (pinned feet, corrected root path).
+        #[arg(long)]
+        no_foot_lock: bool,
     },
     /// Generation speed and memory of the default-size networks on this machine.
     ///
@@ -298,6 +304,7 @@ fn main() -> ExitCode {
             quick,
             wc,
             ws,
+            no_foot_lock,
         }) => {
             let o = flexmogen::train::eval::EvalOptions {
                 classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
@@ -317,6 +324,7 @@ fn main() -> ExitCode {
                     w_content: wc,
                     w_style: ws,
                 },
+                foot_lock: !no_foot_lock,
             };
             flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
         }
@@ -331,6 +339,7 @@ fn main() -> ExitCode {
             wc,
             ws,
             model,
+            no_foot_lock,
         }) => cli::generate(&cli::GenerateArgs {
             project,
             text,
@@ -342,6 +351,7 @@ fn main() -> ExitCode {
             w_content: wc,
             w_style: ws,
             model,
+            foot_lock: !no_foot_lock,
         })
         .map(|msg| eprintln!("{msg}")),
         Some(Command::Bench {

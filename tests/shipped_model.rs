@@ -8,6 +8,7 @@ use flexmogen::inference::text::TextEncoder;
 use flexmogen::inference::{Model, SampleOptions};
 use flexmogen::io::dataset::{CONTENTS, STYLES};
 use flexmogen::motion::features::{self, FEATURE_DIM};
+use flexmogen::motion::foot_lock;
 use flexmogen::train::classifier::{self, Target};
 use flexmogen::train::metrics::foot_skating_ratio;
 use std::path::Path;
@@ -32,7 +33,7 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
         ("a person walks forward", "walk"),
         ("a person raises both hands", "raise-up-both-hands"),
     ];
-    let (mut style_hits, mut content_hits, mut n, mut skate) = (0, 0, 0, 0.0);
+    let (mut style_hits, mut content_hits, mut n, mut skate, mut clean) = (0, 0, 0, 0.0, 0.0);
     for (s, name) in STYLES.iter().enumerate() {
         let path = root.join(format!("assets/styles/{name}.bvh"));
         let clip = flexmogen::io::bvh::read_file(&path).unwrap();
@@ -57,23 +58,37 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
             style_hits += (argmax(&style_clf.forward(&x).unwrap()) == s) as usize;
             let c = argmax(&content_clf.forward(&x).unwrap());
             content_hits += (CONTENTS[c] == content) as usize;
-            let motion = features::decode(&f, 30.0, Default::default()).unwrap();
+            let mut motion = features::decode(&f, 30.0, Default::default()).unwrap();
             skate += foot_skating_ratio(&motion) as f64;
+            foot_lock::lock_feet(
+                &mut motion,
+                &foot_lock::contact_values(&f),
+                &Default::default(),
+            );
+            clean += foot_skating_ratio(&motion) as f64;
             n += 1;
         }
     }
-    let (sra, acc, skate) = (
+    let (sra, acc, skate, clean) = (
         style_hits as f64 / n as f64,
         content_hits as f64 / n as f64,
         skate / n as f64,
+        clean / n as f64,
     );
-    eprintln!("shipped model, {n} generations: SRA {sra:.3}, content {acc:.3}, skating {skate:.3}");
+    eprintln!(
+        "shipped model, {n} generations: SRA {sra:.3}, content {acc:.3}, skating {skate:.3} \
+         ({clean:.3} after the foot-contact cleanup)"
+    );
     assert!(sra >= SRA_MIN, "style accuracy {sra:.3} < {SRA_MIN}");
     assert!(
         acc >= CONTENT_MIN,
         "content accuracy {acc:.3} < {CONTENT_MIN}"
     );
     assert!(skate <= SKATE_MAX, "foot skating {skate:.3} > {SKATE_MAX}");
+    assert!(
+        clean <= CLEAN_SKATE_MAX && clean < skate,
+        "foot skating after the cleanup {clean:.3} (before {skate:.3}, limit {CLEAN_SKATE_MAX})"
+    );
 }
 
 // Measured when the model was shipped (session 3): SRA 9/14 = 0.643, content 5/14 = 0.357, skating
@@ -82,3 +97,4 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
 const SRA_MIN: f64 = 0.5;
 const CONTENT_MIN: f64 = 0.2;
 const SKATE_MAX: f64 = 0.5;
+const CLEAN_SKATE_MAX: f64 = 0.3;

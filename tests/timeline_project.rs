@@ -24,6 +24,8 @@ fn design_example_loads() {
     assert_eq!(tl.fps(), 30);
     assert_eq!(tl.sampler().seed, 7);
     assert_eq!(tl.sampler().steps, 100);
+    // The DESIGN.md example predates the foot-contact cleanup: it loads with the cleanup on.
+    assert!(tl.sampler().foot_lock);
     assert_eq!(tl.text_tracks()[0].clips.len(), 2);
     let arm = &tl.part_lane(BodyPart::LeftArm).clips[0];
     assert_eq!((arm.start, arm.end), (100, 300));
@@ -115,6 +117,7 @@ fn round_trip_with_extras_and_relative_paths() {
             w_content: 2.5,
             w_style: 0.5,
             seed: 123,
+            foot_lock: false,
         }),
     ];
     for e in edits {

@@ -279,6 +279,7 @@ fn edit_for(t: &Timeline, op: &Op) -> Option<Edit> {
             w_content: 2.0,
             w_style: 1.0,
             seed: (*seed).into(),
+            foot_lock: seed % 2 == 0,
         }),
         Op::Ghost => Edit::Delete {
             ids: vec![ClipId(u64::MAX - 1)],

@@ -609,6 +609,19 @@ impl Studio {
                 });
                 ui.end_row();
             });
+        let mut foot_lock = s.foot_lock;
+        if ui
+            .checkbox(&mut foot_lock, "Clean up foot contacts")
+            .on_hover_text(
+                "Pin planted feet where they land and take their slide off the root's path",
+            )
+            .changed()
+        {
+            send(
+                tx,
+                AppCommand::Edit(Edit::SetSampler(SamplerSettings { foot_lock, ..s })),
+            );
+        }
         let mut auto = self.generation.auto;
         if ui
             .checkbox(&mut auto, "Regenerate automatically after edits")

@@ -21,6 +21,7 @@ use super::{
 };
 use crate::io::IoError;
 use crate::motion::features::{self, FeatureError, RootStart};
+use crate::motion::foot_lock;
 use crate::motion::model::BodyPart;
 use crate::motion::Motion;
 use crate::timeline::CompiledTimeline;
@@ -60,6 +61,8 @@ pub struct SamplerOptions {
     pub w_content: f32,
     pub w_style: f32,
     pub seed: u64,
+    /// Clean up foot contacts of the result and the previews (`motion::foot_lock`).
+    pub foot_lock: bool,
 }
 
 impl Default for SamplerOptions {
@@ -69,6 +72,7 @@ impl Default for SamplerOptions {
             w_content: 2.0,
             w_style: 1.0,
             seed: 0,
+            foot_lock: true,
         }
     }
 }
@@ -111,6 +115,7 @@ impl JobRequest {
                 w_content: c.sampler.w_content,
                 w_style: c.sampler.w_style,
                 seed: c.sampler.seed,
+                foot_lock: c.sampler.foot_lock,
             },
             preview_every: PreviewEvery::Steps(10),
             regenerate: None,
@@ -382,8 +387,16 @@ pub fn keep_mask(tokens: usize, frames: &Range<usize>, frames_per_token: usize) 
     (0..tokens).map(|k| k < a || k >= b).collect()
 }
 
-fn features_to_motion(f: &features::Features) -> Result<Motion, WorkerError> {
-    Ok(features::decode(f, FPS, RootStart::default())?)
+fn features_to_motion(f: &features::Features, foot_lock: bool) -> Result<Motion, WorkerError> {
+    let mut motion = features::decode(f, FPS, RootStart::default())?;
+    if foot_lock {
+        foot_lock::lock_feet(
+            &mut motion,
+            &foot_lock::contact_values(f),
+            &Default::default(),
+        );
+    }
+    Ok(motion)
 }
 
 fn generate(
@@ -452,7 +465,7 @@ fn generate(
         let preview = model
             .decode(s.x0, frames, opts.decode_chunk_tokens)
             .map_err(WorkerError::from)
-            .and_then(|f| features_to_motion(&f));
+            .and_then(|f| features_to_motion(&f, req.sampler.foot_lock));
         match preview {
             Ok(motion) => send(JobEvent::Preview { motion, step }),
             Err(e) => preview_error = Some(e),
@@ -464,7 +477,7 @@ fn generate(
         return Err(e);
     }
     let f = model.decode(&z, frames, opts.decode_chunk_tokens)?;
-    Ok((features_to_motion(&f)?, z))
+    Ok((features_to_motion(&f, req.sampler.foot_lock)?, z))
 }
 
 /// Style codes of reference BVH files through the model's style encoder: read → retarget onto the

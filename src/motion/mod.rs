@@ -5,6 +5,7 @@ pub mod clip;
 pub mod euler;
 pub mod features;
 pub mod fk;
+pub mod foot_lock;
 pub mod mirror;
 pub mod model;
 pub mod skeleton;

@@ -36,9 +36,11 @@ pub const HEAD: usize = 4;
 pub const HAND_L: usize = 8;
 pub const HAND_R: usize = 12;
 pub const UPPER_LEG_L: usize = 13;
+pub const LOWER_LEG_L: usize = 14;
 pub const FOOT_L: usize = 15;
 pub const TOES_L: usize = 16;
 pub const UPPER_LEG_R: usize = 17;
+pub const LOWER_LEG_R: usize = 18;
 pub const FOOT_R: usize = 19;
 pub const TOES_R: usize = 20;
 

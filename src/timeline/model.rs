@@ -131,6 +131,8 @@ pub struct SamplerSettings {
     pub w_content: f32,
     pub w_style: f32,
     pub seed: u64,
+    /// Pin planted feet and correct the root path after sampling (`motion::foot_lock`).
+    pub foot_lock: bool,
 }
 
 impl Default for SamplerSettings {
@@ -140,6 +142,7 @@ impl Default for SamplerSettings {
             w_content: 2.0,
             w_style: 1.0,
             seed: 0,
+            foot_lock: true,
         }
     }
 }

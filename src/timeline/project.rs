@@ -43,6 +43,13 @@ struct FileSampler {
     steps: i64,
     w_content: f32,
     w_style: f32,
+    /// Absent in projects written before the foot-contact cleanup existed: on, as for new projects.
+    #[serde(default = "yes")]
+    foot_lock: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for FileSampler {
@@ -52,6 +59,7 @@ impl Default for FileSampler {
             steps: d.steps.into(),
             w_content: d.w_content,
             w_style: d.w_style,
+            foot_lock: d.foot_lock,
         }
     }
 }
@@ -299,6 +307,7 @@ fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
             steps: tl.sampler.steps.into(),
             w_content: tl.sampler.w_content,
             w_style: tl.sampler.w_style,
+            foot_lock: tl.sampler.foot_lock,
         },
         text: first.clips.iter().map(text).collect(),
         style: style(&tl.style),
@@ -498,6 +507,7 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
         w_content: f.sampler.w_content,
         w_style: f.sampler.w_style,
         seed: f.seed,
+        foot_lock: f.sampler.foot_lock,
     };
     let max_id = ids.used.iter().copied().max().unwrap_or(0);
     tl.next_id = f.next_id.unwrap_or(0).max(max_id + 1).max(1);

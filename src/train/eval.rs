@@ -13,6 +13,7 @@ use crate::inference::text::TextEncoder;
 use crate::inference::{Model, SampleOptions};
 use crate::io::dataset::{Split, HELD_OUT_PAIRS, STYLES};
 use crate::motion::features::{self, Features, FEATURE_DIM};
+use crate::motion::foot_lock;
 use anyhow::Context;
 use candle_core::{Device, Tensor, D};
 use std::fmt::Write as _;
@@ -33,6 +34,8 @@ pub struct EvalOptions {
     pub switch_lengths: Vec<usize>,
     /// Guidance of the "Ours" rows (the No-style row uses w_s = 0).
     pub guidance: crate::inference::diffusion::Guidance,
+    /// Clean up foot contacts of generated motion as the app does before judging it (`motion::foot_lock`).
+    pub foot_lock: bool,
 }
 
 struct Judges {
@@ -267,6 +270,7 @@ struct SeedRow {
     content: Vec<Vec<f32>>,
     embed: Vec<Vec<f32>>,
     skate: Vec<f64>,
+    raw_skate: Vec<f64>,
 }
 
 #[derive(Default)]
@@ -277,6 +281,51 @@ struct Row {
     content: Vec<f64>,
     fid: Vec<f64>,
     skate: Vec<f64>,
+    raw_skate: Vec<f64>,
+}
+
+/// The motion a generation exports (foot contacts cleaned up when `lock`), as features for the judges,
+/// with its skating ratio before and after the cleanup.
+fn exported(f: &Features, lock: bool) -> anyhow::Result<(Features, f32, f32)> {
+    let mut motion = features::decode(f, 30.0, Default::default()).context("decode")?;
+    let raw = foot_skating_ratio(&motion);
+    if !lock {
+        return Ok((f.clone(), raw, raw));
+    }
+    let before = motion.clone();
+    let report = foot_lock::lock_feet(
+        &mut motion,
+        &foot_lock::contact_values(f),
+        &Default::default(),
+    );
+    // Only what the cleanup changed is added to the model's features: re-encoding everything would also
+    // re-orthonormalize the model's 6D rotations, which moves low-variance channels by many standard
+    // deviations and says nothing about the motion.
+    let mut locked = f.clone();
+    // The root's corrected steps, in each frame's own heading (as decode integrates them).
+    let mut yaw = 0f32;
+    for k in 0..f.frames.saturating_sub(1) {
+        let step = report.root_offset[k + 1] - report.root_offset[k];
+        let local = glam::Quat::from_rotation_y(yaw).inverse() * step;
+        let row = locked.row_mut(k);
+        row[features::ROOT_LIN_VEL] += local.x;
+        row[features::ROOT_LIN_VEL + 1] += local.z;
+        yaw += f.row(k)[features::ROOT_ANG_VEL];
+    }
+    for k in 0..f.frames {
+        for j in 0..motion.num_joints() {
+            let (q0, q1) = (before.rotations(k)[j], motion.rotations(k)[j]);
+            if q0.dot(q1).abs() < 1.0 - 1e-7 {
+                // The cleanup's change on top of the model's own (not quite orthonormal) 6D values.
+                let at = features::ROTATIONS + 6 * j;
+                let (d0, d1) = (features::rot_to_6d(q0), features::rot_to_6d(q1));
+                for (i, v) in locked.row_mut(k)[at..at + 6].iter_mut().enumerate() {
+                    *v += d1[i] - d0[i];
+                }
+            }
+        }
+    }
+    Ok((locked, raw, foot_skating_ratio(&motion)))
 }
 
 fn cell(v: &[f64]) -> String {
@@ -394,14 +443,16 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                         fit_length(&store, c.reference, frames),
                     ];
                     for (r, f) in outs.iter().enumerate() {
+                        // Rows 1–3 are the model's output: judge what the app would export.
+                        let (f, raw_skate, skate) =
+                            exported(f, o.foot_lock && (1..=3).contains(&r))?;
                         let row = &mut per_row[r];
-                        row.style.push(judges.probs(&judges.style, f)?);
+                        row.style.push(judges.probs(&judges.style, &f)?);
                         row.labels.push(c.style);
-                        row.content.push(judges.probs(&judges.content, f)?);
-                        row.embed.push(judges.embed(f)?);
-                        let motion =
-                            features::decode(f, 30.0, Default::default()).context("decode")?;
-                        row.skate.push(foot_skating_ratio(&motion) as f64);
+                        row.content.push(judges.probs(&judges.content, &f)?);
+                        row.embed.push(judges.embed(&f)?);
+                        row.skate.push(skate as f64);
+                        row.raw_skate.push(raw_skate as f64);
                     }
                 }
                 for (
@@ -412,6 +463,7 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                         content: cp,
                         embed: emb,
                         skate,
+                        raw_skate,
                     },
                 ) in per_row.into_iter().enumerate()
                 {
@@ -426,20 +478,24 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                     rows[r]
                         .skate
                         .push(skate.iter().sum::<f64>() / skate.len() as f64);
+                    rows[r]
+                        .raw_skate
+                        .push(raw_skate.iter().sum::<f64>() / raw_skate.len() as f64);
                 }
             }
             let _ = writeln!(md, "### Single style, {frames} frames\n");
-            let _ = writeln!(md, "| row | SRA top-1 | top-2 | top-3 | content acc | FID | foot skating |\n|---|---|---|---|---|---|---|");
+            let _ = writeln!(md, "| row | SRA top-1 | top-2 | top-3 | content acc | FID | foot skating | skating without cleanup |\n|---|---|---|---|---|---|---|---|");
             for (name, r) in names.iter().zip(&rows) {
                 let _ = writeln!(
                     md,
-                    "| {name} | {} | {} | {} | {} | {} | {} |",
+                    "| {name} | {} | {} | {} | {} | {} | {} | {} |",
                     cell(&r.sra1),
                     cell(&r.sra2),
                     cell(&r.sra3),
                     cell(&r.content),
                     cell(&r.fid),
-                    cell(&r.skate)
+                    cell(&r.skate),
+                    cell(&r.raw_skate)
                 );
             }
             let _ = writeln!(md);
@@ -481,6 +537,7 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                             cond.set_style(0..cond.tokens, &global);
                         }
                         let f = sample(&cond, frames, seed, o.guidance.w_style)?;
+                        let (f, _, _) = exported(&f, o.foot_lock)?;
                         let seg = |s: usize, e: usize| Features {
                             data: f.data[s * FEATURE_DIM..e * FEATURE_DIM].to_vec(),
                             frames: e - s,

@@ -1,0 +1,395 @@
+//! Foot-contact cleanup: pins a planted foot where it touched down and bends the leg to reach it
+//! (analytic two-bone IK), the post-process animators expect before export. The motion VAE decodes
+//! feet that glide a few centimetres per frame while the model says they are planted; real capture
+//! almost never does that (DESIGN.md's skating ratio: 0.004 on real clips, 0.4 decoded).
+//!
+//! A foot is planted on a frame when the model's decoded contact channel says so or its toe is within
+//! [`GROUNDED_TOE_HEIGHT`] of the floor. While planted, the whole foot (ankle and toe) is shifted
+//! horizontally so the toe stays where it landed, keeping the foot's own world rotation (so it can
+//! still roll onto the ball); the hip and knee rotations change to put the ankle there, bending in
+//! the knee's original plane. After lift-off the shift fades out over [`FootLockOptions::release_frames`].
+//! A shift never grows past [`FootLockOptions::max_shift`]: past that the pin is dragged along, so a
+//! foot the body has left behind slides rather than stretching the leg.
+
+use super::features::{
+    Features, CONTACTS, CONTACT_MAX_HEIGHT_ANKLE, CONTACT_MAX_HEIGHT_TOE, CONTACT_MAX_SPEED,
+};
+use super::fk::{world_pose, WorldPose};
+use super::model::{self, NUM_JOINTS};
+use super::Motion;
+use glam::{Quat, Vec2, Vec3};
+
+/// Toe height (cm) under which a foot counts as on the floor whatever the contact channel says. The
+/// toe joint is 4.2 cm high on a flat foot in the data set; DESIGN.md's skating measure uses 5 cm.
+pub const GROUNDED_TOE_HEIGHT: f32 = 5.0;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FootLockOptions {
+    /// A decoded contact value above this is a contact (the channel is trained on 0/1 labels).
+    pub contact_threshold: f32,
+    pub grounded_toe_height: f32,
+    /// ... while moving slower than this (cm per frame): a low foot that moves faster is swinging
+    /// (shuffling gaits barely lift the toe), not sliding.
+    pub grounded_max_speed: f32,
+    /// Largest horizontal shift of a pinned foot (cm).
+    pub max_shift: f32,
+    /// Frames over which the shift fades to zero after lift-off.
+    pub release_frames: usize,
+    /// Contact gaps this short (frames) are closed, so one noisy frame does not re-pin the foot.
+    pub fill_gaps: usize,
+    /// Correct the root trajectory from the planted feet before pinning them.
+    pub correct_root: bool,
+}
+
+impl Default for FootLockOptions {
+    fn default() -> Self {
+        FootLockOptions {
+            contact_threshold: 0.5,
+            grounded_toe_height: GROUNDED_TOE_HEIGHT,
+            grounded_max_speed: 6.0,
+            max_shift: 25.0,
+            release_frames: 8,
+            fill_gaps: 2,
+            correct_root: true,
+        }
+    }
+}
+
+/// What a cleanup did, for logs, tests and callers that keep features in step with the motion.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FootLockReport {
+    /// World offset added to the root (hips) on every frame by the trajectory correction.
+    pub root_offset: Vec<Vec3>,
+    /// Frames × feet that were pinned.
+    pub planted: usize,
+    /// Frames × feet whose leg was changed (pinned or fading out).
+    pub adjusted: usize,
+    /// Frames × feet where the pin was dragged because it hit `max_shift`.
+    pub dragged: usize,
+    /// Mean and largest horizontal shift given to an adjusted foot (cm).
+    pub mean_shift: f32,
+    pub max_shift: f32,
+}
+
+/// The decoded contact channel of each frame as (left, right) values.
+pub fn contact_values(features: &Features) -> Vec<[f32; 2]> {
+    (0..features.frames)
+        .map(|f| {
+            let r = features.row(f);
+            [r[CONTACTS], r[CONTACTS + 1]]
+        })
+        .collect()
+}
+
+struct Leg {
+    upper: usize,
+    lower: usize,
+    foot: usize,
+    toe: usize,
+}
+
+const LEGS: [Leg; 2] = [
+    Leg {
+        upper: model::UPPER_LEG_L,
+        lower: model::LOWER_LEG_L,
+        foot: model::FOOT_L,
+        toe: model::TOES_L,
+    },
+    Leg {
+        upper: model::UPPER_LEG_R,
+        lower: model::LOWER_LEG_R,
+        foot: model::FOOT_R,
+        toe: model::TOES_R,
+    },
+];
+
+/// Pins planted feet of a model-skeleton motion in place. `contacts` holds the decoded contact channel
+/// per frame (see [`contact_values`]); pass an empty slice to use toe height alone. Motions on another
+/// skeleton are left untouched.
+pub fn lock_feet(
+    motion: &mut Motion,
+    contacts: &[[f32; 2]],
+    o: &FootLockOptions,
+) -> FootLockReport {
+    let mut report = FootLockReport::default();
+    let n = motion.num_frames();
+    if motion.num_joints() != NUM_JOINTS || n == 0 {
+        return report;
+    }
+    let poses = world_poses(motion);
+    let toe_speed = |f: usize, leg: &Leg| {
+        let p = poses[f].positions[leg.toe];
+        let q = poses[(f + 1).min(n - 1)].positions[leg.toe];
+        Vec2::new(q.x - p.x, q.z - p.z).length()
+    };
+    let planted: Vec<Vec<bool>> = LEGS
+        .iter()
+        .enumerate()
+        .map(|(side, leg)| {
+            let other = &LEGS[1 - side];
+            let mut planted: Vec<bool> = (0..n)
+                .map(|f| {
+                    let by_channel = contacts
+                        .get(f)
+                        .is_some_and(|c| c[side] > o.contact_threshold);
+                    let p = poses[f].positions[leg.toe];
+                    let speed = toe_speed(f, leg);
+                    let low = p.y < CONTACT_MAX_HEIGHT_TOE
+                        || poses[f].positions[leg.foot].y < CONTACT_MAX_HEIGHT_ANKLE;
+                    // A stance foot is the slower one; a low foot passing the other is swinging
+                    // (and pinning it, or following it with the root, drags the body backwards).
+                    let slower = speed < CONTACT_MAX_SPEED || speed <= toe_speed(f, other) + 1.0;
+                    slower
+                        && speed < o.grounded_max_speed
+                        && ((by_channel && low) || p.y < o.grounded_toe_height)
+                })
+                .collect();
+            fill_short_gaps(&mut planted, o.fill_gaps);
+            planted
+        })
+        .collect();
+    report.root_offset = if o.correct_root {
+        correct_root(motion, &poses, &planted)
+    } else {
+        vec![Vec3::ZERO; n]
+    };
+    let poses = world_poses(motion);
+    for (side, leg) in LEGS.iter().enumerate() {
+        let planted = &planted[side];
+        let toe_xz = |f: usize| {
+            let p = poses[f].positions[leg.toe];
+            Vec2::new(p.x, p.z)
+        };
+        let shifts = pin_shifts(planted, toe_xz, o, &mut report);
+        for (f, shift) in shifts.into_iter().enumerate() {
+            if planted[f] {
+                report.planted += 1;
+            }
+            if shift.length_squared() < 1e-8 {
+                continue;
+            }
+            report.adjusted += 1;
+            report.mean_shift += shift.length();
+            report.max_shift = report.max_shift.max(shift.length());
+            reach(motion, &poses[f], f, leg, Vec3::new(shift.x, 0.0, shift.y));
+        }
+    }
+    if report.adjusted > 0 {
+        report.mean_shift /= report.adjusted as f32;
+    }
+    report
+}
+
+fn world_poses(motion: &Motion) -> Vec<WorldPose> {
+    let parents = motion.parents();
+    (0..motion.num_frames())
+        .map(|f| {
+            let mut p = WorldPose::default();
+            world_pose(
+                &parents,
+                motion.rotations(f),
+                motion.translations(f),
+                &mut p,
+            );
+            p
+        })
+        .collect()
+}
+
+/// Moves the root so that feet planted on two consecutive frames do not slide between them (their mean
+/// horizontal slide is taken off the root's step), and returns the offset applied on every frame. A
+/// decoded root that travels faster or slower than its legs step is most of the skating; fixing it
+/// here leaves the leg IK only small residual shifts.
+fn correct_root(motion: &mut Motion, poses: &[WorldPose], planted: &[Vec<bool>]) -> Vec<Vec3> {
+    let n = motion.num_frames();
+    let mut offsets = vec![Vec3::ZERO; n];
+    for f in 0..n.saturating_sub(1) {
+        let mut slide = Vec3::ZERO;
+        let mut count = 0;
+        for (side, leg) in LEGS.iter().enumerate() {
+            if planted[side][f] && planted[side][f + 1] {
+                let d = poses[f + 1].positions[leg.toe] - poses[f].positions[leg.toe];
+                slide += Vec3::new(d.x, 0.0, d.z);
+                count += 1;
+            }
+        }
+        // Only the slide beyond what a rolling stance foot does in capture is taken off, so clean
+        // motion keeps its own path.
+        let mean = if count > 0 {
+            slide / count as f32
+        } else {
+            Vec3::ZERO
+        };
+        let len = mean.length();
+        let step = if len > CONTACT_MAX_SPEED {
+            -mean * (1.0 - CONTACT_MAX_SPEED / len)
+        } else {
+            Vec3::ZERO
+        };
+        offsets[f + 1] = offsets[f] + step;
+    }
+    for (f, off) in offsets.iter().enumerate() {
+        motion.translations_mut(f)[model::HIPS] += *off;
+    }
+    offsets
+}
+
+/// Sets `planted` on runs of at most `max` unplanted frames between two planted ones.
+fn fill_short_gaps(planted: &mut [bool], max: usize) {
+    let n = planted.len();
+    let mut f = 0;
+    while f < n {
+        if planted[f] {
+            f += 1;
+            continue;
+        }
+        let start = f;
+        while f < n && !planted[f] {
+            f += 1;
+        }
+        if start > 0 && f < n && f - start <= max {
+            planted[start..f].iter_mut().for_each(|p| *p = true);
+        }
+    }
+}
+
+/// The horizontal shift of the foot on every frame: toward the pin while planted, fading after.
+fn pin_shifts(
+    planted: &[bool],
+    toe_xz: impl Fn(usize) -> Vec2,
+    o: &FootLockOptions,
+    report: &mut FootLockReport,
+) -> Vec<Vec2> {
+    let mut out = vec![Vec2::ZERO; planted.len()];
+    let mut pin: Option<Vec2> = None;
+    let mut prev = Vec2::ZERO;
+    let mut released_from = Vec2::ZERO;
+    let mut since_release = 0usize;
+    for (f, &on) in planted.iter().enumerate() {
+        let here = toe_xz(f);
+        let shift = if on {
+            // A new pin starts where the (possibly still shifted) foot is now, so nothing jumps.
+            let p = *pin.get_or_insert(here + prev);
+            let mut s = p - here;
+            if s.length() > o.max_shift {
+                s = s.normalize() * o.max_shift;
+                pin = Some(here + s);
+                report.dragged += 1;
+            }
+            since_release = 0;
+            s
+        } else {
+            if pin.take().is_some() {
+                released_from = prev;
+                since_release = 0;
+            }
+            since_release += 1;
+            let k = o.release_frames.max(1) as f32;
+            released_from * (1.0 - since_release as f32 / k).max(0.0)
+        };
+        out[f] = shift;
+        prev = shift;
+    }
+    out
+}
+
+/// Moves the leg's ankle by `shift` keeping the hip where it is and the foot's world rotation. The knee
+/// turns only about its own bend axis (it stays a hinge, as captured knees are) and the thigh swings to
+/// aim the leg (two-bone IK after Holden's formulation). Unreachable targets straighten the leg toward them.
+fn reach(motion: &mut Motion, pose: &WorldPose, f: usize, leg: &Leg, shift: Vec3) {
+    let (a, b, c) = (
+        pose.positions[leg.upper],
+        pose.positions[leg.lower],
+        pose.positions[leg.foot],
+    );
+    let t = c + shift;
+    let lab = (b - a).length();
+    let lcb = (c - b).length();
+    let lat = (t - a)
+        .length()
+        .clamp((lab - lcb).abs() + 1e-3, lab + lcb - 1e-3);
+    if lab < 1e-4 || lcb < 1e-4 || (c - a).length() < 1e-4 || (t - a).length() < 1e-4 {
+        return;
+    }
+    let angle = |u: Vec3, v: Vec3| u.normalize().dot(v.normalize()).clamp(-1.0, 1.0).acos();
+    let ac_ab_0 = angle(c - a, b - a);
+    let ba_bc_0 = angle(a - b, c - b);
+    let ac_at_0 = angle(c - a, t - a);
+    let ac_ab_1 = ((lcb * lcb - lab * lab - lat * lat) / (-2.0 * lab * lat))
+        .clamp(-1.0, 1.0)
+        .acos();
+    let ba_bc_1 = ((lat * lat - lab * lab - lcb * lcb) / (-2.0 * lab * lcb))
+        .clamp(-1.0, 1.0)
+        .acos();
+    // The bend axis; a straight leg has none, so take the knee's own (local) hinge from its rotation.
+    let bend = (c - a).cross(b - a);
+    let axis0 = if bend.length_squared() > 1e-8 {
+        bend.normalize()
+    } else {
+        (pose.rotations[leg.lower] * Vec3::Z).normalize()
+    };
+    let aim = (c - a).cross(t - a);
+    let (ga, gb) = (pose.rotations[leg.upper], pose.rotations[leg.lower]);
+    let r0 = Quat::from_axis_angle(ga.inverse() * axis0, ac_ab_1 - ac_ab_0);
+    let r1 = Quat::from_axis_angle(gb.inverse() * axis0, ba_bc_1 - ba_bc_0);
+    let r2 = if aim.length_squared() > 1e-10 {
+        Quat::from_axis_angle(ga.inverse() * aim.normalize(), ac_at_0)
+    } else {
+        Quat::IDENTITY
+    };
+    let foot_world = pose.rotations[leg.foot];
+    let rots = motion.rotations_mut(f);
+    rots[leg.upper] = (rots[leg.upper] * (r0 * r2)).normalize();
+    rots[leg.lower] = (rots[leg.lower] * r1).normalize();
+    let parent_world = pose.rotations[model::HIPS];
+    let lower_world = parent_world * rots[leg.upper] * rots[leg.lower];
+    rots[leg.foot] = (lower_world.inverse() * foot_world).normalize();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_close_only_between_contacts() {
+        let mut p = vec![
+            false, true, false, false, true, false, false, false, true, false,
+        ];
+        fill_short_gaps(&mut p, 2);
+        assert_eq!(
+            p,
+            vec![false, true, true, true, true, false, false, false, true, false]
+        );
+    }
+
+    #[test]
+    fn shift_holds_the_pin_then_fades() {
+        let o = FootLockOptions {
+            release_frames: 4,
+            ..Default::default()
+        };
+        let planted = [true, true, true, false, false, false, false, false];
+        let mut r = FootLockReport::default();
+        // The toe glides 2 cm per frame along x.
+        let s = pin_shifts(&planted, |f| Vec2::new(2.0 * f as f32, 0.0), &o, &mut r);
+        assert_eq!(s[0], Vec2::ZERO);
+        assert_eq!(s[2], Vec2::new(-4.0, 0.0));
+        assert_eq!(s[3], Vec2::new(-3.0, 0.0));
+        assert_eq!(s[6], Vec2::ZERO);
+        assert_eq!(r.dragged, 0);
+    }
+
+    #[test]
+    fn a_far_pin_is_dragged() {
+        let o = FootLockOptions {
+            max_shift: 3.0,
+            ..Default::default()
+        };
+        let planted = [true; 6];
+        let mut r = FootLockReport::default();
+        let s = pin_shifts(&planted, |f| Vec2::new(2.0 * f as f32, 0.0), &o, &mut r);
+        assert!(s.iter().all(|v| v.length() <= 3.0 + 1e-5));
+        assert_eq!(s[5], Vec2::new(-3.0, 0.0));
+        assert!(r.dragged > 0);
+    }
+}
