@@ -217,6 +217,7 @@ pub struct TrainArgs {
     pub resume: bool,
     pub config: String,
     pub seed: u64,
+    pub warm_start: Option<std::path::PathBuf>,
 }
 
 /// `flexmogen train STAGE`.
@@ -236,6 +237,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         max_frames: a.max_frames,
         text_dir: flexmogen::inference::text::TextEncoder::default_dir(),
         recipe: stages::Recipe::default(),
+        warm_start: a.warm_start,
         run_opts: RunOptions {
             max_steps: a.steps,
             minutes: a.minutes,

@@ -60,7 +60,8 @@ enum Command {
         max_frames: usize,
         #[arg(long, default_value_t = 5e-4)]
         lr: f64,
-        /// Continue from OUT/<stage>/checkpoint.safetensors.
+        /// Continue from OUT/<stage>/checkpoint.safetensors: the whole network as it was saved, frozen
+        /// backbone included (to move SAM onto a retrained t2m, use --warm-start in a new folder).
         #[arg(long)]
         resume: bool,
         /// `default` (DESIGN.md's CPU sizes) or `tiny` (tests).
@@ -68,6 +69,10 @@ enum Command {
         config: String,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// A fresh run starts this stage's trained weights from another run's checkpoint (SAM on a
+        /// retrained backbone).
+        #[arg(long, value_name = "CHECKPOINT", conflicts_with = "resume")]
+        warm_start: Option<PathBuf>,
     },
     /// DESIGN.md's evaluation protocol: writes a Markdown report.
     Eval {
@@ -280,6 +285,7 @@ fn main() -> ExitCode {
             resume,
             config,
             seed,
+            warm_start,
         }) => cli::train(cli::TrainArgs {
             stage,
             data,
@@ -292,6 +298,7 @@ fn main() -> ExitCode {
             resume,
             config,
             seed,
+            warm_start,
         }),
         Some(Command::Eval {
             model,

@@ -28,6 +28,7 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         max_frames: 64,
         text_dir: flexmogen::inference::text::TextEncoder::default_dir(),
         recipe: Recipe::default(),
+        warm_start: None,
         run_opts: RunOptions {
             max_steps: steps,
             lr: 3e-3,
@@ -85,4 +86,53 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         model.encode_style(&clip).unwrap(),
     );
     assert!(raw.iter().zip(&erased).any(|(a, b)| (a - b).abs() > 1e-6));
+
+    // A fresh SAM run in another folder, warm-started from this one's SAM checkpoint, begins with its
+    // gates and eraser (one step at a learning rate too small to move them visibly).
+    let run2 = tempfile::tempdir().unwrap();
+    for stage in [Stage::Vae, Stage::Style, Stage::T2m] {
+        let (from, to) = (
+            run.path().join(stage.name()),
+            run2.path().join(stage.name()),
+        );
+        std::fs::create_dir_all(&to).unwrap();
+        for f in std::fs::read_dir(&from).unwrap() {
+            let f = f.unwrap().path();
+            std::fs::copy(&f, to.join(f.file_name().unwrap())).unwrap();
+        }
+    }
+    let mut warm = opts(1, false);
+    warm.run = run2.path().to_path_buf();
+    warm.run_opts.lr = 1e-12;
+    warm.warm_start = Some(run.path().join("sam").join("checkpoint.safetensors"));
+    train_stage(Stage::Sam, &warm).unwrap();
+    let model2 = Model::load(&run2.path().join("model")).unwrap();
+    let gate2 = model2
+        .tensors()
+        .iter()
+        .find(|(k, _)| k.starts_with("denoiser.sam.") && k.contains("k_gate"))
+        .unwrap()
+        .1
+        .clone();
+    let diff = (gate2 - gate)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(
+        diff < 1e-6 * moved.max(1.0),
+        "warm start lost the gates ({diff})"
+    );
+    let e2 = (&model2.nets.style_encoder.eraser_proj - &enc.eraser_proj)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(e2 < 1e-6, "warm start refitted the eraser ({e2})");
 }

@@ -123,6 +123,10 @@ pub struct StageOptions {
     pub text_dir: PathBuf,
     pub recipe: Recipe,
     pub run_opts: RunOptions,
+    /// A fresh (not resumed) run takes this stage's trained parameters (and SAM's eraser) from this
+    /// checkpoint of another run, e.g. SAM trained on an earlier backbone, while everything else comes
+    /// from the previous stage as usual.
+    pub warm_start: Option<PathBuf>,
 }
 
 fn kl(mean: &Tensor, logvar: &Tensor) -> candle_core::Result<Tensor> {
@@ -600,6 +604,12 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         if style_ckpt.exists() {
             runner::overlay(&b.varmap, &style_ckpt, |n| Stage::Style.trains(n))?;
         }
+    }
+    if let (Some(w), false) = (&o.warm_start, resuming) {
+        runner::overlay(&b.varmap, w, |n| {
+            stage.trains(n) || n.starts_with(ERASER_PREFIX)
+        })
+        .with_context(|| format!("{}: cannot warm-start from it", w.display()))?;
     }
     if stage == Stage::Sam && o.recipe.erase_content {
         // Fitted once per SAM run: a resumed checkpoint keeps its eraser, and one from before the
