@@ -63,18 +63,11 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         .find(|(k, _)| k.starts_with("denoiser.sam.") && k.contains("k_gate"))
         .unwrap()
         .1;
-    let moved = gate
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let moved = max_abs(gate);
     assert!(moved > 0.0, "SAM gates are still zero after training");
     // SAM fitted the style code's content eraser, kept it through the resume, and the model applies it.
     let enc = &model.nets.style_encoder;
-    let e = enc.eraser_proj.abs().unwrap().max_all().unwrap();
-    assert!(e.to_scalar::<f32>().unwrap() > 0.0, "eraser not fitted");
+    assert!(max_abs(&enc.eraser_proj) > 0.0, "eraser not fitted");
     let clip = flexmogen::motion::features::Features {
         data: (0..64 * flexmogen::motion::features::FEATURE_DIM)
             .map(|i| ((i % 97) as f32 * 0.37).sin())
@@ -114,25 +107,20 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         .unwrap()
         .1
         .clone();
-    let diff = (gate2 - gate)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let diff = max_abs(&(gate2 - gate).unwrap());
     assert!(
         diff < 1e-6 * moved.max(1.0),
         "warm start lost the gates ({diff})"
     );
-    let e2 = (&model2.nets.style_encoder.eraser_proj - &enc.eraser_proj)
-        .unwrap()
-        .abs()
+    let e2 = max_abs(&(&model2.nets.style_encoder.eraser_proj - &enc.eraser_proj).unwrap());
+    assert!(e2 < 1e-6, "warm start refitted the eraser ({e2})");
+}
+
+fn max_abs(t: &candle_core::Tensor) -> f32 {
+    t.abs()
         .unwrap()
         .max_all()
         .unwrap()
         .to_scalar::<f32>()
-        .unwrap();
-    assert!(e2 < 1e-6, "warm start refitted the eraser ({e2})");
+        .unwrap()
 }
