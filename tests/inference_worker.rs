@@ -89,6 +89,30 @@ fn progress_per_step_previews_and_result() {
 }
 
 #[test]
+fn interval_previews_come_before_their_deadline() {
+    let steps_with_previews = |every: PreviewEvery| {
+        let mut req = request(40, 6, 1);
+        req.preview_every = every;
+        let mut seen = Vec::new();
+        worker().start(req).wait(|e| {
+            if let JobEvent::Preview { step, .. } = e {
+                seen.push(*step)
+            }
+        });
+        seen
+    };
+    // A deadline already passed: every step previews. One far away: only the first step does.
+    assert_eq!(
+        steps_with_previews(PreviewEvery::Interval(std::time::Duration::ZERO)),
+        (1..=6).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        steps_with_previews(PreviewEvery::Interval(std::time::Duration::from_secs(3600))),
+        vec![1]
+    );
+}
+
+#[test]
 fn cancel_stops_before_the_next_step() {
     let w = worker();
     let seen = Arc::new(AtomicUsize::new(0));

@@ -169,10 +169,10 @@ impl GenerationBackend for WorkerBackend {
                 Some(Ok(w)) => w,
             };
             let mut job = JobRequest::from_compiled(&request.compiled);
-            // A preview decode costs about one denoiser pass: a few per second is enough to watch.
-            // Checked after each step, so 150 ms plus one step and the decode keeps previews near
-            // 250 ms apart (measured with scripts/profile_ui.sh).
-            job.preview_every = PreviewEvery::Interval(Duration::from_millis(150));
+            // A preview decode costs about one denoiser pass: a few per second is enough to watch,
+            // and DESIGN.md asks for one at least every 250 ms. The worker decodes early enough that
+            // the next step would not push the gap past 200 ms (measured with scripts/profile_ui.sh).
+            job.preview_every = PreviewEvery::Interval(Duration::from_millis(200));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
                 if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {

@@ -83,7 +83,8 @@ pub enum PreviewEvery {
     Never,
     /// Every `n` steps (and the last).
     Steps(usize),
-    /// At most once per interval.
+    /// Keep previews at most this far apart, as far as the step time allows: a preview is decoded on
+    /// the last step that would otherwise let the gap (one more step plus the decode) run past it.
     Interval(Duration),
 }
 
@@ -446,8 +447,14 @@ fn generate(
     };
     let mut last_preview: Option<Instant> = None;
     let mut preview_error: Option<WorkerError> = None;
+    // The last step's and the last preview decode's durations, to see a deadline coming.
+    let mut last_step_at = Instant::now();
+    let mut step_cost = Duration::ZERO;
+    let mut decode_cost = Duration::ZERO;
     let mut on_step = |s: &StepPreview| {
         let step = s.step + 1;
+        step_cost = last_step_at.elapsed();
+        last_step_at = Instant::now();
         send(JobEvent::Progress {
             step,
             steps: s.steps,
@@ -456,16 +463,22 @@ fn generate(
         let due = match req.preview_every {
             PreviewEvery::Never => false,
             PreviewEvery::Steps(n) => step.is_multiple_of(n.max(1)) || step == s.steps,
-            PreviewEvery::Interval(d) => last_preview.is_none_or(|t| t.elapsed() >= d),
+            PreviewEvery::Interval(d) => {
+                last_preview.is_none_or(|t| t.elapsed() + step_cost + decode_cost >= d)
+            }
         };
         if !due || cancel.load(Ordering::Relaxed) || preview_error.is_some() {
             return;
         }
-        last_preview = Some(Instant::now());
+        let started_preview = Instant::now();
         let preview = model
             .decode(s.x0, frames, opts.decode_chunk_tokens)
             .map_err(WorkerError::from)
             .and_then(|f| features_to_motion(&f, req.sampler.foot_lock));
+        decode_cost = started_preview.elapsed();
+        // The gap is measured between sends, so the next deadline counts from this one.
+        last_preview = Some(Instant::now());
+        last_step_at = Instant::now();
         match preview {
             Ok(motion) => send(JobEvent::Preview { motion, step }),
             Err(e) => preview_error = Some(e),
