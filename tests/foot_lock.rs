@@ -94,3 +94,39 @@ fn clean_capture_is_left_nearly_alone() {
     assert!(mean_move < 2.0, "{mean_move}");
     assert!(foot_skating_ratio(&fixed) <= foot_skating_ratio(&m) + 1e-6);
 }
+
+/// `flexmogen generate` with the shipped model cleans up by default and not with `--no-foot-lock`; both
+/// exports are the same sample, so only the legs and the root's path differ.
+#[test]
+fn generate_cleans_up_unless_asked_not_to() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_flexmogen"))
+            .args([
+                "generate",
+                "--text",
+                "a person walks forward",
+                "--frames",
+                "120",
+            ])
+            .args(["--steps", "10", "--seed", "3", "--out"])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        flexmogen::io::bvh::read_file(&out).unwrap().motion
+    };
+    let (clean, raw) = (run("clean.bvh", &[]), run("raw.bvh", &["--no-foot-lock"]));
+    let (sc, sr) = (foot_skating_ratio(&clean), foot_skating_ratio(&raw));
+    eprintln!("generated walk: skating {sr:.3} raw, {sc:.3} cleaned up");
+    assert!(sc < sr, "{sc} vs {sr}");
+    let (pc, pr) = (clean.world_positions(), raw.world_positions());
+    let j = clean.num_joints();
+    for k in 0..clean.num_frames() {
+        let (hc, hr) = (pc[k * j], pr[k * j]);
+        let head = |p: &[glam::Vec3], h: glam::Vec3| p[k * j + model::HEAD] - h;
+        assert!((head(&pc, hc) - head(&pr, hr)).length() < 0.05, "frame {k}");
+    }
+}

@@ -171,8 +171,10 @@ impl GenerationBackend for WorkerBackend {
             let mut job = JobRequest::from_compiled(&request.compiled);
             // A preview decode costs about one denoiser pass: a few per second is enough to watch,
             // and DESIGN.md asks for one at least every 250 ms. The worker decodes early enough that
-            // the next step would not push the gap past 200 ms (measured with scripts/profile_ui.sh).
-            job.preview_every = PreviewEvery::Interval(Duration::from_millis(200));
+            // the next step would not push the gap past this deadline; step times vary with the
+            // renderer's load, so it sits well inside 250 ms (scripts/profile_ui.sh: a 200 ms deadline
+            // gave a 270 ms p99 under lavapipe).
+            job.preview_every = PreviewEvery::Interval(Duration::from_millis(160));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
                 if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {
