@@ -91,10 +91,10 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
     );
 }
 
-// Measured when the model was shipped (session 3): SRA 9/14 = 0.643, content 5/14 = 0.357, skating
-// 0.438 (session 2's model: 0.643, 0.071, 0.566). Two generations of margin each way, since other CPUs
-// take other matrix kernels.
-const SRA_MIN: f64 = 0.5;
-const CONTENT_MIN: f64 = 0.2;
+// Measured when the model was shipped (session 4): SRA 12/14 = 0.857, content 7/14 = 0.500, skating
+// 0.438 raw and 0.234 after the cleanup (session 3's model: 0.643, 0.357, 0.438 and 0.203). Two
+// generations of margin each way, since other CPUs take other matrix kernels.
+const SRA_MIN: f64 = 0.7;
+const CONTENT_MIN: f64 = 0.35;
 const SKATE_MAX: f64 = 0.5;
 const CLEAN_SKATE_MAX: f64 = 0.3;
