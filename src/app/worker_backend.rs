@@ -171,10 +171,12 @@ impl GenerationBackend for WorkerBackend {
             let mut job = JobRequest::from_compiled(&request.compiled);
             // A preview decode costs about one denoiser pass: a few per second is enough to watch,
             // and DESIGN.md asks for one at least every 250 ms. The worker decodes early enough that
-            // the next step would not push the gap past this deadline; step times vary with the
-            // renderer's load, so it sits well inside 250 ms (scripts/profile_ui.sh: a 200 ms deadline
-            // gave a 270 ms p99 under lavapipe).
-            job.preview_every = PreviewEvery::Interval(Duration::from_millis(160));
+            // the next step would not push the gap past this deadline. The UI picks a preview up on
+            // its next frame, so on a software renderer (~110 ms frames) gaps come in whole frames:
+            // under lavapipe (scripts/profile_ui.sh) 200 ms gave median gaps of 204 and 214 ms and
+            // p99 270 and 307 ms in two runs; 160 ms was worse (median 255, p99 339: more decodes,
+            // slower frames).
+            job.preview_every = PreviewEvery::Interval(Duration::from_millis(200));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
                 if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {
