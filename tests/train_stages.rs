@@ -57,12 +57,13 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
     assert_eq!(s.steps, 130);
     let model = Model::load(&run.path().join("model")).unwrap();
     assert!(!model.is_random_init());
-    let gate = model
+    // The first gate by name (the map's own order differs between loads).
+    let (gate_name, gate) = model
         .tensors()
         .iter()
-        .find(|(k, _)| k.starts_with("denoiser.sam.") && k.contains("k_gate"))
-        .unwrap()
-        .1;
+        .filter(|(k, _)| k.starts_with("denoiser.sam.") && k.contains("k_gate"))
+        .min_by_key(|(k, _)| k.as_str())
+        .unwrap();
     let moved = max_abs(gate);
     assert!(moved > 0.0, "SAM gates are still zero after training");
     // SAM fitted the style code's content eraser, kept it through the resume, and the model applies it.
@@ -100,13 +101,7 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
     warm.warm_start = Some(run.path().join("sam").join("checkpoint.safetensors"));
     train_stage(Stage::Sam, &warm).unwrap();
     let model2 = Model::load(&run2.path().join("model")).unwrap();
-    let gate2 = model2
-        .tensors()
-        .iter()
-        .find(|(k, _)| k.starts_with("denoiser.sam.") && k.contains("k_gate"))
-        .unwrap()
-        .1
-        .clone();
+    let gate2 = &model2.tensors()[gate_name];
     let diff = max_abs(&(gate2 - gate).unwrap());
     assert!(
         diff < 1e-6 * moved.max(1.0),
