@@ -205,18 +205,38 @@ pub fn data_build(src: &Path, out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+#[derive(clap::Args)]
 pub struct TrainArgs {
     pub stage: flexmogen::train::stages::Stage,
+    /// The built training set (`flexmogen data build --out`).
+    #[arg(long)]
     pub data: std::path::PathBuf,
+    /// The run folder; each stage writes `OUT/<stage>/`, `sam` also `OUT/model/`.
+    #[arg(long)]
     pub out: std::path::PathBuf,
+    /// Wall-time budget.
+    #[arg(long)]
     pub minutes: Option<f64>,
+    #[arg(long, default_value_t = 20000)]
     pub steps: usize,
+    #[arg(long, default_value_t = 16)]
     pub batch: usize,
+    #[arg(long, default_value_t = 160)]
     pub max_frames: usize,
+    #[arg(long, default_value_t = 5e-4)]
     pub lr: f64,
+    /// Continue from OUT/<stage>/checkpoint.safetensors: the whole network as it was saved, frozen
+    /// backbone included (to move SAM onto a retrained t2m, use --warm-start in a new folder).
+    #[arg(long)]
     pub resume: bool,
+    /// `default` (DESIGN.md's CPU sizes) or `tiny` (tests).
+    #[arg(long, default_value = "default")]
     pub config: String,
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// A fresh run starts this stage's trained weights from another run's checkpoint (SAM on a
+    /// retrained backbone).
+    #[arg(long, value_name = "CHECKPOINT", conflicts_with = "resume")]
     pub warm_start: Option<std::path::PathBuf>,
 }
 

@@ -41,39 +41,7 @@ enum Command {
     /// Retarget a BVH file onto the model skeleton (30 fps) and write .bvh, .glb or .gltf.
     Convert { input: PathBuf, output: PathBuf },
     /// Train one stage of the model (vae → style → t2m → sam; classifiers for evaluation).
-    Train {
-        stage: flexmogen::train::stages::Stage,
-        /// The built training set (`flexmogen data build --out`).
-        #[arg(long)]
-        data: PathBuf,
-        /// The run folder; each stage writes `OUT/<stage>/`, `sam` also `OUT/model/`.
-        #[arg(long)]
-        out: PathBuf,
-        /// Wall-time budget.
-        #[arg(long)]
-        minutes: Option<f64>,
-        #[arg(long, default_value_t = 20000)]
-        steps: usize,
-        #[arg(long, default_value_t = 16)]
-        batch: usize,
-        #[arg(long, default_value_t = 160)]
-        max_frames: usize,
-        #[arg(long, default_value_t = 5e-4)]
-        lr: f64,
-        /// Continue from OUT/<stage>/checkpoint.safetensors: the whole network as it was saved, frozen
-        /// backbone included (to move SAM onto a retrained t2m, use --warm-start in a new folder).
-        #[arg(long)]
-        resume: bool,
-        /// `default` (DESIGN.md's CPU sizes) or `tiny` (tests).
-        #[arg(long, default_value = "default")]
-        config: String,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// A fresh run starts this stage's trained weights from another run's checkpoint (SAM on a
-        /// retrained backbone).
-        #[arg(long, value_name = "CHECKPOINT", conflicts_with = "resume")]
-        warm_start: Option<PathBuf>,
-    },
+    Train(cli::TrainArgs),
     /// DESIGN.md's evaluation protocol: writes a Markdown report.
     Eval {
         #[arg(long)]
@@ -254,7 +222,7 @@ fn main() -> ExitCode {
     // (`flexmogen bench`: time(3,200)/time(200) 16.4 with it, 18.0 without; 200 frames equal).
     if matches!(
         cli.command,
-        Some(Command::Train { .. }) | Some(Command::Bench { train: true, .. })
+        Some(Command::Train(_)) | Some(Command::Bench { train: true, .. })
     ) {
         flexmogen::configure_cpu_threads();
     }
@@ -273,33 +241,7 @@ fn main() -> ExitCode {
         Some(Command::Convert { input, output }) => cli::convert(&input, &output)
             .map_err(Into::into)
             .map(|msg| eprintln!("{msg}")),
-        Some(Command::Train {
-            stage,
-            data,
-            out,
-            minutes,
-            steps,
-            batch,
-            max_frames,
-            lr,
-            resume,
-            config,
-            seed,
-            warm_start,
-        }) => cli::train(cli::TrainArgs {
-            stage,
-            data,
-            out,
-            minutes,
-            steps,
-            batch,
-            max_frames,
-            lr,
-            resume,
-            config,
-            seed,
-            warm_start,
-        }),
+        Some(Command::Train(a)) => cli::train(a),
         Some(Command::Eval {
             model,
             data,

@@ -963,19 +963,7 @@ impl TimelineWidget {
             ui.close();
         }
         ui.separator();
-        if ui
-            .button(if muted { "Unmute lane" } else { "Mute lane" })
-            .clicked()
-        {
-            send(
-                tx,
-                AppCommand::Edit(Edit::SetMute {
-                    lane,
-                    muted: !muted,
-                }),
-            );
-            ui.close();
-        }
+        mute_lane_entry(ui, lane, muted, tx);
         if ui
             .button(if solo { "Unsolo lane" } else { "Solo lane" })
             .clicked()
@@ -1092,18 +1080,23 @@ impl TimelineWidget {
         }
         ui.separator();
         let (muted, _) = doc.lane_flags(lane).unwrap_or((false, false));
-        if ui
-            .button(if muted { "Unmute lane" } else { "Mute lane" })
-            .clicked()
-        {
-            send(
-                tx,
-                AppCommand::Edit(Edit::SetMute {
-                    lane,
-                    muted: !muted,
-                }),
-            );
-            ui.close();
-        }
+        mute_lane_entry(ui, lane, muted, tx);
+    }
+}
+
+/// The "Mute lane" / "Unmute lane" entry of the lane and clip context menus.
+fn mute_lane_entry(ui: &mut egui::Ui, lane: LaneId, muted: bool, tx: &Sender<AppCommand>) {
+    if ui
+        .button(if muted { "Unmute lane" } else { "Mute lane" })
+        .clicked()
+    {
+        send(
+            tx,
+            AppCommand::Edit(Edit::SetMute {
+                lane,
+                muted: !muted,
+            }),
+        );
+        ui.close();
     }
 }

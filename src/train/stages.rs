@@ -595,6 +595,21 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
             p.display()
         );
     }
+    if let (true, Some(p)) = (resuming, &prev) {
+        // A resumed checkpoint holds the frozen layers it was trained with; a newer previous stage
+        // is not picked up, which is easy to miss after retraining it.
+        let mtime = |f: &Path| std::fs::metadata(f).and_then(|m| m.modified()).ok();
+        if let (Some(a), Some(b)) = (mtime(p), mtime(&ro.out.join(CHECKPOINT))) {
+            if a > b {
+                eprintln!(
+                    "warning: {} is newer than the {} checkpoint, which keeps the weights it was \
+                     trained on; to train on the new ones, start a new run folder with --warm-start",
+                    p.display(),
+                    stage.name()
+                );
+            }
+        }
+    }
     let from = if resuming { None } else { prev.as_deref() };
     let mut b = build_nets(&o.config, &store, from, &dev)?;
     if stage == Stage::Sam && !resuming {
