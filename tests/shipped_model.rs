@@ -92,9 +92,9 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
 }
 
 // Measured when the model was shipped (session 4): SRA 12/14 = 0.857, content 7/14 = 0.500, skating
-// 0.438 raw and 0.234 after the cleanup (session 3's model: 0.643, 0.357, 0.438 and 0.203). Two
+// 0.438 raw and 0.057 after the cleanup (session 3's model: 0.643, 0.357 and 0.438). Two
 // generations of margin each way, since other CPUs take other matrix kernels.
 const SRA_MIN: f64 = 0.7;
 const CONTENT_MIN: f64 = 0.35;
 const SKATE_MAX: f64 = 0.5;
-const CLEAN_SKATE_MAX: f64 = 0.3;
+const CLEAN_SKATE_MAX: f64 = 0.12;

@@ -3,13 +3,16 @@
 //! feet that glide a few centimetres per frame while the model says they are planted; real capture
 //! almost never does that (DESIGN.md's skating ratio: 0.004 on real clips, 0.4 decoded).
 //!
-//! A foot is planted on a frame when the model's decoded contact channel says so or its toe is within
-//! [`GROUNDED_TOE_HEIGHT`] of the floor. While planted, the whole foot (ankle and toe) is shifted
+//! A foot is planted on a frame when it moves slower than [`FootLockOptions::grounded_max_speed`] and
+//! either the model's decoded contact channel says so (with the foot low) or its toe is within
+//! [`GROUNDED_TOE_HEIGHT`] of the floor. First the root's path is corrected: on frames where a planted
+//! foot is also the slower of the two (a stance foot), the root loses that foot's slide beyond what a
+//! rolling foot does in capture. Then, while planted, the whole foot (ankle and toe) is shifted
 //! horizontally so the toe stays where it landed, keeping the foot's own world rotation (so it can
-//! still roll onto the ball); the hip and knee rotations change to put the ankle there, bending in
-//! the knee's original plane. After lift-off the shift fades out over [`FootLockOptions::release_frames`].
-//! A shift never grows past [`FootLockOptions::max_shift`]: past that the pin is dragged along, so a
-//! foot the body has left behind slides rather than stretching the leg.
+//! still roll onto the ball); the hip and knee rotations change to put the ankle there, the knee
+//! turning only about its bend axis. After lift-off the shift fades out over
+//! [`FootLockOptions::release_frames`]. A shift never grows past [`FootLockOptions::max_shift`]: past
+//! that the pin is dragged along, so a foot the body has left behind slides rather than stretching the leg.
 
 use super::features::{
     Features, CONTACTS, CONTACT_MAX_HEIGHT_ANKLE, CONTACT_MAX_HEIGHT_TOE, CONTACT_MAX_SPEED,
@@ -39,6 +42,8 @@ pub struct FootLockOptions {
     pub fill_gaps: usize,
     /// Correct the root trajectory from the planted feet before pinning them.
     pub correct_root: bool,
+    /// Pin only the slower of two low feet (as the root correction follows only it).
+    pub stance_only: bool,
 }
 
 impl Default for FootLockOptions {
@@ -51,6 +56,7 @@ impl Default for FootLockOptions {
             release_frames: 8,
             fill_gaps: 2,
             correct_root: true,
+            stance_only: false,
         }
     }
 }
@@ -122,34 +128,35 @@ pub fn lock_feet(
         let q = poses[(f + 1).min(n - 1)].positions[leg.toe];
         Vec2::new(q.x - p.x, q.z - p.z).length()
     };
-    let planted: Vec<Vec<bool>> = LEGS
-        .iter()
-        .enumerate()
-        .map(|(side, leg)| {
-            let other = &LEGS[1 - side];
-            let mut planted: Vec<bool> = (0..n)
-                .map(|f| {
-                    let by_channel = contacts
-                        .get(f)
-                        .is_some_and(|c| c[side] > o.contact_threshold);
-                    let p = poses[f].positions[leg.toe];
-                    let speed = toe_speed(f, leg);
-                    let low = p.y < CONTACT_MAX_HEIGHT_TOE
-                        || poses[f].positions[leg.foot].y < CONTACT_MAX_HEIGHT_ANKLE;
-                    // A stance foot is the slower one; a low foot passing the other is swinging
-                    // (and pinning it, or following it with the root, drags the body backwards).
-                    let slower = speed < CONTACT_MAX_SPEED || speed <= toe_speed(f, other) + 1.0;
-                    slower
-                        && speed < o.grounded_max_speed
-                        && ((by_channel && low) || p.y < o.grounded_toe_height)
-                })
-                .collect();
-            fill_short_gaps(&mut planted, o.fill_gaps);
-            planted
-        })
-        .collect();
+    // Two sets per foot: `planted` (pinned by the IK) and `stance` (followed by the root). A stance foot
+    // is also the slower one: a low foot passing the other is swinging, and following it with the root
+    // would drag the body backwards (it cut a decoded walk's travel by two thirds).
+    let mut planted: Vec<Vec<bool>> = Vec::with_capacity(2);
+    let mut stance: Vec<Vec<bool>> = Vec::with_capacity(2);
+    for (side, leg) in LEGS.iter().enumerate() {
+        let other = &LEGS[1 - side];
+        let (mut pin, mut follow) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for (f, pose) in poses.iter().enumerate() {
+            let by_channel = contacts
+                .get(f)
+                .is_some_and(|c| c[side] > o.contact_threshold);
+            let p = pose.positions[leg.toe];
+            let speed = toe_speed(f, leg);
+            let low = p.y < CONTACT_MAX_HEIGHT_TOE
+                || pose.positions[leg.foot].y < CONTACT_MAX_HEIGHT_ANKLE;
+            let on = speed < o.grounded_max_speed
+                && ((by_channel && low) || p.y < o.grounded_toe_height);
+            let slower = speed < CONTACT_MAX_SPEED || speed <= toe_speed(f, other) + 1.0;
+            pin.push(on && (slower || !o.stance_only));
+            follow.push(on && slower);
+        }
+        fill_short_gaps(&mut pin, o.fill_gaps);
+        fill_short_gaps(&mut follow, o.fill_gaps);
+        planted.push(pin);
+        stance.push(follow);
+    }
     report.root_offset = if o.correct_root {
-        correct_root(motion, &poses, &planted)
+        correct_root(motion, &poses, &stance)
     } else {
         vec![Vec3::ZERO; n]
     };
