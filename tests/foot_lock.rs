@@ -3,7 +3,7 @@
 
 use flexmogen::io::dataset;
 use flexmogen::motion::features;
-use flexmogen::motion::foot_lock::{contact_values, lock_feet, FootLockOptions};
+use flexmogen::motion::foot_lock::clean_up;
 use flexmogen::motion::model;
 use flexmogen::train::metrics::foot_skating_ratio;
 
@@ -35,7 +35,7 @@ fn a_gliding_walk_is_pinned_and_nothing_but_the_legs_moves() {
         }
         let before = foot_skating_ratio(&glide);
         let mut fixed = glide.clone();
-        let report = lock_feet(&mut fixed, &contact_values(&f), &FootLockOptions::default());
+        let report = clean_up(&mut fixed, &f);
         let after = foot_skating_ratio(&fixed);
         eprintln!("{name}: skating {before:.3} -> {after:.3}, {report:?}");
         assert!(before > 0.2, "{name}: the glide should skate ({before})");
@@ -85,7 +85,7 @@ fn a_gliding_walk_is_pinned_and_nothing_but_the_legs_moves() {
 fn clean_capture_is_left_nearly_alone() {
     let (f, m) = decoded("dataset-2_walk_elderly_002.bvh");
     let mut fixed = m.clone();
-    lock_feet(&mut fixed, &contact_values(&f), &FootLockOptions::default());
+    clean_up(&mut fixed, &f);
     let (a, b) = (m.world_positions(), fixed.world_positions());
     let moves: Vec<f32> = a.iter().zip(&b).map(|(x, y)| (*x - *y).length()).collect();
     let mean_move = moves.iter().sum::<f32>() / moves.len() as f32;

@@ -60,11 +60,7 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
             content_hits += (CONTENTS[c] == content) as usize;
             let mut motion = features::decode(&f, 30.0, Default::default()).unwrap();
             skate += foot_skating_ratio(&motion) as f64;
-            foot_lock::lock_feet(
-                &mut motion,
-                &foot_lock::contact_values(&f),
-                &Default::default(),
-            );
+            foot_lock::clean_up(&mut motion, &f);
             clean += foot_skating_ratio(&motion) as f64;
             n += 1;
         }

@@ -391,11 +391,7 @@ pub fn keep_mask(tokens: usize, frames: &Range<usize>, frames_per_token: usize) 
 fn features_to_motion(f: &features::Features, foot_lock: bool) -> Result<Motion, WorkerError> {
     let mut motion = features::decode(f, FPS, RootStart::default())?;
     if foot_lock {
-        foot_lock::lock_feet(
-            &mut motion,
-            &foot_lock::contact_values(f),
-            &Default::default(),
-        );
+        foot_lock::clean_up(&mut motion, f);
     }
     Ok(motion)
 }

@@ -43,6 +43,18 @@ impl Motion {
         out
     }
 
+    /// The world pose of every frame.
+    pub fn world_poses(&self) -> Vec<WorldPose> {
+        let parents = self.parents();
+        (0..self.num_frames())
+            .map(|f| {
+                let mut pose = WorldPose::default();
+                world_pose(&parents, self.rotations(f), self.translations(f), &mut pose);
+                pose
+            })
+            .collect()
+    }
+
     /// World positions of every joint at every frame, `frames × joints`.
     pub fn world_positions(&self) -> Vec<Vec3> {
         let parents = self.parents();

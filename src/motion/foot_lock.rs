@@ -17,7 +17,7 @@
 use super::features::{
     Features, CONTACTS, CONTACT_MAX_HEIGHT_ANKLE, CONTACT_MAX_HEIGHT_TOE, CONTACT_MAX_SPEED,
 };
-use super::fk::{world_pose, WorldPose};
+use super::fk::WorldPose;
 use super::model::{self, NUM_JOINTS};
 use super::Motion;
 use glam::{Quat, Vec2, Vec3};
@@ -42,8 +42,6 @@ pub struct FootLockOptions {
     pub fill_gaps: usize,
     /// Correct the root trajectory from the planted feet before pinning them.
     pub correct_root: bool,
-    /// Pin only the slower of two low feet (as the root correction follows only it).
-    pub stance_only: bool,
 }
 
 impl Default for FootLockOptions {
@@ -56,7 +54,6 @@ impl Default for FootLockOptions {
             release_frames: 8,
             fill_gaps: 2,
             correct_root: true,
-            stance_only: false,
         }
     }
 }
@@ -109,6 +106,16 @@ const LEGS: [Leg; 2] = [
     },
 ];
 
+/// The cleanup the app applies: [`lock_feet`] with the decoded contacts of `decoded` (the features the
+/// motion was decoded from) and the default options.
+pub fn clean_up(motion: &mut Motion, decoded: &Features) -> FootLockReport {
+    lock_feet(
+        motion,
+        &contact_values(decoded),
+        &FootLockOptions::default(),
+    )
+}
+
 /// Pins planted feet of a model-skeleton motion in place. `contacts` holds the decoded contact channel
 /// per frame (see [`contact_values`]); pass an empty slice to use toe height alone. Motions on another
 /// skeleton are left untouched.
@@ -122,7 +129,7 @@ pub fn lock_feet(
     if motion.num_joints() != NUM_JOINTS || n == 0 {
         return report;
     }
-    let poses = world_poses(motion);
+    let poses = motion.world_poses();
     let toe_speed = |f: usize, leg: &Leg| {
         let p = poses[f].positions[leg.toe];
         let q = poses[(f + 1).min(n - 1)].positions[leg.toe];
@@ -147,7 +154,7 @@ pub fn lock_feet(
             let on = speed < o.grounded_max_speed
                 && ((by_channel && low) || p.y < o.grounded_toe_height);
             let slower = speed < CONTACT_MAX_SPEED || speed <= toe_speed(f, other) + 1.0;
-            pin.push(on && (slower || !o.stance_only));
+            pin.push(on);
             follow.push(on && slower);
         }
         fill_short_gaps(&mut pin, o.fill_gaps);
@@ -160,7 +167,7 @@ pub fn lock_feet(
     } else {
         vec![Vec3::ZERO; n]
     };
-    let poses = world_poses(motion);
+    let poses = motion.world_poses();
     for (side, leg) in LEGS.iter().enumerate() {
         let planted = &planted[side];
         let toe_xz = |f: usize| {
@@ -185,22 +192,6 @@ pub fn lock_feet(
         report.mean_shift /= report.adjusted as f32;
     }
     report
-}
-
-fn world_poses(motion: &Motion) -> Vec<WorldPose> {
-    let parents = motion.parents();
-    (0..motion.num_frames())
-        .map(|f| {
-            let mut p = WorldPose::default();
-            world_pose(
-                &parents,
-                motion.rotations(f),
-                motion.translations(f),
-                &mut p,
-            );
-            p
-        })
-        .collect()
 }
 
 /// Moves the root so that feet planted on two consecutive frames do not slide between them (their mean

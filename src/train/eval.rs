@@ -293,11 +293,7 @@ fn exported(f: &Features, lock: bool) -> anyhow::Result<(Features, f32, f32)> {
         return Ok((f.clone(), raw, raw));
     }
     let before = motion.clone();
-    let report = foot_lock::lock_feet(
-        &mut motion,
-        &foot_lock::contact_values(f),
-        &Default::default(),
-    );
+    let report = foot_lock::clean_up(&mut motion, f);
     // Only what the cleanup changed is added to the model's features: re-encoding everything would also
     // re-orthonormalize the model's 6D rotations, which moves low-variance channels by many standard
     // deviations and says nothing about the motion.
