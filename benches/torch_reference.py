@@ -251,13 +251,14 @@ def main():
 
     timed_variants = VARIANTS if args.time_literal else VARIANTS[1:]
     omp = os.environ["OMP_WAIT_POLICY"]
-    print(f"OMP_WAIT_POLICY={omp}; candle runs with RAYON_NUM_THREADS={args.threads}")
+    print(f"OMP_WAIT_POLICY={omp}; candle runs with FLEXMOGEN_THREADS={args.threads} "
+          "(its step split over that many threads, one thread per matrix product)")
     rounds = []
     for r in range(max(1, args.rounds)):
         if not args.no_run:
             cmd = [str(args.bin), "bench", "--reference-dump", str(args.dump),
                    "--model", str(args.model), "--repeats", str(args.repeats)]
-            env = dict(os.environ, RAYON_NUM_THREADS=str(args.threads))
+            env = dict(os.environ, FLEXMOGEN_THREADS=str(args.threads), RAYON_NUM_THREADS="1")
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
         candle = json.loads((args.dump / "candle_timing.json").read_text())
         inp = load_file(args.dump / "inputs.safetensors")

@@ -26,3 +26,17 @@ pub fn configure_cpu_threads() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
 }
+
+/// Sampling: one thread per matrix product, and the denoiser's own split of each step into
+/// independent units (CFG rows × chunks) over the cores instead ([`inference::compute_threads`]).
+/// Call once at start-up, before any tensor work; `RAYON_NUM_THREADS`, when set, wins.
+///
+/// At sampling sizes (150 rows × 256 wide) gemm's two-thread split lost to one thread (200 frames ×
+/// 100 steps: 1.85 s with it, 1.69 s without; benches/README.md), because each product is too
+/// small to amortize the hand-over. The element-wise pool is left as it is.
+pub fn configure_inference_threads() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // Single-threaded at this point (start of main), so setting the environment is sound.
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+}

@@ -226,6 +226,15 @@ fn main() -> ExitCode {
     ) {
         flexmogen::configure_cpu_threads();
     }
+    // Sampling: one thread per matrix product, the denoiser's units spread over the cores.
+    if matches!(
+        cli.command,
+        None | Some(Command::Generate { .. })
+            | Some(Command::Eval { .. })
+            | Some(Command::Bench { train: false, .. })
+    ) {
+        flexmogen::configure_inference_threads();
+    }
     let result: anyhow::Result<()> = match cli.command.take() {
         None => run_app(&cli),
         Some(Command::Inspect { file, json }) => cli::inspect(&file).map_err(Into::into).map(|i| {

@@ -1,7 +1,7 @@
 //! Denoiser, SAM, CFG, chunking and determinism.
 
 use candle_core::{Device, Tensor};
-use flexmogen::inference::chunked::{forward_chunked, prepare_rows, PlanCache, Row};
+use flexmogen::inference::chunked::{forward_chunked, prepare_rows, split_work, PlanCache, Row};
 use flexmogen::inference::{
     weights, Conditions, Guidance, GuidedDenoiser, Model, ModelConfig, SampleOptions, SeededRng,
     WeightsSource, X0Predictor,
@@ -84,8 +84,8 @@ fn zero_gate_sam_leaves_the_output_exactly_unchanged() {
     .unwrap();
     assert!(no_style.sam.is_none(), "no style at all = SAM not run");
     let plans = PlanCache::default();
-    let a = forward_chunked(den, &z, 500, &with_style, None, &plans).unwrap();
-    let b = forward_chunked(den, &z, 500, &no_style, None, &plans).unwrap();
+    let a = forward_chunked(den, &z, 500, &with_style, None, &plans, 1).unwrap();
+    let b = forward_chunked(den, &z, 500, &no_style, None, &plans, 1).unwrap();
     assert_eq!(a.to_vec3::<f32>().unwrap(), b.to_vec3::<f32>().unwrap());
 
     // With live gates the style does change the output (the test above is not vacuous).
@@ -107,6 +107,7 @@ fn zero_gate_sam_leaves_the_output_exactly_unchanged() {
         .unwrap(),
         None,
         &plans,
+        1,
     )
     .unwrap();
     let b = forward_chunked(
@@ -125,6 +126,7 @@ fn zero_gate_sam_leaves_the_output_exactly_unchanged() {
         .unwrap(),
         None,
         &plans,
+        1,
     )
     .unwrap();
     assert!(max_abs(&a, &b) > 1e-4);
@@ -158,7 +160,7 @@ fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
         &dev,
     )
     .unwrap();
-    let b = forward_chunked(den, &z, 321, &plain, None, &PlanCache::default()).unwrap();
+    let b = forward_chunked(den, &z, 321, &plain, None, &PlanCache::default(), 1).unwrap();
     let d = max_abs(&a, &b);
     assert!(d <= 1e-5, "CFG(1, 0) vs G(c, ∅): {d}");
 
@@ -169,7 +171,7 @@ fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
     let a = guided.predict_x0(&z, 321).unwrap();
     let pass = |text, style| {
         let p = prepare_rows(den, &cond, &[Row { text, style }], &dev).unwrap();
-        forward_chunked(den, &z, 321, &p, None, &PlanCache::default()).unwrap()
+        forward_chunked(den, &z, 321, &p, None, &PlanCache::default(), 1).unwrap()
     };
     let (g0, gc, gs) = (pass(false, false), pass(true, false), pass(false, true));
     let expect = (&g0 + ((&gc - &g0).unwrap() * 2.0).unwrap() + (&gs - &g0).unwrap()).unwrap();
@@ -188,8 +190,12 @@ fn chunked_equals_full_pass_on_500_tokens_default_config() {
     let z = SeededRng::new(2)
         .randn(&[1, n, cfg.latent_dim()], &dev)
         .unwrap();
-    let full = GuidedDenoiser::new(den, &cond, Guidance::default(), None, &dev).unwrap();
-    let chunked = GuidedDenoiser::new(den, &cond, Guidance::default(), Some(96), &dev).unwrap();
+    let full = GuidedDenoiser::new(den, &cond, Guidance::default(), None, &dev)
+        .unwrap()
+        .with_threads(1);
+    let chunked = GuidedDenoiser::new(den, &cond, Guidance::default(), Some(96), &dev)
+        .unwrap()
+        .with_threads(1);
     let a = full.predict_x0(&z, 700).unwrap();
     let b = chunked.predict_x0(&z, 700).unwrap();
     let d = max_abs(&a, &b);
@@ -270,4 +276,62 @@ fn callback_sees_every_step_and_cancel_stops() {
         r,
         Err(flexmogen::inference::InferenceError::Cancelled)
     ));
+}
+
+#[test]
+fn a_step_split_over_threads_equals_one_pass() {
+    let cfg = ModelConfig::default_cpu();
+    let model = model_with_live_sam(&cfg, 5);
+    let den = &model.nets.denoiser;
+    let dev = Device::Cpu;
+    // 50 tokens (200 frames: the rows are split) and 300 tokens (the tokens are split).
+    for n in [50, 300] {
+        let cond = conditions(&model, n, 9);
+        let z = SeededRng::new(4)
+            .randn(&[1, n, cfg.latent_dim()], &dev)
+            .unwrap();
+        let g = |threads| {
+            GuidedDenoiser::new(den, &cond, Guidance::default(), Some(1024), &dev)
+                .unwrap()
+                .with_threads(threads)
+                .predict_x0(&z, 400)
+                .unwrap()
+        };
+        let one = g(1);
+        for threads in [2, 3, 5] {
+            let d = max_abs(&one, &g(threads));
+            assert!(d <= 1e-4, "{n} tokens, {threads} threads vs 1: {d}");
+        }
+    }
+}
+
+#[test]
+fn work_split_balances_rows_for_short_and_tokens_for_long_sequences() {
+    let halo = 32;
+    // One thread: one pass (or the memory chunks), never more.
+    let (s, g) = split_work(800, 3, halo, Some(1024), 1);
+    assert_eq!((s.len(), g), (1, vec![(0, 3)]));
+    let (s, _) = split_work(3000, 3, halo, Some(1024), 1);
+    assert_eq!(s.len(), 3);
+    // 200 frames on 2 threads: the halo would cost more than a chunk, so the rows split 2 + 1.
+    let (s, g) = split_work(50, 3, halo, Some(1024), 2);
+    assert_eq!(s, vec![(0, 50, 0, 50)]);
+    assert_eq!(g, vec![(0, 2), (2, 1)]);
+    // 3,200 frames on 2 threads: two chunks of all three rows (2 × 432 token-rows each).
+    let (s, g) = split_work(800, 3, halo, Some(1024), 2);
+    assert_eq!(s, vec![(0, 400, 0, 432), (400, 800, 368, 800)]);
+    assert_eq!(g, vec![(0, 3)]);
+    // Every split covers every token exactly once, in order, and every row.
+    for (n, rows, threads) in [(7, 1, 4), (50, 2, 3), (1000, 3, 8), (2500, 3, 2)] {
+        let (s, g) = split_work(n, rows, halo, Some(1024), threads);
+        assert_eq!(s.first().unwrap().0, 0);
+        assert_eq!(s.last().unwrap().1, n);
+        for w in s.windows(2) {
+            assert_eq!(w[0].1, w[1].0);
+        }
+        for &(cs, ce, a, b) in &s {
+            assert!(a <= cs && ce <= b && b - a <= 1024 + 2 * halo);
+        }
+        assert_eq!(g.iter().map(|&(_, l)| l).sum::<usize>(), rows);
+    }
 }

@@ -202,10 +202,11 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
     }
 
     let short = best(opts.frames, opts.ratio_steps)?;
-    let long = time_generate(model, opts.long_frames, opts.ratio_steps)?;
+    // The same estimator (minimum of the repeats) for both lengths.
+    let long = best(opts.long_frames, opts.ratio_steps)?;
     time_generate(model, opts.memory_frames, opts.memory_steps)?;
     Ok(BenchReport {
-        threads: candle_core::utils::get_num_threads(),
+        threads: super::compute_threads(),
         load_average: load,
         cpu_secs_100_steps: secs_100.1,
         cpu_secs_50_steps: secs_50.1,

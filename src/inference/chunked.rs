@@ -12,8 +12,9 @@ use super::denoiser::{Denoiser, Prepared};
 use super::diffusion::{Guidance, X0Predictor};
 use super::{Conditions, InferenceError};
 use candle_core::{Device, Result, Tensor};
-use std::cell::RefCell;
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 /// Which conditions a CFG row keeps.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -22,19 +23,20 @@ pub struct Row {
     pub style: bool,
 }
 
-/// Band plans by sequence length, reused across steps.
+/// Band plans by sequence length, reused across steps (and shared by the worker threads of a step).
 #[derive(Default)]
 pub struct PlanCache {
-    plans: RefCell<HashMap<usize, BandPlan>>,
+    plans: Mutex<HashMap<usize, BandPlan>>,
 }
 
 impl PlanCache {
     fn get(&self, den: &Denoiser, n: usize, dev: &Device) -> Result<BandPlan> {
-        if let Some(p) = self.plans.borrow().get(&n) {
+        let mut plans = self.plans.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(p) = plans.get(&n) {
             return Ok(p.clone());
         }
         let p = den.plan(n, None, dev)?;
-        self.plans.borrow_mut().insert(n, p.clone());
+        plans.insert(n, p.clone());
         Ok(p)
     }
 }
@@ -133,8 +135,93 @@ pub fn prepare_rows(
     Ok(RowInputs::new(den, cond, rows, dev)?.prepare(den)?)
 }
 
+/// `(core start, core end, input start, input end)` of one chunk of the sequence.
+pub type Span = (usize, usize, usize, usize);
+
+/// `k` balanced chunks of `n` tokens, each read with `halo` tokens either side.
+fn spans(n: usize, k: usize, halo: usize) -> Vec<Span> {
+    if k <= 1 {
+        return vec![(0, n, 0, n)];
+    }
+    let core = n.div_ceil(k);
+    (0..k)
+        .map(|i| {
+            let (s, e) = (i * core, ((i + 1) * core).min(n));
+            (s, e, s.saturating_sub(halo), (e + halo).min(n))
+        })
+        .filter(|&(s, e, _, _)| s < e)
+        .collect()
+}
+
+/// Splits one step into chunks × row groups for `threads` threads: the split whose largest thread
+/// load (rows × tokens read, halos included, placed largest first on the least loaded thread) is
+/// smallest. At least `n / chunk` chunks (the memory bound). Short sequences split their CFG rows
+/// (a halo would cost more than the chunk); long ones split their tokens, which balances 3 rows
+/// over 2 threads where a row split cannot. Returns the spans and the row groups `(start, len)`.
+pub fn split_work(
+    n: usize,
+    rows: usize,
+    halo: usize,
+    chunk: Option<usize>,
+    threads: usize,
+) -> (Vec<Span>, Vec<(usize, usize)>) {
+    let min_k = match chunk {
+        Some(c) if n > c + 2 * halo => n.div_ceil(c.max(1)),
+        _ => 1,
+    };
+    // A unit's fixed cost (op dispatch, packing the weights) in token-rows, so ties go to fewer units.
+    const UNIT_COST: usize = 8;
+    let rows = rows.max(1);
+    let mut best: Option<(usize, Vec<Span>, usize)> = None;
+    let max_k = if threads > 1 {
+        min_k + 2 * threads
+    } else {
+        min_k
+    };
+    for k in min_k..=max_k {
+        let sp = spans(n, k, halo);
+        for g in 1..=rows.min(threads) {
+            let mut costs: Vec<usize> = sp
+                .iter()
+                .flat_map(|&(_, _, a, b)| {
+                    (0..g).map(move |j| (b - a) * group_len(rows, g, j) + UNIT_COST)
+                })
+                .collect();
+            costs.sort_unstable_by(|a, b| b.cmp(a));
+            let mut load = vec![0usize; threads.min(costs.len()).max(1)];
+            for c in costs {
+                let i = (0..load.len()).min_by_key(|&i| load[i]).unwrap_or(0);
+                load[i] += c;
+            }
+            let makespan = load.into_iter().max().unwrap_or(0);
+            if best.as_ref().is_none_or(|(m, _, _)| makespan < *m) {
+                best = Some((makespan, sp.clone(), g));
+            }
+        }
+    }
+    let (_, sp, g) = best.unwrap_or_else(|| (0, spans(n, min_k, halo), 1));
+    let groups = (0..g)
+        .map(|j| {
+            let start: usize = (0..j).map(|i| group_len(rows, g, i)).sum();
+            (start, group_len(rows, g, j))
+        })
+        .collect();
+    (sp, groups)
+}
+
+/// Rows in group `j` of `rows` split into `g` groups as evenly as possible, larger groups first.
+fn group_len(rows: usize, g: usize, j: usize) -> usize {
+    rows / g + (j < rows % g) as usize
+}
+
 /// Denoiser over all rows of `prep` for latent `z` `(1 or R, N, C)` at step `t`, in cores of `chunk`
 /// tokens with a halo of `layers × window` tokens (`None`, or a sequence that fits, = one pass).
+///
+/// The work is cut into units (a chunk × a group of CFG rows) that `threads` threads evaluate at
+/// once. Units are independent, so the result does not depend on `threads`. At our sizes (3 rows of
+/// 50–250 tokens, width 256) one matrix product is too small to split well: on 2 cores gemm's own
+/// threading was slower than one thread, while one thread per unit keeps both cores busy
+/// (`flexmogen bench`, benches/README.md).
 pub fn forward_chunked(
     den: &Denoiser,
     z: &Tensor,
@@ -142,34 +229,68 @@ pub fn forward_chunked(
     prep: &Prepared,
     chunk: Option<usize>,
     plans: &PlanCache,
+    threads: usize,
 ) -> Result<Tensor> {
-    let (_, n, _) = z.dims3()?;
+    let (zr, n, _) = z.dims3()?;
+    let rows = prep.cond.dim(0)?;
     let dev = z.device();
     let tt = Tensor::new(&[t as f32], dev)?;
     let halo = den.layers.len() * den.window;
-    let chunk = match chunk {
-        Some(c) if n > c + 2 * halo => c.max(1),
-        _ => {
-            let plan = plans.get(den, n, dev)?;
-            return den.forward_prepared(z, &tt, prep, &plan);
-        }
-    };
-    // Balanced cores: as many chunks as needed, all about the same length.
-    let k = n.div_ceil(chunk);
-    let core = n.div_ceil(k);
-    let mut outs = Vec::with_capacity(k);
-    let mut s = 0;
-    while s < n {
-        let e = (s + core).min(n);
-        let a = s.saturating_sub(halo);
-        let b = (e + halo).min(n);
+    let (spans, group_rows) = split_work(n, rows, halo, chunk, threads.max(1));
+    let groups = group_rows.len();
+    let units: Vec<(usize, usize)> = (0..spans.len())
+        .flat_map(|c| (0..groups).map(move |g| (c, g)))
+        .collect();
+    let eval = |&(c, g): &(usize, usize)| -> Result<Tensor> {
+        let (s, e, a, b) = spans[c];
+        let (r0, nr) = group_rows[g];
+        let zc = z.narrow(1, a, b - a)?;
+        let zc = if zr == 1 { zc } else { zc.narrow(0, r0, nr)? };
+        let pc = prep.narrow(a, b - a)?.narrow_rows(r0, nr)?;
         let plan = plans.get(den, b - a, dev)?;
-        let y =
-            den.forward_prepared(&z.narrow(1, a, b - a)?, &tt, &prep.narrow(a, b - a)?, &plan)?;
-        outs.push(y.narrow(1, s - a, e - s)?);
-        s = e;
+        den.forward_prepared(&zc, &tt, &pc, &plan)?
+            .narrow(1, s - a, e - s)
+    };
+    let outs: Vec<Tensor> = if units.len() == 1 || threads <= 1 {
+        units.iter().map(eval).collect::<Result<_>>()?
+    } else {
+        let next = AtomicUsize::new(0);
+        let slots: Vec<Mutex<Option<Result<Tensor>>>> =
+            units.iter().map(|_| Mutex::new(None)).collect();
+        std::thread::scope(|scope| {
+            for _ in 0..threads.min(units.len()) {
+                scope.spawn(|| loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(u) = units.get(i) else { break };
+                    let y = eval(u);
+                    *slots[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(y);
+                });
+            }
+        });
+        slots
+            .into_iter()
+            .map(|s| {
+                s.into_inner()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .unwrap_or_else(|| Err(candle_core::Error::Msg("denoiser unit not run".into())))
+            })
+            .collect::<Result<_>>()?
+    };
+    // Units are chunk-major: rows of a chunk side by side, then chunks along the sequence.
+    let per_chunk: Vec<Tensor> = outs
+        .chunks(groups)
+        .map(|g| {
+            if g.len() == 1 {
+                Ok(g[0].clone())
+            } else {
+                Tensor::cat(g, 0)
+            }
+        })
+        .collect::<Result<_>>()?;
+    if per_chunk.len() == 1 {
+        return Ok(per_chunk.into_iter().next().expect("one chunk"));
     }
-    Tensor::cat(&outs, 1)
+    Tensor::cat(&per_chunk, 1)
 }
 
 /// The denoiser with classifier-free guidance over conditions `cond`, as an [`X0Predictor`]. The CFG
@@ -183,6 +304,7 @@ pub struct GuidedDenoiser<'a> {
     guidance: Guidance,
     chunk: Option<usize>,
     plans: PlanCache,
+    threads: usize,
 }
 
 impl<'a> GuidedDenoiser<'a> {
@@ -203,7 +325,15 @@ impl<'a> GuidedDenoiser<'a> {
             guidance,
             chunk,
             plans: PlanCache::default(),
+            threads: super::compute_threads(),
         })
+    }
+
+    /// Spread each step over `threads` threads (default [`super::compute_threads`]; 1 = one pass
+    /// over all rows when the sequence fits one chunk).
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self
     }
 
     /// Number of batch rows each step evaluates (1–3).
@@ -214,7 +344,15 @@ impl<'a> GuidedDenoiser<'a> {
 
 impl X0Predictor for GuidedDenoiser<'_> {
     fn predict_x0(&self, z_t: &Tensor, t: usize) -> std::result::Result<Tensor, InferenceError> {
-        let rows = forward_chunked(self.den, z_t, t, &self.prep, self.chunk, &self.plans)?;
+        let rows = forward_chunked(
+            self.den,
+            z_t,
+            t,
+            &self.prep,
+            self.chunk,
+            &self.plans,
+            self.threads,
+        )?;
         Ok(self
             .guidance
             .combine(&rows, self.has_content, self.has_style)?)

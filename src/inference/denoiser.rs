@@ -80,6 +80,24 @@ impl Prepared {
         })
     }
 
+    /// Rows `start..start + len` (CFG rows) of every tensor.
+    pub fn narrow_rows(&self, start: usize, len: usize) -> Result<Prepared> {
+        if start == 0 && len == self.cond.dim(0)? {
+            return Ok(self.clone());
+        }
+        Ok(Prepared {
+            cond: self.cond.narrow(0, start, len)?,
+            sam: match &self.sam {
+                None => None,
+                Some(v) => Some(
+                    v.iter()
+                        .map(|(k, vv)| Ok((k.narrow(0, start, len)?, vv.narrow(0, start, len)?)))
+                        .collect::<Result<Vec<_>>>()?,
+                ),
+            },
+        })
+    }
+
     pub fn tokens(&self) -> Result<usize> {
         self.cond.dim(1)
     }

@@ -68,6 +68,16 @@ pub use weights::{WeightsError, WeightsSource};
 
 use crate::motion::features::{Features, FEATURE_DIM};
 use candle_core::{Device, Tensor};
+
+/// Threads a denoiser step spreads its work over: `FLEXMOGEN_THREADS`, else every core this process
+/// may run on. See [`chunked::forward_chunked`] and [`crate::configure_inference_threads`].
+pub fn compute_threads() -> usize {
+    std::env::var("FLEXMOGEN_THREADS")
+        .ok()
+        .and_then(|s| s.parse::<usize>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
 use candle_nn::{Init, VarBuilder};
 use std::collections::HashMap;
 use std::ops::Range;
@@ -236,6 +246,27 @@ impl Default for SampleOptions {
 }
 
 /// A loaded (or randomly initialized) model: config, networks, schedule and where the weights came from.
+/// The same parameters with every linear weight `(out, in)` stored transposed: `(in, out)` in row-major
+/// order, seen as the `(out, in)` view linear layers expect. A linear layer multiplies by `weightᵀ`,
+/// and gemm packs a transposed right-hand side one scalar at a time: that copy was 23 % of a sampling
+/// step (perf, `generate` 200 frames × 100 steps, one thread). Values are unchanged; only sampling
+/// networks get this (training builds its own from its `VarMap`).
+fn row_major_linear_weights(
+    tensors: &HashMap<String, Tensor>,
+) -> candle_core::Result<HashMap<String, Tensor>> {
+    tensors
+        .iter()
+        .map(|(k, v)| {
+            let v = if k.ends_with(".weight") && v.rank() == 2 {
+                v.t()?.contiguous()?.t()?
+            } else {
+                v.clone()
+            };
+            Ok((k.clone(), v))
+        })
+        .collect()
+}
+
 pub struct Model {
     pub config: ModelConfig,
     pub nets: Networks,
@@ -254,7 +285,11 @@ impl Model {
         device: &Device,
     ) -> Result<Self, InferenceError> {
         config.validate().map_err(InferenceError::BadInput)?;
-        let vb = VarBuilder::from_tensors(tensors.clone(), candle_core::DType::F32, device);
+        let vb = VarBuilder::from_tensors(
+            row_major_linear_weights(&tensors)?,
+            candle_core::DType::F32,
+            device,
+        );
         let nets = Networks::new(&config, vb)?;
         Ok(Model {
             schedule: NoiseSchedule::new(&config.diffusion),

@@ -15,7 +15,8 @@
 //! * `candle_timing.json`: medians of `repeats` timed forwards after warm-up, see [`Timing`].
 
 use super::bench::cpu_secs;
-use super::chunked::{cfg_rows, RowInputs};
+use super::chunked::{cfg_rows, forward_chunked, PlanCache, RowInputs};
+use super::denoiser::Prepared;
 use super::diffusion::SeededRng;
 use super::text::TextEncoder;
 use super::{Conditions, Model};
@@ -72,8 +73,8 @@ pub struct Timing {
     pub t: usize,
     pub warmup: usize,
     pub repeats: usize,
-    /// One step: [`Denoiser::forward_prepared`] with the conditions and band plan prepared once (what
-    /// the sampler repeats every step).
+    /// One step as the sampler runs it ([`forward_chunked`] over `threads` threads) with the
+    /// conditions and band plans prepared once.
     pub step_ms_median: f64,
     pub step_ms: Vec<f64>,
     /// Process CPU time (all threads) over the timed steps, per step (10 ms tick resolution overall).
@@ -163,9 +164,13 @@ pub fn dump(
     candle_core::safetensors::save(&out, dir.join("output.safetensors"))?;
 
     // Timing: the step alone, then the whole forward from the raw inputs.
+    // The sampler's step: the CFG rows spread over the cores (`forward_chunked`).
     let prep = inputs.prepare(den)?;
+    let threads = super::compute_threads();
+    let plans = PlanCache::default();
+    let step = |prep: &Prepared| forward_chunked(den, &z, opts.t, prep, None, &plans, threads);
     for _ in 0..opts.warmup {
-        den.forward_prepared(&z, &t, &prep, &plan)?;
+        step(&prep)?;
     }
     let load_average = std::fs::read_to_string("/proc/loadavg")
         .ok()
@@ -175,7 +180,7 @@ pub fn dump(
     let c0 = cpu_secs();
     for _ in 0..reps {
         let s = Instant::now();
-        den.forward_prepared(&z, &t, &prep, &plan)?;
+        step(&prep)?;
         step_ms.push(s.elapsed().as_secs_f64() * 1e3);
     }
     let step_cpu_ms_mean = (cpu_secs() - c0) * 1e3 / reps as f64;
@@ -183,12 +188,11 @@ pub fn dump(
     for _ in 0..reps {
         let s = Instant::now();
         let prep = inputs.prepare(den)?;
-        let plan = den.plan(n, None, dev)?;
-        den.forward_prepared(&z, &t, &prep, &plan)?;
+        forward_chunked(den, &z, opts.t, &prep, None, &PlanCache::default(), threads)?;
         full_ms.push(s.elapsed().as_secs_f64() * 1e3);
     }
     let timing = Timing {
-        threads: candle_core::utils::get_num_threads(),
+        threads,
         load_average,
         rows: 3,
         tokens: n,
