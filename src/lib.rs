@@ -17,9 +17,9 @@ pub mod viewport;
 /// machine the two pools' spinning threads take the cores from each other: `perf` put ~60 % of a t2m
 /// training step in `BarrierGuard::drop` and the pool workers' spin loop. With one element-wise thread
 /// (matrix products still on rayon's threads) the t2m step went from 1.8 s to 0.46 s and 100 sampling
-/// steps from 4.0 s to 2.2 s under load (benches/README.md). On a quiet machine sampling gains nothing
-/// at 200 frames and loses at 3,200, so `main` applies it to training only. Results are bit-identical:
-/// the element-wise kernels compute each element on its own (tests/candle_threads.rs).
+/// steps from 4.0 s to 2.2 s under load (benches/README.md). Sampling has its own set-up,
+/// [`configure_inference_threads`]. Results are bit-identical: the element-wise kernels compute each
+/// element on its own (tests/candle_threads.rs).
 pub fn configure_cpu_threads() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         // Single-threaded at this point (start of main), so setting the environment is sound.
@@ -33,7 +33,8 @@ pub fn configure_cpu_threads() {
 ///
 /// At sampling sizes (150 rows × 256 wide) gemm's two-thread split lost to one thread (200 frames ×
 /// 100 steps: 1.85 s with it, 1.69 s without; benches/README.md), because each product is too
-/// small to amortize the hand-over. The element-wise pool is left as it is.
+/// small to amortize the hand-over. candle's element-wise pool follows `RAYON_NUM_THREADS` unless
+/// `CANDLE_NUM_THREADS` is set, so it runs on the calling thread too.
 pub fn configure_inference_threads() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         // Single-threaded at this point (start of main), so setting the environment is sound.

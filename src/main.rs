@@ -218,15 +218,15 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
 
 fn main() -> ExitCode {
     let mut cli = Cli::parse();
-    // Training only: for sampling, candle's element-wise pool still pays off on long sequences
-    // (`flexmogen bench`: time(3,200)/time(200) 16.4 with it, 18.0 without; 200 frames equal).
+    // Training: one element-wise thread, matrix products on all cores (large batches split well).
     if matches!(
         cli.command,
         Some(Command::Train(_)) | Some(Command::Bench { train: true, .. })
     ) {
         flexmogen::configure_cpu_threads();
     }
-    // Sampling: one thread per matrix product, the denoiser's units spread over the cores.
+    // Sampling: one thread per matrix product (and, through RAYON_NUM_THREADS, per element-wise op);
+    // the denoiser spreads its own units over the cores instead.
     if matches!(
         cli.command,
         None | Some(Command::Generate { .. })

@@ -208,7 +208,7 @@ pub fn switch_measures(
 }
 
 /// Test accuracy of a multinomial logistic regression (a linear probe) fitted on `(xa, ya)` by full-batch
-/// AdamW, inputs standardized with the training set's statistics.
+/// AdamW from zero weights, inputs standardized with the training set's statistics (deterministic).
 pub fn linear_probe(
     xa: &[Vec<f32>],
     ya: &[u32],
@@ -239,12 +239,14 @@ pub fn linear_probe(
     };
     let (ta, tb) = (stack(xa)?, stack(xb)?);
     let la = Tensor::from_slice(ya, ya.len(), &dev)?;
+    // Zero initialization: the problem is convex, so the probe needs no random start, and the
+    // evaluation's probe numbers are the same on every run.
     let varmap = VarMap::new();
-    let lin = candle_nn::linear(
-        d,
-        classes,
-        VarBuilder::from_varmap(&varmap, DType::F32, &dev),
-    )?;
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+    let lin = candle_nn::Linear::new(
+        vb.get_with_hints((classes, d), "weight", candle_nn::Init::Const(0.0))?,
+        Some(vb.get_with_hints(classes, "bias", candle_nn::Init::Const(0.0))?),
+    );
     let mut opt = candle_nn::AdamW::new(
         varmap.all_vars(),
         candle_nn::ParamsAdamW {
@@ -308,6 +310,8 @@ mod tests {
         let noise = linear_probe(&xa, &za, &xb, &zb, 4).unwrap();
         assert!(real > 0.9, "{real}");
         assert!(noise < 0.4, "{noise}");
+        // Zero start: the same fit every time.
+        assert_eq!(real, linear_probe(&xa, &ya, &xb, &yb, 4).unwrap());
     }
 
     #[test]
