@@ -67,17 +67,7 @@ pub struct Prepared {
 impl Prepared {
     /// Tokens `start..start + len` of every row.
     pub fn narrow(&self, start: usize, len: usize) -> Result<Prepared> {
-        Ok(Prepared {
-            cond: self.cond.narrow(1, start, len)?,
-            sam: match &self.sam {
-                None => None,
-                Some(v) => Some(
-                    v.iter()
-                        .map(|(k, vv)| Ok((k.narrow(1, start, len)?, vv.narrow(1, start, len)?)))
-                        .collect::<Result<Vec<_>>>()?,
-                ),
-            },
-        })
+        self.narrow_dim(1, start, len)
     }
 
     /// Rows `start..start + len` (CFG rows) of every tensor.
@@ -85,13 +75,19 @@ impl Prepared {
         if start == 0 && len == self.cond.dim(0)? {
             return Ok(self.clone());
         }
+        self.narrow_dim(0, start, len)
+    }
+
+    fn narrow_dim(&self, dim: usize, start: usize, len: usize) -> Result<Prepared> {
         Ok(Prepared {
-            cond: self.cond.narrow(0, start, len)?,
+            cond: self.cond.narrow(dim, start, len)?,
             sam: match &self.sam {
                 None => None,
                 Some(v) => Some(
                     v.iter()
-                        .map(|(k, vv)| Ok((k.narrow(0, start, len)?, vv.narrow(0, start, len)?)))
+                        .map(|(k, vv)| {
+                            Ok((k.narrow(dim, start, len)?, vv.narrow(dim, start, len)?))
+                        })
                         .collect::<Result<Vec<_>>>()?,
                 ),
             },
