@@ -175,8 +175,14 @@ impl GenerationBackend for WorkerBackend {
             // its next frame, so on a software renderer (~110 ms frames) gaps come in whole frames:
             // under lavapipe (scripts/profile_ui.sh) 200 ms gave median gaps of 204 and 214 ms and
             // p99 270 and 307 ms in two runs; 160 ms was worse (median 255, p99 339: more decodes,
-            // slower frames).
-            job.preview_every = PreviewEvery::Interval(Duration::from_millis(200));
+            // slower frames). With session 5's faster steps (~86 ms frames): 200 ms gave p99 248, 256
+            // and 270 ms, 160 ms 239, 250 and 294 ms, 150 ms 262 ms: run-to-run noise, no winner.
+            // FLEXMOGEN_PREVIEW_MS overrides it (profiling).
+            let ms = std::env::var("FLEXMOGEN_PREVIEW_MS")
+                .ok()
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(200);
+            job.preview_every = PreviewEvery::Interval(Duration::from_millis(ms));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
                 if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {
