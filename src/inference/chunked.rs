@@ -276,20 +276,12 @@ pub fn forward_chunked(
             })
             .collect::<Result<_>>()?
     };
-    // Units are chunk-major: rows of a chunk side by side, then chunks along the sequence.
+    // Units are chunk-major: rows of a chunk side by side, then chunks along the sequence (`cat` of
+    // one tensor returns it as it is).
     let per_chunk: Vec<Tensor> = outs
         .chunks(groups)
-        .map(|g| {
-            if g.len() == 1 {
-                Ok(g[0].clone())
-            } else {
-                Tensor::cat(g, 0)
-            }
-        })
+        .map(|g| Tensor::cat(g, 0))
         .collect::<Result<_>>()?;
-    if per_chunk.len() == 1 {
-        return Ok(per_chunk.into_iter().next().expect("one chunk"));
-    }
     Tensor::cat(&per_chunk, 1)
 }
 

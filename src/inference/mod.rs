@@ -68,6 +68,10 @@ pub use weights::{WeightsError, WeightsSource};
 
 use crate::motion::features::{Features, FEATURE_DIM};
 use candle_core::{Device, Tensor};
+use candle_nn::{Init, VarBuilder};
+use std::collections::HashMap;
+use std::ops::Range;
+use std::path::Path;
 
 /// Threads a denoiser step spreads its work over: `FLEXMOGEN_THREADS`, else every core this process
 /// may run on. See [`chunked::forward_chunked`] and [`crate::configure_inference_threads`].
@@ -78,10 +82,6 @@ pub fn compute_threads() -> usize {
         .filter(|&n| n > 0)
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
-use candle_nn::{Init, VarBuilder};
-use std::collections::HashMap;
-use std::ops::Range;
-use std::path::Path;
 
 /// Parameter names of the feature normalization (134 values each), stored with the weights.
 pub const NORM_MEAN: &str = "norm.mean";
@@ -245,7 +245,6 @@ impl Default for SampleOptions {
     }
 }
 
-/// A loaded (or randomly initialized) model: config, networks, schedule and where the weights came from.
 /// The same parameters with every linear weight `(out, in)` stored transposed: `(in, out)` in row-major
 /// order, seen as the `(out, in)` view linear layers expect. A linear layer multiplies by `weightᵀ`,
 /// and gemm packs a transposed right-hand side one scalar at a time: that copy was 23 % of a sampling
@@ -267,6 +266,7 @@ fn row_major_linear_weights(
         .collect()
 }
 
+/// A loaded (or randomly initialized) model: config, networks, schedule and where the weights came from.
 pub struct Model {
     pub config: ModelConfig,
     pub nets: Networks,
