@@ -221,6 +221,65 @@ def load_avg():
         return float("nan")
 
 
+def torch_worker(args):
+    """One round of the torch side (a fresh process): the checks against the dump (with --check)
+    and the timings, as JSON on stdout."""
+    torch.set_num_threads(args.threads)
+    cfg = json.loads((args.model / "config.json").read_text())
+    params = {k[len("denoiser."):]: v.to(torch.float32)
+              for k, v in load_file(args.model / "model.safetensors").items()
+              if k.startswith("denoiser.")}
+    net = Denoiser(params, cfg)
+    timed_variants = VARIANTS if args.time_literal else VARIANTS[1:]
+    candle = json.loads((args.dump / "candle_timing.json").read_text())
+    inp = load_file(args.dump / "inputs.safetensors")
+    out = load_file(args.dump / "output.safetensors")
+    res = {"timed_variants": timed_variants}
+    with torch.inference_mode():
+        if args.check:
+            log = []
+            gates = max(params[f"sam.{i}.{g}_gate.weight"].abs().max().item()
+                        for i in range(net.layers) for g in "kv")
+            log.append(f"torch {torch.__version__}, {torch.get_num_threads()} threads; "
+                       f"{len(params)} denoiser tensors from {args.model}; "
+                       f"max |SAM gate weight| = {gates:.3g}")
+            g = net.gpe(inp["z_t"].shape[1], net.gpe_length)[None]
+            gpe_diff = (g - inp["gpe"]).abs().max().item()
+            cond, sam = net.prepare(inp["text"], inp["text_mask"], inp["style"],
+                                    inp["style_mask"], g)
+            cond_diff = (cond - out["cond"]).abs().max().item()
+            log.append(f"inputs: z_t {tuple(inp['z_t'].shape)}, t = {inp['t'].tolist()}, "
+                       f"rows {inp['text'].shape[0]}, text tokens per row "
+                       f"{inp['text_mask'].sum(1).tolist()}, style tokens per row "
+                       f"{inp['style_mask'].sum(1).tolist()}")
+            log.append(f"gpe (recomputed) vs dump: max-abs {gpe_diff:.3g}; "
+                       f"prepared condition vs candle: max-abs {cond_diff:.3g}")
+            diffs = {}
+            ref = out["x0"]
+            # How far each condition path moves candle's output: the check is only as strong as
+            # these are large compared with the tolerance.
+            log.append(f"candle rows: |G(c,0) - G(0,0)| max {(ref[1] - ref[0]).abs().max().item():.3g}, "
+                       f"|G(0,s) - G(0,0)| max {(ref[2] - ref[0]).abs().max().item():.3g}")
+            for v in VARIANTS:
+                y = net.forward(inp, v)
+                diffs[v] = (y - ref).abs().max().item()
+                log.append(f"x0 [{v:>7}] vs candle: max-abs {diffs[v]:.3g} "
+                           f"(|x0| max {ref.abs().max().item():.3g}, shape {tuple(y.shape)})")
+            res["check"] = {"log": log, "diffs": diffs, "gpe_diff": gpe_diff,
+                            "cond_diff": cond_diff}
+        g = inp["gpe"]
+        cond, sam = net.prepare(inp["text"], inp["text_mask"], inp["style"], inp["style_mask"], g)
+        res.update({"candle_step": candle["step_ms_median"], "candle_full": candle["full_ms_median"],
+                    "candle_step_cpu": candle["step_cpu_ms_mean"],
+                    "load_candle": candle["load_average"], "load_torch": load_avg()})
+        for v in timed_variants:
+            res[v + "_step"], res[v + "_step_cpu"] = timed(
+                lambda: net.step(inp["z_t"], inp["t"], cond, sam, v), args.warmup, args.repeats)
+            res[v + "_full"], _ = timed(lambda: net.forward(inp, v), args.warmup, args.repeats)
+    print(json.dumps(res))
+    return 0
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", type=Path, default=REPO / "assets/models/default")
@@ -236,71 +295,43 @@ def main():
     ap.add_argument("--tol", type=float, default=1e-4)
     ap.add_argument("--time-literal", action="store_true",
                     help="also time the literal variant (checked always; ~50x slower than banded)")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--check", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
 
-    torch.set_num_threads(args.threads)
-    cfg = json.loads((args.model / "config.json").read_text())
-    params = {k[len("denoiser."):]: v.to(torch.float32)
-              for k, v in load_file(args.model / "model.safetensors").items()
-              if k.startswith("denoiser.")}
-    net = Denoiser(params, cfg)
-    gates = max(params[f"sam.{i}.{g}_gate.weight"].abs().max().item()
-                for i in range(net.layers) for g in "kv")
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; "
-          f"{len(params)} denoiser tensors from {args.model}; max |SAM gate weight| = {gates:.3g}")
+    if args.worker:
+        return torch_worker(args)
 
-    timed_variants = VARIANTS if args.time_literal else VARIANTS[1:]
     omp = os.environ["OMP_WAIT_POLICY"]
     print(f"OMP_WAIT_POLICY={omp}; candle runs with FLEXMOGEN_THREADS={args.threads} "
           "(its step split over that many threads, one thread per matrix product)")
     rounds = []
+    first = None
     for r in range(max(1, args.rounds)):
         if not args.no_run:
             cmd = [str(args.bin), "bench", "--reference-dump", str(args.dump),
                    "--model", str(args.model), "--repeats", str(args.repeats)]
             env = dict(os.environ, FLEXMOGEN_THREADS=str(args.threads), RAYON_NUM_THREADS="1")
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
-        candle = json.loads((args.dump / "candle_timing.json").read_text())
-        inp = load_file(args.dump / "inputs.safetensors")
-        out = load_file(args.dump / "output.safetensors")
-
-        with torch.inference_mode():
-            if r == 0:
-                g = net.gpe(inp["z_t"].shape[1], net.gpe_length)[None]
-                gpe_diff = (g - inp["gpe"]).abs().max().item()
-                cond, sam = net.prepare(inp["text"], inp["text_mask"], inp["style"],
-                                        inp["style_mask"], g)
-                cond_diff = (cond - out["cond"]).abs().max().item()
-                print(f"inputs: z_t {tuple(inp['z_t'].shape)}, t = {inp['t'].tolist()}, "
-                      f"rows {inp['text'].shape[0]}, text tokens per row "
-                      f"{inp['text_mask'].sum(1).tolist()}, style tokens per row "
-                      f"{inp['style_mask'].sum(1).tolist()}")
-                print(f"gpe (recomputed) vs dump: max-abs {gpe_diff:.3g}; "
-                      f"prepared condition vs candle: max-abs {cond_diff:.3g}")
-                diffs = {}
-                ref = out["x0"]
-                # How far each condition path moves candle's output: the check is only as strong as
-                # these are large compared with the tolerance.
-                print(f"candle rows: |G(c,0) - G(0,0)| max {(ref[1] - ref[0]).abs().max().item():.3g}, "
-                      f"|G(0,s) - G(0,0)| max {(ref[2] - ref[0]).abs().max().item():.3g}")
-                for v in VARIANTS:
-                    y = net.forward(inp, v)
-                    diffs[v] = (y - ref).abs().max().item()
-                    print(f"x0 [{v:>7}] vs candle: max-abs {diffs[v]:.3g} "
-                          f"(|x0| max {ref.abs().max().item():.3g}, shape {tuple(y.shape)})")
-            g = inp["gpe"]
-            cond, sam = net.prepare(inp["text"], inp["text_mask"], inp["style"], inp["style_mask"], g)
-            res = {"candle_step": candle["step_ms_median"], "candle_full": candle["full_ms_median"],
-                   "candle_step_cpu": candle["step_cpu_ms_mean"],
-                   "load_candle": candle["load_average"], "load_torch": load_avg()}
-            for v in timed_variants:
-                res[v + "_step"], res[v + "_step_cpu"] = timed(
-                    lambda: net.step(inp["z_t"], inp["t"], cond, sam, v), args.warmup, args.repeats)
-                res[v + "_full"], _ = timed(lambda: net.forward(inp, v), args.warmup, args.repeats)
+        # torch runs in a child process of its own: with OMP_WAIT_POLICY=ACTIVE its thread pool
+        # spins on the cores after its work is done, and in this process it would still be spinning
+        # while the next round's candle binary runs, slowing candle (it needs both cores).
+        cmd = [sys.executable, __file__, "--worker", "--model", str(args.model), "--dump",
+               str(args.dump), "--repeats", str(args.repeats), "--warmup", str(args.warmup),
+               "--threads", str(args.threads)] + (["--check"] if r == 0 else []) \
+            + (["--time-literal"] if args.time_literal else [])
+        res = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+        if r == 0:
+            first = res.pop("check")
+            for line in first["log"]:
+                print(line)
         rounds.append(res)
+        timed_variants = res.pop("timed_variants")
         print(f"round {r + 1}: candle step {res['candle_step']:.2f} ms (load {res['load_candle']:.2f}); "
               + ", ".join(f"torch {v} {res[v + '_step']:.2f}" for v in timed_variants)
               + f" ms (load {res['load_torch']:.2f})")
+    diffs, gpe_diff, cond_diff = first["diffs"], first["gpe_diff"], first["cond_diff"]
+    inp = load_file(args.dump / "inputs.safetensors")
 
     med = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
     print(f"\nper forward, 3 rows x {inp['z_t'].shape[1]} tokens, median over {args.repeats} "

@@ -1,7 +1,9 @@
 //! Denoiser, SAM, CFG, chunking and determinism.
 
 use candle_core::{Device, Tensor};
-use flexmogen::inference::chunked::{forward_chunked, prepare_rows, split_work, PlanCache, Row};
+use flexmogen::inference::chunked::{
+    forward_chunked, prefer_sharded, prepare_rows, split_work, PlanCache, Row,
+};
 use flexmogen::inference::{
     weights, Conditions, Guidance, GuidedDenoiser, Model, ModelConfig, SampleOptions, SeededRng,
     WeightsSource, X0Predictor,
@@ -317,6 +319,12 @@ fn work_split_balances_rows_for_short_and_tokens_for_long_sequences() {
     let (s, g) = split_work(50, 3, halo, Some(1024), 2);
     assert_eq!(s, vec![(0, 50, 0, 50)]);
     assert_eq!(g, vec![(0, 2), (2, 1)]);
+    // ... which leaves one thread idle a third of the time: splitting each layer is preferred,
+    // but not where rows divide evenly, nor on one thread.
+    assert!(prefer_sharded(50, 3, halo, Some(1024), 2));
+    assert!(prefer_sharded(50, 1, halo, Some(1024), 2));
+    assert!(!prefer_sharded(50, 2, halo, Some(1024), 2));
+    assert!(!prefer_sharded(50, 3, halo, Some(1024), 1));
     // 3,200 frames on 2 threads: two chunks of all three rows (2 × 432 token-rows each).
     let (s, g) = split_work(800, 3, halo, Some(1024), 2);
     assert_eq!(s, vec![(0, 400, 0, 432), (400, 800, 368, 800)]);
@@ -334,4 +342,48 @@ fn work_split_balances_rows_for_short_and_tokens_for_long_sequences() {
         }
         assert_eq!(g.iter().map(|&(_, l)| l).sum::<usize>(), rows);
     }
+}
+
+#[test]
+fn layers_split_over_threads_equal_one_pass() {
+    use flexmogen::inference::sharded::{forward_sharded, Shards};
+    let cfg = ModelConfig::default_cpu();
+    let model = model_with_live_sam(&cfg, 6);
+    let den = &model.nets.denoiser;
+    let dev = Device::Cpu;
+    let n = 37;
+    let cond = conditions(&model, n, 2);
+    let rows = [
+        Row {
+            text: false,
+            style: false,
+        },
+        Row {
+            text: true,
+            style: false,
+        },
+        Row {
+            text: false,
+            style: true,
+        },
+    ];
+    let prep = prepare_rows(den, &cond, &rows, &dev).unwrap();
+    assert!(prep.sam.is_some());
+    let z = SeededRng::new(8)
+        .randn(&[1, n, cfg.latent_dim()], &dev)
+        .unwrap();
+    let t = Tensor::new(&[250f32], &dev).unwrap();
+    let plan = den.plan(n, None, &dev).unwrap();
+    let one = den.forward_prepared(&z, &t, &prep, &plan).unwrap();
+    // 2 threads: 2 + 2 heads; 3 threads: 2 + 1 + 1 heads and uneven MLP slices.
+    for threads in [2, 3, 4] {
+        let shards = Shards::new(den, threads).unwrap().unwrap();
+        assert_eq!(shards.threads(), threads);
+        let split = forward_sharded(den, &shards, &z, &t, &prep, &plan).unwrap();
+        let d = max_abs(&one, &split);
+        assert!(d <= 1e-4, "{threads} threads vs one pass: {d}");
+    }
+    // More threads than heads cannot be split by heads; one thread needs no split.
+    assert!(Shards::new(den, 5).unwrap().is_none());
+    assert!(Shards::new(den, 1).unwrap().is_none());
 }

@@ -197,66 +197,90 @@ impl BandedAttention {
         dk: Option<&Tensor>,
         dv: Option<&Tensor>,
     ) -> Result<Tensor> {
-        let (b, n, d) = x.dims3()?;
-        debug_assert_eq!(n, plan.n);
-        let h = self.heads;
-        let dh = d / h;
-        let kw = self.window;
-        let w = 2 * kw + 1;
-        let (blk, nb, l, np) = (plan.blk, plan.nb, plan.l(), plan.np());
-        let scale = 1.0 / (dh as f64).sqrt();
-
-        let q = (self.q.forward(x)? * scale)?;
-        let mut k = self.k.forward(x)?;
-        let mut v = self.v.forward(x)?;
-        if let Some(dk) = dk {
-            k = (k + dk)?;
-        }
-        if let Some(dv) = dv {
-            v = (v + dv)?;
-        }
-        // (B, N, d) → (H, B, N, dh), contiguous.
-        let heads = |t: Tensor| -> Result<Tensor> {
-            t.reshape((b, n, h, dh))?
-                .permute((2, 0, 1, 3))?
-                .contiguous()
-        };
-        let mut qh = heads(q)?;
-        if np > n {
-            qh = qh.pad_with_zeros(2, 0, np - n)?;
-        }
-        let kh = heads(k)?.pad_with_zeros(2, kw, kw + np - n)?;
-        let vh = heads(v)?.pad_with_zeros(2, kw, kw + np - n)?;
-        // Batched products take at most one batch dimension here: flatten (H, B, nb).
-        let hb = h * b * nb;
-        let k_win = kh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
-        let v_win = vh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
-
-        // Per-offset position biases, (2K+1, d) → per head.
-        let bk = self.rel_pos.matmul(&self.k_pos.t()?)?; // (W, d)
-        let bv = self.rel_pos.matmul(&self.v_pos.t()?)?;
-        let bk = bk.reshape((w, h, dh))?.permute((1, 2, 0))?.contiguous()?; // (H, dh, W)
-        let bv = bv.reshape((w, h, dh))?.permute((1, 0, 2))?.contiguous()?; // (H, W, dh)
-
-        let q_blk = qh.reshape((hb, blk, dh))?;
-        let content = q_blk.matmul(&k_win.t()?)?.reshape((h, b, nb, blk, l))?;
-        let rel = qh.reshape((h, b * np, dh))?.matmul(&bk)?; // (H, B·Np, W)
-        let rel = skew(&rel.reshape((h, b, nb, blk, w))?, blk, l)?;
-        let logits = (content + rel)?.broadcast_add(&plan.mask)?;
-        let att = softmax_last_dim(&logits)?;
-
-        let out = att
-            .reshape((hb, blk, l))?
-            .matmul(&v_win)?
-            .reshape((h, b, np, dh))?;
-        let att_rel = unskew(&att, blk, l, w)?.reshape((h, b * np, w))?;
-        let out_rel = att_rel.matmul(&bv)?.reshape((h, b, np, dh))?;
-        let out = (out + out_rel)?
-            .narrow(2, 0, n)?
-            .permute((1, 2, 0, 3))?
-            .reshape((b, n, d))?;
+        let out = banded_heads(
+            &self.q, &self.k, &self.v, &self.rel_pos, &self.k_pos, &self.v_pos, self.heads, x, plan,
+            dk, dv,
+        )?;
         self.o.forward(&out)
     }
+}
+
+/// Banded attention of `heads` heads before the output projection: `x` `(B, N, d_in)` → `(B, N, c)`,
+/// `c` the projections' output width (`heads × head width`). The weights may be a slice of a layer's
+/// heads (rows of `q`, `k`, `v`, `k_pos`, `v_pos`), which is how [`super::sharded`] splits a layer
+/// over threads; the head width, and so the logit scale, is the same either way.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn banded_heads(
+    q: &Linear,
+    k: &Linear,
+    v: &Linear,
+    rel_pos: &Tensor,
+    k_pos: &Tensor,
+    v_pos: &Tensor,
+    h: usize,
+    x: &Tensor,
+    plan: &BandPlan,
+    dk: Option<&Tensor>,
+    dv: Option<&Tensor>,
+) -> Result<Tensor> {
+    let (b, n, _) = x.dims3()?;
+    debug_assert_eq!(n, plan.n);
+    let kw = plan.window;
+    let w = 2 * kw + 1;
+    let (blk, nb, l, np) = (plan.blk, plan.nb, plan.l(), plan.np());
+
+    let mut k = k.forward(x)?;
+    let d = k.dim(2)?;
+    let dh = d / h;
+    let scale = 1.0 / (dh as f64).sqrt();
+    let q = (q.forward(x)? * scale)?;
+    let mut v = v.forward(x)?;
+    if let Some(dk) = dk {
+        k = (k + dk)?;
+    }
+    if let Some(dv) = dv {
+        v = (v + dv)?;
+    }
+    // (B, N, d) → (H, B, N, dh), contiguous.
+    let heads = |t: Tensor| -> Result<Tensor> {
+        t.reshape((b, n, h, dh))?
+            .permute((2, 0, 1, 3))?
+            .contiguous()
+    };
+    let mut qh = heads(q)?;
+    if np > n {
+        qh = qh.pad_with_zeros(2, 0, np - n)?;
+    }
+    let kh = heads(k)?.pad_with_zeros(2, kw, kw + np - n)?;
+    let vh = heads(v)?.pad_with_zeros(2, kw, kw + np - n)?;
+    // Batched products take at most one batch dimension here: flatten (H, B, nb).
+    let hb = h * b * nb;
+    let k_win = kh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
+    let v_win = vh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
+
+    // Per-offset position biases, (2K+1, d) → per head.
+    let bk = rel_pos.matmul(&k_pos.t()?)?; // (W, d)
+    let bv = rel_pos.matmul(&v_pos.t()?)?;
+    let bk = bk.reshape((w, h, dh))?.permute((1, 2, 0))?.contiguous()?; // (H, dh, W)
+    let bv = bv.reshape((w, h, dh))?.permute((1, 0, 2))?.contiguous()?; // (H, W, dh)
+
+    let q_blk = qh.reshape((hb, blk, dh))?;
+    let content = q_blk.matmul(&k_win.t()?)?.reshape((h, b, nb, blk, l))?;
+    let rel = qh.reshape((h, b * np, dh))?.matmul(&bk)?; // (H, B·Np, W)
+    let rel = skew(&rel.reshape((h, b, nb, blk, w))?, blk, l)?;
+    let logits = (content + rel)?.broadcast_add(&plan.mask)?;
+    let att = softmax_last_dim(&logits)?;
+
+    let out = att
+        .reshape((hb, blk, l))?
+        .matmul(&v_win)?
+        .reshape((h, b, np, dh))?;
+    let att_rel = unskew(&att, blk, l, w)?.reshape((h, b * np, w))?;
+    let out_rel = att_rel.matmul(&bv)?.reshape((h, b, np, dh))?;
+    (out + out_rel)?
+        .narrow(2, 0, n)?
+        .permute((1, 2, 0, 3))?
+        .reshape((b, n, d))
 }
 
 /// Position-wise feed-forward network with SiLU: candle's CPU `gelu` is about ten times slower than
@@ -358,6 +382,10 @@ pub struct LayerNorm {
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         if !(x.track_op() || self.weight.track_op()) && x.is_contiguous() {
+            if let Some(y) = super::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
+            {
+                return y;
+            }
             return candle_nn::ops::layer_norm(x, &self.weight, &self.bias, self.eps as f32);
         }
         let mean = x.mean_keepdim(D::Minus1)?;
@@ -374,6 +402,8 @@ impl Module for LayerNorm {
 pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
     if x.track_op() {
         candle_nn::ops::softmax(x, D::Minus1)
+    } else if let Some(y) = super::kernels::softmax_last_dim(x) {
+        y
     } else {
         candle_nn::ops::softmax_last_dim(x)
     }

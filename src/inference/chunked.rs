@@ -9,12 +9,13 @@
 
 use super::attention::BandPlan;
 use super::denoiser::{Denoiser, Prepared};
+use super::sharded::{forward_sharded, Shards};
 use super::diffusion::{Guidance, X0Predictor};
 use super::{Conditions, InferenceError};
 use candle_core::{Device, Result, Tensor};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 /// Which conditions a CFG row keeps.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -23,10 +24,12 @@ pub struct Row {
     pub style: bool,
 }
 
-/// Band plans by sequence length, reused across steps (and shared by the worker threads of a step).
+/// Band plans by sequence length, reused across steps (and shared by the worker threads of a step),
+/// and the layers cut into per-thread shards, built on first use.
 #[derive(Default)]
 pub struct PlanCache {
     plans: Mutex<HashMap<usize, BandPlan>>,
+    shards: OnceLock<Option<(usize, Shards)>>,
 }
 
 impl PlanCache {
@@ -38,6 +41,19 @@ impl PlanCache {
         let p = den.plan(n, None, dev)?;
         plans.insert(n, p.clone());
         Ok(p)
+    }
+
+    /// The layers split `threads` ways (`None`: they cannot be, or a build failed: the caller falls
+    /// back to splitting rows and tokens). Built once; a later call with another thread count gets
+    /// `None`.
+    fn shards(&self, den: &Denoiser, threads: usize) -> Option<&Shards> {
+        let s = self
+            .shards
+            .get_or_init(|| Shards::new(den, threads).ok().flatten().map(|s| (threads, s)));
+        match s {
+            Some((t, s)) if *t == threads => Some(s),
+            _ => None,
+        }
     }
 }
 
@@ -153,6 +169,22 @@ fn spans(n: usize, k: usize, halo: usize) -> Vec<Span> {
         .collect()
 }
 
+/// The chunk count that memory requires: at least `n / chunk` chunks.
+fn min_chunks(n: usize, halo: usize, chunk: Option<usize>) -> usize {
+    match chunk {
+        Some(c) if n > c + 2 * halo => n.div_ceil(c.max(1)),
+        _ => 1,
+    }
+}
+
+/// A unit's fixed cost (op dispatch, packing the weights) in token-rows, so ties go to fewer units.
+const UNIT_COST: usize = 8;
+
+/// Extra work of splitting every layer over the threads instead ([`super::sharded`]), as a share
+/// of the ideal `work / threads`: layer norms and residual sums repeated on every thread, two
+/// barriers per layer, narrower matrix products (measured on 2 cores: `flexmogen bench`).
+const SHARD_OVERHEAD: f64 = 0.2;
+
 /// Splits one step into chunks × row groups for `threads` threads: the split whose largest thread
 /// load (rows × tokens read, halos included, placed largest first on the least loaded thread) is
 /// smallest. At least `n / chunk` chunks (the memory bound). Short sequences split their CFG rows
@@ -165,12 +197,51 @@ pub fn split_work(
     chunk: Option<usize>,
     threads: usize,
 ) -> (Vec<Span>, Vec<(usize, usize)>) {
-    let min_k = match chunk {
-        Some(c) if n > c + 2 * halo => n.div_ceil(c.max(1)),
-        _ => 1,
-    };
-    // A unit's fixed cost (op dispatch, packing the weights) in token-rows, so ties go to fewer units.
-    const UNIT_COST: usize = 8;
+    let (_, sp, groups) = best_units(n, rows, halo, chunk, threads);
+    (sp, groups)
+}
+
+/// Whether splitting each layer over the threads beats the best split into units ([`split_work`]):
+/// its cost is the memory chunks' work shared evenly, plus [`SHARD_OVERHEAD`].
+pub fn prefer_sharded(
+    n: usize,
+    rows: usize,
+    halo: usize,
+    chunk: Option<usize>,
+    threads: usize,
+) -> bool {
+    if threads < 2 {
+        return false;
+    }
+    let (units, _, _) = best_units(n, rows, halo, chunk, threads);
+    let k = min_chunks(n, halo, chunk);
+    let work: usize = spans(n, k, halo)
+        .iter()
+        .map(|&(_, _, a, b)| (b - a) * rows.max(1) + UNIT_COST)
+        .sum();
+    (work as f64 / threads as f64) * (1.0 + SHARD_OVERHEAD) < units as f64
+}
+
+/// `FLEXMOGEN_SPLIT=layers` or `units` forces one way of spreading a step over the threads (to
+/// measure both; `flexmogen bench`), read once.
+fn forced_split() -> Option<bool> {
+    static MODE: OnceLock<Option<bool>> = OnceLock::new();
+    *MODE.get_or_init(|| match std::env::var("FLEXMOGEN_SPLIT").as_deref() {
+        Ok("layers") => Some(true),
+        Ok("units") => Some(false),
+        _ => None,
+    })
+}
+
+/// [`split_work`] with its makespan.
+fn best_units(
+    n: usize,
+    rows: usize,
+    halo: usize,
+    chunk: Option<usize>,
+    threads: usize,
+) -> (usize, Vec<Span>, Vec<(usize, usize)>) {
+    let min_k = min_chunks(n, halo, chunk);
     let rows = rows.max(1);
     let mut best: Option<(usize, Vec<Span>, usize)> = None;
     let max_k = if threads > 1 {
@@ -199,14 +270,14 @@ pub fn split_work(
             }
         }
     }
-    let (_, sp, g) = best.unwrap_or_else(|| (0, spans(n, min_k, halo), 1));
+    let (m, sp, g) = best.unwrap_or_else(|| (0, spans(n, min_k, halo), 1));
     let groups = (0..g)
         .map(|j| {
             let start: usize = (0..j).map(|i| group_len(rows, g, i)).sum();
             (start, group_len(rows, g, j))
         })
         .collect();
-    (sp, groups)
+    (m, sp, groups)
 }
 
 /// Rows in group `j` of `rows` split into `g` groups as evenly as possible, larger groups first.
@@ -236,6 +307,24 @@ pub fn forward_chunked(
     let dev = z.device();
     let tt = Tensor::new(&[t as f32], dev)?;
     let halo = den.layers.len() * den.window;
+    let sharded = if forced_split().unwrap_or_else(|| prefer_sharded(n, rows, halo, chunk, threads)) {
+        plans.shards(den, threads)
+    } else {
+        None
+    };
+    if let Some(shards) = sharded {
+        // Memory chunks one after the other, each over all rows with every layer split.
+        let outs = spans(n, min_chunks(n, halo, chunk), halo)
+            .into_iter()
+            .map(|(s, e, a, b)| {
+                let zc = z.narrow(1, a, b - a)?;
+                let plan = plans.get(den, b - a, dev)?;
+                forward_sharded(den, shards, &zc, &tt, &prep.narrow(a, b - a)?, &plan)?
+                    .narrow(1, s - a, e - s)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        return Tensor::cat(&outs, 1);
+    }
     let (spans, group_rows) = split_work(n, rows, halo, chunk, threads.max(1));
     let groups = group_rows.len();
     let units: Vec<(usize, usize)> = (0..spans.len())
