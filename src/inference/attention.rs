@@ -369,9 +369,10 @@ pub fn gpe(total: usize, start: usize, len: usize, length: f32) -> Vec<f32> {
         .collect()
 }
 
-/// Layer norm that picks candle's fused CPU kernel for inference and plain tensor ops when gradients
-/// are tracked: the fused kernel has no backward pass, so training through it silently stops the
-/// gradient at the first normalization (everything before it never learns).
+/// Layer norm that picks a fused kernel for inference and, when gradients are tracked, a fused
+/// kernel with its own backward ([`super::kernels`]) or plain tensor ops: candle-nn's fused kernel
+/// has no backward pass, so training through it silently stops the gradient at the first
+/// normalization (everything before it never learns).
 #[derive(Clone, Debug)]
 pub struct LayerNorm {
     pub weight: Tensor,
@@ -381,13 +382,26 @@ pub struct LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let eps = self.eps as f32;
         if !(x.track_op() || self.weight.track_op()) && x.is_contiguous() {
-            if let Some(y) = super::kernels::layer_norm(x, &self.weight, &self.bias, self.eps as f32)
-            {
+            if let Some(y) = super::kernels::layer_norm(x, &self.weight, &self.bias, eps) {
                 return y;
             }
-            return candle_nn::ops::layer_norm(x, &self.weight, &self.bias, self.eps as f32);
+            return candle_nn::ops::layer_norm(x, &self.weight, &self.bias, eps);
         }
+        if super::kernels::fused_training() {
+            if let Some(y) = super::kernels::layer_norm_train(x, &self.weight, &self.bias, eps) {
+                return y;
+            }
+        }
+        self.forward_composed(x)
+    }
+}
+
+impl LayerNorm {
+    /// The layer norm as plain differentiable tensor ops (other devices and dtypes; the reference
+    /// the fused kernel is tested against).
+    pub fn forward_composed(&self, x: &Tensor) -> Result<Tensor> {
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
@@ -397,10 +411,15 @@ impl Module for LayerNorm {
     }
 }
 
-/// Softmax over the last dimension: the fused kernel for inference, differentiable ops for training
-/// (the fused kernel has no backward pass either).
+/// Softmax over the last dimension: fused kernels (with their own backward when gradients are
+/// tracked, [`super::kernels`]), candle's ops elsewhere.
 pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
     if x.track_op() {
+        if super::kernels::fused_training() {
+            if let Some(y) = super::kernels::softmax_last_dim_train(x) {
+                return y;
+            }
+        }
         candle_nn::ops::softmax(x, D::Minus1)
     } else if let Some(y) = super::kernels::softmax_last_dim(x) {
         y

@@ -1,13 +1,19 @@
-//! Single-threaded CPU kernels for the sampling path's softmax and layer norm.
+//! Fused CPU kernels for softmax and layer norm, on the calling thread, with their own backward.
 //!
-//! candle-nn's fused CPU versions split their rows with rayon. Sampling runs with a one-thread rayon
-//! pool (`crate::configure_inference_threads`) and spreads each step over its own threads
-//! ([`super::chunked`], [`super::sharded`]), so every such call from those threads was handed to the
-//! one rayon worker and waited for it: the threads queued behind each other at every normalization
-//! and softmax. These run on the calling thread. Forward only, f32, contiguous; anything else (and
-//! training, which needs gradients) takes candle's ops.
+//! Sampling: candle-nn's fused CPU versions split their rows with rayon. Sampling runs with a
+//! one-thread rayon pool (`crate::configure_inference_threads`) and spreads each step over its own
+//! threads ([`super::chunked`], [`super::sharded`]), so every such call from those threads was handed
+//! to the one rayon worker and waited for it: the threads queued behind each other at every
+//! normalization and softmax.
+//!
+//! Training: candle-nn's fused versions have no backward pass, so training composed them from ~5
+//! (softmax) and ~9 (layer norm) element-wise ops, each a pass over memory and a graph node with its
+//! own backward ops. Here each is one pass forward and one backward (issue 7; checked against
+//! finite differences and against the composed ops in tests/kernels_grad.rs).
+//!
+//! f32 on the CPU only; anything else takes candle's ops.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 
 fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> Option<&'a [f32]> {
     match (s, l.contiguous_offsets()) {
@@ -42,6 +48,48 @@ impl CustomOp1 for SoftmaxLastDim {
             }
         }
         Ok((CpuStorage::F32(dst), l.shape().clone()))
+    }
+
+    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let g = grad_res.contiguous()?;
+        Ok(Some(res.contiguous()?.apply_op2_no_bwd(&g, &SoftmaxBwd)?))
+    }
+}
+
+/// `dx = y ⊙ (g − Σ g ⊙ y)` per row, from the softmax output `y` and its gradient `g`.
+struct SoftmaxBwd;
+
+impl CustomOp2 for SoftmaxBwd {
+    fn name(&self) -> &'static str {
+        "flexmogen-softmax-last-dim-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (Some(y), Some(g)) = (contiguous(s1, l1), contiguous(s2, l2)) else {
+            candle_core::bail!("softmax backward: f32 contiguous inputs expected")
+        };
+        if y.len() != g.len() {
+            candle_core::bail!("softmax backward: shape mismatch")
+        }
+        let d = l1.dims().last().copied().unwrap_or(1).max(1);
+        let mut dst = vec![0f32; y.len()];
+        for ((yr, gr), dr) in y
+            .chunks_exact(d)
+            .zip(g.chunks_exact(d))
+            .zip(dst.chunks_exact_mut(d))
+        {
+            let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
+            for ((o, a), b) in dr.iter_mut().zip(yr).zip(gr) {
+                *o = a * (b - dot);
+            }
+        }
+        Ok((CpuStorage::F32(dst), l1.shape().clone()))
     }
 }
 
@@ -83,6 +131,96 @@ impl CustomOp3 for LayerNormOp {
         }
         Ok((CpuStorage::F32(dst), l1.shape().clone()))
     }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad_res: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let d = w.elem_count();
+        let rows = x.elem_count() / d.max(1);
+        let x = x.contiguous()?;
+        let g = grad_res.contiguous()?;
+        let out = x
+            .apply_op3_no_bwd(&w.contiguous()?, &g, &LayerNormBwd { eps: self.eps })?
+            .reshape((rows + 2, d))?;
+        let dx = out.narrow(0, 0, rows)?.reshape(x.shape())?;
+        let dw = out.narrow(0, rows, 1)?.reshape(d)?;
+        let db = out.narrow(0, rows + 1, 1)?.reshape(d)?;
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+/// Layer norm's gradients from `x`, the weight and the output gradient `g`, in one pass: rows
+/// `0..R` of the `(R + 2, d)` result are `dx`, row `R` is the weight's gradient and row `R + 1`
+/// the bias's. With `x̂ = (x − μ)·r`, `ĝ = g ⊙ w`: `dx = r·(ĝ − mean ĝ − x̂·mean(ĝ ⊙ x̂))`,
+/// `dw = Σ g ⊙ x̂`, `db = Σ g`.
+struct LayerNormBwd {
+    eps: f32,
+}
+
+impl CustomOp3 for LayerNormBwd {
+    fn name(&self) -> &'static str {
+        "flexmogen-layer-norm-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (Some(x), Some(w), Some(g)) = (contiguous(s1, l1), contiguous(s2, l2), contiguous(s3, l3))
+        else {
+            candle_core::bail!("layer norm backward: f32 contiguous inputs expected")
+        };
+        let d = w.len();
+        if d == 0 || x.len() != g.len() || x.len() % d != 0 {
+            candle_core::bail!("layer norm backward: shape mismatch")
+        }
+        let rows = x.len() / d;
+        let n = d as f32;
+        let mut out = vec![0f32; (rows + 2) * d];
+        let (dx, params) = out.split_at_mut(rows * d);
+        let (dw, db) = params.split_at_mut(d);
+        let mut xhat = vec![0f32; d];
+        for ((xr, gr), dr) in x
+            .chunks_exact(d)
+            .zip(g.chunks_exact(d))
+            .zip(dx.chunks_exact_mut(d))
+        {
+            let mean = xr.iter().sum::<f32>() / n;
+            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+            let r = 1.0 / (var + self.eps).sqrt();
+            let (mut m1, mut m2) = (0f32, 0f32);
+            for (((h, v), gi), wi) in xhat.iter_mut().zip(xr).zip(gr).zip(w) {
+                *h = (v - mean) * r;
+                let gh = gi * wi;
+                m1 += gh;
+                m2 += gh * *h;
+            }
+            let (m1, m2) = (m1 / n, m2 / n);
+            for (((((o, h), gi), wi), dwi), dbi) in dr
+                .iter_mut()
+                .zip(&xhat)
+                .zip(gr)
+                .zip(w)
+                .zip(dw.iter_mut())
+                .zip(db.iter_mut())
+            {
+                *o = r * (gi * wi - m1 - h * m2);
+                *dwi += gi * h;
+                *dbi += gi;
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((rows + 2, d))))
+    }
 }
 
 /// Whether `t` can take these kernels: f32 on the CPU, contiguous, no gradient tracked.
@@ -101,4 +239,34 @@ pub(crate) fn softmax_last_dim(x: &Tensor) -> Option<Result<Tensor>> {
 /// Layer norm over the last dimension on the calling thread, or `None` when the inputs do not fit.
 pub(crate) fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Option<Result<Tensor>> {
     (fits(x) && fits(w) && fits(b)).then(|| x.apply_op3_no_bwd(w, b, &LayerNormOp { eps }))
+}
+
+/// Whether `t` can take the differentiable kernels: f32 on the CPU (any layout; made contiguous).
+fn fits_train(t: &Tensor) -> bool {
+    t.device().is_cpu() && t.dtype() == candle_core::DType::F32
+}
+
+/// Differentiable softmax over the last dimension (one pass each way), or `None` when `x` is not
+/// f32 on the CPU.
+pub fn softmax_last_dim_train(x: &Tensor) -> Option<Result<Tensor>> {
+    fits_train(x).then(|| x.contiguous()?.apply_op1(SoftmaxLastDim))
+}
+
+/// Differentiable layer norm over the last dimension, or `None` when the inputs are not f32 on
+/// the CPU.
+pub fn layer_norm_train(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Option<Result<Tensor>> {
+    (fits_train(x) && fits_train(w) && fits_train(b)).then(|| {
+        x.contiguous()?.apply_op3(
+            &w.contiguous()?,
+            &b.contiguous()?,
+            LayerNormOp { eps },
+        )
+    })
+}
+
+/// Whether training uses the fused kernels: yes unless `FLEXMOGEN_FUSED=0` (read once), which
+/// brings back the composed ops for comparison (`flexmogen bench --train`).
+pub fn fused_training() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("FLEXMOGEN_FUSED").map_or(true, |v| v != "0"))
 }

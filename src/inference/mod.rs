@@ -47,7 +47,7 @@ pub mod chunked;
 pub mod config;
 pub mod denoiser;
 pub mod diffusion;
-mod kernels;
+pub mod kernels;
 pub mod reference;
 pub mod score;
 pub mod sharded;

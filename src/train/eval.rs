@@ -498,10 +498,18 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         }
         for &frames in &o.switch_lengths {
             let b = frames / 2;
-            let names = ["Ours (two references)", "One global style vector"];
-            let mut stats: Vec<[Vec<f64>; 5]> = (0..2).map(|_| Default::default()).collect();
+            // The Real row: two real clips cut together at b (the case's clip in style A, then the
+            // style-B reference), so the switch is instantaneous. Its delay and leak are what the
+            // judge reads for a perfect switch (a 41-frame window straddles b).
+            let names = [
+                "Real (two clips cut at b)",
+                "Ours (two references)",
+                "One global style vector",
+            ];
+            let mut stats: Vec<[Vec<f64>; 5]> = (0..names.len()).map(|_| Default::default()).collect();
             for &seed in &o.seeds {
-                let mut acc: Vec<[Vec<f64>; 5]> = (0..2).map(|_| Default::default()).collect();
+                let mut acc: Vec<[Vec<f64>; 5]> =
+                    (0..names.len()).map(|_| Default::default()).collect();
                 for c in &cs {
                     let emb = text
                         .encode(&[captions::canonical(c.content)])
@@ -526,14 +534,23 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                         let mut cond = model.conditions(frames);
                         cond.set_text(0..cond.tokens, &emb);
                         let bt = b / 4;
-                        if r == 0 {
-                            cond.set_style(0..bt, &ca);
-                            cond.set_style(bt..cond.tokens, &cb);
+                        let f = if r == 0 {
+                            let mut joined = fit_length(&store, c.real, b);
+                            joined
+                                .data
+                                .extend(fit_length(&store, c.second, frames - b).data);
+                            joined.frames = frames;
+                            joined
                         } else {
-                            cond.set_style(0..cond.tokens, &global);
-                        }
-                        let f = sample(&cond, frames, seed, o.guidance.w_style)?;
-                        let (f, _, _) = exported(&f, o.foot_lock)?;
+                            if r == 1 {
+                                cond.set_style(0..bt, &ca);
+                                cond.set_style(bt..cond.tokens, &cb);
+                            } else {
+                                cond.set_style(0..cond.tokens, &global);
+                            }
+                            let f = sample(&cond, frames, seed, o.guidance.w_style)?;
+                            exported(&f, o.foot_lock)?.0
+                        };
                         let seg = |s: usize, e: usize| Features {
                             data: f.data[s * FEATURE_DIM..e * FEATURE_DIM].to_vec(),
                             frames: e - s,

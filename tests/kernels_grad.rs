@@ -1,0 +1,129 @@
+//! The fused softmax and layer norm that training uses (`inference::kernels`), against candle's
+//! composed ops (values and gradients) and against finite differences.
+
+use candle_core::{Device, Tensor, Var, D};
+use flexmogen::inference::attention::LayerNorm;
+use flexmogen::inference::kernels;
+
+fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
+fn randn(shape: &[usize], scale: f64) -> Tensor {
+    (Tensor::randn(0f32, 1., shape, &Device::Cpu).unwrap() * scale).unwrap()
+}
+
+/// `Σ f(x) ⊙ w` for a fixed random `w`: a scalar whose gradient reaches every output element.
+fn weighted(y: &Tensor, w: &Tensor) -> Tensor {
+    (y * w).unwrap().sum_all().unwrap()
+}
+
+/// Central differences of `f` at `x` for a few elements, against the analytic gradient `g`.
+fn finite_difference_error(x: &Tensor, g: &Tensor, f: &dyn Fn(&Tensor) -> f32) -> f32 {
+    let v: Vec<f32> = x.flatten_all().unwrap().to_vec1().unwrap();
+    let gv: Vec<f32> = g.flatten_all().unwrap().to_vec1().unwrap();
+    let eps = 1e-2f32;
+    let mut err = 0f32;
+    for i in (0..v.len()).step_by(v.len().div_ceil(40)) {
+        let at = |d: f32| {
+            let mut m = v.clone();
+            m[i] += d;
+            f(&Tensor::from_vec(m, x.shape(), &Device::Cpu).unwrap())
+        };
+        let fd = (at(eps) - at(-eps)) / (2.0 * eps);
+        err = err.max((fd - gv[i]).abs() / (1.0 + gv[i].abs()));
+    }
+    err
+}
+
+#[test]
+fn fused_softmax_matches_the_composed_ops_and_finite_differences() {
+    // The attention's shape: rows of 32 key columns, some masked with a large negative logit.
+    let x0 = randn(&[3, 5, 32], 3.0);
+    let mask: Vec<f32> = (0..3 * 5 * 32)
+        .map(|i| if i % 32 > 20 { -1e30 } else { 0.0 })
+        .collect();
+    let x0 = (x0 + Tensor::from_vec(mask, (3, 5, 32), &Device::Cpu).unwrap()).unwrap();
+    let w = randn(&[3, 5, 32], 1.0);
+    let x = Var::from_tensor(&x0).unwrap();
+    let fused = kernels::softmax_last_dim_train(x.as_tensor()).unwrap().unwrap();
+    let composed = candle_nn::ops::softmax(x.as_tensor(), D::Minus1).unwrap();
+    assert!(max_abs(&fused, &composed) < 1e-6);
+    let gf = weighted(&fused, &w).backward().unwrap();
+    let gc = weighted(&composed, &w).backward().unwrap();
+    let (gf, gc) = (gf.get(&x).unwrap(), gc.get(&x).unwrap());
+    let d = max_abs(gf, gc);
+    assert!(d < 1e-5, "softmax gradient vs composed ops: {d}");
+    let f = |t: &Tensor| {
+        weighted(&kernels::softmax_last_dim_train(t).unwrap().unwrap(), &w)
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    let e = finite_difference_error(x.as_tensor(), gf, &f);
+    assert!(e < 2e-2, "softmax gradient vs finite differences: {e}");
+}
+
+#[test]
+fn fused_layer_norm_matches_the_composed_ops_and_finite_differences() {
+    let x = Var::from_tensor(&(randn(&[4, 7, 48], 2.0) + 0.5).unwrap()).unwrap();
+    let wv = Var::from_tensor(&(randn(&[48], 0.3) + 1.0).unwrap()).unwrap();
+    let bv = Var::from_tensor(&randn(&[48], 0.3)).unwrap();
+    let ln = LayerNorm {
+        weight: wv.as_tensor().clone(),
+        bias: bv.as_tensor().clone(),
+        eps: 1e-5,
+    };
+    let w = randn(&[4, 7, 48], 1.0);
+    let fused = kernels::layer_norm_train(x.as_tensor(), &ln.weight, &ln.bias, 1e-5)
+        .unwrap()
+        .unwrap();
+    let composed = ln.forward_composed(x.as_tensor()).unwrap();
+    assert!(max_abs(&fused, &composed) < 1e-5);
+    let gf = weighted(&fused, &w).backward().unwrap();
+    let gc = weighted(&composed, &w).backward().unwrap();
+    for (name, v) in [("x", &x), ("weight", &wv), ("bias", &bv)] {
+        let d = max_abs(gf.get(v).unwrap(), gc.get(v).unwrap());
+        assert!(d < 1e-4, "layer norm {name} gradient vs composed ops: {d}");
+    }
+    let f = |t: &Tensor| {
+        let y = kernels::layer_norm_train(t, &ln.weight, &ln.bias, 1e-5)
+            .unwrap()
+            .unwrap();
+        weighted(&y, &w).to_scalar::<f32>().unwrap()
+    };
+    let e = finite_difference_error(x.as_tensor(), gf.get(&x).unwrap(), &f);
+    assert!(e < 2e-2, "layer norm x gradient vs finite differences: {e}");
+    let fw = |t: &Tensor| {
+        let y = kernels::layer_norm_train(x.as_tensor(), t, &ln.bias, 1e-5)
+            .unwrap()
+            .unwrap();
+        weighted(&y, &w).to_scalar::<f32>().unwrap()
+    };
+    let e = finite_difference_error(wv.as_tensor(), gf.get(&wv).unwrap(), &fw);
+    assert!(e < 2e-2, "layer norm weight gradient vs finite differences: {e}");
+}
+
+#[test]
+fn a_module_layer_norm_trains_through_the_fused_kernel() {
+    // LayerNorm::forward with a tracked input takes the fused kernel and still gives gradients.
+    let x = Var::from_tensor(&randn(&[2, 3, 16], 1.0)).unwrap();
+    let wv = Var::from_tensor(&Tensor::ones(16, candle_core::DType::F32, &Device::Cpu).unwrap())
+        .unwrap();
+    let ln = LayerNorm {
+        weight: wv.as_tensor().clone(),
+        bias: Tensor::zeros(16, candle_core::DType::F32, &Device::Cpu).unwrap(),
+        eps: 1e-5,
+    };
+    let y = candle_core::Module::forward(&ln, x.as_tensor()).unwrap();
+    let g = weighted(&y, &randn(&[2, 3, 16], 1.0)).backward().unwrap();
+    assert!(g.get(&x).is_some() && g.get(&wv).is_some());
+}
