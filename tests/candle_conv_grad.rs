@@ -15,7 +15,10 @@ fn check(batch: usize, len: usize, stride: usize) -> (f64, f64) {
     };
     let x = Var::from_tensor(&randn((batch, 3, len))).unwrap();
     let k = Var::from_tensor(&randn((4, 3, 5))).unwrap();
-    let y = x.as_tensor().conv1d(k.as_tensor(), 2, stride, 1, 1).unwrap();
+    let y = x
+        .as_tensor()
+        .conv1d(k.as_tensor(), 2, stride, 1, 1)
+        .unwrap();
     let (b, c, l) = y.dims3().unwrap();
     let w = randn((b, c, l));
     let f = |xx: &Tensor, kk: &Tensor| -> f64 {
@@ -70,7 +73,10 @@ fn conv1d_with_a_strided_kernel_equals_the_contiguous_kernel() {
     let dev = Device::Cpu;
     let x = Tensor::randn(0f32, 1., (2, 3, 12), &dev).unwrap();
     let g = Tensor::randn(0f32, 1., (2, 4, 12), &dev).unwrap();
-    let strided = x.transpose(0, 1).unwrap().conv1d(&g.transpose(0, 1).unwrap(), 2, 1, 1, 1);
+    let strided = x
+        .transpose(0, 1)
+        .unwrap()
+        .conv1d(&g.transpose(0, 1).unwrap(), 2, 1, 1, 1);
     let contiguous = x.transpose(0, 1).unwrap().conv1d(
         &g.transpose(0, 1).unwrap().contiguous().unwrap(),
         2,

@@ -10,16 +10,7 @@ use flexmogen::inference::{
 };
 
 fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    flexmogen::inference::max_abs_diff(a, b).unwrap()
 }
 
 /// A random model whose SAM gates are random too (so style actually changes the output).
@@ -386,4 +377,41 @@ fn layers_split_over_threads_equal_one_pass() {
     // More threads than heads cannot be split by heads; one thread needs no split.
     assert!(Shards::new(den, 5).unwrap().is_none());
     assert!(Shards::new(den, 1).unwrap().is_none());
+}
+
+#[test]
+fn local_style_equals_sam_as_trained_where_the_style_is_uniform() {
+    let cfg = ModelConfig::default_cpu();
+    let model = model_with_live_sam(&cfg, 11);
+    let den = &model.nets.denoiser;
+    let dev = Device::Cpu;
+    let n = 40;
+    let mut rng = SeededRng::new(3);
+    let mut cond = Conditions::empty(n, model.config.text_dim, model.config.style_dim());
+    let (text, s1, s2) = (
+        rng.normals(cond.text_dim),
+        rng.normals(cond.style_dim),
+        rng.normals(cond.style_dim),
+    );
+    cond.set_text(0..n, &text);
+    cond.set_style(0..n, &s1);
+    let z = SeededRng::new(5)
+        .randn(&[1, n, cfg.latent_dim()], &dev)
+        .unwrap();
+    let run = |c: &Conditions, local: bool| {
+        GuidedDenoiser::new(den, c, Guidance::default(), None, &dev)
+            .unwrap()
+            .with_local_style(local)
+            .predict_x0(&z, 300)
+            .unwrap()
+    };
+    // One style on every token: ΔK shifts every logit of a query alike, ΔV adds the same vector.
+    let d = max_abs(&run(&cond, false), &run(&cond, true));
+    assert!(d <= 1e-4, "uniform style: local vs as trained {d}");
+    // A switch at token 20: the tokens far from it agree, those within the attention's reach differ.
+    cond.set_style(20..n, &s2);
+    let (a, b) = (run(&cond, false), run(&cond, true));
+    let far = max_abs(&a.narrow(1, 0, 2).unwrap(), &b.narrow(1, 0, 2).unwrap());
+    let near = max_abs(&a.narrow(1, 18, 4).unwrap(), &b.narrow(1, 18, 4).unwrap());
+    assert!(near > 1e-3 && near > 10.0 * far, "near {near}, far {far}");
 }

@@ -41,16 +41,7 @@ fn ddim_with_oracle_recovers_the_clean_latent_at_every_step_count() {
                 &|| false,
             )
             .unwrap();
-            let d: f32 = (&out - &z0)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar()
-                .unwrap();
+            let d = flexmogen::inference::max_abs_diff(&out, &z0).unwrap();
             assert!(d <= 1e-5, "steps {steps} eta {eta}: {d}");
             assert_eq!(worst_preview, 0.0);
         }

@@ -46,16 +46,7 @@ fn chunked_decode_equals_full_decode() {
             .unwrap();
         let full = model.nets.vae.decode(&z).unwrap();
         let chunked = model.nets.vae.decode_chunked(&z, 16).unwrap();
-        let d: f32 = (&full - &chunked)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar()
-            .unwrap();
+        let d = flexmogen::inference::max_abs_diff(&full, &chunked).unwrap();
         assert!(d <= 1e-4, "chunked decode differs by {d}");
     }
 }

@@ -6,16 +6,7 @@ use flexmogen::inference::attention::LayerNorm;
 use flexmogen::inference::kernels;
 
 fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    flexmogen::inference::max_abs_diff(a, b).unwrap()
 }
 
 fn randn(shape: &[usize], scale: f64) -> Tensor {
@@ -55,7 +46,9 @@ fn fused_softmax_matches_the_composed_ops_and_finite_differences() {
     let x0 = (x0 + Tensor::from_vec(mask, (3, 5, 32), &Device::Cpu).unwrap()).unwrap();
     let w = randn(&[3, 5, 32], 1.0);
     let x = Var::from_tensor(&x0).unwrap();
-    let fused = kernels::softmax_last_dim_train(x.as_tensor()).unwrap().unwrap();
+    let fused = kernels::softmax_last_dim_train(x.as_tensor())
+        .unwrap()
+        .unwrap();
     let composed = candle_nn::ops::softmax(x.as_tensor(), D::Minus1).unwrap();
     assert!(max_abs(&fused, &composed) < 1e-6);
     let gf = weighted(&fused, &w).backward().unwrap();
@@ -109,7 +102,10 @@ fn fused_layer_norm_matches_the_composed_ops_and_finite_differences() {
         weighted(&y, &w).to_scalar::<f32>().unwrap()
     };
     let e = finite_difference_error(wv.as_tensor(), gf.get(&wv).unwrap(), &fw);
-    assert!(e < 2e-2, "layer norm weight gradient vs finite differences: {e}");
+    assert!(
+        e < 2e-2,
+        "layer norm weight gradient vs finite differences: {e}"
+    );
 }
 
 #[test]

@@ -88,9 +88,11 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
 }
 
 // Measured when the model was shipped (session 4): SRA 12/14 = 0.857, content 7/14 = 0.500, skating
-// 0.438 raw and 0.057 after the cleanup (session 3's model: 0.643, 0.357 and 0.438). Two
-// generations of margin each way, since other CPUs take other matrix kernels.
-const SRA_MIN: f64 = 0.7;
+// 0.438 raw and 0.057 after the cleanup (session 3's model: 0.643, 0.357 and 0.438). Session 6's
+// judges (classifiers retrained after the conv1d gradient fix, held-out clip accuracy 1.00 / 1.00)
+// read the same generations as SRA 11/14 = 0.786, content 7/14 = 0.500. Two generations of margin
+// each way, since other CPUs take other matrix kernels.
+const SRA_MIN: f64 = 0.64;
 const CONTENT_MIN: f64 = 0.35;
 const SKATE_MAX: f64 = 0.5;
 const CLEAN_SKATE_MAX: f64 = 0.12;

@@ -13,14 +13,7 @@ fn load(p: std::path::PathBuf) -> std::collections::HashMap<String, Tensor> {
 }
 
 fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar()
-        .unwrap()
+    flexmogen::inference::max_abs_diff(a, b).unwrap()
 }
 
 #[test]

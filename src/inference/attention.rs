@@ -123,6 +123,20 @@ fn unskew(x: &Tensor, blk: usize, l: usize, w: usize) -> Result<Tensor> {
         .narrow(D::Minus1, 0, w)
 }
 
+/// SAM's per-token style biases for one layer, `(B, N, d)` each, and how they enter attention.
+#[derive(Clone, Copy, Debug)]
+pub struct SamBias<'a> {
+    pub dk: &'a Tensor,
+    pub dv: &'a Tensor,
+    /// `false` (as trained): `ΔK`, `ΔV` are added to every token's key and value, so a query also
+    /// takes in its neighbours' styles. `true`: each query uses its own token's biases for every key
+    /// it attends. `ΔK` then shifts all of a query's logits equally (no effect) and the values add
+    /// exactly `ΔV_i`, so the output is the attention without SAM plus `ΔV_i`. Wherever a query's
+    /// whole window has one style the two are the same; across a style boundary the local form
+    /// keeps each token's style its own (DESIGN.md's delay measure; [`super::SampleOptions`]).
+    pub local: bool,
+}
+
 /// Multi-head banded self-attention with relative position vectors in keys and values.
 #[derive(Clone, Debug)]
 pub struct BandedAttention {
@@ -188,18 +202,19 @@ impl BandedAttention {
         })
     }
 
-    /// `x`: `(B, N, d)`. `dk`/`dv`: optional per-token biases `(B, N, d)` added to keys and values
-    /// before attention (SAM's ΔK, ΔV).
-    pub fn forward(
-        &self,
-        x: &Tensor,
-        plan: &BandPlan,
-        dk: Option<&Tensor>,
-        dv: Option<&Tensor>,
-    ) -> Result<Tensor> {
+    /// `x`: `(B, N, d)`; `sam`: SAM's style biases, if any.
+    pub fn forward(&self, x: &Tensor, plan: &BandPlan, sam: Option<SamBias>) -> Result<Tensor> {
         let out = banded_heads(
-            &self.q, &self.k, &self.v, &self.rel_pos, &self.k_pos, &self.v_pos, self.heads, x, plan,
-            dk, dv,
+            &self.q,
+            &self.k,
+            &self.v,
+            &self.rel_pos,
+            &self.k_pos,
+            &self.v_pos,
+            self.heads,
+            x,
+            plan,
+            sam,
         )?;
         self.o.forward(&out)
     }
@@ -220,8 +235,7 @@ pub(crate) fn banded_heads(
     h: usize,
     x: &Tensor,
     plan: &BandPlan,
-    dk: Option<&Tensor>,
-    dv: Option<&Tensor>,
+    sam: Option<SamBias>,
 ) -> Result<Tensor> {
     let (b, n, _) = x.dims3()?;
     debug_assert_eq!(n, plan.n);
@@ -235,11 +249,9 @@ pub(crate) fn banded_heads(
     let scale = 1.0 / (dh as f64).sqrt();
     let q = (q.forward(x)? * scale)?;
     let mut v = v.forward(x)?;
-    if let Some(dk) = dk {
-        k = (k + dk)?;
-    }
-    if let Some(dv) = dv {
-        v = (v + dv)?;
+    if let Some(s) = sam.filter(|s| !s.local) {
+        k = (k + s.dk)?;
+        v = (v + s.dv)?;
     }
     // (B, N, d) → (H, B, N, dh), contiguous.
     let heads = |t: Tensor| -> Result<Tensor> {
@@ -277,10 +289,14 @@ pub(crate) fn banded_heads(
         .reshape((h, b, np, dh))?;
     let att_rel = unskew(&att, blk, l, w)?.reshape((h, b * np, w))?;
     let out_rel = att_rel.matmul(&bv)?.reshape((h, b, np, dh))?;
-    (out + out_rel)?
+    let out = (out + out_rel)?
         .narrow(2, 0, n)?
         .permute((1, 2, 0, 3))?
-        .reshape((b, n, d))
+        .reshape((b, n, d))?;
+    match sam.filter(|s| s.local) {
+        Some(s) => out + s.dv,
+        None => Ok(out),
+    }
 }
 
 /// Position-wise feed-forward network with SiLU: candle's CPU `gelu` is about ten times slower than
@@ -340,14 +356,8 @@ impl Block {
         })
     }
 
-    pub fn forward(
-        &self,
-        x: &Tensor,
-        plan: &BandPlan,
-        dk: Option<&Tensor>,
-        dv: Option<&Tensor>,
-    ) -> Result<Tensor> {
-        let x = (x + self.attn.forward(&self.ln1.forward(x)?, plan, dk, dv)?)?;
+    pub fn forward(&self, x: &Tensor, plan: &BandPlan, sam: Option<SamBias>) -> Result<Tensor> {
+        let x = (x + self.attn.forward(&self.ln1.forward(x)?, plan, sam)?)?;
         &x + self.mlp.forward(&self.ln2.forward(&x)?)?
     }
 }

@@ -9,8 +9,8 @@
 
 use super::attention::BandPlan;
 use super::denoiser::{Denoiser, Prepared};
-use super::sharded::{forward_sharded, Shards};
 use super::diffusion::{Guidance, X0Predictor};
+use super::sharded::{forward_sharded, Shards};
 use super::{Conditions, InferenceError};
 use candle_core::{Device, Result, Tensor};
 use std::collections::HashMap;
@@ -47,9 +47,12 @@ impl PlanCache {
     /// back to splitting rows and tokens). Built once; a later call with another thread count gets
     /// `None`.
     fn shards(&self, den: &Denoiser, threads: usize) -> Option<&Shards> {
-        let s = self
-            .shards
-            .get_or_init(|| Shards::new(den, threads).ok().flatten().map(|s| (threads, s)));
+        let s = self.shards.get_or_init(|| {
+            Shards::new(den, threads)
+                .ok()
+                .flatten()
+                .map(|s| (threads, s))
+        });
         match s {
             Some((t, s)) if *t == threads => Some(s),
             _ => None,
@@ -307,7 +310,8 @@ pub fn forward_chunked(
     let dev = z.device();
     let tt = Tensor::new(&[t as f32], dev)?;
     let halo = den.layers.len() * den.window;
-    let sharded = if forced_split().unwrap_or_else(|| prefer_sharded(n, rows, halo, chunk, threads)) {
+    let sharded = if forced_split().unwrap_or_else(|| prefer_sharded(n, rows, halo, chunk, threads))
+    {
         plans.shards(den, threads)
     } else {
         None
@@ -319,8 +323,11 @@ pub fn forward_chunked(
             .map(|(s, e, a, b)| {
                 let zc = z.narrow(1, a, b - a)?;
                 let plan = plans.get(den, b - a, dev)?;
-                forward_sharded(den, shards, &zc, &tt, &prep.narrow(a, b - a)?, &plan)?
-                    .narrow(1, s - a, e - s)
+                forward_sharded(den, shards, &zc, &tt, &prep.narrow(a, b - a)?, &plan)?.narrow(
+                    1,
+                    s - a,
+                    e - s,
+                )
             })
             .collect::<Result<Vec<_>>>()?;
         return Tensor::cat(&outs, 1);
@@ -414,6 +421,12 @@ impl<'a> GuidedDenoiser<'a> {
     /// over all rows when the sequence fits one chunk).
     pub fn with_threads(mut self, threads: usize) -> Self {
         self.threads = threads.max(1);
+        self
+    }
+
+    /// Style biases local to each token ([`super::SampleOptions::local_style`]).
+    pub fn with_local_style(mut self, on: bool) -> Self {
+        self.prep.local_style = on;
         self
     }
 

@@ -15,7 +15,7 @@
 //! Conditions do not change during sampling, so [`Denoiser::prepare`] computes the per-token condition
 //! and every layer's SAM biases once per generation; each step only runs [`Denoiser::forward_prepared`].
 
-use super::attention::{gpe, layer_norm, BandPlan, Block, LayerNorm};
+use super::attention::{gpe, layer_norm, BandPlan, Block, LayerNorm, SamBias};
 use super::config::ModelConfig;
 use candle_core::{DType, Device, Module, Result, Tensor, D};
 use candle_nn::{Init, Linear, VarBuilder};
@@ -62,6 +62,8 @@ pub struct Prepared {
     pub cond: Tensor,
     /// Per-layer SAM biases `(ΔK, ΔV)`, each `(B, N, d)`; `None` = no style anywhere.
     pub sam: Option<Vec<(Tensor, Tensor)>>,
+    /// Each token's style biases act on its own attention only ([`SamBias::local`]).
+    pub local_style: bool,
 }
 
 impl Prepared {
@@ -80,6 +82,7 @@ impl Prepared {
 
     fn narrow_dim(&self, dim: usize, start: usize, len: usize) -> Result<Prepared> {
         Ok(Prepared {
+            local_style: self.local_style,
             cond: self.cond.narrow(dim, start, len)?,
             sam: match &self.sam {
                 None => None,
@@ -96,6 +99,15 @@ impl Prepared {
 
     pub fn tokens(&self) -> Result<usize> {
         self.cond.dim(1)
+    }
+
+    /// Layer `i`'s SAM biases as attention takes them (`None`: no style in this batch).
+    pub fn sam_bias(&self, i: usize) -> Option<SamBias<'_>> {
+        self.sam.as_ref().map(|v| SamBias {
+            dk: &v[i].0,
+            dv: &v[i].1,
+            local: self.local_style,
+        })
     }
 }
 
@@ -200,7 +212,11 @@ impl Denoiser {
                 )
             }
         };
-        Ok(Prepared { cond, sam })
+        Ok(Prepared {
+            cond,
+            sam,
+            local_style: false,
+        })
     }
 
     /// Sinusoidal embedding of the diffusion step → MLP: `(B,)` f32 steps → `(B, d)`.
@@ -218,6 +234,15 @@ impl Denoiser {
         BandPlan::new(n, self.window, key_mask, dev)
     }
 
+    /// The first layer's input: `W_in z_t + time(t) + condition`, `(B, N, d)`.
+    pub fn input_tokens(&self, z_t: &Tensor, t: &Tensor, prep: &Prepared) -> Result<Tensor> {
+        let temb = self.time_embedding(t)?.unsqueeze(1)?;
+        self.in_proj
+            .forward(z_t)?
+            .broadcast_add(&prep.cond)?
+            .broadcast_add(&temb)
+    }
+
     /// One denoiser evaluation. `z_t`: `(B or 1, N, latent)` (a single row is shared by all condition
     /// rows, as in CFG); `t`: `(B or 1,)` steps; returns the predicted clean latent `(B, N, latent)`.
     pub fn forward_prepared(
@@ -227,18 +252,9 @@ impl Denoiser {
         prep: &Prepared,
         plan: &BandPlan,
     ) -> Result<Tensor> {
-        let temb = self.time_embedding(t)?.unsqueeze(1)?;
-        let mut h = self
-            .in_proj
-            .forward(z_t)?
-            .broadcast_add(&prep.cond)?
-            .broadcast_add(&temb)?;
+        let mut h = self.input_tokens(z_t, t, prep)?;
         for (i, layer) in self.layers.iter().enumerate() {
-            let (dk, dv) = match &prep.sam {
-                Some(v) => (Some(&v[i].0), Some(&v[i].1)),
-                None => (None, None),
-            };
-            h = layer.forward(&h, plan, dk, dv)?;
+            h = layer.forward(&h, plan, prep.sam_bias(i))?;
         }
         self.out_proj.forward(&self.ln_out.forward(&h)?)
     }

@@ -93,6 +93,14 @@ impl CustomOp2 for SoftmaxBwd {
     }
 }
 
+/// Mean and `1 / sqrt(variance + eps)` of one row (the variance over the row, not unbiased).
+fn row_stats(x: &[f32], eps: f32) -> (f32, f32) {
+    let n = x.len() as f32;
+    let mean = x.iter().sum::<f32>() / n;
+    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    (mean, 1.0 / (var + eps).sqrt())
+}
+
 struct LayerNormOp {
     eps: f32,
 }
@@ -111,7 +119,8 @@ impl CustomOp3 for LayerNormOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (Some(x), Some(w), Some(b)) = (contiguous(s1, l1), contiguous(s2, l2), contiguous(s3, l3))
+        let (Some(x), Some(w), Some(b)) =
+            (contiguous(s1, l1), contiguous(s2, l2), contiguous(s3, l3))
         else {
             candle_core::bail!("layer norm: f32 contiguous inputs expected")
         };
@@ -120,11 +129,8 @@ impl CustomOp3 for LayerNormOp {
             candle_core::bail!("layer norm: weight and bias must match the last dimension")
         }
         let mut dst = vec![0f32; x.len()];
-        let n = d as f32;
         for (xr, yr) in x.chunks_exact(d).zip(dst.chunks_exact_mut(d)) {
-            let mean = xr.iter().sum::<f32>() / n;
-            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-            let inv = 1.0 / (var + self.eps).sqrt();
+            let (mean, inv) = row_stats(xr, self.eps);
             for (((y, v), wi), bi) in yr.iter_mut().zip(xr).zip(w).zip(b) {
                 *y = (v - mean) * inv * wi + bi;
             }
@@ -176,7 +182,8 @@ impl CustomOp3 for LayerNormBwd {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (Some(x), Some(w), Some(g)) = (contiguous(s1, l1), contiguous(s2, l2), contiguous(s3, l3))
+        let (Some(x), Some(w), Some(g)) =
+            (contiguous(s1, l1), contiguous(s2, l2), contiguous(s3, l3))
         else {
             candle_core::bail!("layer norm backward: f32 contiguous inputs expected")
         };
@@ -195,9 +202,7 @@ impl CustomOp3 for LayerNormBwd {
             .zip(g.chunks_exact(d))
             .zip(dx.chunks_exact_mut(d))
         {
-            let mean = xr.iter().sum::<f32>() / n;
-            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-            let r = 1.0 / (var + self.eps).sqrt();
+            let (mean, r) = row_stats(xr, self.eps);
             let (mut m1, mut m2) = (0f32, 0f32);
             for (((h, v), gi), wi) in xhat.iter_mut().zip(xr).zip(gr).zip(w) {
                 *h = (v - mean) * r;
@@ -256,11 +261,8 @@ pub fn softmax_last_dim_train(x: &Tensor) -> Option<Result<Tensor>> {
 /// the CPU.
 pub fn layer_norm_train(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Option<Result<Tensor>> {
     (fits_train(x) && fits_train(w) && fits_train(b)).then(|| {
-        x.contiguous()?.apply_op3(
-            &w.contiguous()?,
-            &b.contiguous()?,
-            LayerNormOp { eps },
-        )
+        x.contiguous()?
+            .apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp { eps })
     })
 }
 

@@ -234,6 +234,10 @@ pub struct SampleOptions {
     pub chunk_tokens: Option<usize>,
     /// VAE decode chunk in tokens.
     pub decode_chunk_tokens: usize,
+    /// Each token's style acts on its own attention only, so a style switch happens where the
+    /// timeline puts it ([`attention::SamBias::local`]); `false` is SAM as trained, where tokens
+    /// before a switch take in the next style through attention.
+    pub local_style: bool,
 }
 
 impl Default for SampleOptions {
@@ -243,6 +247,7 @@ impl Default for SampleOptions {
             guidance: Guidance::default(),
             chunk_tokens: Some(1024),
             decode_chunk_tokens: 512,
+            local_style: false,
         }
     }
 }
@@ -266,6 +271,12 @@ fn row_major_linear_weights(
             Ok((k.clone(), v))
         })
         .collect()
+}
+
+/// Largest absolute difference between two tensors of one shape (equality checks of the chunked,
+/// sharded and fused paths against their references).
+pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
+    (a - b)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()
 }
 
 /// A loaded (or randomly initialized) model: config, networks, schedule and where the weights came from.
@@ -465,7 +476,8 @@ impl Model {
             opts.guidance,
             opts.chunk_tokens,
             &self.device,
-        )?;
+        )?
+        .with_local_style(opts.local_style);
         ddim_sample_inpaint(
             &g,
             &self.schedule,

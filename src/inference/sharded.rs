@@ -10,7 +10,7 @@
 //! badly: 3 CFG rows on 2 threads, a single row, or short sequences whose halos would cost more
 //! than they save.
 
-use super::attention::{banded_heads, BandPlan, Block};
+use super::attention::{banded_heads, BandPlan, Block, SamBias};
 use super::denoiser::{Denoiser, Prepared};
 use candle_core::{Module, Result, Tensor};
 use candle_nn::Linear;
@@ -147,12 +147,7 @@ pub fn forward_sharded(
     prep: &Prepared,
     plan: &BandPlan,
 ) -> Result<Tensor> {
-    let temb = den.time_embedding(t)?.unsqueeze(1)?;
-    let h0 = den
-        .in_proj
-        .forward(z_t)?
-        .broadcast_add(&prep.cond)?
-        .broadcast_add(&temb)?;
+    let h0 = den.input_tokens(z_t, t, prep)?;
     let threads = shards.threads();
     // Partial sums of the current phase; phases alternate between the two sets so that a fast
     // thread never overwrites a slot another thread has yet to read (one barrier per phase).
@@ -208,13 +203,18 @@ pub fn forward_sharded(
         for (i, (layer, ls)) in den.layers.iter().zip(&shard.layers).enumerate() {
             let attn = ok.then(|| {
                 guarded(|| {
-                    let (dk, dv) = match &prep.sam {
-                        Some(v) => (
-                            Some(v[i].0.narrow(2, shard.c0, shard.cw)?),
-                            Some(v[i].1.narrow(2, shard.c0, shard.cw)?),
-                        ),
-                        None => (None, None),
+                    let biases = match &prep.sam {
+                        Some(v) => Some((
+                            v[i].0.narrow(2, shard.c0, shard.cw)?,
+                            v[i].1.narrow(2, shard.c0, shard.cw)?,
+                        )),
+                        None => None,
                     };
+                    let sam = biases.as_ref().map(|(dk, dv)| SamBias {
+                        dk,
+                        dv,
+                        local: prep.local_style,
+                    });
                     let a = banded_heads(
                         &ls.q,
                         &ls.k,
@@ -225,8 +225,7 @@ pub fn forward_sharded(
                         shard.heads,
                         &layer.ln1.forward(&x)?,
                         plan,
-                        dk.as_ref(),
-                        dv.as_ref(),
+                        sam,
                     )?;
                     let p = ls.o.forward(&a)?;
                     match (w, layer.attn.o.bias()) {
@@ -271,11 +270,8 @@ pub fn forward_sharded(
 
 /// Runs `f`, turning a panic into an error so that the other threads are not left at a barrier.
 fn guarded(f: impl FnOnce() -> Result<Tensor>) -> Result<Tensor> {
-    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|_| {
-        Err(candle_core::Error::Msg(
-            "a denoiser thread panicked".into(),
-        ))
-    })
+    catch_unwind(AssertUnwindSafe(f))
+        .unwrap_or_else(|_| Err(candle_core::Error::Msg("a denoiser thread panicked".into())))
 }
 
 /// A barrier for the sub-millisecond phases of a sharded pass: a waiting thread spins for a few

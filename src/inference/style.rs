@@ -258,7 +258,7 @@ impl StyleEncoder {
         let mut h = Tensor::stack(&parts, 1)?.reshape((b * s, f, w))?;
         let plan = BandPlan::new(f, self.window, None, x.device())?;
         for (t, m) in self.temporal.iter().zip(&self.mixing) {
-            h = t.forward(&h, &plan, None, None)?;
+            h = t.forward(&h, &plan, None)?;
             let hp = h
                 .reshape((b, s, f, w))?
                 .transpose(1, 2)?
@@ -349,7 +349,7 @@ impl StyleDecoder {
         let mut h = self.traj_proj.forward(trajectory)?.broadcast_add(&cond)?;
         let plan = BandPlan::new(f, self.window, None, trajectory.device())?;
         for b in &self.blocks {
-            h = b.forward(&h, &plan, None, None)?;
+            h = b.forward(&h, &plan, None)?;
         }
         self.out_proj.forward(&self.ln_out.forward(&h)?)
     }

@@ -137,7 +137,7 @@ impl MotionVae {
         let mut len = f;
         for (blk, down) in self.enc_blocks.iter().zip(&self.downs) {
             let plan = BandPlan::new(len, self.window, None, dev)?;
-            h = blk.forward(&h, &plan, None, None)?;
+            h = blk.forward(&h, &plan, None)?;
             h = down.forward(&h)?;
             len /= 2;
         }
@@ -157,7 +157,7 @@ impl MotionVae {
             h = up.forward(&h)?;
             len *= 2;
             let plan = BandPlan::new(len, self.window, None, dev)?;
-            h = blk.forward(&h, &plan, None, None)?;
+            h = blk.forward(&h, &plan, None)?;
         }
         self.out_proj.forward(&self.ln_out.forward(&h)?)
     }

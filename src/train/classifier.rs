@@ -165,10 +165,15 @@ pub fn load(path: &Path, target: Target) -> anyhow::Result<Classifier> {
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
-/// Top-1 accuracy on whole clips of the given split (each clip classified as one sequence).
-pub fn clip_accuracy(store: &FeatureStore, clf: &Classifier, split: Split) -> anyhow::Result<f32> {
+/// `(label, prediction)` of every whole clip of the given split (each clip classified as one
+/// sequence; clips shorter than 32 frames are skipped).
+pub fn clip_predictions(
+    store: &FeatureStore,
+    clf: &Classifier,
+    split: Split,
+) -> anyhow::Result<Vec<(usize, usize)>> {
     let dev = Device::Cpu;
-    let (mut hits, mut n) = (0usize, 0usize);
+    let mut out = Vec::new();
     for (i, e) in store.index.clips.iter().enumerate() {
         if e.split != split || e.frames < 32 {
             continue;
@@ -189,10 +194,16 @@ pub fn clip_accuracy(store: &FeatureStore, clf: &Classifier, split: Split) -> an
             Target::Style => e.style,
             Target::Content => e.content,
         };
-        hits += (pred == label) as usize;
-        n += 1;
+        out.push((label, pred));
     }
-    Ok(hits as f32 / n.max(1) as f32)
+    Ok(out)
+}
+
+/// Top-1 accuracy on whole clips of the given split.
+pub fn clip_accuracy(store: &FeatureStore, clf: &Classifier, split: Split) -> anyhow::Result<f32> {
+    let p = clip_predictions(store, clf, split)?;
+    let hits = p.iter().filter(|(l, q)| l == q).count();
+    Ok(hits as f32 / p.len().max(1) as f32)
 }
 
 /// Random windows of a fixed seed, for tests: loss of the current weights on `count` batches.
