@@ -71,9 +71,6 @@ enum Command {
         /// Judge generated motion without the foot-contact cleanup the app applies.
         #[arg(long)]
         no_foot_lock: bool,
-        /// Each token's style acts on its own attention only (sharp style switches).
-        #[arg(long)]
-        local_style: bool,
     },
     /// Generate motion from a project file, or from a prompt (and an optional style reference).
     ///
@@ -266,7 +263,6 @@ fn main() -> ExitCode {
             wc,
             ws,
             no_foot_lock,
-            local_style,
         }) => {
             let o = flexmogen::train::eval::EvalOptions {
                 classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
@@ -287,7 +283,6 @@ fn main() -> ExitCode {
                     w_style: ws,
                 },
                 foot_lock: !no_foot_lock,
-                local_style,
             };
             flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
         }

@@ -123,18 +123,12 @@ fn unskew(x: &Tensor, blk: usize, l: usize, w: usize) -> Result<Tensor> {
         .narrow(D::Minus1, 0, w)
 }
 
-/// SAM's per-token style biases for one layer, `(B, N, d)` each, and how they enter attention.
+/// SAM's per-token style biases `(ΔK, ΔV)` of one layer, `(B, N, d)` each, added to the keys and
+/// values before attention.
 #[derive(Clone, Copy, Debug)]
 pub struct SamBias<'a> {
     pub dk: &'a Tensor,
     pub dv: &'a Tensor,
-    /// `false` (as trained): `ΔK`, `ΔV` are added to every token's key and value, so a query also
-    /// takes in its neighbours' styles. `true`: each query uses its own token's biases for every key
-    /// it attends. `ΔK` then shifts all of a query's logits equally (no effect) and the values add
-    /// exactly `ΔV_i`, so the output is the attention without SAM plus `ΔV_i`. Wherever a query's
-    /// whole window has one style the two are the same; across a style boundary the local form
-    /// keeps each token's style its own (DESIGN.md's delay measure; [`super::SampleOptions`]).
-    pub local: bool,
 }
 
 /// Multi-head banded self-attention with relative position vectors in keys and values.
@@ -249,7 +243,7 @@ pub(crate) fn banded_heads(
     let scale = 1.0 / (dh as f64).sqrt();
     let q = (q.forward(x)? * scale)?;
     let mut v = v.forward(x)?;
-    if let Some(s) = sam.filter(|s| !s.local) {
+    if let Some(s) = sam {
         k = (k + s.dk)?;
         v = (v + s.dv)?;
     }
@@ -289,14 +283,10 @@ pub(crate) fn banded_heads(
         .reshape((h, b, np, dh))?;
     let att_rel = unskew(&att, blk, l, w)?.reshape((h, b * np, w))?;
     let out_rel = att_rel.matmul(&bv)?.reshape((h, b, np, dh))?;
-    let out = (out + out_rel)?
+    (out + out_rel)?
         .narrow(2, 0, n)?
         .permute((1, 2, 0, 3))?
-        .reshape((b, n, d))?;
-    match sam.filter(|s| s.local) {
-        Some(s) => out + s.dv,
-        None => Ok(out),
-    }
+        .reshape((b, n, d))
 }
 
 /// Position-wise feed-forward network with SiLU: candle's CPU `gelu` is about ten times slower than

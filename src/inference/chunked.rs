@@ -424,12 +424,6 @@ impl<'a> GuidedDenoiser<'a> {
         self
     }
 
-    /// Style biases local to each token ([`super::SampleOptions::local_style`]).
-    pub fn with_local_style(mut self, on: bool) -> Self {
-        self.prep.local_style = on;
-        self
-    }
-
     /// Number of batch rows each step evaluates (1–3).
     pub fn rows(&self) -> usize {
         1 + self.has_content as usize + self.has_style as usize

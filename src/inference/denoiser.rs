@@ -62,8 +62,6 @@ pub struct Prepared {
     pub cond: Tensor,
     /// Per-layer SAM biases `(ΔK, ΔV)`, each `(B, N, d)`; `None` = no style anywhere.
     pub sam: Option<Vec<(Tensor, Tensor)>>,
-    /// Each token's style biases act on its own attention only ([`SamBias::local`]).
-    pub local_style: bool,
 }
 
 impl Prepared {
@@ -82,7 +80,6 @@ impl Prepared {
 
     fn narrow_dim(&self, dim: usize, start: usize, len: usize) -> Result<Prepared> {
         Ok(Prepared {
-            local_style: self.local_style,
             cond: self.cond.narrow(dim, start, len)?,
             sam: match &self.sam {
                 None => None,
@@ -106,7 +103,6 @@ impl Prepared {
         self.sam.as_ref().map(|v| SamBias {
             dk: &v[i].0,
             dv: &v[i].1,
-            local: self.local_style,
         })
     }
 }
@@ -212,11 +208,7 @@ impl Denoiser {
                 )
             }
         };
-        Ok(Prepared {
-            cond,
-            sam,
-            local_style: false,
-        })
+        Ok(Prepared { cond, sam })
     }
 
     /// Sinusoidal embedding of the diffusion step → MLP: `(B,)` f32 steps → `(B, d)`.

@@ -234,10 +234,6 @@ pub struct SampleOptions {
     pub chunk_tokens: Option<usize>,
     /// VAE decode chunk in tokens.
     pub decode_chunk_tokens: usize,
-    /// Each token's style acts on its own attention only, so a style switch happens where the
-    /// timeline puts it ([`attention::SamBias::local`]); `false` is SAM as trained, where tokens
-    /// before a switch take in the next style through attention.
-    pub local_style: bool,
 }
 
 impl Default for SampleOptions {
@@ -247,7 +243,6 @@ impl Default for SampleOptions {
             guidance: Guidance::default(),
             chunk_tokens: Some(1024),
             decode_chunk_tokens: 512,
-            local_style: false,
         }
     }
 }
@@ -476,8 +471,7 @@ impl Model {
             opts.guidance,
             opts.chunk_tokens,
             &self.device,
-        )?
-        .with_local_style(opts.local_style);
+        )?;
         ddim_sample_inpaint(
             &g,
             &self.schedule,

@@ -210,11 +210,7 @@ pub fn forward_sharded(
                         )),
                         None => None,
                     };
-                    let sam = biases.as_ref().map(|(dk, dv)| SamBias {
-                        dk,
-                        dv,
-                        local: prep.local_style,
-                    });
+                    let sam = biases.as_ref().map(|(dk, dv)| SamBias { dk, dv });
                     let a = banded_heads(
                         &ls.q,
                         &ls.k,

@@ -36,8 +36,6 @@ pub struct EvalOptions {
     pub guidance: crate::inference::diffusion::Guidance,
     /// Clean up foot contacts of generated motion as the app does before judging it (`motion::foot_lock`).
     pub foot_lock: bool,
-    /// Sample with [`crate::inference::SampleOptions::local_style`].
-    pub local_style: bool,
 }
 
 struct Judges {
@@ -372,7 +370,6 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         opts.ddim.seed = seed;
         opts.guidance = o.guidance;
         opts.guidance.w_style = ws;
-        opts.local_style = o.local_style;
         model
             .generate(cond, frames, &opts, &mut |_| {}, &|| false)
             .map_err(|e| anyhow::anyhow!("{e}"))
