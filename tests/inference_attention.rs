@@ -2,7 +2,7 @@
 
 use candle_core::{Device, Tensor};
 use candle_nn::VarBuilder;
-use flexmogen::inference::attention::{gpe, BandPlan, BandedAttention};
+use flexmogen::inference::attention::{gpe, BandPlan, BandedAttention, SamBias};
 use flexmogen::inference::SeededRng;
 use std::collections::HashMap;
 
@@ -154,8 +154,10 @@ fn check(n: usize, k: usize, d: usize, heads: usize, with_dk: bool, with_mask: b
     let km: Vec<f32> = valid.iter().flatten().map(|&v| v as u8 as f32).collect();
     let km = Tensor::from_vec(km, (b, n), &Device::Cpu).unwrap();
     let plan = BandPlan::new(n, k, with_mask.then_some(&km), &Device::Cpu).unwrap();
+    let zero = dk.zeros_like().unwrap();
+    let sam = SamBias { dk: &dk, dv: &zero };
     let y = a
-        .forward(&x, &plan, with_dk.then_some(&dk), None)
+        .forward(&x, &plan, with_dk.then_some(sam))
         .unwrap()
         .to_vec3::<f32>()
         .unwrap();
