@@ -172,16 +172,18 @@ impl GenerationBackend for WorkerBackend {
             // A preview decode costs about one denoiser pass: a few per second is enough to watch,
             // and DESIGN.md asks for one at least every 250 ms. The worker decodes early enough that
             // the next step would not push the gap past this deadline. The UI picks a preview up on
-            // its next frame, so on a software renderer (~110 ms frames) gaps come in whole frames:
-            // under lavapipe (scripts/profile_ui.sh) 200 ms gave median gaps of 204 and 214 ms and
-            // p99 270 and 307 ms in two runs; 160 ms was worse (median 255, p99 339: more decodes,
-            // slower frames). With session 5's faster steps (~86 ms frames): 200 ms gave p99 248, 256
-            // and 270 ms, 160 ms 239, 250 and 294 ms, 150 ms 262 ms: run-to-run noise, no winner.
+            // its next frame, so on a software renderer (~82 ms frames under lavapipe) gaps come in
+            // whole frames, and a 200 ms deadline often waited a third frame: session 6,
+            // scripts/profile_ui.sh, p99 gaps 255 and 279 ms at 200 ms; 219 and 331 at 150; 219 and
+            // 249 at 120, then 229 and 225. A 400-frame decode costs ~14 ms (`flexmogen bench`: a
+            // first preview is one step plus a decode), so previews take ~12 % of the worker's
+            // time at 120 ms against ~7 % at 200. With a GPU's 16 ms frames the gap is the deadline
+            // plus at most one frame.
             // FLEXMOGEN_PREVIEW_MS overrides it (profiling).
             let ms = std::env::var("FLEXMOGEN_PREVIEW_MS")
                 .ok()
                 .and_then(|v| v.parse::<u64>().ok())
-                .unwrap_or(200);
+                .unwrap_or(120);
             job.preview_every = PreviewEvery::Interval(Duration::from_millis(ms));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
