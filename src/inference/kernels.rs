@@ -22,6 +22,15 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> Option<&'a [f32]> {
     }
 }
 
+/// The three inputs of a custom op as f32 slices, or an error naming `what`.
+fn contiguous3<'a>(what: &str, inputs: [(&'a CpuStorage, &Layout); 3]) -> Result<[&'a [f32]; 3]> {
+    let [a, b, c] = inputs.map(|(s, l)| contiguous(s, l));
+    match (a, b, c) {
+        (Some(a), Some(b), Some(c)) => Ok([a, b, c]),
+        _ => candle_core::bail!("{what}: f32 contiguous inputs expected"),
+    }
+}
+
 struct SoftmaxLastDim;
 
 impl CustomOp1 for SoftmaxLastDim {
@@ -119,11 +128,7 @@ impl CustomOp3 for LayerNormOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (Some(x), Some(w), Some(b)) =
-            (contiguous(s1, l1), contiguous(s2, l2), contiguous(s3, l3))
-        else {
-            candle_core::bail!("layer norm: f32 contiguous inputs expected")
-        };
+        let [x, w, b] = contiguous3("layer norm", [(s1, l1), (s2, l2), (s3, l3)])?;
         let d = w.len();
         if d == 0 || b.len() != d || l1.dims().last() != Some(&d) {
             candle_core::bail!("layer norm: weight and bias must match the last dimension")
@@ -182,11 +187,7 @@ impl CustomOp3 for LayerNormBwd {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (Some(x), Some(w), Some(g)) =
-            (contiguous(s1, l1), contiguous(s2, l2), contiguous(s3, l3))
-        else {
-            candle_core::bail!("layer norm backward: f32 contiguous inputs expected")
-        };
+        let [x, w, g] = contiguous3("layer norm backward", [(s1, l1), (s2, l2), (s3, l3)])?;
         let d = w.len();
         if d == 0 || x.len() != g.len() || x.len() % d != 0 {
             candle_core::bail!("layer norm backward: shape mismatch")
