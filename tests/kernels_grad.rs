@@ -38,13 +38,14 @@ fn finite_difference_error(x: &Tensor, g: &Tensor, f: &dyn Fn(&Tensor) -> f32) -
 
 #[test]
 fn fused_softmax_matches_the_composed_ops_and_finite_differences() {
-    // The attention's shape: rows of 32 key columns, some masked with a large negative logit.
-    let x0 = randn(&[3, 5, 32], 3.0);
-    let mask: Vec<f32> = (0..3 * 5 * 32)
+    // The attention's shape: rows of 32 key columns, some masked with a large negative logit; 150
+    // rows, so the rows are split over rayon's threads.
+    let x0 = randn(&[3, 50, 32], 3.0);
+    let mask: Vec<f32> = (0..3 * 50 * 32)
         .map(|i| if i % 32 > 20 { -1e30 } else { 0.0 })
         .collect();
-    let x0 = (x0 + Tensor::from_vec(mask, (3, 5, 32), &Device::Cpu).unwrap()).unwrap();
-    let w = randn(&[3, 5, 32], 1.0);
+    let x0 = (x0 + Tensor::from_vec(mask, (3, 50, 32), &Device::Cpu).unwrap()).unwrap();
+    let w = randn(&[3, 50, 32], 1.0);
     let x = Var::from_tensor(&x0).unwrap();
     let fused = kernels::softmax_last_dim_train(x.as_tensor())
         .unwrap()
@@ -67,7 +68,8 @@ fn fused_softmax_matches_the_composed_ops_and_finite_differences() {
 
 #[test]
 fn fused_layer_norm_matches_the_composed_ops_and_finite_differences() {
-    let x = Var::from_tensor(&(randn(&[4, 7, 48], 2.0) + 0.5).unwrap()).unwrap();
+    // 160 rows: split over rayon's threads, the weight and bias gradients summed over the parts.
+    let x = Var::from_tensor(&(randn(&[4, 40, 48], 2.0) + 0.5).unwrap()).unwrap();
     let wv = Var::from_tensor(&(randn(&[48], 0.3) + 1.0).unwrap()).unwrap();
     let bv = Var::from_tensor(&randn(&[48], 0.3)).unwrap();
     let ln = LayerNorm {
@@ -75,7 +77,7 @@ fn fused_layer_norm_matches_the_composed_ops_and_finite_differences() {
         bias: bv.as_tensor().clone(),
         eps: 1e-5,
     };
-    let w = randn(&[4, 7, 48], 1.0);
+    let w = randn(&[4, 40, 48], 1.0);
     let fused = kernels::layer_norm_train(x.as_tensor(), &ln.weight, &ln.bias, 1e-5)
         .unwrap()
         .unwrap();

@@ -31,7 +31,29 @@ fn contiguous3<'a>(what: &str, inputs: [(&'a CpuStorage, &Layout); 3]) -> Result
     }
 }
 
-struct SoftmaxLastDim;
+/// Fills `dst` (rows of `d`) block by block: `f(first row, block)`. With `parallel`, the blocks run
+/// on rayon's pool (training: its threads are otherwise idle between matrix products); sampling
+/// calls these from its own threads and runs them inline.
+fn rows_map(parallel: bool, d: usize, dst: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync) {
+    let rows = dst.len() / d.max(1);
+    let threads = if parallel {
+        rayon::current_num_threads()
+    } else {
+        1
+    };
+    if threads <= 1 || rows < 64 {
+        return f(0, dst);
+    }
+    let block = rows.div_ceil(threads * 4).max(16);
+    use rayon::prelude::*;
+    dst.par_chunks_mut(block * d)
+        .enumerate()
+        .for_each(|(i, c)| f(i * block, c));
+}
+
+struct SoftmaxLastDim {
+    parallel: bool,
+}
 
 impl CustomOp1 for SoftmaxLastDim {
     fn name(&self) -> &'static str {
@@ -44,29 +66,37 @@ impl CustomOp1 for SoftmaxLastDim {
         };
         let d = l.dims().last().copied().unwrap_or(1).max(1);
         let mut dst = vec![0f32; src.len()];
-        for (x, y) in src.chunks_exact(d).zip(dst.chunks_exact_mut(d)) {
-            let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0f32;
-            for (a, b) in x.iter().zip(y.iter_mut()) {
-                *b = (*a - max).exp();
-                sum += *b;
+        rows_map(self.parallel, d, &mut dst, |r0, block| {
+            let src = &src[r0 * d..r0 * d + block.len()];
+            for (x, y) in src.chunks_exact(d).zip(block.chunks_exact_mut(d)) {
+                let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0f32;
+                for (a, b) in x.iter().zip(y.iter_mut()) {
+                    *b = (*a - max).exp();
+                    sum += *b;
+                }
+                let inv = 1.0 / sum;
+                for b in y.iter_mut() {
+                    *b *= inv;
+                }
             }
-            let inv = 1.0 / sum;
-            for b in y.iter_mut() {
-                *b *= inv;
-            }
-        }
+        });
         Ok((CpuStorage::F32(dst), l.shape().clone()))
     }
 
     fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
         let g = grad_res.contiguous()?;
-        Ok(Some(res.contiguous()?.apply_op2_no_bwd(&g, &SoftmaxBwd)?))
+        let op = SoftmaxBwd {
+            parallel: self.parallel,
+        };
+        Ok(Some(res.contiguous()?.apply_op2_no_bwd(&g, &op)?))
     }
 }
 
 /// `dx = y ⊙ (g − Σ g ⊙ y)` per row, from the softmax output `y` and its gradient `g`.
-struct SoftmaxBwd;
+struct SoftmaxBwd {
+    parallel: bool,
+}
 
 impl CustomOp2 for SoftmaxBwd {
     fn name(&self) -> &'static str {
@@ -88,16 +118,22 @@ impl CustomOp2 for SoftmaxBwd {
         }
         let d = l1.dims().last().copied().unwrap_or(1).max(1);
         let mut dst = vec![0f32; y.len()];
-        for ((yr, gr), dr) in y
-            .chunks_exact(d)
-            .zip(g.chunks_exact(d))
-            .zip(dst.chunks_exact_mut(d))
-        {
-            let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
-            for ((o, a), b) in dr.iter_mut().zip(yr).zip(gr) {
-                *o = a * (b - dot);
+        rows_map(self.parallel, d, &mut dst, |r0, block| {
+            let (y, g) = (
+                &y[r0 * d..r0 * d + block.len()],
+                &g[r0 * d..r0 * d + block.len()],
+            );
+            for ((yr, gr), dr) in y
+                .chunks_exact(d)
+                .zip(g.chunks_exact(d))
+                .zip(block.chunks_exact_mut(d))
+            {
+                let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
+                for ((o, a), b) in dr.iter_mut().zip(yr).zip(gr) {
+                    *o = a * (b - dot);
+                }
             }
-        }
+        });
         Ok((CpuStorage::F32(dst), l1.shape().clone()))
     }
 }
@@ -112,6 +148,7 @@ fn row_stats(x: &[f32], eps: f32) -> (f32, f32) {
 
 struct LayerNormOp {
     eps: f32,
+    parallel: bool,
 }
 
 impl CustomOp3 for LayerNormOp {
@@ -134,12 +171,15 @@ impl CustomOp3 for LayerNormOp {
             candle_core::bail!("layer norm: weight and bias must match the last dimension")
         }
         let mut dst = vec![0f32; x.len()];
-        for (xr, yr) in x.chunks_exact(d).zip(dst.chunks_exact_mut(d)) {
-            let (mean, inv) = row_stats(xr, self.eps);
-            for (((y, v), wi), bi) in yr.iter_mut().zip(xr).zip(w).zip(b) {
-                *y = (v - mean) * inv * wi + bi;
+        rows_map(self.parallel, d, &mut dst, |r0, block| {
+            let x = &x[r0 * d..r0 * d + block.len()];
+            for (xr, yr) in x.chunks_exact(d).zip(block.chunks_exact_mut(d)) {
+                let (mean, inv) = row_stats(xr, self.eps);
+                for (((y, v), wi), bi) in yr.iter_mut().zip(xr).zip(w).zip(b) {
+                    *y = (v - mean) * inv * wi + bi;
+                }
             }
-        }
+        });
         Ok((CpuStorage::F32(dst), l1.shape().clone()))
     }
 
@@ -156,7 +196,14 @@ impl CustomOp3 for LayerNormOp {
         let x = x.contiguous()?;
         let g = grad_res.contiguous()?;
         let out = x
-            .apply_op3_no_bwd(&w.contiguous()?, &g, &LayerNormBwd { eps: self.eps })?
+            .apply_op3_no_bwd(
+                &w.contiguous()?,
+                &g,
+                &LayerNormBwd {
+                    eps: self.eps,
+                    parallel: self.parallel,
+                },
+            )?
             .reshape((rows + 2, d))?;
         let dx = out.narrow(0, 0, rows)?.reshape(x.shape())?;
         let dw = out.narrow(0, rows, 1)?.reshape(d)?;
@@ -171,6 +218,7 @@ impl CustomOp3 for LayerNormOp {
 /// `dw = Σ g ⊙ x̂`, `db = Σ g`.
 struct LayerNormBwd {
     eps: f32,
+    parallel: bool,
 }
 
 impl CustomOp3 for LayerNormBwd {
@@ -193,36 +241,66 @@ impl CustomOp3 for LayerNormBwd {
             candle_core::bail!("layer norm backward: shape mismatch")
         }
         let rows = x.len() / d;
-        let n = d as f32;
         let mut out = vec![0f32; (rows + 2) * d];
         let (dx, params) = out.split_at_mut(rows * d);
         let (dw, db) = params.split_at_mut(d);
-        let mut xhat = vec![0f32; d];
-        for ((xr, gr), dr) in x
-            .chunks_exact(d)
-            .zip(g.chunks_exact(d))
-            .zip(dx.chunks_exact_mut(d))
-        {
-            let (mean, r) = row_stats(xr, self.eps);
-            let (mut m1, mut m2) = (0f32, 0f32);
-            for (((h, v), gi), wi) in xhat.iter_mut().zip(xr).zip(gr).zip(w) {
-                *h = (v - mean) * r;
-                let gh = gi * wi;
-                m1 += gh;
-                m2 += gh * *h;
-            }
-            let (m1, m2) = (m1 / n, m2 / n);
-            for (((((o, h), gi), wi), dwi), dbi) in dr
-                .iter_mut()
-                .zip(&xhat)
-                .zip(gr)
-                .zip(w)
-                .zip(dw.iter_mut())
-                .zip(db.iter_mut())
+        let eps = self.eps;
+        // Each block of rows writes its dx and returns its share of dw and db.
+        let block_grads = |r0: usize, dx: &mut [f32]| {
+            let (x, g) = (&x[r0 * d..r0 * d + dx.len()], &g[r0 * d..r0 * d + dx.len()]);
+            let (mut dw, mut db) = (vec![0f32; d], vec![0f32; d]);
+            let mut xhat = vec![0f32; d];
+            let n = d as f32;
+            for ((xr, gr), dr) in x
+                .chunks_exact(d)
+                .zip(g.chunks_exact(d))
+                .zip(dx.chunks_exact_mut(d))
             {
-                *o = r * (gi * wi - m1 - h * m2);
-                *dwi += gi * h;
-                *dbi += gi;
+                let (mean, r) = row_stats(xr, eps);
+                let (mut m1, mut m2) = (0f32, 0f32);
+                for (((h, v), gi), wi) in xhat.iter_mut().zip(xr).zip(gr).zip(w) {
+                    *h = (v - mean) * r;
+                    let gh = gi * wi;
+                    m1 += gh;
+                    m2 += gh * *h;
+                }
+                let (m1, m2) = (m1 / n, m2 / n);
+                for (((((o, h), gi), wi), dwi), dbi) in dr
+                    .iter_mut()
+                    .zip(&xhat)
+                    .zip(gr)
+                    .zip(w)
+                    .zip(dw.iter_mut())
+                    .zip(db.iter_mut())
+                {
+                    *o = r * (gi * wi - m1 - h * m2);
+                    *dwi += gi * h;
+                    *dbi += gi;
+                }
+            }
+            (dw, db)
+        };
+        let threads = if self.parallel {
+            rayon::current_num_threads()
+        } else {
+            1
+        };
+        let parts: Vec<(Vec<f32>, Vec<f32>)> = if threads <= 1 || rows < 64 {
+            vec![block_grads(0, dx)]
+        } else {
+            use rayon::prelude::*;
+            let block = rows.div_ceil(threads * 4).max(16);
+            dx.par_chunks_mut(block * d)
+                .enumerate()
+                .map(|(i, c)| block_grads(i * block, c))
+                .collect()
+        };
+        for (pw, pb) in parts {
+            for (a, b) in dw.iter_mut().zip(pw) {
+                *a += b;
+            }
+            for (a, b) in db.iter_mut().zip(pb) {
+                *a += b;
             }
         }
         Ok((CpuStorage::F32(out), Shape::from((rows + 2, d))))
@@ -239,12 +317,16 @@ fn fits(t: &Tensor) -> bool {
 
 /// Softmax over the last dimension on the calling thread, or `None` when `x` does not fit.
 pub(crate) fn softmax_last_dim(x: &Tensor) -> Option<Result<Tensor>> {
-    fits(x).then(|| x.apply_op1_no_bwd(&SoftmaxLastDim))
+    fits(x).then(|| x.apply_op1_no_bwd(&SoftmaxLastDim { parallel: false }))
 }
 
 /// Layer norm over the last dimension on the calling thread, or `None` when the inputs do not fit.
 pub(crate) fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Option<Result<Tensor>> {
-    (fits(x) && fits(w) && fits(b)).then(|| x.apply_op3_no_bwd(w, b, &LayerNormOp { eps }))
+    let op = LayerNormOp {
+        eps,
+        parallel: false,
+    };
+    (fits(x) && fits(w) && fits(b)).then(|| x.apply_op3_no_bwd(w, b, &op))
 }
 
 /// Whether `t` can take the differentiable kernels: f32 on the CPU (any layout; made contiguous).
@@ -255,15 +337,21 @@ fn fits_train(t: &Tensor) -> bool {
 /// Differentiable softmax over the last dimension (one pass each way), or `None` when `x` is not
 /// f32 on the CPU.
 pub fn softmax_last_dim_train(x: &Tensor) -> Option<Result<Tensor>> {
-    fits_train(x).then(|| x.contiguous()?.apply_op1(SoftmaxLastDim))
+    fits_train(x).then(|| x.contiguous()?.apply_op1(SoftmaxLastDim { parallel: true }))
 }
 
 /// Differentiable layer norm over the last dimension, or `None` when the inputs are not f32 on
 /// the CPU.
 pub fn layer_norm_train(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Option<Result<Tensor>> {
     (fits_train(x) && fits_train(w) && fits_train(b)).then(|| {
-        x.contiguous()?
-            .apply_op3(&w.contiguous()?, &b.contiguous()?, LayerNormOp { eps })
+        x.contiguous()?.apply_op3(
+            &w.contiguous()?,
+            &b.contiguous()?,
+            LayerNormOp {
+                eps,
+                parallel: true,
+            },
+        )
     })
 }
 
