@@ -378,3 +378,32 @@ fn layers_split_over_threads_equal_one_pass() {
     assert!(Shards::new(den, 5).unwrap().is_none());
     assert!(Shards::new(den, 1).unwrap().is_none());
 }
+
+#[test]
+fn an_error_in_one_shard_is_returned_without_hanging_the_others() {
+    use flexmogen::inference::sharded::{forward_sharded, Shards};
+    let cfg = ModelConfig::default_cpu();
+    let model = model_with_live_sam(&cfg, 2);
+    let den = &model.nets.denoiser;
+    let dev = Device::Cpu;
+    let n = 12;
+    let cond = conditions(&model, n, 4);
+    let rows = [Row {
+        text: true,
+        style: true,
+    }];
+    let mut prep = prepare_rows(den, &cond, &rows, &dev).unwrap();
+    // SAM biases half as wide as the layers: the first shard's channels exist, the second's do not.
+    let half = den.width / 2;
+    for (k, v) in prep.sam.as_mut().unwrap().iter_mut() {
+        *k = k.narrow(2, 0, half).unwrap();
+        *v = v.narrow(2, 0, half).unwrap();
+    }
+    let z = SeededRng::new(1)
+        .randn(&[1, n, cfg.latent_dim()], &dev)
+        .unwrap();
+    let t = Tensor::new(&[100f32], &dev).unwrap();
+    let plan = den.plan(n, None, &dev).unwrap();
+    let shards = Shards::new(den, 2).unwrap().unwrap();
+    assert!(forward_sharded(den, &shards, &z, &t, &prep, &plan).is_err());
+}
