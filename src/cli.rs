@@ -238,6 +238,13 @@ pub struct TrainArgs {
     /// retrained backbone).
     #[arg(long, value_name = "CHECKPOINT", conflicts_with = "resume")]
     pub warm_start: Option<std::path::PathBuf>,
+    /// t2m, sam: share of training windows that join two clips (recipe default 0.3).
+    #[arg(long)]
+    pub pair_prob: Option<f32>,
+    /// t2m, sam: share of those pairs whose clips perform the same content, so only the style
+    /// switches (recipe default 0).
+    #[arg(long)]
+    pub pair_same_content: Option<f32>,
 }
 
 /// `flexmogen train STAGE`.
@@ -256,7 +263,14 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         batch: a.batch,
         max_frames: a.max_frames,
         text_dir: flexmogen::inference::text::TextEncoder::default_dir(),
-        recipe: stages::Recipe::default(),
+        recipe: {
+            let d = stages::Recipe::default();
+            stages::Recipe {
+                pair_prob: a.pair_prob.unwrap_or(d.pair_prob),
+                pair_same_content: a.pair_same_content.unwrap_or(d.pair_same_content),
+                ..d
+            }
+        },
         warm_start: a.warm_start,
         run_opts: RunOptions {
             max_steps: a.steps,

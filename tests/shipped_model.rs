@@ -87,12 +87,12 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
     );
 }
 
-// Measured when the model was shipped (session 6: session 5's t2m 20,000 steps + SAM, judged by the
-// classifiers retrained after the conv1d gradient fix): SRA 9/14 = 0.643, content 8/14 = 0.571,
-// skating 0.381 raw and 0.058 after the cleanup. (Session 4's model read 0.786, 0.500, 0.438 and
-// 0.057 with these judges.) Two generations of margin each way, since other CPUs take other matrix
-// kernels.
-const SRA_MIN: f64 = 0.5;
-const CONTENT_MIN: f64 = 0.42;
+// Measured when the model was shipped (session 6: session 5's t2m 20,000 steps + session 6's SAM,
+// judged by the classifiers retrained after the conv1d gradient fix): SRA 11/14 = 0.786, content
+// 9/14 = 0.643, skating 0.387 raw and 0.057 after the cleanup. (With these judges session 5's SAM
+// read 0.643 / 0.571 and session 4's model 0.786 / 0.500.) Two generations of margin each way,
+// since other CPUs take other matrix kernels.
+const SRA_MIN: f64 = 0.64;
+const CONTENT_MIN: f64 = 0.49;
 const SKATE_MAX: f64 = 0.5;
 const CLEAN_SKATE_MAX: f64 = 0.12;

@@ -70,6 +70,9 @@ pub struct SamplerConfig {
     pub pair_prob: f32,
     /// Crossfade length between the two halves of a pair, in frames.
     pub blend_frames: usize,
+    /// Share of pairs whose second clip performs the same content in another style: only the style
+    /// changes, as when a style lane switches under one prompt (the app; the evaluation's switch).
+    pub same_content_prob: f32,
 }
 
 impl Default for SamplerConfig {
@@ -79,6 +82,7 @@ impl Default for SamplerConfig {
             max_frames: 200,
             pair_prob: 0.3,
             blend_frames: 8,
+            same_content_prob: 0.0,
         }
     }
 }
@@ -179,7 +183,22 @@ impl<'a> Sampler<'a> {
         let mut caption = vec![ca; frames];
         let mut clip = vec![a; frames];
         if pair {
-            let b = self.clips[rng.below(self.clips.len())];
+            let b = if rng.uniform() < self.cfg.same_content_prob {
+                let clips = &self.store.index.clips;
+                let same: Vec<usize> = self
+                    .clips
+                    .iter()
+                    .copied()
+                    .filter(|&i| clips[i].content == ea.content && clips[i].style != ea.style)
+                    .collect();
+                if same.is_empty() {
+                    self.clips[rng.below(self.clips.len())]
+                } else {
+                    same[rng.below(same.len())]
+                }
+            } else {
+                self.clips[rng.below(self.clips.len())]
+            };
             let eb = &self.store.index.clips[b];
             let rb = self.take(b, frames - split, rng);
             let cb = self.random_caption(eb.content, rng);

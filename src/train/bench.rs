@@ -234,6 +234,7 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
                     0.0
                 },
                 blend_frames: 8,
+                same_content_prob: recipe.pair_same_content,
             },
         );
         anyhow::ensure!(

@@ -94,6 +94,7 @@ fn judge_sampler(store: &FeatureStore) -> Sampler<'_> {
         max_frames: 160,
         pair_prob: 0.0,
         blend_frames: 0,
+        same_content_prob: 0.0,
     };
     Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair])
 }

@@ -90,6 +90,8 @@ pub struct Recipe {
     pub style_dropout: f32,
     pub style_loss_weight: f64,
     pub pair_prob: f32,
+    /// Share of joined pairs whose two clips perform the same content ([`SamplerConfig`]).
+    pub pair_same_content: f32,
     /// SAM: share of segments whose style code comes from another clip of the same style performing
     /// another content (dataset 2's labels allow it), so the action cannot ride in on the style code.
     pub cross_reference_prob: f32,
@@ -107,6 +109,7 @@ impl Default for Recipe {
             style_dropout: 0.1,
             style_loss_weight: 0.01,
             pair_prob: 0.3,
+            pair_same_content: 0.0,
             cross_reference_prob: 0.75,
             erase_content: true,
         }
@@ -645,6 +648,7 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
             0.0
         },
         blend_frames: 8,
+        same_content_prob: o.recipe.pair_same_content,
     };
     let sampler = Sampler::new(&store, scfg);
     anyhow::ensure!(
