@@ -204,9 +204,22 @@ pub fn split_work(
     (sp, groups)
 }
 
-/// Whether splitting each layer over the threads beats the best split into units ([`split_work`]):
-/// its cost is the memory chunks' work shared evenly, plus [`SHARD_OVERHEAD`].
+/// Whether splitting each layer over the threads beats the best split into units ([`split_work`]).
 pub fn prefer_sharded(
+    n: usize,
+    rows: usize,
+    halo: usize,
+    chunk: Option<usize>,
+    threads: usize,
+) -> bool {
+    let (units, _, _) = best_units(n, rows, halo, chunk, threads);
+    sharded_beats(units, n, rows, halo, chunk, threads)
+}
+
+/// Whether the layer split's cost (the memory chunks' work shared evenly, plus
+/// [`SHARD_OVERHEAD`]) is below `units`, the best unit split's makespan.
+fn sharded_beats(
+    units: usize,
     n: usize,
     rows: usize,
     halo: usize,
@@ -216,7 +229,6 @@ pub fn prefer_sharded(
     if threads < 2 {
         return false;
     }
-    let (units, _, _) = best_units(n, rows, halo, chunk, threads);
     let k = min_chunks(n, halo, chunk);
     let work: usize = spans(n, k, halo)
         .iter()
@@ -310,8 +322,11 @@ pub fn forward_chunked(
     let dev = z.device();
     let tt = Tensor::new(&[t as f32], dev)?;
     let halo = den.layers.len() * den.window;
-    let sharded = if forced_split().unwrap_or_else(|| prefer_sharded(n, rows, halo, chunk, threads))
-    {
+    // One search for the best unit split serves both the choice and, if units win, the split.
+    let (makespan, unit_spans, group_rows) = best_units(n, rows, halo, chunk, threads.max(1));
+    let layers =
+        forced_split().unwrap_or_else(|| sharded_beats(makespan, n, rows, halo, chunk, threads));
+    let sharded = if layers {
         plans.shards(den, threads)
     } else {
         None
@@ -332,13 +347,12 @@ pub fn forward_chunked(
             .collect::<Result<Vec<_>>>()?;
         return Tensor::cat(&outs, 1);
     }
-    let (spans, group_rows) = split_work(n, rows, halo, chunk, threads.max(1));
     let groups = group_rows.len();
-    let units: Vec<(usize, usize)> = (0..spans.len())
+    let units: Vec<(usize, usize)> = (0..unit_spans.len())
         .flat_map(|c| (0..groups).map(move |g| (c, g)))
         .collect();
     let eval = |&(c, g): &(usize, usize)| -> Result<Tensor> {
-        let (s, e, a, b) = spans[c];
+        let (s, e, a, b) = unit_spans[c];
         let (r0, nr) = group_rows[g];
         let zc = z.narrow(1, a, b - a)?;
         let zc = if zr == 1 { zc } else { zc.narrow(0, r0, nr)? };

@@ -31,10 +31,15 @@ fn contiguous3<'a>(what: &str, inputs: [(&'a CpuStorage, &Layout); 3]) -> Result
     }
 }
 
-/// Fills `dst` (rows of `d`) block by block: `f(first row, block)`. With `parallel`, the blocks run
-/// on rayon's pool (training: its threads are otherwise idle between matrix products); sampling
-/// calls these from its own threads and runs them inline.
-fn rows_map(parallel: bool, d: usize, dst: &mut [f32], f: impl Fn(usize, &mut [f32]) + Sync) {
+/// Fills `dst` (rows of `d`) block by block: `f(first row, block)`, returning each block's result in
+/// order. With `parallel`, the blocks run on rayon's pool (training: its threads are otherwise idle
+/// between matrix products); sampling calls these from its own threads and runs them inline.
+fn rows_map<R: Send>(
+    parallel: bool,
+    d: usize,
+    dst: &mut [f32],
+    f: impl Fn(usize, &mut [f32]) -> R + Sync,
+) -> Vec<R> {
     let rows = dst.len() / d.max(1);
     let threads = if parallel {
         rayon::current_num_threads()
@@ -42,13 +47,14 @@ fn rows_map(parallel: bool, d: usize, dst: &mut [f32], f: impl Fn(usize, &mut [f
         1
     };
     if threads <= 1 || rows < 64 {
-        return f(0, dst);
+        return vec![f(0, dst)];
     }
     let block = rows.div_ceil(threads * 4).max(16);
     use rayon::prelude::*;
     dst.par_chunks_mut(block * d)
         .enumerate()
-        .for_each(|(i, c)| f(i * block, c));
+        .map(|(i, c)| f(i * block, c))
+        .collect()
 }
 
 struct SoftmaxLastDim {
@@ -280,22 +286,7 @@ impl CustomOp3 for LayerNormBwd {
             }
             (dw, db)
         };
-        let threads = if self.parallel {
-            rayon::current_num_threads()
-        } else {
-            1
-        };
-        let parts: Vec<(Vec<f32>, Vec<f32>)> = if threads <= 1 || rows < 64 {
-            vec![block_grads(0, dx)]
-        } else {
-            use rayon::prelude::*;
-            let block = rows.div_ceil(threads * 4).max(16);
-            dx.par_chunks_mut(block * d)
-                .enumerate()
-                .map(|(i, c)| block_grads(i * block, c))
-                .collect()
-        };
-        for (pw, pb) in parts {
+        for (pw, pb) in rows_map(self.parallel, d, dx, block_grads) {
             for (a, b) in dw.iter_mut().zip(pw) {
                 *a += b;
             }

@@ -155,6 +155,12 @@ pub fn forward_sharded(
         std::array::from_fn(|_| (0..threads).map(|_| Mutex::new(None)).collect());
     let barrier = SpinBarrier::new(threads);
     let first_error: Mutex<Option<candle_core::Error>> = Mutex::new(None);
+    let note_error = |e: candle_core::Error| {
+        first_error
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get_or_insert(e);
+    };
 
     let run = |w: usize| -> Option<Tensor> {
         let shard = &shards.shards[w];
@@ -168,8 +174,7 @@ pub fn forward_sharded(
             let part = match part {
                 Some(Ok(p)) => Some(p),
                 Some(Err(e)) => {
-                    let mut fe = first_error.lock().unwrap_or_else(|e| e.into_inner());
-                    fe.get_or_insert(e);
+                    note_error(e);
                     None
                 }
                 None => None,
@@ -183,8 +188,7 @@ pub fn forward_sharded(
                     match p.map(|p| sum.add(&p)) {
                         Some(Ok(v)) => sum = v,
                         Some(Err(e)) => {
-                            let mut fe = first_error.lock().unwrap_or_else(|e| e.into_inner());
-                            fe.get_or_insert(e);
+                            note_error(e);
                             *ok = false;
                             break;
                         }
