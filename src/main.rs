@@ -71,6 +71,13 @@ enum Command {
         /// Judge generated motion without the foot-contact cleanup the app applies.
         #[arg(long)]
         no_foot_lock: bool,
+        /// Also write one CSV line per two-style sequence (measures and per-window margins).
+        #[arg(long)]
+        details: Option<PathBuf>,
+        /// Judge cases drawn from the training split instead of the held-out ones (for choosing
+        /// sampler settings such as --ws without looking at the held-out clips).
+        #[arg(long)]
+        tune: bool,
     },
     /// Generate motion from a project file, or from a prompt (and an optional style reference).
     ///
@@ -263,6 +270,8 @@ fn main() -> ExitCode {
             wc,
             ws,
             no_foot_lock,
+            details,
+            tune,
         }) => {
             let o = flexmogen::train::eval::EvalOptions {
                 classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
@@ -283,6 +292,15 @@ fn main() -> ExitCode {
                     w_style: ws,
                 },
                 foot_lock: !no_foot_lock,
+                details,
+                splits: if tune {
+                    vec![flexmogen::io::dataset::Split::Train]
+                } else {
+                    vec![
+                        flexmogen::io::dataset::Split::HeldOutTake,
+                        flexmogen::io::dataset::Split::HeldOutPair,
+                    ]
+                },
             };
             flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
         }

@@ -36,6 +36,12 @@ pub struct EvalOptions {
     pub guidance: crate::inference::diffusion::Guidance,
     /// Clean up foot contacts of generated motion as the app does before judging it (`motion::foot_lock`).
     pub foot_lock: bool,
+    /// Where to write one CSV line per two-style sequence (its measures and the per-window margin
+    /// p_B − p_A), to see what drives a mean; None: not written.
+    pub details: Option<PathBuf>,
+    /// The splits to judge: the two held-out ones for the report; `Train` alone to choose sampler
+    /// settings without looking at the held-out clips.
+    pub splits: Vec<Split>,
 }
 
 struct Judges {
@@ -114,8 +120,14 @@ struct Case {
 
 fn cases(store: &FeatureStore, split: Split, count: usize) -> Vec<Case> {
     let clips = &store.index.clips;
+    // References come from held-out takes, or from training clips when tuning on the training split.
+    let ref_split = if split == Split::Train {
+        Split::Train
+    } else {
+        Split::HeldOutTake
+    };
     let takes: Vec<usize> = (0..clips.len())
-        .filter(|&i| clips[i].split == Split::HeldOutTake && !clips[i].mirrored)
+        .filter(|&i| clips[i].split == ref_split && !clips[i].mirrored)
         .collect();
     let pool: Vec<usize> = (0..clips.len())
         .filter(|&i| clips[i].split == split && !clips[i].mirrored && clips[i].frames >= 60)
@@ -386,7 +398,9 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         let _ = writeln!(md, "| {name} | {st:.3} | {ct:.3} |");
     }
     let _ = writeln!(md);
-    for split in [Split::HeldOutTake, Split::HeldOutPair] {
+    let mut details =
+        String::from("split,frames,seed,case,style_a,style_b,row,sra_a,sra_b,leak,delay,margins\n");
+    for &split in &o.splits {
         let cs = cases(&store, split, o.cases);
         if cs.is_empty() {
             let _ = writeln!(
@@ -511,7 +525,7 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             for &seed in &o.seeds {
                 let mut acc: Vec<[Vec<f64>; 5]> =
                     (0..names.len()).map(|_| Default::default()).collect();
-                for c in &cs {
+                for (ci, c) in cs.iter().enumerate() {
                     let emb = text
                         .encode(&[captions::canonical(c.content)])
                         .map_err(|e| anyhow::anyhow!("{e}"))?[0];
@@ -571,6 +585,22 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                         acc_r[2].push(m.leak as f64);
                         acc_r[3].push(m.delay.unwrap_or(f32::NAN) as f64);
                         acc_r[4].push(m.delay.is_none() as u8 as f64);
+                        let margins: Vec<String> = windows
+                            .iter()
+                            .map(|(_, a, b)| format!("{:.3}", b - a))
+                            .collect();
+                        let _ = writeln!(
+                            details,
+                            "{split:?},{frames},{seed},{ci},{},{},{},{},{},{:.4},{},{}",
+                            STYLES[sa],
+                            STYLES[sb],
+                            r,
+                            acc_r[0].last().unwrap_or(&f64::NAN),
+                            acc_r[1].last().unwrap_or(&f64::NAN),
+                            m.leak,
+                            m.delay.map_or(String::new(), |d| d.to_string()),
+                            margins.join(";")
+                        );
                     }
                 }
                 for (r, a) in acc.iter().enumerate() {
@@ -607,5 +637,37 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         }
     }
     crate::io::write_atomic(&o.out, md.as_bytes())?;
+    if let Some(p) = &o.details {
+        crate::io::write_atomic(p, details.as_bytes())?;
+    }
     Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    /// Tuning cases (`--tune`) take everything from the training split: the judged clip, its style
+    /// reference (same style, another action) and the second style's reference.
+    #[test]
+    fn tuning_cases_stay_in_the_training_split() {
+        let data = tempfile::tempdir().unwrap();
+        crate::train::data_build::build(Path::new("tests/fixtures/bandai"), data.path()).unwrap();
+        let store = FeatureStore::open(data.path()).unwrap();
+        let clips = &store.index.clips;
+        let cs = cases(&store, Split::Train, 8);
+        assert!(!cs.is_empty());
+        for c in &cs {
+            for i in [c.real, c.reference, c.second] {
+                assert_eq!(clips[i].split, Split::Train);
+                assert!(!clips[i].mirrored);
+            }
+            assert_eq!(clips[c.reference].style, c.style);
+            assert_ne!(clips[c.reference].content, c.content);
+            assert_ne!(clips[c.second].style, c.style);
+        }
+        // The fixtures hold no held-out take, so there is nothing to judge there.
+        assert!(cases(&store, Split::HeldOutTake, 8).is_empty());
+    }
 }
