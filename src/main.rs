@@ -63,10 +63,10 @@ enum Command {
         #[arg(long)]
         quick: bool,
         /// Content guidance w_c of the generated rows.
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, default_value_t = flexmogen::inference::diffusion::Guidance::RECOMMENDED.w_content)]
         wc: f32,
         /// Style guidance w_s of the generated rows (the No-style row uses 0).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = flexmogen::inference::diffusion::Guidance::RECOMMENDED.w_style)]
         ws: f32,
         /// Judge generated motion without the foot-contact cleanup the app applies.
         #[arg(long)]

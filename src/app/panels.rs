@@ -553,6 +553,7 @@ impl Studio {
     fn generation_panel(&mut self, ui: &mut Ui, tx: &Sender<AppCommand>) {
         ui.heading("Generation");
         let s: SamplerSettings = *self.editor.timeline().sampler();
+        let d = SamplerSettings::default();
         egui::Grid::new("sampler grid")
             .num_columns(2)
             .spacing([8.0, 6.0])
@@ -566,7 +567,11 @@ impl Studio {
                 ui.end_row();
                 let l = ui
                     .label("Text weight")
-                    .on_hover_text("w_content: classifier-free guidance on the prompt");
+                    .on_hover_text(format!(
+                        "w_content: classifier-free guidance on the prompt \
+                         (recommended for the shipped model: {:.2})",
+                        d.w_content
+                    ));
                 let mut wc = s.w_content;
                 let r = ui
                     .add(
@@ -583,7 +588,12 @@ impl Studio {
                 ui.end_row();
                 let l = ui
                     .label("Style weight")
-                    .on_hover_text("w_style: classifier-free guidance on the style");
+                    .on_hover_text(format!(
+                        "w_style: classifier-free guidance on the style \
+                         (recommended for the shipped model: {:.2}; higher follows the references \
+                         more closely and switches styles more sharply, at some cost to the prompt)",
+                        d.w_style
+                    ));
                 let mut ws = s.w_style;
                 let r = ui
                     .add(

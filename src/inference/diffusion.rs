@@ -144,12 +144,19 @@ pub struct Guidance {
     pub w_style: f32,
 }
 
+impl Guidance {
+    /// The defaults of new projects, the CLI and the evaluation. The paper's w_s = 1 was for a model
+    /// trained far longer than ours; for the shipped model w_s = 1.75 was chosen on training-split
+    /// cases (`flexmogen eval --tune`, model card), where it gave the best SRA + content and FID.
+    pub const RECOMMENDED: Guidance = Guidance {
+        w_content: 2.0,
+        w_style: 1.75,
+    };
+}
+
 impl Default for Guidance {
     fn default() -> Self {
-        Guidance {
-            w_content: 2.0,
-            w_style: 1.0,
-        }
+        Guidance::RECOMMENDED
     }
 }
 

@@ -69,8 +69,8 @@ impl Default for SamplerOptions {
     fn default() -> Self {
         SamplerOptions {
             steps: 100,
-            w_content: 2.0,
-            w_style: 1.0,
+            w_content: super::diffusion::Guidance::RECOMMENDED.w_content,
+            w_style: super::diffusion::Guidance::RECOMMENDED.w_style,
             seed: 0,
             foot_lock: true,
         }

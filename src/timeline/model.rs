@@ -139,8 +139,8 @@ impl Default for SamplerSettings {
     fn default() -> Self {
         SamplerSettings {
             steps: 100,
-            w_content: 2.0,
-            w_style: 1.0,
+            w_content: crate::inference::diffusion::Guidance::RECOMMENDED.w_content,
+            w_style: crate::inference::diffusion::Guidance::RECOMMENDED.w_style,
             seed: 0,
             foot_lock: true,
         }
