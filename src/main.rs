@@ -6,6 +6,25 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// `flexmogen eval --style-term`: which style direction the guidance adds (`Guidance::style_given_text`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum StyleTerm {
+    /// w_s (G(c,s) − G(c,∅))
+    GivenText,
+    /// w_s (G(∅,s) − G(∅,∅)), the paper's
+    Paper,
+}
+
+impl Default for StyleTerm {
+    fn default() -> Self {
+        if flexmogen::inference::diffusion::Guidance::RECOMMENDED.style_given_text {
+            StyleTerm::GivenText
+        } else {
+            StyleTerm::Paper
+        }
+    }
+}
+
 #[derive(Parser)]
 #[command(
     name = "flexmogen",
@@ -71,6 +90,10 @@ enum Command {
         /// Judge generated motion without the foot-contact cleanup the app applies.
         #[arg(long)]
         no_foot_lock: bool,
+        /// The style term of the guidance: the style direction with the prompt present (default), or
+        /// the paper's, without it.
+        #[arg(long, value_enum, default_value_t = StyleTerm::default())]
+        style_term: StyleTerm,
         /// Also write one CSV line per two-style sequence (measures and per-window margins).
         #[arg(long)]
         details: Option<PathBuf>,
@@ -272,6 +295,7 @@ fn main() -> ExitCode {
             no_foot_lock,
             details,
             tune,
+            style_term,
         }) => {
             let o = flexmogen::train::eval::EvalOptions {
                 classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
@@ -290,6 +314,7 @@ fn main() -> ExitCode {
                 guidance: flexmogen::inference::diffusion::Guidance {
                     w_content: wc,
                     w_style: ws,
+                    style_given_text: style_term == StyleTerm::GivenText,
                 },
                 foot_lock: !no_foot_lock,
                 details,

@@ -139,6 +139,7 @@ fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
     let g = Guidance {
         w_content: 1.0,
         w_style: 0.0,
+        ..Guidance::default()
     };
     let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
     assert_eq!(guided.rows(), 2);
@@ -157,8 +158,11 @@ fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
     let d = max_abs(&a, &b);
     assert!(d <= 1e-5, "CFG(1, 0) vs G(c, ∅): {d}");
 
-    // Full 3-row CFG is the formula applied to three separate passes.
-    let g = Guidance::default();
+    // Full 3-row CFG (the paper's style term) is the formula applied to three separate passes.
+    let g = Guidance {
+        style_given_text: false,
+        ..Guidance::default()
+    };
     let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
     assert_eq!(guided.rows(), 3);
     let a = guided.predict_x0(&z, 321).unwrap();
@@ -167,9 +171,35 @@ fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
         forward_chunked(den, &z, 321, &p, None, &PlanCache::default(), 1).unwrap()
     };
     let (g0, gc, gs) = (pass(false, false), pass(true, false), pass(false, true));
-    let expect = (&g0 + ((&gc - &g0).unwrap() * 2.0).unwrap() + (&gs - &g0).unwrap()).unwrap();
+    let expect = (&g0
+        + ((&gc - &g0).unwrap() * g.w_content as f64).unwrap()
+        + ((&gs - &g0).unwrap() * g.w_style as f64).unwrap())
+    .unwrap();
     let d = max_abs(&a, &expect);
     assert!(d <= 1e-4, "batched CFG vs separate passes: {d}");
+
+    // With the style direction taken given the prompt, the style row keeps the text.
+    let g = Guidance {
+        style_given_text: true,
+        ..Guidance::default()
+    };
+    let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
+    assert_eq!(guided.rows(), 3);
+    let a = guided.predict_x0(&z, 321).unwrap();
+    let gcs = pass(true, true);
+    let expect = (&g0
+        + ((&gc - &g0).unwrap() * g.w_content as f64).unwrap()
+        + ((&gcs - &gc).unwrap() * g.w_style as f64).unwrap())
+    .unwrap();
+    let d = max_abs(&a, &expect);
+    assert!(
+        d <= 1e-4,
+        "batched CFG (style given text) vs separate passes: {d}"
+    );
+    assert!(
+        max_abs(&gcs, &gs) > 1e-4,
+        "the style row must differ from G(∅,s)"
+    );
 }
 
 #[test]

@@ -89,9 +89,10 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
 
 // Measured when the model was shipped (session 6: session 5's t2m 20,000 steps + session 6's SAM,
 // judged by the classifiers retrained after the conv1d gradient fix), at session 7's default style
-// guidance w_s = 1.75: SRA 12/14 = 0.857, content 9/14 = 0.643, skating 0.363 raw and 0.074 after
-// the cleanup (at w_s = 1: 11/14, 9/14, 0.387 and 0.057). Two generations of margin each way, since
-// other CPUs take other matrix kernels.
+// guidance (style term given the prompt, w_s = 1.75): SRA 12/14 = 0.857, content 9/14 = 0.643,
+// skating 0.388 raw and 0.074 after the cleanup (the paper's term at w_s = 1.75: 12/14, 9/14, 0.363,
+// 0.074; at w_s = 1: 11/14, 9/14, 0.387, 0.057). Two generations of margin each way, since other CPUs
+// take other matrix kernels.
 const SRA_MIN: f64 = 0.71;
 const CONTENT_MIN: f64 = 0.49;
 const SKATE_MAX: f64 = 0.5;

@@ -60,8 +60,9 @@ impl PlanCache {
     }
 }
 
-/// The CFG rows in batch order, `[G(∅,∅), G(c,∅)?, G(∅,s)?]` (the order [`Guidance::combine`] reads).
-pub fn cfg_rows(has_content: bool, has_style: bool) -> Vec<Row> {
+/// The CFG rows in batch order, `[G(∅,∅), G(c,∅)?, G(∅,s)? or G(c,s)?]` (the order
+/// [`Guidance::combine`] reads; the style row keeps the text when `style_given_text`).
+pub fn cfg_rows(has_content: bool, has_style: bool, style_given_text: bool) -> Vec<Row> {
     let mut rows = vec![Row {
         text: false,
         style: false,
@@ -74,7 +75,7 @@ pub fn cfg_rows(has_content: bool, has_style: bool) -> Vec<Row> {
     }
     if has_style {
         rows.push(Row {
-            text: false,
+            text: has_content && style_given_text,
             style: true,
         });
     }
@@ -396,8 +397,8 @@ pub fn forward_chunked(
 }
 
 /// The denoiser with classifier-free guidance over conditions `cond`, as an [`X0Predictor`]. The CFG
-/// passes run as one batch: rows `[G(∅,∅), G(c,∅), G(∅,s)]`; a row whose weight is 0 or whose condition
-/// is absent everywhere is left out (its term is zero).
+/// passes run as one batch: rows `[G(∅,∅), G(c,∅), G(∅,s) or G(c,s)]` ([`Guidance::style_given_text`]);
+/// a row whose weight is 0 or whose condition is absent everywhere is left out (its term is zero).
 pub struct GuidedDenoiser<'a> {
     den: &'a Denoiser,
     prep: Prepared,
@@ -421,7 +422,12 @@ impl<'a> GuidedDenoiser<'a> {
         let has_style = guidance.w_style != 0.0 && cond.has_style.iter().any(|&h| h);
         Ok(Self {
             den,
-            prep: prepare_rows(den, cond, &cfg_rows(has_content, has_style), dev)?,
+            prep: prepare_rows(
+                den,
+                cond,
+                &cfg_rows(has_content, has_style, guidance.style_given_text),
+                dev,
+            )?,
             has_content,
             has_style,
             guidance,

@@ -137,20 +137,27 @@ impl SeededRng {
     }
 }
 
-/// CFG weights: `G = G(∅,∅) + w_c (G(c,∅) − G(∅,∅)) + w_s (G(∅,s) − G(∅,∅))`.
+/// CFG weights: `G = G(∅,∅) + w_c (G(c,∅) − G(∅,∅)) + w_s (G(∅,s) − G(∅,∅))` (the paper's), or with
+/// `style_given_text` the style direction taken with the prompt present, `w_s (G(c,s) − G(c,∅))`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Guidance {
     pub w_content: f32,
     pub w_style: f32,
+    /// Take the style term as `G(c,s) − G(c,∅)` where the sequence has a prompt. The same three
+    /// passes; the style row then keeps the text.
+    #[serde(default)]
+    pub style_given_text: bool,
 }
 
 impl Guidance {
-    /// The defaults of new projects, the CLI and the evaluation. The paper's w_s = 1 was for a model
-    /// trained far longer than ours; for the shipped model w_s = 1.75 was chosen on training-split
-    /// cases (`flexmogen eval --tune`, model card), where it gave the best SRA + content and FID.
+    /// The defaults of new projects, the CLI and the evaluation, chosen for the shipped model on
+    /// training-split cases (`flexmogen eval --tune`, docs/TUNING.md): the style term given the
+    /// prompt at w_s = 1.75 gave the best SRA + content and FID there. The paper's form and w_s = 1 were
+    /// tuned for a model trained far longer than ours.
     pub const RECOMMENDED: Guidance = Guidance {
         w_content: 2.0,
         w_style: 1.75,
+        style_given_text: true,
     };
 }
 
@@ -161,7 +168,8 @@ impl Default for Guidance {
 }
 
 impl Guidance {
-    /// Combines the rows `[G(∅,∅), G(c,∅)?, G(∅,s)?]` (rows present as flagged) of `(R, N, C)`.
+    /// Combines the rows `[G(∅,∅), G(c,∅)?, G(∅,s)? or G(c,s)?]` (rows present as flagged, the
+    /// style row with the text when `style_given_text` and `has_content`) of `(R, N, C)`.
     pub fn combine(&self, rows: &Tensor, has_content: bool, has_style: bool) -> Result<Tensor> {
         let g0 = rows.narrow(0, 0, 1)?;
         let mut out = g0.clone();
@@ -173,7 +181,12 @@ impl Guidance {
         }
         if has_style {
             let gs = rows.narrow(0, r, 1)?;
-            out = (out + ((gs - &g0)? * self.w_style as f64)?)?;
+            let base = if self.style_given_text && has_content {
+                rows.narrow(0, 1, 1)?
+            } else {
+                g0
+            };
+            out = (out + ((gs - base)? * self.w_style as f64)?)?;
         }
         Ok(out)
     }

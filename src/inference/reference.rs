@@ -132,7 +132,7 @@ pub fn dump(
     let den = &model.nets.denoiser;
     let cond = conditions(model, text, opts)?;
     let n = cond.tokens;
-    let inputs = RowInputs::new(den, &cond, &cfg_rows(true, true), dev)?;
+    let inputs = RowInputs::new(den, &cond, &cfg_rows(true, true, false), dev)?;
     let (style, style_mask) = inputs
         .style
         .clone()

@@ -427,6 +427,7 @@ fn generate(
         guidance: Guidance {
             w_content: req.sampler.w_content,
             w_style: req.sampler.w_style,
+            ..Guidance::RECOMMENDED
         },
         ..SampleOptions::default()
     };
