@@ -392,17 +392,24 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             .map_err(|e| anyhow::anyhow!("{e}"))
     };
     let probes = code_probes(&model, &store)?;
-    let _ = writeln!(
-        md,
-        "## Style-code probes\n\nLinear classifiers on the style encoder's mean codes, fitted on {} training \
-         clips, scored on {} held-out takes. Style should be near 1, content near chance (0.10) when the \
-         code carries no action.\n\n| codes | style probe | content probe |\n|---|---|---|",
-        probes.train_clips, probes.test_clips
-    );
-    for (name, st, ct) in &probes.rows {
-        let _ = writeln!(md, "| {name} | {st:.3} | {ct:.3} |");
+    if probes.test_clips == 0 {
+        let _ = writeln!(
+            md,
+            "## Style-code probes\n\nNo held-out takes in the data set to score them on.\n"
+        );
+    } else {
+        let _ = writeln!(
+            md,
+            "## Style-code probes\n\nLinear classifiers on the style encoder's mean codes, fitted on {} \
+             training clips, scored on {} held-out takes. Style should be near 1, content near chance \
+             (0.10) when the code carries no action.\n\n| codes | style probe | content probe |\n|---|---|---|",
+            probes.train_clips, probes.test_clips
+        );
+        for (name, st, ct) in &probes.rows {
+            let _ = writeln!(md, "| {name} | {st:.3} | {ct:.3} |");
+        }
+        let _ = writeln!(md);
     }
-    let _ = writeln!(md);
     let mut details =
         String::from("split,frames,seed,case,style_a,style_b,row,sra_a,sra_b,leak,delay,margins\n");
     for &split in &o.splits {
