@@ -137,3 +137,61 @@ fn sam_references_share_the_style_and_never_the_content() {
     // "active" only runs (and its mirror runs too): no reference of another content exists.
     assert!(sampler.reference(active, run, 64, &mut rng).is_none());
 }
+
+#[test]
+fn same_content_pairs_switch_only_the_style() {
+    use flexmogen::io::dataset::STYLES;
+    use flexmogen::train::batch::{Rng, Sampler, SamplerConfig};
+    // The fixtures hold no content in two styles: add the normal left turn again, labelled elderly
+    // (its mirror is then an elderly right turn).
+    let src = tempfile::tempdir().unwrap();
+    let fixtures = std::path::Path::new("tests/fixtures/bandai");
+    for e in std::fs::read_dir(fixtures).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "bvh") {
+            std::fs::copy(&p, src.path().join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    std::fs::copy(
+        fixtures.join("dataset-2_walk-turn-left_normal_001.bvh"),
+        src.path().join("dataset-2_walk-turn-left_elderly_001.bvh"),
+    )
+    .unwrap();
+    let out = tempfile::tempdir().unwrap();
+    build(src.path(), out.path()).unwrap();
+    let store = FeatureStore::open(out.path()).unwrap();
+    let sampler = Sampler::new(
+        &store,
+        SamplerConfig {
+            pair_prob: 1.0,
+            same_content_prob: 1.0,
+            ..Default::default()
+        },
+    );
+    let content = |name: &str| CONTENTS.iter().position(|c| *c == name).unwrap();
+    let turns = [content("walk-turn-left"), content("walk-turn-right")];
+    let styles = |name: &str| STYLES.iter().position(|s| *s == name).unwrap();
+    let (elderly, normal) = (styles("elderly"), styles("normal"));
+    let mut rng = Rng(11);
+    let (mut turned, mut others) = (0, 0);
+    for _ in 0..200 {
+        let w = sampler.window(96, &mut rng);
+        let Some(f) = (1..96).find(|&f| w.clip[f] != w.clip[f - 1]) else {
+            continue;
+        };
+        if turns.contains(&w.content[0]) {
+            // A turn is joined to the same turn in its other style, never to another action.
+            assert_eq!(w.content[f], w.content[0]);
+            assert_ne!(w.style[f], w.style[0]);
+            assert!([elderly, normal].contains(&w.style[f]));
+            turned += 1;
+        } else {
+            // No other content has a second style here: any clip is joined instead.
+            others += 1;
+        }
+    }
+    assert!(
+        turned > 10 && others > 10,
+        "turns {turned}, others {others}"
+    );
+}

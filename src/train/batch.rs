@@ -4,7 +4,7 @@
 
 use super::captions::CAPTIONS;
 use super::data_build::FeatureStore;
-use crate::io::dataset::Split;
+use crate::io::dataset::{Split, CONTENTS, STYLES};
 use crate::motion::features::{self, FEATURE_DIM};
 
 /// Frames per latent token.
@@ -92,7 +92,26 @@ pub struct Sampler<'a> {
     pub cfg: SamplerConfig,
     /// Clips allowed (the training split).
     pub clips: Vec<usize>,
+    /// `clips` grouped by (content, style): the same-content pairs and the references draw from a
+    /// few groups instead of filtering every clip per window.
+    by_pair: Vec<Vec<Vec<usize>>>,
     caption_start: Vec<usize>,
+}
+
+/// A uniform draw from the union of `groups` (None when all are empty).
+fn pick<'g>(groups: impl Iterator<Item = &'g Vec<usize>> + Clone, rng: &mut Rng) -> Option<usize> {
+    let total: usize = groups.clone().map(Vec::len).sum();
+    if total == 0 {
+        return None;
+    }
+    let mut k = rng.below(total);
+    for g in groups {
+        if k < g.len() {
+            return Some(g[k]);
+        }
+        k -= g.len();
+    }
+    None
 }
 
 impl<'a> Sampler<'a> {
@@ -114,7 +133,12 @@ impl<'a> Sampler<'a> {
             .enumerate()
             .filter(|(_, e)| splits.contains(&e.split) && e.frames >= TOKEN_FRAMES * 2)
             .map(|(i, _)| i)
-            .collect();
+            .collect::<Vec<usize>>();
+        let mut by_pair = vec![vec![Vec::new(); STYLES.len()]; CONTENTS.len()];
+        for &i in &clips {
+            let e = &store.index.clips[i];
+            by_pair[e.content][e.style].push(i);
+        }
         let mut caption_start = Vec::new();
         let mut acc = 0;
         for caps in CAPTIONS.iter() {
@@ -125,6 +149,7 @@ impl<'a> Sampler<'a> {
             store,
             cfg,
             clips,
+            by_pair,
             caption_start,
         }
     }
@@ -183,22 +208,13 @@ impl<'a> Sampler<'a> {
         let mut caption = vec![ca; frames];
         let mut clip = vec![a; frames];
         if pair {
-            let b = if rng.uniform() < self.cfg.same_content_prob {
-                let clips = &self.store.index.clips;
-                let same: Vec<usize> = self
-                    .clips
-                    .iter()
-                    .copied()
-                    .filter(|&i| clips[i].content == ea.content && clips[i].style != ea.style)
-                    .collect();
-                if same.is_empty() {
-                    self.clips[rng.below(self.clips.len())]
-                } else {
-                    same[rng.below(same.len())]
-                }
+            let same = if rng.uniform() < self.cfg.same_content_prob {
+                let styles = self.by_pair[ea.content].iter().enumerate();
+                pick(styles.filter(|(s, _)| *s != ea.style).map(|(_, g)| g), rng)
             } else {
-                self.clips[rng.below(self.clips.len())]
+                None
             };
+            let b = same.unwrap_or_else(|| self.clips[rng.below(self.clips.len())]);
             let eb = &self.store.index.clips[b];
             let rb = self.take(b, frames - split, rng);
             let cb = self.random_caption(eb.content, rng);
@@ -242,17 +258,13 @@ impl<'a> Sampler<'a> {
         frames: usize,
         rng: &mut Rng,
     ) -> Option<(usize, Vec<f32>)> {
-        let clips = &self.store.index.clips;
-        let pool: Vec<usize> = self
-            .clips
-            .iter()
-            .copied()
-            .filter(|&i| clips[i].style == style && clips[i].content != content)
-            .collect();
-        if pool.is_empty() {
-            return None;
-        }
-        let clip = pool[rng.below(pool.len())];
+        let contents = self.by_pair.iter().enumerate();
+        let clip = pick(
+            contents
+                .filter(|(c, _)| *c != content)
+                .map(|(_, g)| &g[style]),
+            rng,
+        )?;
         let raw = self.take(clip, frames, rng);
         Some((clip, self.normalize(&raw)))
     }
