@@ -143,8 +143,9 @@ impl SeededRng {
 pub struct Guidance {
     pub w_content: f32,
     pub w_style: f32,
-    /// Take the style term as `G(c,s) − G(c,∅)` where the sequence has a prompt. The same three
-    /// passes; the style row then keeps the text.
+    /// Take the style term as `G(c,s) − G(c,∅)` where the sequence has a prompt and w_c ≠ 0 (else
+    /// there is no G(c,∅) pass and the paper's term is used). The same three passes; the style row
+    /// then keeps the text.
     #[serde(default)]
     pub style_given_text: bool,
 }
@@ -159,15 +160,7 @@ impl Guidance {
         w_style: 1.75,
         style_given_text: true,
     };
-}
 
-impl Default for Guidance {
-    fn default() -> Self {
-        Guidance::RECOMMENDED
-    }
-}
-
-impl Guidance {
     /// Combines the rows `[G(∅,∅), G(c,∅)?, G(∅,s)? or G(c,s)?]` (rows present as flagged, the
     /// style row with the text when `style_given_text` and `has_content`) of `(R, N, C)`.
     pub fn combine(&self, rows: &Tensor, has_content: bool, has_style: bool) -> Result<Tensor> {
@@ -189,6 +182,12 @@ impl Guidance {
             out = (out + ((gs - base)? * self.w_style as f64)?)?;
         }
         Ok(out)
+    }
+}
+
+impl Default for Guidance {
+    fn default() -> Self {
+        Guidance::RECOMMENDED
     }
 }
 
