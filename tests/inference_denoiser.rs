@@ -158,40 +158,35 @@ fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
     let d = max_abs(&a, &b);
     assert!(d <= 1e-5, "CFG(1, 0) vs G(c, ∅): {d}");
 
-    // Full 3-row CFG (the paper's style term) is the formula applied to three separate passes.
-    let g = Guidance {
-        style_given_text: false,
-        ..Guidance::default()
-    };
-    let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
-    assert_eq!(guided.rows(), 3);
-    let a = guided.predict_x0(&z, 321).unwrap();
+    // Full 3-row CFG is the formula applied to three separate passes: with the paper's style term
+    // `G(∅,s) − G(∅,∅)`, and with the style direction taken given the prompt, `G(c,s) − G(c,∅)`.
     let pass = |text, style| {
         let p = prepare_rows(den, &cond, &[Row { text, style }], &dev).unwrap();
         forward_chunked(den, &z, 321, &p, None, &PlanCache::default(), 1).unwrap()
     };
-    let (g0, gc, gs) = (pass(false, false), pass(true, false), pass(false, true));
-    let expect = (&g0
-        + ((&gc - &g0).unwrap() * g.w_content as f64).unwrap()
-        + ((&gs - &g0).unwrap() * g.w_style as f64).unwrap())
-    .unwrap();
-    let d = max_abs(&a, &expect);
-    assert!(d <= 1e-4, "batched CFG vs separate passes: {d}");
-
-    // With the style direction taken given the prompt, the style row keeps the text.
-    let g = Guidance {
-        style_given_text: true,
-        ..Guidance::default()
+    let (g0, gc, gs, gcs) = (
+        pass(false, false),
+        pass(true, false),
+        pass(false, true),
+        pass(true, true),
+    );
+    let batched_vs_passes = |style_given_text: bool, style_row: &Tensor, base: &Tensor| {
+        let g = Guidance {
+            style_given_text,
+            ..Guidance::default()
+        };
+        let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
+        assert_eq!(guided.rows(), 3);
+        let a = guided.predict_x0(&z, 321).unwrap();
+        let expect = (&g0
+            + ((&gc - &g0).unwrap() * g.w_content as f64).unwrap()
+            + ((style_row - base).unwrap() * g.w_style as f64).unwrap())
+        .unwrap();
+        max_abs(&a, &expect)
     };
-    let guided = GuidedDenoiser::new(den, &cond, g, None, &dev).unwrap();
-    assert_eq!(guided.rows(), 3);
-    let a = guided.predict_x0(&z, 321).unwrap();
-    let gcs = pass(true, true);
-    let expect = (&g0
-        + ((&gc - &g0).unwrap() * g.w_content as f64).unwrap()
-        + ((&gcs - &gc).unwrap() * g.w_style as f64).unwrap())
-    .unwrap();
-    let d = max_abs(&a, &expect);
+    let d = batched_vs_passes(false, &gs, &g0);
+    assert!(d <= 1e-4, "batched CFG vs separate passes: {d}");
+    let d = batched_vs_passes(true, &gcs, &gc);
     assert!(
         d <= 1e-4,
         "batched CFG (style given text) vs separate passes: {d}"

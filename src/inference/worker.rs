@@ -65,15 +65,22 @@ pub struct SamplerOptions {
     pub foot_lock: bool,
 }
 
+/// A project's sampler settings as a job's: the project's defaults are the jobs' too.
+impl From<&crate::timeline::SamplerSettings> for SamplerOptions {
+    fn from(s: &crate::timeline::SamplerSettings) -> Self {
+        SamplerOptions {
+            steps: s.steps as usize,
+            w_content: s.w_content,
+            w_style: s.w_style,
+            seed: s.seed,
+            foot_lock: s.foot_lock,
+        }
+    }
+}
+
 impl Default for SamplerOptions {
     fn default() -> Self {
-        SamplerOptions {
-            steps: 100,
-            w_content: super::diffusion::Guidance::RECOMMENDED.w_content,
-            w_style: super::diffusion::Guidance::RECOMMENDED.w_style,
-            seed: 0,
-            foot_lock: true,
-        }
+        (&crate::timeline::SamplerSettings::default()).into()
     }
 }
 
@@ -111,13 +118,7 @@ impl JobRequest {
     pub fn from_compiled(c: &CompiledTimeline) -> Self {
         JobRequest {
             input: JobInput::Clips(clip_score_input(c)),
-            sampler: SamplerOptions {
-                steps: c.sampler.steps as usize,
-                w_content: c.sampler.w_content,
-                w_style: c.sampler.w_style,
-                seed: c.sampler.seed,
-                foot_lock: c.sampler.foot_lock,
-            },
+            sampler: (&c.sampler).into(),
             preview_every: PreviewEvery::Steps(10),
             regenerate: None,
         }

@@ -592,8 +592,10 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                             start += 4;
                         }
                         let m = switch_measures(&windows, b, (pa[sa], pa[sb]), (pb[sa], pb[sb]));
-                        acc_r[0].push(top_k_accuracy(&[pa], &[sa], 1) as f64);
-                        acc_r[1].push(top_k_accuracy(&[pb], &[sb], 1) as f64);
+                        let sra_a = top_k_accuracy(&[pa], &[sa], 1) as f64;
+                        let sra_b = top_k_accuracy(&[pb], &[sb], 1) as f64;
+                        acc_r[0].push(sra_a);
+                        acc_r[1].push(sra_b);
                         acc_r[2].push(m.leak as f64);
                         acc_r[3].push(m.delay.unwrap_or(f32::NAN) as f64);
                         acc_r[4].push(m.delay.is_none() as u8 as f64);
@@ -607,8 +609,8 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                             STYLES[sa],
                             STYLES[sb],
                             r,
-                            acc_r[0].last().unwrap_or(&f64::NAN),
-                            acc_r[1].last().unwrap_or(&f64::NAN),
+                            sra_a,
+                            sra_b,
                             m.leak,
                             m.delay.map_or(String::new(), |d| d.to_string()),
                             margins.join(";")
