@@ -245,6 +245,9 @@ pub struct TrainArgs {
     /// switches (recipe default 0).
     #[arg(long)]
     pub pair_same_content: Option<f32>,
+    /// vae: weight of the foot velocity and contact terms (recipe default 0.1; 0 turns them off).
+    #[arg(long)]
+    pub foot_loss: Option<f64>,
 }
 
 /// `flexmogen train STAGE`.
@@ -268,6 +271,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
             stages::Recipe {
                 pair_prob: a.pair_prob.unwrap_or(d.pair_prob),
                 pair_same_content: a.pair_same_content.unwrap_or(d.pair_same_content),
+                vae_foot: a.foot_loss.unwrap_or(d.vae_foot),
                 ..d
             }
         },

@@ -25,6 +25,15 @@ impl Default for StyleTerm {
     }
 }
 
+/// `flexmogen eval --only`: one part of the report.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum EvalOnly {
+    /// The decoder alone: real clips through the VAE, judged as in the single-style tables.
+    Vae,
+    /// Manner retrieval of references the generator never trained on.
+    Retrieval,
+}
+
 #[derive(Parser)]
 #[command(
     name = "flexmogen",
@@ -101,6 +110,10 @@ enum Command {
         /// sampler settings such as --ws without looking at the held-out clips).
         #[arg(long)]
         tune: bool,
+        /// Write only these sections: `vae` (the decoder alone: real clips through the VAE, no
+        /// generation) or `retrieval` (manner retrieval of unseen references).
+        #[arg(long, value_enum)]
+        only: Option<EvalOnly>,
     },
     /// Generate motion from a project file, or from a prompt (and an optional style reference).
     ///
@@ -296,6 +309,7 @@ fn main() -> ExitCode {
             details,
             tune,
             style_term,
+            only,
         }) => {
             let o = flexmogen::train::eval::EvalOptions {
                 classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
@@ -318,6 +332,11 @@ fn main() -> ExitCode {
                 },
                 foot_lock: !no_foot_lock,
                 details,
+                sections: match only {
+                    None => flexmogen::train::eval::Sections::All,
+                    Some(EvalOnly::Vae) => flexmogen::train::eval::Sections::Vae,
+                    Some(EvalOnly::Retrieval) => flexmogen::train::eval::Sections::Retrieval,
+                },
                 splits: if tune {
                     vec![flexmogen::io::dataset::Split::Train]
                 } else {

@@ -11,13 +11,15 @@ use std::time::Instant;
 fn read_throughput_full_dataset() {
     let dir = match std::env::var("BVH_DATA_DIR") {
         Ok(d) => PathBuf::from(d),
-        Err(_) => match flexmogen::io::dataset::find_clip_dir("data".as_ref()) {
-            Ok(d) => d,
-            Err(e) => {
-                eprintln!("{e}: skipped");
-                return;
+        Err(_) => {
+            match flexmogen::io::dataset::find_clip_dirs("data".as_ref()).map(|d| d[0].clone()) {
+                Ok(d) => d,
+                Err(e) => {
+                    eprintln!("{e}: skipped");
+                    return;
+                }
             }
-        },
+        }
     };
     let Ok(entries) = std::fs::read_dir(&dir) else {
         eprintln!("no data set at {}: skipped", dir.display());

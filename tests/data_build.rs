@@ -195,3 +195,53 @@ fn same_content_pairs_switch_only_the_style() {
         "turns {turned}, others {others}"
     );
 }
+
+/// Both data sets in one build: dataset 1's clips keep their own labels and split, and the
+/// normalization still comes from dataset 2's training clips (the judges' and the networks' inputs
+/// do not move when dataset 1 joins).
+#[test]
+fn builds_both_data_sets_with_dataset_two_normalization() {
+    use flexmogen::io::dataset::STYLES;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let src = tempfile::tempdir().unwrap();
+    for (n, fixture) in [(2, "bandai"), (1, "bandai-ds1")] {
+        let d = src
+            .path()
+            .join(format!("Bandai-Namco-Research-Motiondataset-{n}"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::os::unix::fs::symlink(root.join(fixture), d.join("data")).unwrap();
+    }
+    let (both, ds2) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let report = build(src.path(), both.path()).unwrap();
+    assert_eq!(report.clips, 18, "six and three clips, with their mirrors");
+    build(&root.join("bandai"), ds2.path()).unwrap();
+    let (store, only2) = (
+        FeatureStore::open(both.path()).unwrap(),
+        FeatureStore::open(ds2.path()).unwrap(),
+    );
+    assert_eq!((&store.mean, &store.std), (&only2.mean, &only2.std));
+    let get = |n: &str| {
+        store
+            .index
+            .clips
+            .iter()
+            .find(|e| e.name == n)
+            .unwrap_or_else(|| panic!("{n}"))
+    };
+    let dash = get("dataset-1_dash_normal_001");
+    assert_eq!(
+        (dash.dataset, CONTENTS[dash.content], STYLES[dash.style]),
+        (1, "dash", "normal")
+    );
+    assert_eq!(dash.split, Split::Train);
+    assert_eq!(get("dataset-1_walk_normal_002").split, Split::HeldOutTake);
+    assert_eq!(
+        get("dataset-1_walk_normal_002_mirror").split,
+        Split::HeldOutTake
+    );
+    assert_eq!(get("dataset-2_run_active_001").dataset, 2);
+    // Every content has captions, dataset 1's new actions included.
+    let caps: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(both.path().join("captions.json")).unwrap()).unwrap();
+    assert!(caps["walk-back"].as_array().unwrap().len() >= 5);
+}

@@ -4,7 +4,7 @@
 
 use flexmogen::inference::diffusion::Guidance;
 use flexmogen::io::dataset::Split;
-use flexmogen::train::eval::{run, EvalOptions};
+use flexmogen::train::eval::{run, EvalOptions, Sections};
 use std::path::Path;
 
 #[test]
@@ -28,6 +28,7 @@ fn eval_writes_its_tables_and_one_details_line_per_two_style_sequence() {
         foot_lock: true,
         details: Some(out.path().join("details.csv")),
         splits: vec![Split::Train],
+        sections: Sections::All,
     };
     let md = run(&o).unwrap();
     assert_eq!(std::fs::read_to_string(&o.out).unwrap(), md);
@@ -36,6 +37,8 @@ fn eval_writes_its_tables_and_one_details_line_per_two_style_sequence() {
     assert!(md.contains("No held-out takes in the data set"), "{md}");
     assert!(!md.contains("NaN"), "{md}");
     assert!(md.contains("### Single style, 64 frames"), "{md}");
+    // The fixtures' walks are all training takes: no unseen reference to rank.
+    assert!(md.contains("## Manner retrieval"), "{md}");
     assert!(
         md.contains("### Two styles switching at frame 40 of 80"),
         "{md}"

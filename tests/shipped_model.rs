@@ -6,7 +6,7 @@
 use candle_core::{Device, Tensor, D};
 use flexmogen::inference::text::TextEncoder;
 use flexmogen::inference::{Model, SampleOptions};
-use flexmogen::io::dataset::{CONTENTS, STYLES};
+use flexmogen::io::dataset::{CONTENTS, DS2_STYLES, STYLES};
 use flexmogen::motion::features::{self, FEATURE_DIM};
 use flexmogen::motion::foot_lock;
 use flexmogen::train::classifier::{self, Target};
@@ -34,7 +34,8 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
         ("a person raises both hands", "raise-up-both-hands"),
     ];
     let (mut style_hits, mut content_hits, mut n, mut skate, mut clean) = (0, 0, 0, 0.0, 0.0);
-    for (s, name) in STYLES.iter().enumerate() {
+    // The shipped references and judges are dataset 2's seven manners.
+    for (s, name) in STYLES[..DS2_STYLES].iter().enumerate() {
         let path = root.join(format!("assets/styles/{name}.bvh"));
         let clip = flexmogen::io::bvh::read_file(&path).unwrap();
         let r = flexmogen::io::retarget::retarget(&path, &clip.motion).unwrap();

@@ -205,7 +205,11 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
     } else {
         None
     };
-    let recipe = Recipe::default();
+    // The PyTorch reference ports the VAE's reconstruction and KL terms, not the foot terms.
+    let recipe = Recipe {
+        vae_foot: 0.0,
+        ..Recipe::default()
+    };
     let schedule = NoiseSchedule::new(&cfg.diffusion);
     if let Some(d) = &o.dump {
         std::fs::create_dir_all(d).with_context(|| d.display().to_string())?;

@@ -1,11 +1,11 @@
-//! Captions for the data set's ten content labels. They describe the action only, never the manner:
+//! Captions for the data sets' content labels. They describe the action only, never the manner:
 //! the style must come from the reference clip, which is the point of the method. A test checks that no
 //! caption names a style word.
 
 use crate::io::dataset::CONTENTS;
 
 /// At least five paraphrases per content label, in `CONTENTS` order.
-pub const CAPTIONS: [&[&str]; 10] = [
+pub const CAPTIONS: [&[&str]; 25] = [
     // walk
     &[
         "a person walks forward",
@@ -95,6 +95,141 @@ pub const CAPTIONS: [&[&str]; 10] = [
         "a person puts the right hand up in the air",
         "the character lifts its right arm overhead",
         "a person raises the right arm up",
+    ],
+    // walk-back
+    &[
+        "a person walks backwards",
+        "someone steps backwards",
+        "walking backwards",
+        "a person backs away step by step",
+        "the character walks in reverse",
+        "a person takes steps backwards",
+    ],
+    // walk-left
+    &[
+        "a person walks sideways to the left",
+        "someone steps sideways to the left",
+        "side stepping to the left",
+        "a person moves to the left with side steps",
+        "the character walks sideways towards the left",
+        "a person shuffles to the left",
+    ],
+    // walk-right
+    &[
+        "a person walks sideways to the right",
+        "someone steps sideways to the right",
+        "side stepping to the right",
+        "a person moves to the right with side steps",
+        "the character walks sideways towards the right",
+        "a person shuffles to the right",
+    ],
+    // dash
+    &[
+        "a person sprints forward",
+        "someone dashes ahead at full speed",
+        "sprinting as fast as possible",
+        "a person makes a fast dash forward",
+        "the character sprints",
+        "a person dashes forward",
+    ],
+    // bow
+    &[
+        "a person bows",
+        "someone bows forward from the waist",
+        "bowing politely",
+        "a person makes a bow",
+        "the character bends forward in a bow",
+        "a person bows in greeting",
+    ],
+    // bye
+    &[
+        "a person waves goodbye with one hand",
+        "someone waves goodbye",
+        "waving one hand to say goodbye",
+        "a person says bye with a wave",
+        "the character waves farewell",
+        "a person raises a hand and waves goodbye",
+    ],
+    // byebye
+    &[
+        "a person waves goodbye with both hands",
+        "someone waves both arms to say goodbye",
+        "waving both hands farewell",
+        "a person says bye bye with both arms",
+        "the character waves farewell with two hands",
+        "a person raises both hands and waves goodbye",
+    ],
+    // guide
+    &[
+        "a person gestures to show the way",
+        "someone points the way with an open hand",
+        "guiding someone with a hand gesture",
+        "a person shows the direction with the arm",
+        "the character invites someone to go ahead",
+        "a person guides with a sweep of the hand",
+    ],
+    // call
+    &[
+        "a person calls someone over",
+        "someone beckons with the hand",
+        "calling out to someone",
+        "a person calls for attention",
+        "the character calls someone to come",
+        "a person waves someone over",
+    ],
+    // respond
+    &[
+        "a person answers a call",
+        "someone responds by raising a hand",
+        "responding to someone",
+        "a person replies with a gesture",
+        "the character answers when called",
+        "a person acknowledges a call",
+    ],
+    // punch
+    &[
+        "a person throws a punch",
+        "someone punches forward",
+        "punching with the fist",
+        "a person strikes with a punch",
+        "the character punches",
+        "a person throws punches",
+    ],
+    // kick
+    &[
+        "a person kicks",
+        "someone kicks forward with a leg",
+        "kicking with one leg",
+        "a person does a kick",
+        "the character kicks",
+        "a person throws a kick",
+    ],
+    // slash
+    &[
+        "a person swings a sword",
+        "someone slashes with a blade",
+        "slashing with a sword",
+        "a person makes a sword slash",
+        "the character swings a blade",
+        "a person cuts with a sword",
+    ],
+    // dance-short
+    &[
+        "a person dances",
+        "someone does a short dance",
+        "dancing",
+        "a person dances in place",
+        "the character dances",
+        "a person performs a dance",
+    ],
+    // dance-long
+    &[
+        "a person dances for a while",
+        "someone performs a long dance",
+        "dancing a full routine",
+        "a person dances a long routine",
+        "the character dances on and on",
+        "a person performs a long dance",
     ],
 ];
 

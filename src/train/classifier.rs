@@ -1,5 +1,6 @@
-//! The evaluators: a style classifier (7 styles) and a content classifier (10 contents) on normalized
-//! motion features. A small temporal conv net with mean pooling, so it takes any length from 32 frames;
+//! The evaluators: a style classifier and a content classifier on normalized motion features. Their
+//! class count is read from the weights: judges trained on dataset 2 alone know its 7 styles and 10
+//! contents (the first labels of `io::dataset`), judges trained on both data sets know all of them. A small temporal conv net with mean pooling, so it takes any length from 32 frames;
 //! its 128-d penultimate layer is what FID is measured on. Trained on everything but the held-out takes
 //! (they judge; they do not generate).
 
@@ -23,6 +24,7 @@ pub enum Target {
 }
 
 impl Target {
+    /// Every label of this kind (what a newly trained judge learns).
     pub fn classes(self) -> usize {
         match self {
             Target::Style => STYLES.len(),
@@ -44,10 +46,12 @@ pub struct Classifier {
     embed: Linear,
     out: Linear,
     pub target: Target,
+    /// Labels `0..classes` of the target's list.
+    pub classes: usize,
 }
 
 impl Classifier {
-    pub fn new(target: Target, vb: VarBuilder) -> candle_core::Result<Self> {
+    pub fn new(target: Target, classes: usize, vb: VarBuilder) -> candle_core::Result<Self> {
         let c = |stride| Conv1dConfig {
             padding: 2,
             stride,
@@ -61,8 +65,9 @@ impl Classifier {
         Ok(Classifier {
             convs,
             embed: linear(128, EMBED_DIM, vb.pp("embed"))?,
-            out: linear(EMBED_DIM, target.classes(), vb.pp("out"))?,
+            out: linear(EMBED_DIM, classes, vb.pp("out"))?,
             target,
+            classes,
         })
     }
 
@@ -126,7 +131,7 @@ pub fn train(
     let dev = Device::Cpu;
     let mut varmap = VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-    let classifier = Classifier::new(target, vb.pp(target.name()))?;
+    let classifier = Classifier::new(target, target.classes(), vb.pp(target.name()))?;
     let sampler = judge_sampler(store);
     anyhow::ensure!(
         !sampler.clips.is_empty(),
@@ -160,9 +165,24 @@ pub fn train(
 /// Load a classifier saved with `VarMap::save` under the prefix `style.` or `content.`.
 pub fn load(path: &Path, target: Target) -> anyhow::Result<Classifier> {
     let dev = Device::Cpu;
+    let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes)
+        .map_err(|e| anyhow::anyhow!("{}: corrupt: {e}", path.display()))?;
+    let out = format!("{}.out.weight", target.name());
+    let classes = st
+        .tensor(&out)
+        .map_err(|_| anyhow::anyhow!("{}: no tensor {out}", path.display()))?
+        .shape()[0];
+    anyhow::ensure!(
+        (1..=target.classes()).contains(&classes),
+        "{}: {out} has {classes} classes; the {} labels number {}",
+        path.display(),
+        target.name(),
+        target.classes()
+    );
     let vb = unsafe { VarBuilder::from_mmaped_safetensors(&[path], DType::F32, &dev) }
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    Classifier::new(target, vb.pp(target.name()))
+    Classifier::new(target, classes, vb.pp(target.name()))
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 

@@ -2,7 +2,8 @@
 //! (left/right content labels swapped), normalization statistics from the training split only, the
 //! splits, and the captions. Layout of the output folder:
 //!
-//! - `features.safetensors`: `features` [frames, 134] f32, every clip back to back; `mean`, `std` [134].
+//! - `features.safetensors`: `features` [frames, 134] f32, every clip back to back; `mean`, `std` [134]
+//!   (of dataset 2's training split when it is there).
 //! - `index.json`: one entry per clip (name, labels, split, mirrored, first row, frames).
 //! - `captions.json`: the paraphrases of each content label.
 
@@ -21,6 +22,9 @@ pub const STD_FLOOR: f32 = 1e-2;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IndexEntry {
     pub name: String,
+    /// Which Bandai Namco data set (1 or 2); indexes built before dataset 1 joined lack it.
+    #[serde(default = "two")]
+    pub dataset: u8,
     pub content: usize,
     pub style: usize,
     pub take: u32,
@@ -29,6 +33,10 @@ pub struct IndexEntry {
     /// First row in the feature matrix.
     pub start: usize,
     pub frames: usize,
+}
+
+fn two() -> u8 {
+    2
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -110,6 +118,7 @@ pub fn build(src: &Path, out: &Path) -> anyhow::Result<BuildReport> {
             // list has both mirror partners, so mirrors of held-out pairs stay held out too.
             let info = ClipInfo {
                 path: c.path.clone(),
+                dataset: c.dataset,
                 content,
                 style: c.style,
                 take: c.take,
@@ -120,6 +129,7 @@ pub fn build(src: &Path, out: &Path) -> anyhow::Result<BuildReport> {
                 } else {
                     name.clone()
                 },
+                dataset: c.dataset,
                 content,
                 style: c.style,
                 take: c.take,
@@ -131,9 +141,12 @@ pub fn build(src: &Path, out: &Path) -> anyhow::Result<BuildReport> {
             data.extend_from_slice(&feats.data);
         }
     }
+    // Dataset 2's training clips set the normalization when present: the judges and the shipped
+    // networks were fitted on it, and dataset 1 adds only 5 % of the frames.
+    let has_ds2 = entries.iter().any(|e| e.dataset == 2);
     let train_rows = entries
         .iter()
-        .filter(|e| e.split == Split::Train)
+        .filter(|e| e.split == Split::Train && (e.dataset == 2 || !has_ds2))
         .flat_map(|e| {
             (e.start..e.start + e.frames).map(|r| &data[r * FEATURE_DIM..(r + 1) * FEATURE_DIM])
         });

@@ -42,6 +42,18 @@ pub struct EvalOptions {
     /// The splits to judge: the two held-out ones for the report; `Train` alone to choose sampler
     /// settings without looking at the held-out clips.
     pub splits: Vec<Split>,
+    /// Which sections to write.
+    pub sections: Sections,
+}
+
+/// The parts of the report: everything, the decoder alone (the single-style tables' Real and
+/// Real-through-the-VAE rows), or manner retrieval alone.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Sections {
+    #[default]
+    All,
+    Vae,
+    Retrieval,
 }
 
 struct Judges {
@@ -126,11 +138,15 @@ fn cases(store: &FeatureStore, split: Split, count: usize) -> Vec<Case> {
     } else {
         Split::HeldOutTake
     };
+    // Dataset 2's clips only: the table stays comparable across models and judges of its 7 styles.
+    let ds2 = |i: usize| clips[i].dataset == 2;
     let takes: Vec<usize> = (0..clips.len())
-        .filter(|&i| clips[i].split == ref_split && !clips[i].mirrored)
+        .filter(|&i| clips[i].split == ref_split && !clips[i].mirrored && ds2(i))
         .collect();
     let pool: Vec<usize> = (0..clips.len())
-        .filter(|&i| clips[i].split == split && !clips[i].mirrored && clips[i].frames >= 60)
+        .filter(|&i| {
+            clips[i].split == split && !clips[i].mirrored && clips[i].frames >= 60 && ds2(i)
+        })
         .collect();
     let mut out = Vec::new();
     let mut k = 0usize;
@@ -197,7 +213,7 @@ pub fn code_probes(model: &Model, store: &FeatureStore) -> anyhow::Result<Probes
     let clips = &store.index.clips;
     let pick = |split: Split, stride: usize| -> Vec<usize> {
         (0..clips.len())
-            .filter(|&i| clips[i].split == split && clips[i].frames >= 32)
+            .filter(|&i| clips[i].split == split && clips[i].frames >= 32 && clips[i].dataset == 2)
             .step_by(stride)
             .collect()
     };
@@ -391,8 +407,14 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             .generate(cond, frames, &opts, &mut |_| {}, &|| false)
             .map_err(|e| anyhow::anyhow!("{e}"))
     };
+    if o.sections == Sections::Retrieval {
+        md.push_str(&manner_section(&model, &store, o, &mut text, &sample)?);
+        crate::io::write_atomic(&o.out, md.as_bytes())?;
+        return Ok(md);
+    }
     let probes = code_probes(&model, &store)?;
-    if probes.test_clips == 0 {
+    if o.sections == Sections::Vae {
+    } else if probes.test_clips == 0 {
         let _ = writeln!(
             md,
             "## Style-code probes\n\nNo held-out takes in the data set to score them on.\n"
@@ -427,13 +449,18 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                 .iter()
                 .map(|c| judges.embed(&fit_length(&store, c.real, frames)))
                 .collect::<anyhow::Result<_>>()?;
-            let names = [
+            let all_names = [
                 "Real",
                 "Real through the VAE (encode, decode)",
                 "Ours",
                 "No style (w_s = 0)",
                 "Copy of reference",
             ];
+            let names = if o.sections == Sections::Vae {
+                &all_names[..2]
+            } else {
+                &all_names[..]
+            };
             let mut rows: Vec<Row> = (0..names.len()).map(|_| Row::default()).collect();
             for &seed in &o.seeds {
                 let mut per_row: Vec<SeedRow> =
@@ -457,13 +484,12 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                         .encode_motion(&real)
                         .and_then(|z| model.decode(&z, frames, 512))
                         .map_err(|e| anyhow::anyhow!("{e}"))?;
-                    let outs = [
-                        real,
-                        round_trip,
-                        sample(&cond, frames, seed, o.guidance.w_style)?,
-                        sample(&cond, frames, seed, 0.0)?,
-                        fit_length(&store, c.reference, frames),
-                    ];
+                    let mut outs = vec![real, round_trip];
+                    if names.len() > 2 {
+                        outs.push(sample(&cond, frames, seed, o.guidance.w_style)?);
+                        outs.push(sample(&cond, frames, seed, 0.0)?);
+                        outs.push(fit_length(&store, c.reference, frames));
+                    }
                     for (r, f) in outs.iter().enumerate() {
                         // Rows 1–3 are the model's output: judge what the app would export.
                         let (f, raw_skate, skate) =
@@ -522,7 +548,12 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             }
             let _ = writeln!(md);
         }
-        for &frames in &o.switch_lengths {
+        let switch_lengths: &[usize] = if o.sections == Sections::Vae {
+            &[]
+        } else {
+            &o.switch_lengths
+        };
+        for &frames in switch_lengths {
             let b = frames / 2;
             // The Real row: two real clips cut together at b (the case's clip in style A, then the
             // style-B reference), so the switch is instantaneous. Its delay and leak are what the
@@ -650,10 +681,180 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             let _ = writeln!(md);
         }
     }
+    if o.sections == Sections::All {
+        md.push_str(&manner_section(&model, &store, o, &mut text, &sample)?);
+    }
     crate::io::write_atomic(&o.out, md.as_bytes())?;
     if let Some(p) = &o.details {
         crate::io::write_atomic(p, details.as_bytes())?;
     }
+    Ok(md)
+}
+
+/// Walk references the generator never trained on, one per (data set, style): dataset 2's held-out
+/// takes and dataset 1's held-out walk take. With each, another real walk of the same data set and style
+/// (a training take) for the Real row, when there is one.
+fn manner_references(store: &FeatureStore) -> Vec<(usize, Option<usize>)> {
+    let clips = &store.index.clips;
+    let walk = crate::io::dataset::CONTENTS
+        .iter()
+        .position(|c| *c == "walk")
+        .expect("walk is a content");
+    let mut out: Vec<(usize, Option<usize>)> = Vec::new();
+    for dataset in [2u8, 1] {
+        for style in 0..STYLES.len() {
+            let of = |split: Split| {
+                (0..clips.len()).find(|&i| {
+                    let e = &clips[i];
+                    e.dataset == dataset
+                        && e.style == style
+                        && e.content == walk
+                        && !e.mirrored
+                        && e.split == split
+                        && e.frames >= 60
+                })
+            };
+            if let Some(r) = of(Split::HeldOutTake) {
+                out.push((r, of(Split::Train)));
+            }
+        }
+    }
+    out
+}
+
+type SampleFn<'a> =
+    dyn Fn(&crate::inference::Conditions, usize, u64, f32) -> anyhow::Result<Features> + 'a;
+
+/// The manner-retrieval section (`train::manner`): one walk generated per unseen reference, ranked
+/// among all references by a descriptor of joint positions and speeds that no network computes.
+fn manner_section(
+    model: &Model,
+    store: &FeatureStore,
+    o: &EvalOptions,
+    text: &mut TextEncoder,
+    sample: &SampleFn,
+) -> anyhow::Result<String> {
+    use super::manner::{descriptor, retrieval, Retrieval};
+    let mut md = String::new();
+    let refs = manner_references(store);
+    let _ = writeln!(
+        md,
+        "## Manner retrieval
+"
+    );
+    if refs.len() < 3 {
+        let _ = writeln!(
+            md,
+            "Fewer than three held-out walk references in the data set ({}): nothing to rank.
+",
+            refs.len()
+        );
+        return Ok(md);
+    }
+    let frames = 200;
+    let describe = |f: &Features| -> anyhow::Result<Vec<f32>> {
+        let m = features::decode(f, 30.0, Default::default()).context("decode")?;
+        Ok(descriptor(&m))
+    };
+    let clips = &store.index.clips;
+    let ref_desc: Vec<Vec<f32>> = refs
+        .iter()
+        .map(|&(r, _)| describe(&fit_length(store, r, clips[r].frames)))
+        .collect::<anyhow::Result<_>>()?;
+    let walk = crate::io::dataset::CONTENTS
+        .iter()
+        .position(|c| *c == "walk")
+        .expect("walk is a content");
+    let emb = text
+        .encode(&[captions::canonical(walk)])
+        .map_err(|e| anyhow::anyhow!("{e}"))?[0]
+        .clone();
+    let mut rows: Vec<(String, Vec<Retrieval>)> = Vec::new();
+    // Real: another take of each reference's style (only where every reference has one).
+    if refs.iter().all(|(_, t)| t.is_some()) {
+        let q: Vec<Vec<f32>> = refs
+            .iter()
+            .map(|&(_, t)| {
+                let t = t.expect("checked");
+                describe(&fit_length(store, t, clips[t].frames))
+            })
+            .collect::<anyhow::Result<_>>()?;
+        rows.push((
+            "Real (another take of the reference's style)".into(),
+            vec![retrieval(&q, &ref_desc)],
+        ));
+    }
+    for (name, ws) in [("Ours", o.guidance.w_style), ("No style (w_s = 0)", 0.0)] {
+        let mut per_seed = Vec::new();
+        for &seed in &o.seeds {
+            let mut q = Vec::with_capacity(refs.len());
+            for &(r, _) in &refs {
+                let code = model
+                    .encode_style(&fit_length(store, r, clips[r].frames))
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let mut cond = model.conditions(frames);
+                cond.set_text(0..cond.tokens, &emb);
+                cond.set_style(0..cond.tokens, &code);
+                let (f, _, _) = exported(&sample(&cond, frames, seed, ws)?, o.foot_lock)?;
+                q.push(describe(&f)?);
+            }
+            per_seed.push(retrieval(&q, &ref_desc));
+        }
+        rows.push((name.into(), per_seed));
+    }
+    let names: Vec<String> = refs
+        .iter()
+        .map(|&(r, _)| format!("{} ({})", STYLES[clips[r].style], clips[r].dataset))
+        .collect();
+    let _ = writeln!(
+        md,
+        "{} walk references the generator never trained on, one per data set × style: {}. For each, a \
+         {frames}-frame walk (\"{}\") in its style is generated and ranked among all references by the \
+         distance of `train::manner` descriptors (joint positions in the character's frame: means and \
+         spreads; joint, travel and turning speeds; cadence), standardized by the references' spread. \
+         Top-1: its own reference is the nearest (chance {:.2}); ratio: distance to its own reference over \
+         the mean distance to the others (1 = the reference has no effect). Spread: mean pairwise distance \
+         among the queries (references: {:.2}). Mean ± 95 % CI over seeds {:?}. The labels on the right \
+         count top-1 hits over all seeds for references of dataset 2's seven manners and for dataset 1's.\n",
+        refs.len(),
+        names.join(", "),
+        captions::canonical(walk),
+        1.0 / refs.len() as f32,
+        rows[0].1[0].spread_refs,
+        o.seeds
+    );
+    let _ = writeln!(
+        md,
+        "| row | top-1 | top-3 | own / other distance | spread | top-1, dataset-2 refs | top-1, dataset-1 refs |\n|---|---|---|---|---|---|---|"
+    );
+    for (name, rs) in &rows {
+        let col = |f: &dyn Fn(&Retrieval) -> f32| -> Vec<f64> {
+            rs.iter().map(|r| f(r) as f64).collect()
+        };
+        let count = |dataset: u8| -> String {
+            let (mut hit, mut all) = (0, 0);
+            for r in rs {
+                for (k, &(ri, _)) in refs.iter().enumerate() {
+                    if clips[ri].dataset == dataset {
+                        all += 1;
+                        hit += r.hits[k] as usize;
+                    }
+                }
+            }
+            format!("{hit} / {all}")
+        };
+        let _ = writeln!(
+            md,
+            "| {name} | {} | {} | {} | {} | {} | {} |",
+            cell(&col(&|r| r.top1)),
+            cell(&col(&|r| r.top3)),
+            cell(&col(&|r| r.ratio)),
+            cell(&col(&|r| r.spread_queries)),
+            count(2),
+            count(1)
+        );
+    }
+    let _ = writeln!(md);
     Ok(md)
 }
 

@@ -8,6 +8,8 @@ pub mod data_build;
 pub mod data_check;
 pub mod erase;
 pub mod eval;
+pub mod foot_loss;
+pub mod manner;
 pub mod metrics;
 pub mod runner;
 pub mod stages;

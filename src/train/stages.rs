@@ -84,6 +84,8 @@ const REFERENCE_MIN_FRAMES: usize = 64;
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Recipe {
     pub vae_kl: f64,
+    /// VAE: weight of the foot velocity and contact terms (`train::foot_loss`).
+    pub vae_foot: f64,
     pub style_kl: f64,
     pub part_noise_prob: f32,
     pub text_dropout: f32,
@@ -103,6 +105,7 @@ impl Default for Recipe {
     fn default() -> Self {
         Recipe {
             vae_kl: 1e-4,
+            vae_foot: 0.1,
             style_kl: 1e-4,
             part_noise_prob: 0.3,
             text_dropout: 0.1,
@@ -394,7 +397,16 @@ pub fn batch_loss(
             let (mu, logvar) = nets.vae.encode(&x)?;
             let z = reparam(&mu, &logvar, rec, "eps")?;
             let rec_x = nets.vae.decode(&z)?;
-            Ok((candle_nn::loss::mse(&rec_x, &x)? + (kl(&mu, &logvar)? * recipe.vae_kl)?)?)
+            let mut loss =
+                (candle_nn::loss::mse(&rec_x, &x)? + (kl(&mu, &logvar)? * recipe.vae_kl)?)?;
+            if recipe.vae_foot > 0.0 {
+                let store = ctx.sampler.store;
+                let mean = Tensor::from_slice(&store.mean, FEATURE_DIM, dev)?;
+                let std = Tensor::from_slice(&store.std, FEATURE_DIM, dev)?;
+                let foot = super::foot_loss::foot_loss(&rec_x, &x, &mean, &std)?;
+                loss = (loss + (foot * recipe.vae_foot)?)?;
+            }
+            Ok(loss)
         }
         Stage::Style => {
             // Noise whole body parts (p = 0.3 each) in the encoder's input.
