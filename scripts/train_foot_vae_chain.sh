@@ -17,8 +17,11 @@ export CANDLE_NUM_THREADS=${CANDLE_NUM_THREADS:-1}
 for s in $stages; do
   case $s in
     vae)
-      "$bin" train vae --data "$data" --out "$run" --steps 12000 --minutes 50 --batch 16 --max-frames 160 \
-        --lr 1e-3 --foot-loss 0.1 --resume ;;
+      # Two cosine cycles: 10,000 steps, then resumed to 20,000 (the rate rises back to 5.5e-4 first).
+      for steps in 10000 20000; do
+        "$bin" train vae --data "$data" --out "$run" --steps $steps --minutes 50 --batch 16 --max-frames 160 \
+          --lr 1e-3 --foot-loss 0.1 --resume
+      done ;;
     t2m)
       if [ ! -f "$run/style/checkpoint.safetensors" ] || [ "$run/vae/checkpoint.safetensors" -nt "$run/style/checkpoint.safetensors" ]; then
         python3 scripts/compose_model.py "$base" "$run/style.composed" "vae.=$run/vae/checkpoint.safetensors"

@@ -199,8 +199,8 @@ pub fn data_check(src: &Path, json: bool) -> anyhow::Result<()> {
 }
 
 /// `flexmogen data build`: the training feature store.
-pub fn data_build(src: &Path, out: &Path) -> anyhow::Result<()> {
-    let r = flexmogen::train::data_build::build(src, out)?;
+pub fn data_build(src: &Path, out: &Path, withhold_styles: &[String]) -> anyhow::Result<()> {
+    let r = flexmogen::train::data_build::build_withholding(src, out, withhold_styles)?;
     println!("{}", serde_json::to_string_pretty(&r)?);
     Ok(())
 }

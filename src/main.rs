@@ -79,6 +79,10 @@ enum Command {
         /// classifiers.safetensors (from `train classifiers`); default MODEL/classifiers.safetensors.
         #[arg(long)]
         classifiers: Option<PathBuf>,
+        /// Judges of both data sets' labels; default MODEL/classifiers_all.safetensors when it exists.
+        /// Adds their SRA and content columns and judges dataset 1's new actions.
+        #[arg(long)]
+        classifiers_all: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
         #[arg(long, default_value_t = 8)]
@@ -114,6 +118,9 @@ enum Command {
         /// generation) or `retrieval` (manner retrieval of unseen references).
         #[arg(long, value_enum)]
         only: Option<EvalOnly>,
+        /// Styles withheld from a held-out-styles variant (comma-separated): report SRA on them.
+        #[arg(long, value_delimiter = ',')]
+        withheld_styles: Vec<String>,
     },
     /// Generate motion from a project file, or from a prompt (and an optional style reference).
     ///
@@ -219,6 +226,10 @@ enum DataCommand {
         src: PathBuf,
         #[arg(long)]
         out: PathBuf,
+        /// Styles whose training clips no generator stage may see (comma-separated label names, e.g.
+        /// youthful,elderly,old): the held-out-styles variant. Judges still learn them.
+        #[arg(long, value_delimiter = ',')]
+        withhold_styles: Vec<String>,
     },
 }
 
@@ -298,6 +309,7 @@ fn main() -> ExitCode {
             model,
             data,
             classifiers,
+            classifiers_all,
             out,
             cases,
             seeds,
@@ -310,43 +322,60 @@ fn main() -> ExitCode {
             tune,
             style_term,
             only,
+            withheld_styles,
         }) => {
-            let o = flexmogen::train::eval::EvalOptions {
-                classifiers: classifiers.unwrap_or_else(|| model.join("classifiers.safetensors")),
-                model,
-                data,
-                out,
-                cases,
-                seeds: (0..seeds).collect(),
-                steps,
-                single_lengths: if quick { vec![200] } else { vec![200, 400] },
-                switch_lengths: if quick {
-                    vec![200]
-                } else {
-                    vec![200, 400, 800]
-                },
-                guidance: flexmogen::inference::diffusion::Guidance {
-                    w_content: wc,
-                    w_style: ws,
-                    style_given_text: style_term == StyleTerm::GivenText,
-                },
-                foot_lock: !no_foot_lock,
-                details,
-                sections: match only {
-                    None => flexmogen::train::eval::Sections::All,
-                    Some(EvalOnly::Vae) => flexmogen::train::eval::Sections::Vae,
-                    Some(EvalOnly::Retrieval) => flexmogen::train::eval::Sections::Retrieval,
-                },
-                splits: if tune {
-                    vec![flexmogen::io::dataset::Split::Train]
-                } else {
-                    vec![
-                        flexmogen::io::dataset::Split::HeldOutTake,
-                        flexmogen::io::dataset::Split::HeldOutPair,
-                    ]
-                },
-            };
-            flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
+            let withheld_styles = withheld_styles
+                .iter()
+                .map(|w| {
+                    flexmogen::io::dataset::STYLES
+                        .iter()
+                        .position(|s| s == w)
+                        .ok_or_else(|| anyhow::anyhow!("--withheld-styles: unknown style '{w}'"))
+                })
+                .collect::<anyhow::Result<Vec<usize>>>();
+            withheld_styles.and_then(|withheld_styles| {
+                let o = flexmogen::train::eval::EvalOptions {
+                    classifiers: classifiers
+                        .unwrap_or_else(|| model.join("classifiers.safetensors")),
+                    classifiers_all: classifiers_all.or_else(|| {
+                        Some(model.join("classifiers_all.safetensors")).filter(|p| p.exists())
+                    }),
+                    model,
+                    data,
+                    out,
+                    cases,
+                    seeds: (0..seeds).collect(),
+                    steps,
+                    single_lengths: if quick { vec![200] } else { vec![200, 400] },
+                    switch_lengths: if quick {
+                        vec![200]
+                    } else {
+                        vec![200, 400, 800]
+                    },
+                    guidance: flexmogen::inference::diffusion::Guidance {
+                        w_content: wc,
+                        w_style: ws,
+                        style_given_text: style_term == StyleTerm::GivenText,
+                    },
+                    foot_lock: !no_foot_lock,
+                    details,
+                    withheld_styles,
+                    sections: match only {
+                        None => flexmogen::train::eval::Sections::All,
+                        Some(EvalOnly::Vae) => flexmogen::train::eval::Sections::Vae,
+                        Some(EvalOnly::Retrieval) => flexmogen::train::eval::Sections::Retrieval,
+                    },
+                    splits: if tune {
+                        vec![flexmogen::io::dataset::Split::Train]
+                    } else {
+                        vec![
+                            flexmogen::io::dataset::Split::HeldOutTake,
+                            flexmogen::io::dataset::Split::HeldOutPair,
+                        ]
+                    },
+                };
+                flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
+            })
         }
         Some(Command::Generate {
             project,
@@ -407,7 +436,11 @@ fn main() -> ExitCode {
         Some(Command::Bench { json, .. }) => cli::bench(json),
         Some(Command::Data { command }) => match command {
             DataCommand::Check { src, json } => cli::data_check(&src, json),
-            DataCommand::Build { src, out } => cli::data_build(&src, &out),
+            DataCommand::Build {
+                src,
+                out,
+                withhold_styles,
+            } => cli::data_build(&src, &out, &withhold_styles),
         },
     };
     match result {

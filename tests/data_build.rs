@@ -245,3 +245,29 @@ fn builds_both_data_sets_with_dataset_two_normalization() {
         serde_json::from_slice(&std::fs::read(both.path().join("captions.json")).unwrap()).unwrap();
     assert!(caps["walk-back"].as_array().unwrap().len() >= 5);
 }
+
+/// `--withhold-styles`: the withheld style's training clips leave the training split (no generator
+/// stage sees them), held-out clips keep their split, and the normalization does not move.
+#[test]
+fn withheld_styles_leave_the_training_split_only() {
+    use flexmogen::train::data_build::build_withholding;
+    let src = std::path::Path::new("tests/fixtures/bandai");
+    let (plain, held) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    build(src, plain.path()).unwrap();
+    let report = build_withholding(src, held.path(), &["active".to_string()]).unwrap();
+    assert_eq!(report.withheld_style_clips, 2, "run × active and its mirror");
+    let (a, b) = (
+        FeatureStore::open(plain.path()).unwrap(),
+        FeatureStore::open(held.path()).unwrap(),
+    );
+    assert_eq!((&a.mean, &a.std), (&b.mean, &b.std));
+    for (x, y) in a.index.clips.iter().zip(&b.index.clips) {
+        let expect = if x.name.starts_with("dataset-2_run_active") {
+            Split::WithheldStyle
+        } else {
+            x.split
+        };
+        assert_eq!(y.split, expect, "{}", x.name);
+    }
+    assert!(build_withholding(src, held.path(), &["grumpy".to_string()]).is_err());
+}

@@ -16,6 +16,7 @@ fn eval_writes_its_tables_and_one_details_line_per_two_style_sequence() {
     let model = root.join("assets/models/default");
     let o = EvalOptions {
         classifiers: model.join("classifiers.safetensors"),
+        classifiers_all: None,
         model,
         data: data.path().to_path_buf(),
         out: out.path().join("EVAL.md"),
@@ -29,6 +30,7 @@ fn eval_writes_its_tables_and_one_details_line_per_two_style_sequence() {
         details: Some(out.path().join("details.csv")),
         splits: vec![Split::Train],
         sections: Sections::All,
+        withheld_styles: Vec::new(),
     };
     let md = run(&o).unwrap();
     assert_eq!(std::fs::read_to_string(&o.out).unwrap(), md);

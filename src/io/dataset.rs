@@ -111,6 +111,9 @@ pub enum Split {
     HeldOutTake,
     /// One of the ten held-out content × style pairs.
     HeldOutPair,
+    /// A training clip of a style withheld from every generator stage (`data build --withhold-styles`):
+    /// the held-out-styles variant of the evaluation. Judges still learn it.
+    WithheldStyle,
 }
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -101,7 +101,11 @@ fn judge_sampler(store: &FeatureStore) -> Sampler<'_> {
         blend_frames: 0,
         same_content_prob: 0.0,
     };
-    Sampler::with_splits(store, cfg, &[Split::Train, Split::HeldOutPair])
+    Sampler::with_splits(
+        store,
+        cfg,
+        &[Split::Train, Split::HeldOutPair, Split::WithheldStyle],
+    )
 }
 
 /// Each window's label for `target` (single-clip windows: the first frame's).

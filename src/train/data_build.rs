@@ -56,6 +56,7 @@ pub struct BuildReport {
     pub train_clips: usize,
     pub held_out_take_clips: usize,
     pub held_out_pair_clips: usize,
+    pub withheld_style_clips: usize,
     pub seconds: f64,
     pub out: PathBuf,
 }
@@ -85,6 +86,24 @@ pub fn mean_std(rows: impl Iterator<Item = impl AsRef<[f32]>>) -> (Vec<f32>, Vec
 }
 
 pub fn build(src: &Path, out: &Path) -> anyhow::Result<BuildReport> {
+    build_withholding(src, out, &[])
+}
+
+/// [`build`] with the training clips of `withheld` styles (label names) moved to
+/// [`Split::WithheldStyle`], so no generator stage trains on them. The normalization still counts them,
+/// so both variants of the model and the judges read features the same way.
+pub fn build_withholding(
+    src: &Path,
+    out: &Path,
+    withheld: &[String],
+) -> anyhow::Result<BuildReport> {
+    for w in withheld {
+        anyhow::ensure!(
+            STYLES.contains(&w.as_str()),
+            "--withhold-styles: unknown style '{w}' (one of {})",
+            STYLES.join(", ")
+        );
+    }
     let start = std::time::Instant::now();
     let clips: Vec<ClipInfo> = dataset::list_clips(src)?;
     anyhow::ensure!(!clips.is_empty(), "{}: no clips", src.display());
@@ -133,7 +152,12 @@ pub fn build(src: &Path, out: &Path) -> anyhow::Result<BuildReport> {
                 content,
                 style: c.style,
                 take: c.take,
-                split: info.split(),
+                split: match info.split() {
+                    Split::Train if withheld.iter().any(|w| w == STYLES[c.style]) => {
+                        Split::WithheldStyle
+                    }
+                    s => s,
+                },
                 mirrored,
                 start: data.len() / FEATURE_DIM,
                 frames: feats.frames,
@@ -146,7 +170,9 @@ pub fn build(src: &Path, out: &Path) -> anyhow::Result<BuildReport> {
     let has_ds2 = entries.iter().any(|e| e.dataset == 2);
     let train_rows = entries
         .iter()
-        .filter(|e| e.split == Split::Train && (e.dataset == 2 || !has_ds2))
+        .filter(|e| {
+            matches!(e.split, Split::Train | Split::WithheldStyle) && (e.dataset == 2 || !has_ds2)
+        })
         .flat_map(|e| {
             (e.start..e.start + e.frames).map(|r| &data[r * FEATURE_DIM..(r + 1) * FEATURE_DIM])
         });
@@ -181,6 +207,7 @@ pub fn build(src: &Path, out: &Path) -> anyhow::Result<BuildReport> {
         train_clips: count(Split::Train),
         held_out_take_clips: count(Split::HeldOutTake),
         held_out_pair_clips: count(Split::HeldOutPair),
+        withheld_style_clips: count(Split::WithheldStyle),
         seconds: start.elapsed().as_secs_f64(),
         out: out.to_path_buf(),
     })

@@ -24,6 +24,9 @@ pub struct EvalOptions {
     pub model: PathBuf,
     pub data: PathBuf,
     pub classifiers: PathBuf,
+    /// Judges that know both data sets' labels (`train classifiers` on a build of both), if any: the
+    /// single-style tables add their SRA and content accuracy, and the new actions are judged by them.
+    pub classifiers_all: Option<PathBuf>,
     pub out: PathBuf,
     /// Test cases per split.
     pub cases: usize,
@@ -44,6 +47,9 @@ pub struct EvalOptions {
     pub splits: Vec<Split>,
     /// Which sections to write.
     pub sections: Sections,
+    /// Styles withheld from a held-out-styles variant (`data build --withhold-styles`): the report adds
+    /// SRA on references of these styles, for that variant and the full model alike.
+    pub withheld_styles: Vec<usize>,
 }
 
 /// The parts of the report: everything, the decoder alone (the single-style tables' Real and
@@ -296,6 +302,8 @@ struct SeedRow {
     style: Vec<Vec<f32>>,
     labels: Vec<usize>,
     content: Vec<Vec<f32>>,
+    style_all: Vec<Vec<f32>>,
+    content_all: Vec<Vec<f32>>,
     embed: Vec<Vec<f32>>,
     skate: Vec<f64>,
     raw_skate: Vec<f64>,
@@ -303,6 +311,8 @@ struct SeedRow {
 
 #[derive(Default)]
 struct Row {
+    sra1_all: Vec<f64>,
+    content_all: Vec<f64>,
     sra1: Vec<f64>,
     sra2: Vec<f64>,
     sra3: Vec<f64>,
@@ -369,6 +379,15 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         content: classifier::load(&o.classifiers, Target::Content)?,
         mean: store.mean.clone(),
         std: store.std.clone(),
+    };
+    let judges_all = match &o.classifiers_all {
+        Some(p) => Some(Judges {
+            style: classifier::load(p, Target::Style)?,
+            content: classifier::load(p, Target::Content)?,
+            mean: store.mean.clone(),
+            std: store.std.clone(),
+        }),
+        None => None,
     };
     let mut text =
         TextEncoder::load(TextEncoder::default_dir()).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -498,6 +517,10 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                         row.style.push(judges.probs(&judges.style, &f)?);
                         row.labels.push(c.style);
                         row.content.push(judges.probs(&judges.content, &f)?);
+                        if let Some(j) = &judges_all {
+                            row.style_all.push(j.probs(&j.style, &f)?);
+                            row.content_all.push(j.probs(&j.content, &f)?);
+                        }
                         row.embed.push(judges.embed(&f)?);
                         row.skate.push(skate as f64);
                         row.raw_skate.push(raw_skate as f64);
@@ -509,6 +532,8 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                         style: sp,
                         labels,
                         content: cp,
+                        style_all,
+                        content_all,
                         embed: emb,
                         skate,
                         raw_skate,
@@ -517,6 +542,14 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                 {
                     let contents: Vec<usize> = cs.iter().map(|c| c.content).collect();
                     rows[r].sra1.push(top_k_accuracy(&sp, &labels, 1) as f64);
+                    if judges_all.is_some() {
+                        rows[r]
+                            .sra1_all
+                            .push(top_k_accuracy(&style_all, &labels, 1) as f64);
+                        rows[r]
+                            .content_all
+                            .push(top_k_accuracy(&content_all, &contents, 1) as f64);
+                    }
                     rows[r].sra2.push(top_k_accuracy(&sp, &labels, 2) as f64);
                     rows[r].sra3.push(top_k_accuracy(&sp, &labels, 3) as f64);
                     rows[r]
@@ -532,11 +565,26 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
                 }
             }
             let _ = writeln!(md, "### Single style, {frames} frames\n");
-            let _ = writeln!(md, "| row | SRA top-1 | top-2 | top-3 | content acc | FID | foot skating | skating without cleanup |\n|---|---|---|---|---|---|---|---|");
+            let (extra_head, extra_rule) = match &judges_all {
+                Some(j) => (
+                    format!(
+                        " SRA top-1, {}-label judge | content acc, {}-label judge |",
+                        j.style.classes, j.content.classes
+                    ),
+                    "---|---|",
+                ),
+                None => (String::new(), ""),
+            };
+            let _ = writeln!(md, "| row | SRA top-1 | top-2 | top-3 | content acc | FID | foot skating | skating without cleanup |{extra_head}\n|---|---|---|---|---|---|---|---|{extra_rule}");
             for (name, r) in names.iter().zip(&rows) {
+                let extra = if judges_all.is_some() {
+                    format!(" {} | {} |", cell(&r.sra1_all), cell(&r.content_all))
+                } else {
+                    String::new()
+                };
                 let _ = writeln!(
                     md,
-                    "| {name} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {name} | {} | {} | {} | {} | {} | {} | {} |{extra}",
                     cell(&r.sra1),
                     cell(&r.sra2),
                     cell(&r.sra3),
@@ -681,7 +729,25 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             let _ = writeln!(md);
         }
     }
+    if o.sections == Sections::All && !o.withheld_styles.is_empty() {
+        md.push_str(&withheld_section(
+            &store,
+            judges_all.as_ref().unwrap_or(&judges),
+            o,
+            &mut text,
+            &model,
+            &sample,
+        )?);
+    }
     if o.sections == Sections::All {
+        md.push_str(&new_actions_section(
+            &store,
+            judges_all.as_ref().unwrap_or(&judges),
+            o,
+            &mut text,
+            &model,
+            &sample,
+        )?);
         md.push_str(&manner_section(&model, &store, o, &mut text, &sample)?);
     }
     crate::io::write_atomic(&o.out, md.as_bytes())?;
@@ -691,9 +757,9 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
     Ok(md)
 }
 
-/// Walk references the generator never trained on, one per (data set, style): dataset 2's held-out
-/// takes and dataset 1's held-out walk take. With each, another real walk of the same data set and style
-/// (a training take) for the Real row, when there is one.
+/// Walk references the generator never trained on, one per (data set, style): a held-out take, or a
+/// take of a held-out pair (dataset 2's walk × elderly). With each, another real walk of the same data
+/// set and style for the Real row, when there is one.
 fn manner_references(store: &FeatureStore) -> Vec<(usize, Option<usize>)> {
     let clips = &store.index.clips;
     let walk = crate::io::dataset::CONTENTS
@@ -703,23 +769,222 @@ fn manner_references(store: &FeatureStore) -> Vec<(usize, Option<usize>)> {
     let mut out: Vec<(usize, Option<usize>)> = Vec::new();
     for dataset in [2u8, 1] {
         for style in 0..STYLES.len() {
-            let of = |split: Split| {
-                (0..clips.len()).find(|&i| {
+            let walks: Vec<usize> = (0..clips.len())
+                .filter(|&i| {
                     let e = &clips[i];
                     e.dataset == dataset
                         && e.style == style
                         && e.content == walk
                         && !e.mirrored
-                        && e.split == split
                         && e.frames >= 60
                 })
-            };
-            if let Some(r) = of(Split::HeldOutTake) {
-                out.push((r, of(Split::Train)));
+                .collect();
+            let unseen = walks
+                .iter()
+                .copied()
+                .find(|&i| clips[i].split == Split::HeldOutTake)
+                .or_else(|| {
+                    walks
+                        .iter()
+                        .copied()
+                        .find(|&i| clips[i].split == Split::HeldOutPair)
+                });
+            if let Some(r) = unseen {
+                let other = walks
+                    .iter()
+                    .copied()
+                    .find(|&i| i != r && clips[i].split == Split::Train)
+                    .or_else(|| walks.iter().copied().find(|&i| i != r));
+                out.push((r, other));
             }
         }
     }
     out
+}
+
+/// Content accuracy on dataset 1's actions that dataset 2 lacks (walk back or sideways, dash, bow, the
+/// goodbyes, guide, and the normal-only call, respond, punch, kick, slash, dances): one generation per
+/// action and seed from its first caption, with the style of a real clip of that action (a held-out one
+/// where there is one), judged by a content classifier that knows dataset 1's contents.
+fn new_actions_section(
+    store: &FeatureStore,
+    judges: &Judges,
+    o: &EvalOptions,
+    text: &mut TextEncoder,
+    model: &Model,
+    sample: &SampleFn,
+) -> anyhow::Result<String> {
+    use crate::io::dataset::{CONTENTS, DS2_CONTENTS};
+    let mut md = String::from("## New actions (dataset 1)\n\n");
+    if judges.content.classes <= DS2_CONTENTS {
+        let _ = writeln!(
+            md,
+            "The content judge knows dataset 2's {} contents only: judge with classifiers trained on \
+             both data sets (`--classifiers-all`).\n",
+            judges.content.classes
+        );
+        return Ok(md);
+    }
+    let clips = &store.index.clips;
+    let frames = 120;
+    let mut rows: Vec<(usize, usize, f64, f64)> = Vec::new();
+    for c in DS2_CONTENTS..CONTENTS.len().min(judges.content.classes) {
+        let of = |split: Split| {
+            (0..clips.len()).find(|&i| {
+                clips[i].content == c
+                    && !clips[i].mirrored
+                    && clips[i].split == split
+                    && clips[i].frames >= 32
+            })
+        };
+        let Some(real) = of(Split::HeldOutPair)
+            .or_else(|| of(Split::HeldOutTake))
+            .or_else(|| of(Split::Train))
+        else {
+            continue;
+        };
+        let label = |f: &Features| -> anyhow::Result<usize> {
+            let p = judges.probs(&judges.content, f)?;
+            Ok((0..p.len())
+                .max_by(|&a, &b| p[a].total_cmp(&p[b]))
+                .unwrap_or(0))
+        };
+        let real_hit = (label(&fit_length(store, real, clips[real].frames))? == c) as u8 as f64;
+        let emb = text
+            .encode(&[captions::canonical(c)])
+            .map_err(|e| anyhow::anyhow!("{e}"))?[0];
+        let code = model
+            .encode_style(&fit_length(store, real, clips[real].frames))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut hits = 0usize;
+        for &seed in &o.seeds {
+            let mut cond = model.conditions(frames);
+            cond.set_text(0..cond.tokens, &emb);
+            cond.set_style(0..cond.tokens, &code);
+            let (f, _, _) = exported(
+                &sample(&cond, frames, seed, o.guidance.w_style)?,
+                o.foot_lock,
+            )?;
+            hits += (label(&f)? == c) as usize;
+        }
+        rows.push((c, real, real_hit, hits as f64 / o.seeds.len().max(1) as f64));
+    }
+    let _ = writeln!(
+        md,
+        "One {frames}-frame generation per action and seed ({:?}) from its first caption, styled by a real \
+         clip of the action; content judged by the {}-way classifier. Real: that clip itself.\n\n\
+         | action | caption | style reference | Real | Ours |\n|---|---|---|---|---|",
+        o.seeds, judges.content.classes
+    );
+    for (c, real, r, g) in &rows {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {r:.2} | {g:.2} |",
+            CONTENTS[*c],
+            captions::canonical(*c),
+            clips[*real].name
+        );
+    }
+    let n = rows.len().max(1) as f64;
+    let _ = writeln!(
+        md,
+        "| **mean** | | | {:.2} | {:.2} |\n",
+        rows.iter().map(|r| r.2).sum::<f64>() / n,
+        rows.iter().map(|r| r.3).sum::<f64>() / n
+    );
+    Ok(md)
+}
+
+/// SRA on the styles a held-out-styles variant never trained on: each held-out take of those styles (up
+/// to four per style) is the reference of a 200-frame generation of one of dataset 2's actions (another
+/// than its own), judged by the style classifier, which knows every style.
+fn withheld_section(
+    store: &FeatureStore,
+    judges: &Judges,
+    o: &EvalOptions,
+    text: &mut TextEncoder,
+    model: &Model,
+    sample: &SampleFn,
+) -> anyhow::Result<String> {
+    use crate::io::dataset::DS2_CONTENTS;
+    let clips = &store.index.clips;
+    let mut md = String::from("## Withheld styles\n\n");
+    let mut cases: Vec<(usize, usize)> = Vec::new();
+    for &s in &o.withheld_styles {
+        let refs: Vec<usize> = (0..clips.len())
+            .filter(|&i| {
+                clips[i].style == s
+                    && clips[i].split == Split::HeldOutTake
+                    && !clips[i].mirrored
+                    && clips[i].frames >= 60
+            })
+            .collect();
+        let stride = (refs.len() / 4).max(1);
+        for (k, &r) in refs.iter().step_by(stride).take(4).enumerate() {
+            let content = (0..DS2_CONTENTS)
+                .map(|c| (c + k * 3 + s) % DS2_CONTENTS)
+                .find(|&c| c != clips[r].content)
+                .unwrap_or(0);
+            cases.push((r, content));
+        }
+    }
+    if cases.is_empty() || o.withheld_styles.iter().any(|&s| s >= judges.style.classes) {
+        let _ =
+            writeln!(
+            md,
+            "No held-out takes of {:?}, or a style judge that does not know them ({} styles).\n",
+            o.withheld_styles.iter().map(|&s| STYLES[s]).collect::<Vec<_>>(),
+            judges.style.classes
+        );
+        return Ok(md);
+    }
+    let frames = 200;
+    let argmax = |p: &[f32]| {
+        (0..p.len())
+            .max_by(|&a, &b| p[a].total_cmp(&p[b]))
+            .unwrap_or(0)
+    };
+    let mut per_seed: Vec<f64> = Vec::new();
+    let mut per_style: Vec<(usize, usize)> = vec![(0, 0); STYLES.len()];
+    for &seed in &o.seeds {
+        let mut hits = 0usize;
+        for &(r, content) in &cases {
+            let emb = text
+                .encode(&[captions::canonical(content)])
+                .map_err(|e| anyhow::anyhow!("{e}"))?[0];
+            let code = model
+                .encode_style(&fit_length(store, r, clips[r].frames))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let mut cond = model.conditions(frames);
+            cond.set_text(0..cond.tokens, &emb);
+            cond.set_style(0..cond.tokens, &code);
+            let (f, _, _) = exported(
+                &sample(&cond, frames, seed, o.guidance.w_style)?,
+                o.foot_lock,
+            )?;
+            let hit = argmax(&judges.probs(&judges.style, &f)?) == clips[r].style;
+            hits += hit as usize;
+            let e = &mut per_style[clips[r].style];
+            e.0 += hit as usize;
+            e.1 += 1;
+        }
+        per_seed.push(hits as f64 / cases.len() as f64);
+    }
+    let _ = writeln!(
+        md,
+        "{} references (held-out takes of the withheld styles), each styling a {frames}-frame generation of \
+         another action; style judged by the {}-way classifier. Compare the held-out-styles variant \
+         (trained without these styles) with the full model on the same cases.\n\n| style | hits / \
+         generations |\n|---|---|",
+        cases.len(),
+        judges.style.classes
+    );
+    for &s in &o.withheld_styles {
+        let (h, n) = per_style[s];
+        let _ = writeln!(md, "| {} | {h} / {n} |", STYLES[s]);
+    }
+    let _ = writeln!(md, "| **SRA top-1** | {} |\n", cell(&per_seed));
+    Ok(md)
 }
 
 type SampleFn<'a> =
@@ -767,8 +1032,7 @@ fn manner_section(
         .expect("walk is a content");
     let emb = text
         .encode(&[captions::canonical(walk)])
-        .map_err(|e| anyhow::anyhow!("{e}"))?[0]
-        .clone();
+        .map_err(|e| anyhow::anyhow!("{e}"))?[0];
     let mut rows: Vec<(String, Vec<Retrieval>)> = Vec::new();
     // Real: another take of each reference's style (only where every reference has one).
     if refs.iter().all(|(_, t)| t.is_some()) {
