@@ -303,8 +303,8 @@ mod tests {
     #[test]
     fn caption_table_covers_all_contents() {
         let t = caption_table();
-        assert!(t.len() >= 50);
+        assert!(t.len() >= 5 * CONTENTS.len());
         assert_eq!(t[0].0, 0);
-        assert_eq!(t.last().unwrap().0, 9);
+        assert_eq!(t.last().unwrap().0, CONTENTS.len() - 1);
     }
 }
