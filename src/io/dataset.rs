@@ -227,7 +227,7 @@ pub fn list_clips(dir: &Path) -> Result<Vec<ClipInfo>, IoError> {
 
 fn list_dir(clip_dir: &Path, out: &mut Vec<ClipInfo>) -> Result<(), IoError> {
     for entry in std::fs::read_dir(clip_dir).map_err(|e| IoError::io(clip_dir, e))? {
-        let path = entry.map_err(|e| IoError::io(&clip_dir, e))?.path();
+        let path = entry.map_err(|e| IoError::io(clip_dir, e))?.path();
         if path.extension().is_some_and(|x| x == "bvh") {
             match ClipInfo::from_path(&path) {
                 Some(info) => out.push(info),
