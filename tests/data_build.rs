@@ -255,7 +255,10 @@ fn withheld_styles_leave_the_training_split_only() {
     let (plain, held) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     build(src, plain.path()).unwrap();
     let report = build_withholding(src, held.path(), &["active".to_string()]).unwrap();
-    assert_eq!(report.withheld_style_clips, 2, "run × active and its mirror");
+    assert_eq!(
+        report.withheld_style_clips, 2,
+        "run × active and its mirror"
+    );
     let (a, b) = (
         FeatureStore::open(plain.path()).unwrap(),
         FeatureStore::open(held.path()).unwrap(),
