@@ -426,8 +426,14 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             .generate(cond, frames, &opts, &mut |_| {}, &|| false)
             .map_err(|e| anyhow::anyhow!("{e}"))
     };
+    let cx = SectionContext {
+        store: &store,
+        model: &model,
+        o,
+        sample: &sample,
+    };
     if o.sections == Sections::Retrieval {
-        md.push_str(&manner_section(&model, &store, o, &mut text, &sample)?);
+        md.push_str(&manner_section(&cx, &mut text)?);
         crate::io::write_atomic(&o.out, md.as_bytes())?;
         return Ok(md);
     }
@@ -729,26 +735,13 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             let _ = writeln!(md);
         }
     }
-    if o.sections == Sections::All && !o.withheld_styles.is_empty() {
-        md.push_str(&withheld_section(
-            &store,
-            judges_all.as_ref().unwrap_or(&judges),
-            o,
-            &mut text,
-            &model,
-            &sample,
-        )?);
-    }
     if o.sections == Sections::All {
-        md.push_str(&new_actions_section(
-            &store,
-            judges_all.as_ref().unwrap_or(&judges),
-            o,
-            &mut text,
-            &model,
-            &sample,
-        )?);
-        md.push_str(&manner_section(&model, &store, o, &mut text, &sample)?);
+        let wide = judges_all.as_ref().unwrap_or(&judges);
+        if !o.withheld_styles.is_empty() {
+            md.push_str(&withheld_section(&cx, wide, &mut text)?);
+        }
+        md.push_str(&new_actions_section(&cx, wide, &mut text)?);
+        md.push_str(&manner_section(&cx, &mut text)?);
     }
     crate::io::write_atomic(&o.out, md.as_bytes())?;
     if let Some(p) = &o.details {
@@ -802,19 +795,62 @@ fn manner_references(store: &FeatureStore) -> Vec<(usize, Option<usize>)> {
     out
 }
 
+/// What the sections after the tables share: the data, the model, the options and the sampler.
+struct SectionContext<'a> {
+    store: &'a FeatureStore,
+    model: &'a Model,
+    o: &'a EvalOptions,
+    sample: &'a SampleFn<'a>,
+}
+
+impl SectionContext<'_> {
+    /// A `frames`-long generation of `content`'s first caption in the style of clip `reference`, as the
+    /// app exports it.
+    fn styled(
+        &self,
+        text: &mut TextEncoder,
+        content: usize,
+        reference: usize,
+        frames: usize,
+        seed: u64,
+        w_style: f32,
+    ) -> anyhow::Result<Features> {
+        let emb = text
+            .encode(&[captions::canonical(content)])
+            .map_err(|e| anyhow::anyhow!("{e}"))?[0];
+        let clip = &self.store.index.clips[reference];
+        let code = self
+            .model
+            .encode_style(&fit_length(self.store, reference, clip.frames))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut cond = self.model.conditions(frames);
+        cond.set_text(0..cond.tokens, &emb);
+        cond.set_style(0..cond.tokens, &code);
+        let (f, _, _) = exported(
+            &(self.sample)(&cond, frames, seed, w_style)?,
+            self.o.foot_lock,
+        )?;
+        Ok(f)
+    }
+}
+
+fn argmax(p: &[f32]) -> usize {
+    (0..p.len())
+        .max_by(|&a, &b| p[a].total_cmp(&p[b]))
+        .unwrap_or(0)
+}
+
 /// Content accuracy on dataset 1's actions that dataset 2 lacks (walk back or sideways, dash, bow, the
 /// goodbyes, guide, and the normal-only call, respond, punch, kick, slash, dances): one generation per
 /// action and seed from its first caption, with the style of a real clip of that action (a held-out one
 /// where there is one), judged by a content classifier that knows dataset 1's contents.
 fn new_actions_section(
-    store: &FeatureStore,
+    cx: &SectionContext,
     judges: &Judges,
-    o: &EvalOptions,
     text: &mut TextEncoder,
-    model: &Model,
-    sample: &SampleFn,
 ) -> anyhow::Result<String> {
     use crate::io::dataset::{CONTENTS, DS2_CONTENTS};
+    let (store, o) = (cx.store, cx.o);
     let mut md = String::from("## New actions (dataset 1)\n\n");
     if judges.content.classes <= DS2_CONTENTS {
         let _ = writeln!(
@@ -844,27 +880,12 @@ fn new_actions_section(
             continue;
         };
         let label = |f: &Features| -> anyhow::Result<usize> {
-            let p = judges.probs(&judges.content, f)?;
-            Ok((0..p.len())
-                .max_by(|&a, &b| p[a].total_cmp(&p[b]))
-                .unwrap_or(0))
+            Ok(argmax(&judges.probs(&judges.content, f)?))
         };
         let real_hit = (label(&fit_length(store, real, clips[real].frames))? == c) as u8 as f64;
-        let emb = text
-            .encode(&[captions::canonical(c)])
-            .map_err(|e| anyhow::anyhow!("{e}"))?[0];
-        let code = model
-            .encode_style(&fit_length(store, real, clips[real].frames))
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut hits = 0usize;
         for &seed in &o.seeds {
-            let mut cond = model.conditions(frames);
-            cond.set_text(0..cond.tokens, &emb);
-            cond.set_style(0..cond.tokens, &code);
-            let (f, _, _) = exported(
-                &sample(&cond, frames, seed, o.guidance.w_style)?,
-                o.foot_lock,
-            )?;
+            let f = cx.styled(text, c, real, frames, seed, o.guidance.w_style)?;
             hits += (label(&f)? == c) as usize;
         }
         rows.push((c, real, real_hit, hits as f64 / o.seeds.len().max(1) as f64));
@@ -899,14 +920,12 @@ fn new_actions_section(
 /// to four per style) is the reference of a 200-frame generation of one of dataset 2's actions (another
 /// than its own), judged by the style classifier, which knows every style.
 fn withheld_section(
-    store: &FeatureStore,
+    cx: &SectionContext,
     judges: &Judges,
-    o: &EvalOptions,
     text: &mut TextEncoder,
-    model: &Model,
-    sample: &SampleFn,
 ) -> anyhow::Result<String> {
     use crate::io::dataset::DS2_CONTENTS;
+    let (store, o) = (cx.store, cx.o);
     let clips = &store.index.clips;
     let mut md = String::from("## Withheld styles\n\n");
     let mut cases: Vec<(usize, usize)> = Vec::new();
@@ -939,29 +958,12 @@ fn withheld_section(
         return Ok(md);
     }
     let frames = 200;
-    let argmax = |p: &[f32]| {
-        (0..p.len())
-            .max_by(|&a, &b| p[a].total_cmp(&p[b]))
-            .unwrap_or(0)
-    };
     let mut per_seed: Vec<f64> = Vec::new();
     let mut per_style: Vec<(usize, usize)> = vec![(0, 0); STYLES.len()];
     for &seed in &o.seeds {
         let mut hits = 0usize;
         for &(r, content) in &cases {
-            let emb = text
-                .encode(&[captions::canonical(content)])
-                .map_err(|e| anyhow::anyhow!("{e}"))?[0];
-            let code = model
-                .encode_style(&fit_length(store, r, clips[r].frames))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let mut cond = model.conditions(frames);
-            cond.set_text(0..cond.tokens, &emb);
-            cond.set_style(0..cond.tokens, &code);
-            let (f, _, _) = exported(
-                &sample(&cond, frames, seed, o.guidance.w_style)?,
-                o.foot_lock,
-            )?;
+            let f = cx.styled(text, content, r, frames, seed, o.guidance.w_style)?;
             let hit = argmax(&judges.probs(&judges.style, &f)?) == clips[r].style;
             hits += hit as usize;
             let e = &mut per_style[clips[r].style];
@@ -992,26 +994,16 @@ type SampleFn<'a> =
 
 /// The manner-retrieval section (`train::manner`): one walk generated per unseen reference, ranked
 /// among all references by a descriptor of joint positions and speeds that no network computes.
-fn manner_section(
-    model: &Model,
-    store: &FeatureStore,
-    o: &EvalOptions,
-    text: &mut TextEncoder,
-    sample: &SampleFn,
-) -> anyhow::Result<String> {
+fn manner_section(cx: &SectionContext, text: &mut TextEncoder) -> anyhow::Result<String> {
     use super::manner::{descriptor, retrieval, Retrieval};
+    let (store, o) = (cx.store, cx.o);
     let mut md = String::new();
     let refs = manner_references(store);
-    let _ = writeln!(
-        md,
-        "## Manner retrieval
-"
-    );
+    let _ = writeln!(md, "## Manner retrieval\n");
     if refs.len() < 3 {
         let _ = writeln!(
             md,
-            "Fewer than three held-out walk references in the data set ({}): nothing to rank.
-",
+            "Fewer than three held-out walk references in the data set ({}): nothing to rank.\n",
             refs.len()
         );
         return Ok(md);
@@ -1030,9 +1022,6 @@ fn manner_section(
         .iter()
         .position(|c| *c == "walk")
         .expect("walk is a content");
-    let emb = text
-        .encode(&[captions::canonical(walk)])
-        .map_err(|e| anyhow::anyhow!("{e}"))?[0];
     let mut rows: Vec<(String, Vec<Retrieval>)> = Vec::new();
     // Real: another take of each reference's style (only where every reference has one).
     if refs.iter().all(|(_, t)| t.is_some()) {
@@ -1053,14 +1042,7 @@ fn manner_section(
         for &seed in &o.seeds {
             let mut q = Vec::with_capacity(refs.len());
             for &(r, _) in &refs {
-                let code = model
-                    .encode_style(&fit_length(store, r, clips[r].frames))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-                let mut cond = model.conditions(frames);
-                cond.set_text(0..cond.tokens, &emb);
-                cond.set_style(0..cond.tokens, &code);
-                let (f, _, _) = exported(&sample(&cond, frames, seed, ws)?, o.foot_lock)?;
-                q.push(describe(&f)?);
+                q.push(describe(&cx.styled(text, walk, r, frames, seed, ws)?)?);
             }
             per_seed.push(retrieval(&q, &ref_desc));
         }
