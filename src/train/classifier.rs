@@ -1,7 +1,8 @@
 //! The evaluators: a style classifier and a content classifier on normalized motion features. Their
 //! class count is read from the weights: judges trained on dataset 2 alone know its 7 styles and 10
-//! contents (the first labels of `io::dataset`), judges trained on both data sets know all of them. A small temporal conv net with mean pooling, so it takes any length from 32 frames;
-//! its 128-d penultimate layer is what FID is measured on. Trained on everything but the held-out takes
+//! contents (the first labels of `io::dataset`), judges trained on both data sets know all of them.
+//! A small temporal conv net with mean pooling, so it takes any length from 32 frames; its 128-d
+//! penultimate layer is what FID is measured on. Trained on everything but the held-out takes
 //! (they judge; they do not generate).
 
 use super::batch::{Rng, Sampler, SamplerConfig};
@@ -184,7 +185,9 @@ pub fn load(path: &Path, target: Target) -> anyhow::Result<Classifier> {
         target.name(),
         target.classes()
     );
-    let vb = unsafe { VarBuilder::from_mmaped_safetensors(&[path], DType::F32, &dev) }
+    drop(st);
+    // The bytes already read serve the weights too: one read of the file.
+    let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, &dev)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Classifier::new(target, classes, vb.pp(target.name()))
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
