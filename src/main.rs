@@ -30,8 +30,9 @@ impl Default for StyleTerm {
 enum EvalOnly {
     /// The decoder alone: real clips through the VAE, judged as in the single-style tables.
     Vae,
-    /// Manner retrieval of references the generator never trained on.
-    Retrieval,
+    /// Manners the generator never trained on: SRA on the withheld styles (with --withheld-styles)
+    /// and manner retrieval of unseen references.
+    Unseen,
 }
 
 #[derive(Parser)]
@@ -115,7 +116,7 @@ enum Command {
         #[arg(long)]
         tune: bool,
         /// Write only these sections: `vae` (the decoder alone: real clips through the VAE, no
-        /// generation) or `retrieval` (manner retrieval of unseen references).
+        /// generation) or `unseen` (the withheld styles and manner retrieval).
         #[arg(long, value_enum)]
         only: Option<EvalOnly>,
         /// Styles withheld from a held-out-styles variant (comma-separated): report SRA on them.
@@ -363,7 +364,7 @@ fn main() -> ExitCode {
                     sections: match only {
                         None => flexmogen::train::eval::Sections::All,
                         Some(EvalOnly::Vae) => flexmogen::train::eval::Sections::Vae,
-                        Some(EvalOnly::Retrieval) => flexmogen::train::eval::Sections::Retrieval,
+                        Some(EvalOnly::Unseen) => flexmogen::train::eval::Sections::Unseen,
                     },
                     splits: if tune {
                         vec![flexmogen::io::dataset::Split::Train]

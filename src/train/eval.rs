@@ -53,13 +53,13 @@ pub struct EvalOptions {
 }
 
 /// The parts of the report: everything, the decoder alone (the single-style tables' Real and
-/// Real-through-the-VAE rows), or manner retrieval alone.
+/// Real-through-the-VAE rows), or the manners the generator never saw alone (withheld styles, retrieval).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Sections {
     #[default]
     All,
     Vae,
-    Retrieval,
+    Unseen,
 }
 
 struct Judges {
@@ -432,7 +432,11 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         o,
         sample: &sample,
     };
-    if o.sections == Sections::Retrieval {
+    if o.sections == Sections::Unseen {
+        if !o.withheld_styles.is_empty() {
+            let wide = judges_all.as_ref().unwrap_or(&judges);
+            md.push_str(&withheld_section(&cx, wide, &mut text)?);
+        }
         md.push_str(&manner_section(&cx, &mut text)?);
         crate::io::write_atomic(&o.out, md.as_bytes())?;
         return Ok(md);
