@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Independent PyTorch reference of FlexMoGen's latent denoiser (src/inference/denoiser.rs and
-src/inference/attention.rs), checked against candle's output and timed against it.
+"""Independent PyTorch reference of FlexMoGen's latent denoiser (src/model/denoiser.rs and
+src/model/attention.rs), checked against candle's output and timed against it.
 
 It reads the model folder (config.json + model.safetensors, parameters `denoiser.*`) and the dump that
 `flexmogen bench --reference-dump DIR` writes (inputs.safetensors, output.safetensors,

@@ -9,7 +9,7 @@ parameter), after.safetensors (the trained parameters after one AdamW step) and 
 optimizer settings, the recipe, the model config), plus DIR/candle_train.json with candle's timing.
 
 This script rebuilds the networks in plain PyTorch (the denoiser from torch_reference.py; the motion
-VAE, style encoder and style decoder ported here from src/inference/vae.rs and style.rs, all on the
+VAE, style encoder and style decoder ported here from src/model/vae.rs and style.rs, all on the
 same banded attention), recomputes each stage's loss from the dumped draws, checks the loss, the
 gradients (relative L2 error per tensor) and the AdamW update against candle, then times forward
 (loss), backward and the AdamW step, and prints candle / torch ratios. Only the stage's trained
@@ -98,7 +98,7 @@ class Nets:
     def ln(self, x, name):
         return F.layer_norm(x, (x.shape[-1],), self.p[name + ".weight"], self.p[name + ".bias"], 1e-5)
 
-    # --- motion VAE (src/inference/vae.rs) --------------------------------------------------------
+    # --- motion VAE (src/model/vae.rs) --------------------------------------------------------
 
     def down(self, x, name):
         b, l, c = x.shape
@@ -129,7 +129,7 @@ class Nets:
             h = self.vae.block(h, f"vae.dec.blocks.{i}")
         return self.lin(self.ln(h, "vae.dec.ln_out"), "vae.dec.out_proj")
 
-    # --- style encoder and decoder (src/inference/style.rs) ---------------------------------------
+    # --- style encoder and decoder (src/model/style.rs) ---------------------------------------
 
     def mixing(self, x, name):
         m, s, d = x.shape

@@ -1,8 +1,8 @@
 //! Confusion matrix of an evaluation classifier on whole clips (rows: label, columns: prediction).
 //!
 //! `cargo run --release --example judge_confusion -- DATA_DIR CLASSIFIERS.safetensors [style|content] [train]`
-//! (held-out takes by default; `train` for the training clips). This is how session 6 found the
-//! content classifier reading 0.48 of held-out clips (the conv1d gradient bug).
+//! (held-out takes by default; `train` for the training clips). A judge that reads well on training
+//! clips and poorly on held-out ones (as with a wrong conv1d gradient) shows here first.
 
 use flexmogen::io::dataset::{Split, CONTENTS, STYLES};
 use flexmogen::train::classifier::{self, Target};

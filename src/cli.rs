@@ -4,7 +4,7 @@
 use flexmogen::io::bvh::{self, BvhClip};
 use flexmogen::io::retarget::{self, RetargetReport};
 use flexmogen::io::{IoError, MotionFormat};
-use flexmogen::motion::model;
+use flexmogen::motion::rig;
 use serde::Serialize;
 use std::path::Path;
 
@@ -152,7 +152,7 @@ pub fn convert(input: &Path, output: &Path) -> Result<String, IoError> {
     let clip = bvh::read_file(input)?;
     let r = retarget::retarget(input, &clip.motion)?;
     match ext.as_str() {
-        "bvh" => bvh::write_file(output, &r.motion, &bvh::default_layout(&model::skeleton()))?,
+        "bvh" => bvh::write_file(output, &r.motion, &bvh::default_layout(&rig::skeleton()))?,
         "glb" => flexmogen::io::gltf::write_glb(output, &r.motion)?,
         "gltf" => flexmogen::io::gltf::write_gltf(output, &r.motion)?,
         _ => unreachable!("checked above"),
@@ -252,7 +252,7 @@ pub struct TrainArgs {
 
 /// `flexmogen train STAGE`.
 pub fn train(a: TrainArgs) -> anyhow::Result<()> {
-    use flexmogen::inference::ModelConfig;
+    use flexmogen::model::ModelConfig;
     use flexmogen::train::{runner::RunOptions, stages};
     let config = match a.config.as_str() {
         "default" => ModelConfig::default_cpu(),
@@ -265,7 +265,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         config,
         batch: a.batch,
         max_frames: a.max_frames,
-        text_dir: flexmogen::inference::text::TextEncoder::default_dir(),
+        text_dir: flexmogen::model::text::TextEncoder::default_dir(),
         recipe: {
             let d = stages::Recipe::default();
             stages::Recipe {
@@ -325,7 +325,7 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
                 anyhow::bail!("--style and --frames go with --text; a project sets its own");
             }
             let tl = flexmogen::timeline::project::load(p)?;
-            JobRequest::from_compiled(&tl.compile())
+            tl.compile().job()
         }
         (None, Some(prompt)) => {
             let frames = a
@@ -367,24 +367,28 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     job.preview_every = PreviewEvery::Never;
     let s = &mut job.sampler;
     s.seed = a.seed.unwrap_or(s.seed);
-    s.steps = a.steps.unwrap_or(s.steps);
+    s.steps = a
+        .steps
+        .map_or(s.steps, |n| u32::try_from(n).unwrap_or(u32::MAX));
     s.w_content = a.w_content.unwrap_or(s.w_content);
     s.w_style = a.w_style.unwrap_or(s.w_style);
     s.foot_lock &= a.foot_lock;
+    s.validate()
+        .map_err(|e| anyhow::anyhow!("sampler settings: {e}"))?;
 
     let dir = a.model.clone().unwrap_or_else(|| {
-        flexmogen::app::default_assets_dir()
+        flexmogen::model::assets_dir()
             .join("models")
             .join("default")
     });
-    let (m, line) = flexmogen::app::worker_backend::load_model(&dir).map_err(anyhow::Error::msg)?;
+    let (m, line) = flexmogen::inference::load_model(&dir).map_err(anyhow::Error::msg)?;
     if m.is_random_init() {
         eprintln!("warning: {line}");
     } else {
         eprintln!("using {line}");
     }
-    let text = flexmogen::inference::text::TextEncoder::load(
-        flexmogen::inference::text::TextEncoder::default_dir(),
+    let text = flexmogen::model::text::TextEncoder::load(
+        flexmogen::model::text::TextEncoder::default_dir(),
     )?;
     let worker = Worker::spawn(std::sync::Arc::new(m), text);
     let bar = indicatif::ProgressBar::with_draw_target(
@@ -421,12 +425,13 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
 /// `flexmogen bench`: speed and memory of the default-size networks (random weights: the cost does
 /// not depend on the values).
 pub fn bench(json: bool) -> anyhow::Result<()> {
-    use flexmogen::inference::{bench, Model, ModelConfig};
+    use flexmogen::inference::{bench, Model};
+    use flexmogen::model::ModelConfig;
     let model = Model::random(&ModelConfig::default_cpu(), 0, &candle_core::Device::Cpu)?;
     let r = bench::run(&model, &bench::BenchOptions::default())?;
     // The shipped text encoder: one new prompt (uncached), median of 20 after 3 warm-ups.
-    let text = flexmogen::inference::text::TextEncoder::load(
-        flexmogen::inference::text::TextEncoder::default_dir(),
+    let text = flexmogen::model::text::TextEncoder::load(
+        flexmogen::model::text::TextEncoder::default_dir(),
     )?;
     let mut ms = Vec::new();
     for i in 0..23 {
@@ -466,7 +471,7 @@ pub fn bench_train(a: &TrainBenchArgs) -> anyhow::Result<()> {
     use flexmogen::train::stages::Stage;
     let mut o = TrainBenchOptions::new(a.data.clone());
     o.model = Some(a.model.clone().unwrap_or_else(|| {
-        flexmogen::app::default_assets_dir()
+        flexmogen::model::assets_dir()
             .join("models")
             .join("default")
     }));
@@ -493,7 +498,7 @@ pub fn bench_train(a: &TrainBenchArgs) -> anyhow::Result<()> {
 /// `flexmogen bench --viewport`: the renderer on a shipped reference clip (retargeted), offscreen.
 pub fn bench_viewport(json: bool) -> anyhow::Result<()> {
     use flexmogen::viewport::bench;
-    let path = flexmogen::app::default_assets_dir().join("styles/normal.bvh");
+    let path = flexmogen::model::assets_dir().join("styles/normal.bvh");
     let clip = bvh::read_file(&path)?;
     let motion = retarget::retarget(&path, &clip.motion)?.motion;
     let r =
@@ -513,8 +518,9 @@ pub fn reference_dump(
     model: Option<std::path::PathBuf>,
     repeats: usize,
 ) -> anyhow::Result<()> {
-    use flexmogen::inference::{reference, text::TextEncoder, Model};
-    let assets = flexmogen::app::default_assets_dir();
+    use flexmogen::inference::{reference, Model};
+    use flexmogen::model::text::TextEncoder;
+    let assets = flexmogen::model::assets_dir();
     let model_dir = model.unwrap_or_else(|| assets.join("models").join("default"));
     let m = Model::load(&model_dir)?;
     if m.is_random_init() {

@@ -3,6 +3,7 @@
 pub mod app;
 pub mod inference;
 pub mod io;
+pub mod model;
 pub mod motion;
 pub mod timeline;
 pub mod train;

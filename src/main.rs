@@ -241,7 +241,7 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
     use flexmogen::app::generation::{GenerationBackend, SimulatedBackend};
     use flexmogen::app::worker_backend::{ModelPaths, WorkerBackend};
     use flexmogen::timeline::project;
-    let assets = flexmogen::app::default_assets_dir();
+    let assets = flexmogen::model::assets_dir();
     let backend: Box<dyn GenerationBackend> = if simulate {
         Box::new(SimulatedBackend {
             step_time: std::time::Duration::from_millis(20),

@@ -12,7 +12,8 @@ use egui_kittest::Harness;
 use flexmogen::app::commands::{AppCommand, ExportFormat, UICommand};
 use flexmogen::app::worker_backend::{ModelPaths, WorkerBackend};
 use flexmogen::app::{AppConfig, Studio};
-use flexmogen::inference::{Model, ModelConfig};
+use flexmogen::inference::Model;
+use flexmogen::model::ModelConfig;
 
 fn assets() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets")

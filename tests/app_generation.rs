@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use flexmogen::app::generation::{
     GenerationBackend, GenerationController, GenerationEvent, GenerationRequest, JobHandle, Notify,
 };
-use flexmogen::motion::{model, Motion};
+use flexmogen::motion::{rig, Motion};
 use flexmogen::timeline::{Edit, Timeline};
 
 /// One started job as the test sees it: what was asked, the event sender, the cancel flag.
@@ -41,7 +41,7 @@ fn notify() -> Notify {
 }
 
 fn motion(frames: usize) -> Arc<Motion> {
-    Arc::new(Motion::rest(model::skeleton(), 30.0, frames))
+    Arc::new(Motion::rest(rig::skeleton(), 30.0, frames))
 }
 
 #[test]

@@ -5,7 +5,7 @@
 
 use candle_core::{DType, Device, Tensor, D};
 use candle_nn::{VarBuilder, VarMap};
-use flexmogen::inference::{ModelConfig, Networks};
+use flexmogen::model::{ModelConfig, Networks};
 use flexmogen::train::batch::Rng;
 use std::collections::HashMap;
 

@@ -1,8 +1,9 @@
 //! `flexmogen generate` (project and text forms) on a tiny random model written to a temp folder.
 
 use candle_core::Device;
-use flexmogen::inference::{Model, ModelConfig};
+use flexmogen::inference::Model;
 use flexmogen::io::bvh;
+use flexmogen::model::ModelConfig;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

@@ -4,7 +4,7 @@
 use flexmogen::io::dataset;
 use flexmogen::motion::features;
 use flexmogen::motion::foot_lock::clean_up;
-use flexmogen::motion::model;
+use flexmogen::motion::rig;
 use flexmogen::train::metrics::foot_skating_ratio;
 
 fn clip(name: &str) -> flexmogen::motion::Motion {
@@ -31,7 +31,7 @@ fn a_gliding_walk_is_pinned_and_nothing_but_the_legs_moves() {
         let mut glide = m.clone();
         for k in 0..glide.num_frames() {
             let phase = k as f32 * std::f32::consts::TAU / 16.0;
-            glide.translations_mut(k)[model::HIPS] += glam::Vec3::new(12.0 * phase.sin(), 0.0, 0.0);
+            glide.translations_mut(k)[rig::HIPS] += glam::Vec3::new(12.0 * phase.sin(), 0.0, 0.0);
         }
         let before = foot_skating_ratio(&glide);
         let mut fixed = glide.clone();
@@ -43,8 +43,8 @@ fn a_gliding_walk_is_pinned_and_nothing_but_the_legs_moves() {
         assert!(report.planted > 0 && report.adjusted >= report.planted / 2);
 
         let (pg, pf) = (glide.world_positions(), fixed.world_positions());
-        let j = model::NUM_JOINTS;
-        let leg_joints: Vec<usize> = model::BodyPart::Legs.joints().to_vec();
+        let j = rig::NUM_JOINTS;
+        let leg_joints: Vec<usize> = rig::BodyPart::Legs.joints().to_vec();
         for k in 0..glide.num_frames() {
             for b in 0..j {
                 let (a, c) = (pg[k * j + b], pf[k * j + b]);
@@ -62,8 +62,8 @@ fn a_gliding_walk_is_pinned_and_nothing_but_the_legs_moves() {
                 }
             }
             for (hip, knee, ankle) in [
-                (model::UPPER_LEG_L, model::LOWER_LEG_L, model::FOOT_L),
-                (model::UPPER_LEG_R, model::LOWER_LEG_R, model::FOOT_R),
+                (rig::UPPER_LEG_L, rig::LOWER_LEG_L, rig::FOOT_L),
+                (rig::UPPER_LEG_R, rig::LOWER_LEG_R, rig::FOOT_R),
             ] {
                 let len =
                     |p: &[glam::Vec3], a: usize, b: usize| (p[k * j + a] - p[k * j + b]).length();
@@ -71,7 +71,7 @@ fn a_gliding_walk_is_pinned_and_nothing_but_the_legs_moves() {
                 assert!((len(&pg, knee, ankle) - len(&pf, knee, ankle)).abs() < 1e-2);
             }
             let (wg, wf) = (glide.world_pose(k), fixed.world_pose(k));
-            for foot in [model::FOOT_L, model::FOOT_R] {
+            for foot in [rig::FOOT_L, rig::FOOT_R] {
                 assert!(
                     wg.rotations[foot].dot(wf.rotations[foot]).abs() > 1.0 - 1e-4,
                     "{name}: foot {foot} turned at frame {k}"
@@ -126,7 +126,7 @@ fn generate_cleans_up_unless_asked_not_to() {
     let j = clean.num_joints();
     for k in 0..clean.num_frames() {
         let (hc, hr) = (pc[k * j], pr[k * j]);
-        let head = |p: &[glam::Vec3], h: glam::Vec3| p[k * j + model::HEAD] - h;
+        let head = |p: &[glam::Vec3], h: glam::Vec3| p[k * j + rig::HEAD] - h;
         assert!((head(&pc, hc) - head(&pr, hr)).length() < 0.05, "frame {k}");
     }
 }

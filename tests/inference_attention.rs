@@ -2,8 +2,8 @@
 
 use candle_core::{Device, Tensor};
 use candle_nn::VarBuilder;
-use flexmogen::inference::attention::{gpe, BandPlan, BandedAttention, SamBias};
-use flexmogen::inference::SeededRng;
+use flexmogen::model::attention::{gpe, BandPlan, BandedAttention, SamBias};
+use flexmogen::model::SeededRng;
 use std::collections::HashMap;
 
 fn rand_tensor(rng: &mut SeededRng, shape: &[usize], std: f64) -> Tensor {

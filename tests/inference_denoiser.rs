@@ -5,9 +5,9 @@ use flexmogen::inference::chunked::{
     forward_chunked, prefer_sharded, prepare_rows, split_work, PlanCache, Row,
 };
 use flexmogen::inference::{
-    weights, Conditions, Guidance, GuidedDenoiser, Model, ModelConfig, SampleOptions, SeededRng,
-    WeightsSource, X0Predictor,
+    Conditions, Guidance, GuidedDenoiser, Model, SampleOptions, X0Predictor,
 };
+use flexmogen::model::{weights, ModelConfig, SeededRng, WeightsSource};
 
 fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
     flexmogen::inference::max_abs_diff(a, b).unwrap()

@@ -2,9 +2,9 @@
 
 use candle_core::{Device, Tensor};
 use flexmogen::inference::{
-    ddim_sample, ddim_timesteps, DdimOptions, InferenceError, ModelConfig, NoiseSchedule,
-    SeededRng, X0Predictor,
+    ddim_sample, ddim_timesteps, DdimOptions, InferenceError, NoiseSchedule, X0Predictor,
 };
+use flexmogen::model::{ModelConfig, SeededRng};
 
 struct Oracle(Tensor);
 

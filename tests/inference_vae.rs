@@ -1,9 +1,10 @@
 //! VAE and style encoder shapes, chunked decoding, style slots.
 
 use candle_core::Device;
-use flexmogen::inference::{Model, ModelConfig, SeededRng, StyleSlot};
+use flexmogen::inference::Model;
+use flexmogen::model::{ModelConfig, SeededRng, StyleSlot};
 use flexmogen::motion::features::{Features, FEATURE_DIM};
-use flexmogen::motion::model::BodyPart;
+use flexmogen::motion::rig::BodyPart;
 
 #[test]
 fn vae_maps_n_frames_to_n_over_4_tokens_and_back() {

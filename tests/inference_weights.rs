@@ -1,8 +1,9 @@
 //! Model files: round trip and every load error, each naming the file and tensor.
 
 use candle_core::{Device, Tensor};
-use flexmogen::inference::weights::{self, CONFIG_FILE, WEIGHTS_FILE};
-use flexmogen::inference::{InferenceError, Model, ModelConfig, WeightsError};
+use flexmogen::inference::{InferenceError, Model};
+use flexmogen::model::weights::{self, CONFIG_FILE, WEIGHTS_FILE};
+use flexmogen::model::{ModelConfig, WeightsError};
 use std::collections::HashMap;
 use std::path::Path;
 

@@ -3,9 +3,10 @@
 
 use candle_core::Device;
 use flexmogen::inference::score::*;
-use flexmogen::inference::text::{TextEmbedding, TEXT_DIM};
 use flexmogen::inference::worker::*;
-use flexmogen::inference::{Model, ModelConfig};
+use flexmogen::inference::{Model, SamplerSettings};
+use flexmogen::model::text::{TextEmbedding, TEXT_DIM};
+use flexmogen::model::ModelConfig;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -40,7 +41,7 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-fn request(frames: usize, steps: usize, seed: u64) -> JobRequest {
+fn request(frames: usize, steps: u32, seed: u64) -> JobRequest {
     JobRequest {
         input: JobInput::Clips(ClipScoreInput {
             frames,
@@ -51,7 +52,7 @@ fn request(frames: usize, steps: usize, seed: u64) -> JobRequest {
             }],
             ..Default::default()
         }),
-        sampler: SamplerOptions {
+        sampler: SamplerSettings {
             steps,
             seed,
             ..Default::default()

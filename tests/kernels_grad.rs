@@ -2,8 +2,8 @@
 //! composed ops (values and gradients) and against finite differences.
 
 use candle_core::{Device, Tensor, Var, D};
-use flexmogen::inference::attention::LayerNorm;
-use flexmogen::inference::kernels;
+use flexmogen::model::attention::LayerNorm;
+use flexmogen::model::kernels;
 
 fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
     flexmogen::inference::max_abs_diff(a, b).unwrap()

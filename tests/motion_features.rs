@@ -3,7 +3,7 @@
 use flexmogen::io::dataset;
 use flexmogen::motion::features::{self, FEATURE_DIM};
 use flexmogen::motion::mirror::{mirror, mirror_point, MirrorTable};
-use flexmogen::motion::{model, Motion};
+use flexmogen::motion::{rig, Motion};
 use std::path::{Path, PathBuf};
 
 fn fixtures() -> Vec<PathBuf> {
@@ -37,17 +37,17 @@ fn position_error(a: &Motion, b: &Motion) -> (f32, f32) {
 }
 
 #[test]
-fn dataset_skeleton_loads_onto_model_skeleton_exactly() {
+fn dataset_skeleton_loads_onto_rig_exactly() {
     for p in fixtures() {
         let raw = flexmogen::io::bvh::read_file(&p).unwrap().motion;
         let m = dataset::load_clip(&p).unwrap();
-        assert_eq!(m.num_joints(), model::NUM_JOINTS);
+        assert_eq!(m.num_joints(), rig::NUM_JOINTS);
         assert_eq!(m.fps, 30.0);
         let (pr, pm) = (raw.world_positions(), m.world_positions());
         for f in 0..m.num_frames() {
-            for (j, name) in model::joint_names().enumerate() {
+            for (j, name) in rig::joint_names().enumerate() {
                 let r = raw.skeleton.index_of(name).unwrap();
-                let d = (pr[f * raw.num_joints() + r] - pm[f * model::NUM_JOINTS + j]).length();
+                let d = (pr[f * raw.num_joints() + r] - pm[f * rig::NUM_JOINTS + j]).length();
                 assert!(d < 1e-3, "{p:?} frame {f} {name}: {d}");
             }
         }
@@ -135,11 +135,10 @@ fn mirroring_twice_is_identity_and_reflects_positions() {
         }
         let (pm, po) = (m.world_positions(), once.world_positions());
         for f in 0..m.num_frames() {
-            for j in 0..model::NUM_JOINTS {
+            for j in 0..rig::NUM_JOINTS {
                 let s = table.swap[j];
-                let d = (po[f * model::NUM_JOINTS + j]
-                    - mirror_point(pm[f * model::NUM_JOINTS + s]))
-                .length();
+                let d = (po[f * rig::NUM_JOINTS + j] - mirror_point(pm[f * rig::NUM_JOINTS + s]))
+                    .length();
                 assert!(d < 1e-3, "{p:?} frame {f} joint {j}: {d}");
             }
         }
@@ -169,7 +168,7 @@ fn mirrored_rotations_stay_in_distribution() {
     let mean = |f: &features::Features, c: usize| {
         (0..f.frames).map(|i| f.row(i)[c]).sum::<f32>() / f.frames as f32
     };
-    for j in 1..model::NUM_JOINTS {
+    for j in 1..rig::NUM_JOINTS {
         let (a, b): (Vec<f32>, Vec<f32>) = (0..6)
             .map(|k| {
                 (

@@ -2,7 +2,7 @@
 //! to the dropped static `joint_Root`.
 
 use flexmogen::io::{bvh, retarget};
-use flexmogen::motion::model;
+use flexmogen::motion::rig;
 use std::path::PathBuf;
 
 fn fixtures() -> Vec<PathBuf> {
@@ -23,21 +23,21 @@ fn bandai_retarget_is_identity_on_world_positions() {
         let src = bvh::read_file(&path).unwrap().motion;
         let out = retarget::retarget(&path, &src).unwrap();
         let m = &out.motion;
-        assert_eq!(m.skeleton, model::skeleton());
+        assert_eq!(m.skeleton, rig::skeleton());
         assert_eq!(m.fps, 30.0);
         assert_eq!(m.num_frames(), src.num_frames());
         assert!((out.report.scale - 1.0).abs() < 1e-5);
         assert!(out.report.filled.is_empty() && out.report.skipped.is_empty());
         assert_eq!(out.report.above_root, vec!["joint_Root".to_string()]);
         let ns = src.num_joints();
-        let idx: Vec<usize> = model::joint_names()
+        let idx: Vec<usize> = rig::joint_names()
             .map(|n| src.skeleton.index_of(n).unwrap())
             .collect();
         let (ws, wt) = (src.world_positions(), m.world_positions());
         let mut worst = 0f32;
         for f in 0..m.num_frames() {
             for (j, &s) in idx.iter().enumerate() {
-                let d = (ws[f * ns + s] - wt[f * model::NUM_JOINTS + j]).length();
+                let d = (ws[f * ns + s] - wt[f * rig::NUM_JOINTS + j]).length();
                 worst = worst.max(d);
             }
         }

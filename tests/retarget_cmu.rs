@@ -6,7 +6,7 @@
 //! 9 cm above its hip joints once scaled, the model's 2 cm), so that is the trajectory compared.
 
 use flexmogen::io::{bvh, retarget};
-use flexmogen::motion::{model, Motion};
+use flexmogen::motion::{rig, Motion};
 use glam::Vec3;
 use std::path::{Path, PathBuf};
 
@@ -40,11 +40,11 @@ fn source_at(src: &Motion, ws: &[Vec3], name: &str, t: f64) -> Vec3 {
 }
 
 #[test]
-fn cmu_clips_convert_to_30fps_on_the_model_skeleton() {
+fn cmu_clips_convert_to_30fps_on_the_rig() {
     for name in CLIPS {
         let c = load(name);
         let m = &c.out.motion;
-        assert_eq!(m.skeleton, model::skeleton());
+        assert_eq!(m.skeleton, rig::skeleton());
         assert_eq!(m.fps, 30.0);
         let expected = c.src.duration_seconds() * 30.0;
         println!(
@@ -73,14 +73,14 @@ fn cmu_hip_trajectory_matches_scaled_source() {
         let scale = c.out.report.scale;
         let ws = c.src.world_positions();
         let wt = m.world_positions();
-        let n = model::NUM_JOINTS;
+        let n = rig::NUM_JOINTS;
         let (mut worst_mid, mut worst_root) = (0f32, 0f32);
         for f in 0..m.num_frames() {
             let t = f as f64 / 30.0;
             let mid_s = 0.5
                 * (source_at(&c.src, &ws, "LeftHip", t) + source_at(&c.src, &ws, "RightHip", t))
                 * scale;
-            let mid_t = 0.5 * (wt[f * n + model::UPPER_LEG_L] + wt[f * n + model::UPPER_LEG_R]);
+            let mid_t = 0.5 * (wt[f * n + rig::UPPER_LEG_L] + wt[f * n + rig::UPPER_LEG_R]);
             worst_mid = worst_mid.max((mid_s - mid_t).length());
             let root_s = source_at(&c.src, &ws, "Hips", t) * scale;
             worst_root = worst_root.max((root_s - wt[f * n]).length());
@@ -113,14 +113,14 @@ fn cmu_feet_stay_on_the_ground_in_stance() {
         let scale = c.out.report.scale;
         let wt = m.world_positions();
         let ws = c.src.world_positions();
-        let (n, ns) = (model::NUM_JOINTS, c.src.num_joints());
+        let (n, ns) = (rig::NUM_JOINTS, c.src.num_joints());
         let (frames, sframes) = (m.num_frames(), c.src.num_frames());
         let (mut worst_all, mut worst_planted, mut worst_vs_source) = (0f32, 0f32, 0f32);
         let (mut stance, mut planted) = (0, 0);
         let mut grounds = Vec::new();
         for (foot, toe, sfoot, stoe) in [
-            (model::FOOT_L, model::TOES_L, "LeftAnkle", "LeftToe"),
-            (model::FOOT_R, model::TOES_R, "RightAnkle", "RightToe"),
+            (rig::FOOT_L, rig::TOES_L, "LeftAnkle", "LeftToe"),
+            (rig::FOOT_R, rig::TOES_R, "RightAnkle", "RightToe"),
         ] {
             let (sf, st) = (
                 c.src.skeleton.index_of(sfoot).unwrap(),
@@ -178,13 +178,13 @@ fn cmu_bone_directions_match_source() {
         let m = &c.out.motion;
         let ws = c.src.world_positions();
         let wt = m.world_positions();
-        let (ns, n) = (c.src.num_joints(), model::NUM_JOINTS);
+        let (ns, n) = (c.src.num_joints(), rig::NUM_JOINTS);
         let mut worst = 0f32;
         let frames = m.num_frames();
         for f in [0, frames / 4, frames / 2, 3 * frames / 4, frames - 1] {
             let sf = f * 4; // 120 fps → 30 fps: every 4th source frame, no interpolation
             for (ta, tb, sa, sb) in bones {
-                let t = |j: &str| wt[f * n + model::index_of(j).unwrap()];
+                let t = |j: &str| wt[f * n + rig::index_of(j).unwrap()];
                 let s = |j: &str| ws[sf * ns + c.src.skeleton.index_of(j).unwrap()];
                 let dt = (t(tb) - t(ta)).normalize();
                 let ds = (s(sb) - s(sa)).normalize();

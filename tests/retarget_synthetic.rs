@@ -2,7 +2,7 @@
 //! joints), missing joints, a Z-up copy, name aliases and resampling.
 
 use flexmogen::io::retarget::{self, classify_name, Kind, Side};
-use flexmogen::motion::{model, Joint, Motion, Skeleton};
+use flexmogen::motion::{rig, Joint, Motion, Skeleton};
 use glam::{Quat, Vec3};
 use std::path::Path;
 
@@ -344,7 +344,7 @@ fn name_aliases() {
 
 #[test]
 fn resample_is_time_based_and_keeps_the_last_frame() {
-    let sk = model::skeleton();
+    let sk = rig::skeleton();
     let mut m = Motion::rest(sk, 120.0, 121);
     for f in 0..121 {
         m.translations_mut(f)[0] = Vec3::new(f as f32, 0.0, 0.0);
@@ -359,7 +359,7 @@ fn resample_is_time_based_and_keeps_the_last_frame() {
         assert!(r.rotations(k)[1].dot(want).abs() > 1.0 - 1e-6);
     }
     // 25 fps → 30 fps interpolates between frames.
-    let mut m = Motion::rest(model::skeleton(), 25.0, 26);
+    let mut m = Motion::rest(rig::skeleton(), 25.0, 26);
     for f in 0..26 {
         m.translations_mut(f)[0] = Vec3::new(f as f32, 0.0, 0.0);
     }

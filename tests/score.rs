@@ -1,7 +1,7 @@
 //! The Score compiler: token assignment, overlap, per-part fallback, strength, bad input, diff.
 
 use flexmogen::inference::score::*;
-use flexmogen::inference::text::{TextEmbedding, TEXT_DIM};
+use flexmogen::model::text::{TextEmbedding, TEXT_DIM};
 use std::path::{Path, PathBuf};
 
 /// Deterministic fake: embedding = one-hot-ish vector from the prompt's bytes; records every call.
@@ -234,7 +234,7 @@ fn style_slots_are_the_networks_order() {
         assert_eq!(slot_range(*p), i * 64..(i + 1) * 64);
     }
     assert_eq!(NUM_STYLE_PARTS * PART_DIM, STYLE_DIM);
-    use flexmogen::motion::model::BodyPart;
+    use flexmogen::motion::rig::BodyPart;
     assert_eq!(lane_of(StyleSlot::LeftLeg), BodyPart::Legs);
     assert_eq!(lane_of(StyleSlot::RightLeg), BodyPart::Legs);
     assert_eq!(lane_of(StyleSlot::Root), BodyPart::Root);

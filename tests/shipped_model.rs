@@ -4,9 +4,9 @@
 //! that breaks the model, its loading or the sampler fails here.
 
 use candle_core::{Device, Tensor, D};
-use flexmogen::inference::text::TextEncoder;
 use flexmogen::inference::{Model, SampleOptions};
 use flexmogen::io::dataset::{CONTENTS, DS2_STYLES, STYLES};
+use flexmogen::model::text::TextEncoder;
 use flexmogen::motion::features::{self, FEATURE_DIM};
 use flexmogen::motion::foot_lock;
 use flexmogen::train::classifier::{self, Target};

@@ -3,8 +3,9 @@
 //! and a model file from before the eraser existed loads with it at zero, the identity.
 
 use candle_core::{Device, Tensor};
-use flexmogen::inference::weights::{random_tensors, save_dir};
-use flexmogen::inference::{Model, ModelConfig, WeightsSource};
+use flexmogen::inference::Model;
+use flexmogen::model::weights::{random_tensors, save_dir};
+use flexmogen::model::{ModelConfig, WeightsSource};
 use flexmogen::motion::features::{Features, FEATURE_DIM};
 use flexmogen::train::erase::Eraser;
 

@@ -1,6 +1,6 @@
 //! The shipped text encoder (assets/text_encoder): semantic sanity, unit norm, batching, cache, errors.
 
-use flexmogen::inference::text::{TextEncoder, TextEncoderError, TEXT_DIM};
+use flexmogen::model::text::{TextEncoder, TextEncoderError, TEXT_DIM};
 use std::time::Instant;
 
 fn encoder() -> TextEncoder {

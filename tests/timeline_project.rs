@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use flexmogen::inference::SamplerSettings;
 use flexmogen::timeline::project::{self, ProjectError};
 use flexmogen::timeline::*;
 

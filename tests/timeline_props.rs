@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use flexmogen::inference::SamplerSettings;
 use flexmogen::timeline::project;
 use flexmogen::timeline::*;
 use proptest::prelude::*;

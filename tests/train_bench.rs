@@ -3,7 +3,7 @@
 //! has a gradient, the recorded draws rebuild the recorded inputs, the loss is the recorded one.
 
 use candle_core::Tensor;
-use flexmogen::inference::ModelConfig;
+use flexmogen::model::ModelConfig;
 use flexmogen::train::bench::{run, StageShape, TrainBenchOptions};
 use flexmogen::train::data_build::build;
 use flexmogen::train::stages::Stage;
@@ -86,7 +86,7 @@ fn every_stage_is_timed_and_dumped_consistently() {
 fn frozen_parameters_as_constants_keep_the_trained_gradients() {
     use candle_core::{DType, Device};
     use candle_nn::{VarBuilder, VarMap};
-    use flexmogen::inference::Networks;
+    use flexmogen::model::Networks;
     use flexmogen::train::batch::Rng;
     use flexmogen::train::stages::stage_networks;
     let dev = Device::Cpu;

@@ -1,7 +1,8 @@
 //! Every training stage runs on a tiny config over the fixture clips, lowers its loss, resumes from its
 //! checkpoint, and the last stage writes a model directory that inference loads.
 
-use flexmogen::inference::{Model, ModelConfig};
+use flexmogen::inference::Model;
+use flexmogen::model::ModelConfig;
 use flexmogen::train::data_build::build;
 use flexmogen::train::runner::{RunOptions, LOSS_LOG};
 use flexmogen::train::stages::{train_stage, Recipe, Stage, StageOptions};
@@ -26,7 +27,7 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         config: ModelConfig::tiny(),
         batch: 4,
         max_frames: 64,
-        text_dir: flexmogen::inference::text::TextEncoder::default_dir(),
+        text_dir: flexmogen::model::text::TextEncoder::default_dir(),
         recipe: Recipe::default(),
         warm_start: None,
         run_opts: RunOptions {

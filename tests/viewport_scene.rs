@@ -3,7 +3,7 @@
 
 use eframe::egui::Color32;
 use flexmogen::io::{bvh, dataset};
-use flexmogen::motion::model::BodyPart;
+use flexmogen::motion::rig::BodyPart;
 use flexmogen::viewport::geometry;
 use flexmogen::viewport::playback::Ghosts;
 use flexmogen::viewport::scene::{self, Palette, SceneOptions};
@@ -12,7 +12,7 @@ use std::path::Path;
 const BANDAI: &str = "tests/fixtures/bandai/dataset-2_walk-turn-left_normal_001.bvh";
 
 #[test]
-fn scene_positions_equal_fk_on_the_model_skeleton() {
+fn scene_positions_equal_fk_on_the_rig() {
     let m = dataset::load_clip(Path::new(BANDAI)).unwrap();
     let opts = SceneOptions::default();
     for f in [0, 1, m.num_frames() / 3, m.num_frames() - 1] {

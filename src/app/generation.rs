@@ -66,27 +66,6 @@ pub trait GenerationBackend: Send {
     fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle;
 }
 
-/// The default until the inference worker is wired in: every job fails at once with a clear reason.
-pub struct UnavailableBackend;
-
-impl GenerationBackend for UnavailableBackend {
-    fn name(&self) -> &str {
-        "no model wired in yet"
-    }
-    fn start(&mut self, _request: GenerationRequest, notify: Notify) -> JobHandle {
-        let (tx, rx) = mpsc::channel();
-        let _ = tx.send(GenerationEvent::Failed(
-            "the model is not wired into the app yet (use `flexmogen generate` once it lands)"
-                .into(),
-        ));
-        notify();
-        JobHandle {
-            events: rx,
-            cancel: Arc::new(AtomicBool::new(false)),
-        }
-    }
-}
-
 /// Pretends to denoise: `steps` ticks of `step_time` on a thread, rest poses of the model skeleton as
 /// "previews" and result. For exercising the UI (`--simulate-generation`) and in tests; labelled as
 /// such in the UI so nobody mistakes it for the model.
@@ -106,7 +85,7 @@ impl GenerationBackend for SimulatedBackend {
         std::thread::spawn(move || {
             let c = &request.compiled;
             let motion = Arc::new(Motion::rest(
-                crate::motion::model::skeleton(),
+                crate::motion::rig::skeleton(),
                 c.fps as f32,
                 c.frames as usize,
             ));

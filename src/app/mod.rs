@@ -42,22 +42,6 @@ pub const NEW_DOCUMENT_FRAMES: u32 = 300;
 /// Recent files kept in the File menu.
 const MAX_RECENT: usize = 8;
 
-/// The folder holding `styles/` and the model: `$FLEXMOGEN_ASSETS`, else `assets/` beside the
-/// executable, else the source tree's (for `cargo run`).
-pub fn default_assets_dir() -> PathBuf {
-    if let Some(p) = std::env::var_os("FLEXMOGEN_ASSETS").filter(|p| !p.is_empty()) {
-        return PathBuf::from(p);
-    }
-    if let Some(dir) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(|d| d.join("assets")))
-        .filter(|d| d.join("styles").is_dir())
-    {
-        return dir;
-    }
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets")
-}
-
 /// How the app is started (the binary fills it from the environment; tests with temp paths).
 pub struct AppConfig {
     pub assets_dir: PathBuf,
@@ -77,7 +61,7 @@ pub struct AppConfig {
 impl AppConfig {
     pub fn new(backend: Box<dyn GenerationBackend>) -> Self {
         AppConfig {
-            assets_dir: default_assets_dir(),
+            assets_dir: crate::model::assets_dir(),
             recovery_path: None,
             autosave_seconds: 60.0,
             backend,
@@ -154,7 +138,7 @@ enum TaskDone {
     Autosaved(Result<PathBuf, String>),
 }
 
-/// Requests to the viewport (which lands later); it reads and clears them.
+/// Requests from the menus and shortcuts to the viewport; it reads and clears them.
 #[derive(Clone, Debug, Default)]
 pub struct ViewportRequests {
     /// Bumped by the "frame character" shortcut.
@@ -269,7 +253,7 @@ impl Studio {
             profile: profile::UiProfile::default(),
             quit_after: config.quit_after,
             view3d: view3d::View3d::default(),
-            player: crate::viewport::Playback::new(0, crate::timeline::DEFAULT_FPS as f32),
+            player: crate::viewport::Playback::new(0, crate::motion::FPS as f32),
             export_loop_only: false,
             backend_status: None,
             assets_dir: config.assets_dir,
@@ -454,7 +438,8 @@ impl Studio {
         let status = self.generation.backend_status();
         if status.is_some() && status != self.backend_status {
             if let Some(line) = &status {
-                if line.starts_with(worker_backend::RANDOM_WEIGHTS) || line.starts_with("cannot") {
+                if line.starts_with(crate::inference::RANDOM_WEIGHTS) || line.starts_with("cannot")
+                {
                     self.status.error(line.clone());
                 } else {
                     self.status.info(line.clone());
@@ -475,7 +460,7 @@ impl Studio {
                 Ok(frames) => {
                     self.status.info(format!(
                         "Imported {name} ({frames} frames, {:.1} s on the model skeleton)",
-                        frames as f32 / 30.0
+                        frames as f32 / crate::motion::FPS as f32
                     ));
                     for (lane, start) in placements {
                         let _ = self.tx.send(AppCommand::Edit(Edit::AddStyleClip {

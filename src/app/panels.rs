@@ -11,7 +11,8 @@ use super::generation::Progress;
 use super::library::{EntryState, StyleDrag};
 use super::timeline_widget::{format_frame, lane_color, lane_title, TimelineWidget};
 use super::{Guarded, ModalState, Severity, Studio};
-use crate::timeline::{ClipRef, Edit, LaneId, SamplerSettings, MAX_STEPS, MAX_STRENGTH};
+use crate::inference::{SamplerSettings, MAX_STEPS};
+use crate::timeline::{ClipRef, Edit, LaneId, MAX_STRENGTH};
 
 fn send(tx: &Sender<AppCommand>, c: AppCommand) {
     let _ = tx.send(c);
@@ -258,7 +259,10 @@ impl Studio {
             let selected = self.library.selected == Some(i);
             let (detail, ok) = match &e.state {
                 EntryState::Checking => ("checking…".to_string(), false),
-                EntryState::Ready { frames } => (format!("{:.1} s", *frames as f32 / 30.0), true),
+                EntryState::Ready { frames } => (
+                    format!("{:.1} s", *frames as f32 / crate::motion::FPS as f32),
+                    true,
+                ),
                 EntryState::Invalid(_) => ("invalid".to_string(), false),
             };
             let origin = if e.shipped { "" } else { " · imported" };

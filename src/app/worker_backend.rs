@@ -13,13 +13,10 @@ use std::time::Duration;
 use candle_core::Tensor;
 
 use super::generation::{GenerationBackend, GenerationEvent, GenerationRequest, JobHandle, Notify};
-use crate::inference::text::TextEncoder;
-use crate::inference::worker::{JobEvent, JobRequest, PreviewEvery, Regenerate, Worker};
-use crate::inference::{Model, ModelConfig};
+use crate::inference::load_model;
+use crate::inference::worker::{JobEvent, PreviewEvery, Regenerate, Worker};
+use crate::model::text::TextEncoder;
 use crate::motion::Motion;
-
-/// Shown when no trained weights were found: the output then only has the shape of motion.
-pub const RANDOM_WEIGHTS: &str = "random weights: output is not trained motion";
 
 enum Load {
     Loading,
@@ -51,26 +48,6 @@ impl ModelPaths {
             text_dir: assets.join("text_encoder"),
         }
     }
-}
-
-/// Loads the model (or a seeded random one of [`ModelConfig::default_cpu`] when the folder is
-/// missing) and the text encoder. Shared with the CLI so both say the same thing about weights.
-pub fn load_model(dir: &Path) -> Result<(Model, String), String> {
-    let model = Model::load_or_random(dir, &ModelConfig::default_cpu(), 0)
-        .map_err(|e| format!("cannot load the model from {}: {e}", dir.display()))?;
-    let line = if model.is_random_init() {
-        if dir.exists() {
-            format!(
-                "{RANDOM_WEIGHTS} ({} holds untrained weights)",
-                dir.display()
-            )
-        } else {
-            format!("{RANDOM_WEIGHTS} (no model at {})", dir.display())
-        }
-    } else {
-        format!("model {}", dir.display())
-    };
-    Ok((model, line))
 }
 
 pub struct WorkerBackend {
@@ -168,16 +145,14 @@ impl GenerationBackend for WorkerBackend {
                 Some(Err(e)) => return send(GenerationEvent::Failed(e)),
                 Some(Ok(w)) => w,
             };
-            let mut job = JobRequest::from_compiled(&request.compiled);
+            let mut job = request.compiled.job();
             // A preview decode costs about one denoiser pass: a few per second is enough to watch,
             // and DESIGN.md asks for one at least every 250 ms. The worker decodes early enough that
             // the next step would not push the gap past this deadline. The UI picks a preview up on
             // its next frame, so on a software renderer (~82 ms frames under lavapipe) gaps come in
-            // whole frames, and a 200 ms deadline often waited a third frame: session 6,
-            // scripts/profile_ui.sh, p99 gaps 255 and 279 ms at 200 ms; 219 and 331 at 150; 219 and
-            // 249 at 120, then 229 and 225. A 400-frame decode costs ~14 ms (`flexmogen bench`: a
-            // first preview is one step plus a decode), so previews take ~12 % of the worker's
-            // time at 120 ms against ~7 % at 200. With a GPU's 16 ms frames the gap is the deadline
+            // whole frames, and a 200 ms deadline often waited a third frame (scripts/profile_ui.sh;
+            // benches/README.md has the gaps measured at each deadline). Previews cost the worker
+            // about 12 % of its time at 120 ms against 7 % at 200. With a GPU's 16 ms frames the gap is the deadline
             // plus at most one frame.
             // FLEXMOGEN_PREVIEW_MS overrides it (profiling).
             let ms = std::env::var("FLEXMOGEN_PREVIEW_MS")

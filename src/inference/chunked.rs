@@ -7,11 +7,11 @@
 //! with the other conditions, so chunked and full passes agree up to float rounding while memory is
 //! bounded by chunk + 2·halo tokens.
 
-use super::attention::BandPlan;
-use super::denoiser::{Denoiser, Prepared};
 use super::diffusion::{Guidance, X0Predictor};
 use super::sharded::{forward_sharded, Shards};
 use super::{Conditions, InferenceError};
+use crate::model::attention::BandPlan;
+use crate::model::denoiser::{Denoiser, Prepared};
 use candle_core::{Device, Result, Tensor};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};

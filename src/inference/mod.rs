@@ -1,11 +1,13 @@
-//! Inference: motion VAE, per-part style encoder, denoiser with SAM, DDIM with classifier-free
-//! guidance, chunked long-sequence evaluation and model files. candle, CPU by default (`cuda` feature
-//! for GPU). No UI types; the worker and CLI are built on this API.
+//! Inference: sampling with the networks of [`crate::model`]: DDIM with classifier-free guidance,
+//! chunked and sharded long-sequence evaluation, the Score compiler and the generation worker thread.
+//! candle, CPU by default (`cuda` feature for GPU). No UI or timeline types; the app and CLI are built
+//! on this API.
 //!
 //! # Using it
 //!
 //! ```no_run
-//! use flexmogen::inference::{Conditions, Model, ModelConfig, SampleOptions};
+//! use flexmogen::inference::{Conditions, Model, SampleOptions};
+//! use flexmogen::model::ModelConfig;
 //! # fn main() -> Result<(), flexmogen::inference::InferenceError> {
 //! let model = Model::load_or_random("assets/model".as_ref(), &ModelConfig::default_cpu(), 0)?;
 //! if model.is_random_init() { eprintln!("no trained weights: output is noise-shaped motion"); }
@@ -15,7 +17,7 @@
 //! cond.set_text(0..cond.tokens, &prompt);
 //! // style: model.encode_style(&reference_features)? → 384-d code, then cond.set_style(..)
 //! // or per part: cond.set_style_slots(range, StyleSlot::for_part(part), &code)
-//! let opts = SampleOptions::default(); // 100 steps, w_c = 2, w_s = 1, seed 0
+//! let opts = SampleOptions::default(); // 100 steps, Guidance::RECOMMENDED, seed 0
 //! let motion = model.generate(&cond, frames, &opts,
 //!     &mut |s| { let _preview = model.decode_preview(s.x0); }, // x̂0 after each step
 //!     &|| false)?;                                            // cancel check, every step
@@ -41,36 +43,27 @@
 //!   nearest end ([`attention::gpe`]).
 //! * Schedule: cosine (s = 0.008), 1000 training steps, DDIM with trailing timesteps, x̂0 prediction.
 
-pub mod attention;
 pub mod bench;
 pub mod chunked;
-pub mod config;
-pub mod denoiser;
 pub mod diffusion;
-pub mod kernels;
 pub mod reference;
 pub mod score;
+pub mod settings;
 pub mod sharded;
-pub mod style;
-pub mod text;
-pub mod vae;
-pub mod weights;
 pub mod worker;
 
 pub use chunked::{forward_chunked, prepare_rows, GuidedDenoiser, Row};
-pub use config::{ModelConfig, Schedule, STYLE_SLOTS, TEXT_DIM};
-pub use denoiser::{Denoiser, Prepared};
 pub use diffusion::{
     ddim_sample, ddim_sample_inpaint, ddim_timesteps, DdimOptions, Guidance, Inpaint,
-    NoiseSchedule, SeededRng, StepPreview, X0Predictor,
+    NoiseSchedule, StepPreview, X0Predictor,
 };
-pub use style::{StyleDecoder, StyleEncoder, StyleSlot};
-pub use vae::MotionVae;
-pub use weights::{WeightsError, WeightsSource};
+pub use settings::{SamplerSettings, MAX_STEPS};
 
+use crate::model::weights::{self, WeightsError, WeightsSource};
+use crate::model::{vae, ModelConfig, Networks, StyleSlot, NORM_MEAN, NORM_STD, STYLE_SLOTS};
 use crate::motion::features::{Features, FEATURE_DIM};
 use candle_core::{Device, Tensor};
-use candle_nn::{Init, VarBuilder};
+use candle_nn::VarBuilder;
 use std::collections::HashMap;
 use std::ops::Range;
 use std::path::Path;
@@ -85,10 +78,6 @@ pub fn compute_threads() -> usize {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
-/// Parameter names of the feature normalization (134 values each), stored with the weights.
-pub const NORM_MEAN: &str = "norm.mean";
-pub const NORM_STD: &str = "norm.std";
-
 #[derive(Debug, thiserror::Error)]
 pub enum InferenceError {
     #[error(transparent)]
@@ -99,42 +88,6 @@ pub enum InferenceError {
     BadInput(String),
     #[error("cancelled")]
     Cancelled,
-}
-
-/// All networks of a model, built from one `VarBuilder` (so training can pass a `VarMap`'s).
-#[derive(Clone, Debug)]
-pub struct Networks {
-    pub vae: MotionVae,
-    pub style_encoder: StyleEncoder,
-    pub style_decoder: StyleDecoder,
-    pub denoiser: Denoiser,
-    /// Feature normalization mean and std, `(134,)` each.
-    pub norm_mean: Tensor,
-    pub norm_std: Tensor,
-}
-
-impl Networks {
-    pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> candle_core::Result<Self> {
-        Ok(Self {
-            vae: MotionVae::new(cfg, vb.pp("vae"))?,
-            style_encoder: StyleEncoder::new(cfg, vb.pp("style_encoder"))?,
-            style_decoder: StyleDecoder::new(cfg, vb.pp("style_decoder"))?,
-            denoiser: Denoiser::new(cfg, vb.pp("denoiser"))?,
-            norm_mean: vb.get_with_hints(cfg.feature_dim, NORM_MEAN, Init::Const(0.0))?,
-            norm_std: vb.get_with_hints(cfg.feature_dim, NORM_STD, Init::Const(1.0))?,
-        })
-    }
-
-    /// Raw features `(B, F, 134)` → normalized.
-    pub fn normalize(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        x.broadcast_sub(&self.norm_mean)?
-            .broadcast_div(&self.norm_std)
-    }
-
-    pub fn denormalize(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        x.broadcast_mul(&self.norm_std)?
-            .broadcast_add(&self.norm_mean)
-    }
 }
 
 /// Per-latent-token conditions for one sequence (what the timeline's Score compiles to).
@@ -272,6 +225,29 @@ fn row_major_linear_weights(
 /// sharded and fused paths against their references).
 pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> candle_core::Result<f32> {
     (a - b)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()
+}
+
+/// Shown when no trained weights were found: the output then only has the shape of motion.
+pub const RANDOM_WEIGHTS: &str = "random weights: output is not trained motion";
+
+/// Loads the model (or a seeded random one of [`ModelConfig::default_cpu`] when the folder is
+/// missing) and the text encoder. The app and the CLI both load here, so both say the same thing about weights.
+pub fn load_model(dir: &Path) -> Result<(Model, String), String> {
+    let model = Model::load_or_random(dir, &ModelConfig::default_cpu(), 0)
+        .map_err(|e| format!("cannot load the model from {}: {e}", dir.display()))?;
+    let line = if model.is_random_init() {
+        if dir.exists() {
+            format!(
+                "{RANDOM_WEIGHTS} ({} holds untrained weights)",
+                dir.display()
+            )
+        } else {
+            format!("{RANDOM_WEIGHTS} (no model at {})", dir.display())
+        }
+    } else {
+        format!("model {}", dir.display())
+    };
+    Ok((model, line))
 }
 
 /// A loaded (or randomly initialized) model: config, networks, schedule and where the weights came from.

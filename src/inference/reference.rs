@@ -16,10 +16,10 @@
 
 use super::bench::cpu_secs;
 use super::chunked::{cfg_rows, forward_chunked, PlanCache, RowInputs};
-use super::denoiser::Prepared;
-use super::diffusion::SeededRng;
-use super::text::TextEncoder;
 use super::{Conditions, Model};
+use crate::model::denoiser::Prepared;
+use crate::model::text::TextEncoder;
+use crate::model::SeededRng;
 use candle_core::Tensor;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

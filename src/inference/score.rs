@@ -22,8 +22,8 @@
 //!   strength, non-finite codes and `frames == 0` are rejected with a [`ScoreError`] naming the track
 //!   and index. Nothing panics.
 
-use crate::inference::text::{TextEmbedding, TEXT_DIM};
-use crate::motion::model::BodyPart;
+use crate::model::text::{TextEmbedding, TEXT_DIM};
+use crate::motion::rig::BodyPart;
 use std::collections::HashMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -35,13 +35,13 @@ pub const STYLE_DIM: usize = 384;
 /// Width of one body part's slice of a style code.
 pub const PART_DIM: usize = 64;
 /// Number of slices in a style code.
-pub const NUM_STYLE_PARTS: usize = crate::inference::config::STYLE_SLOTS;
+pub const NUM_STYLE_PARTS: usize = crate::model::config::STYLE_SLOTS;
 
 /// The slots of a style code are the networks' own [`StyleSlot`]s, in [`StyleSlot::ALL`] order
 /// (`[LeftLeg, RightLeg, Spine, LeftArm, RightArm, Root]`): the Score must lay codes out exactly as
 /// the style encoder emits them and SAM reads them, so there is no second table here. A lane drives
 /// the slots [`StyleSlot::for_part`] gives it (`legs` → both leg slots, `root` → the root slot).
-pub use crate::inference::style::StyleSlot;
+pub use crate::model::style::StyleSlot;
 
 /// The range of `slot` within a 384-wide code.
 pub fn slot_range(slot: StyleSlot) -> Range<usize> {
@@ -506,5 +506,11 @@ impl ClipScoreInput {
             style,
             parts,
         })
+    }
+}
+/// The shipped text encoder embeds the Score's prompts.
+impl TextEmbedder for crate::model::text::TextEncoder {
+    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
+        Ok(self.encode(prompts)?)
     }
 }

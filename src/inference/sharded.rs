@@ -10,8 +10,8 @@
 //! badly: 3 CFG rows on 2 threads, a single row, or short sequences whose halos would cost more
 //! than they save.
 
-use super::attention::{banded_heads, BandPlan, Block, SamBias};
-use super::denoiser::{Denoiser, Prepared};
+use crate::model::attention::{banded_heads, BandPlan, Block, SamBias};
+use crate::model::denoiser::{Denoiser, Prepared};
 use candle_core::{Module, Result, Tensor};
 use candle_nn::Linear;
 use std::panic::{catch_unwind, AssertUnwindSafe};

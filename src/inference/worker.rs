@@ -13,18 +13,17 @@
 //!   way, so the Score's layout stays [`StyleSlot`] order for every config.
 
 use super::score::{
-    ClipScoreInput, PartLanes, Score, ScoreError, ScoreInput, StyleCode, StyleCoder, StyleInterval,
-    StyleSlot, TextEmbedder, TextInterval, NUM_STYLE_PARTS, PART_DIM, STYLE_DIM,
+    ClipScoreInput, Score, ScoreError, ScoreInput, StyleCode, StyleCoder, StyleSlot, TextEmbedder,
+    NUM_STYLE_PARTS, PART_DIM, STYLE_DIM,
 };
+use super::settings::SamplerSettings;
 use super::{
     Conditions, DdimOptions, Guidance, InferenceError, Inpaint, Model, SampleOptions, StepPreview,
 };
 use crate::io::IoError;
 use crate::motion::features::{self, FeatureError, RootStart};
 use crate::motion::foot_lock;
-use crate::motion::model::BodyPart;
 use crate::motion::Motion;
-use crate::timeline::CompiledTimeline;
 use candle_core::Tensor;
 use std::collections::HashMap;
 use std::ops::Range;
@@ -34,9 +33,6 @@ use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime};
-
-/// Frames per second of generated motion (the model's rate).
-pub const FPS: f32 = 30.0;
 
 /// The conditions of a job: style as clip paths (resolved on the worker, cached) or as codes.
 #[derive(Clone, Debug)]
@@ -51,36 +47,6 @@ impl JobInput {
             JobInput::Clips(c) => c.frames,
             JobInput::Resolved(s) => s.frames,
         }
-    }
-}
-
-/// DDIM and guidance settings of one job.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SamplerOptions {
-    pub steps: usize,
-    pub w_content: f32,
-    pub w_style: f32,
-    pub seed: u64,
-    /// Clean up foot contacts of the result and the previews (`motion::foot_lock`).
-    pub foot_lock: bool,
-}
-
-/// A project's sampler settings as a job's: the project's defaults are the jobs' too.
-impl From<&crate::timeline::SamplerSettings> for SamplerOptions {
-    fn from(s: &crate::timeline::SamplerSettings) -> Self {
-        SamplerOptions {
-            steps: s.steps as usize,
-            w_content: s.w_content,
-            w_style: s.w_style,
-            seed: s.seed,
-            foot_lock: s.foot_lock,
-        }
-    }
-}
-
-impl Default for SamplerOptions {
-    fn default() -> Self {
-        (&crate::timeline::SamplerSettings::default()).into()
     }
 }
 
@@ -108,54 +74,9 @@ pub struct Regenerate {
 pub struct JobRequest {
     /// The conditions; their `frames` is the length generated.
     pub input: JobInput,
-    pub sampler: SamplerOptions,
+    pub sampler: SamplerSettings,
     pub preview_every: PreviewEvery,
     pub regenerate: Option<Regenerate>,
-}
-
-impl JobRequest {
-    /// A job for a compiled timeline (the app and `flexmogen generate PROJECT.json`).
-    pub fn from_compiled(c: &CompiledTimeline) -> Self {
-        JobRequest {
-            input: JobInput::Clips(clip_score_input(c)),
-            sampler: (&c.sampler).into(),
-            preview_every: PreviewEvery::Steps(10),
-            regenerate: None,
-        }
-    }
-}
-
-/// The Score input of a compiled timeline: its intervals with the resolved reference paths; the
-/// clip strength passes through.
-pub fn clip_score_input(c: &CompiledTimeline) -> ClipScoreInput {
-    let style = |v: &[crate::timeline::StyleInterval]| -> Vec<StyleInterval<PathBuf>> {
-        v.iter()
-            .map(|s| StyleInterval {
-                start: i64::from(s.start),
-                end: i64::from(s.end),
-                code: s.reference.clone(),
-                strength: s.strength,
-            })
-            .collect()
-    };
-    let mut parts = PartLanes::default();
-    for p in BodyPart::ALL {
-        *parts.lane_mut(p) = style(c.part(p));
-    }
-    ClipScoreInput {
-        frames: c.frames as usize,
-        text: c
-            .text
-            .iter()
-            .map(|t| TextInterval {
-                start: i64::from(t.start),
-                end: i64::from(t.end),
-                prompt: t.prompt.clone(),
-            })
-            .collect(),
-        style: style(&c.style),
-        parts,
-    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -251,7 +172,7 @@ pub fn lower_thread_priority() {
 }
 
 impl Worker {
-    /// Starts the thread; `text` is the text encoder ([`super::text::TextEncoder`]) or a fake.
+    /// Starts the thread; `text` is the text encoder ([`crate::model::text::TextEncoder`]) or a fake.
     pub fn spawn(model: Arc<Model>, text: impl TextEmbedder + Send + 'static) -> Worker {
         let (tx, rx) = mpsc::channel::<Job>();
         let m = model.clone();
@@ -354,7 +275,7 @@ fn run_job(model: &Model, text: &mut dyn TextEmbedder, coder: &mut ModelStyleCod
 /// Score conditions → the model's per-token [`Conditions`] (slot widths as in the module doc).
 pub fn conditions_from_score(model: &Model, score: &Score) -> Result<Conditions, WorkerError> {
     let mut c = model.conditions(score.tokens * model.config.frames_per_token);
-    if c.tokens != score.tokens || c.text_dim != super::TEXT_DIM {
+    if c.tokens != score.tokens || c.text_dim != crate::model::TEXT_DIM {
         return Err(WorkerError::BadRequest(format!(
             "score has {} tokens, the model wants {} tokens of {}-d text",
             score.tokens, c.tokens, c.text_dim
@@ -390,7 +311,7 @@ pub fn keep_mask(tokens: usize, frames: &Range<usize>, frames_per_token: usize) 
 }
 
 fn features_to_motion(f: &features::Features, foot_lock: bool) -> Result<Motion, WorkerError> {
-    let mut motion = features::decode(f, FPS, RootStart::default())?;
+    let mut motion = features::decode(f, crate::motion::FPS as f32, RootStart::default())?;
     if foot_lock {
         foot_lock::clean_up(&mut motion, f);
     }
@@ -410,8 +331,8 @@ fn generate(
     if frames == 0 {
         return Err(ScoreError::NoFrames.into());
     }
-    if req.sampler.steps == 0 {
-        return Err(WorkerError::BadRequest("steps must be at least 1".into()));
+    if let Err(e) = req.sampler.validate() {
+        return Err(WorkerError::BadRequest(e));
     }
     let input = match &req.input {
         JobInput::Clips(c) => c.resolve(coder)?,
@@ -421,7 +342,7 @@ fn generate(
     let cond = conditions_from_score(model, &score)?;
     let opts = SampleOptions {
         ddim: DdimOptions {
-            steps: req.sampler.steps,
+            steps: req.sampler.steps as usize,
             eta: 0.0,
             seed: req.sampler.seed,
         },

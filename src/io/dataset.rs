@@ -8,7 +8,7 @@
 //! (old and elderly, tired and exhausted, masculinity and masculine) stay apart.
 
 use super::{bvh, IoError};
-use crate::motion::{model, Motion, Skeleton};
+use crate::motion::{rig, Motion, Skeleton};
 use std::path::{Path, PathBuf};
 
 /// Content labels: dataset 2's ten in its own order (`cfg/content_label.txt`), then dataset 1's others.
@@ -253,7 +253,7 @@ pub fn from_dataset_skeleton(path: &Path, m: &Motion) -> Result<Motion, IoError>
     let hips = src
         .index_of("Hips")
         .ok_or_else(|| IoError::invalid(path, "no Hips joint"))?;
-    let map: Vec<usize> = model::joint_names()
+    let map: Vec<usize> = rig::joint_names()
         .map(|n| src.index_of(n))
         .collect::<Option<Vec<_>>>()
         .ok_or_else(|| {
@@ -262,10 +262,10 @@ pub fn from_dataset_skeleton(path: &Path, m: &Motion) -> Result<Motion, IoError>
                 "not the dataset-2 skeleton (model joint names missing)",
             )
         })?;
-    let model_sk = model::skeleton();
+    let model_sk = rig::skeleton();
     for (j, &s) in map.iter().enumerate() {
         let expected = model_sk.joints[j].parent.map(|p| map[p]);
-        if j != model::HIPS && src.joints[s].parent != expected {
+        if j != rig::HIPS && src.joints[s].parent != expected {
             return Err(IoError::invalid(
                 path,
                 format!(
@@ -297,8 +297,8 @@ pub fn from_dataset_skeleton(path: &Path, m: &Motion) -> Result<Motion, IoError>
         for (j, &s) in map.iter().enumerate() {
             dst[j] = rots[s];
         }
-        dst[model::HIPS] = (r * rots[hips]).normalize();
-        out.translations_mut(f)[model::HIPS] = t + r * hips_t;
+        dst[rig::HIPS] = (r * rots[hips]).normalize();
+        out.translations_mut(f)[rig::HIPS] = t + r * hips_t;
     }
     Ok(out)
 }

@@ -30,14 +30,14 @@
 
 use super::IoError;
 use crate::motion::fk::{world_pose, WorldPose};
-use crate::motion::model;
+use crate::motion::rig;
 use crate::motion::{Motion, Skeleton};
 use glam::{Mat3, Quat, Vec3};
 use serde::Serialize;
 use std::path::Path;
 
-/// Frame rate of the model (and of everything retargeted onto it).
-pub const TARGET_FPS: f32 = 30.0;
+/// Frame rate of everything retargeted onto the model skeleton.
+const TARGET_FPS: f32 = crate::motion::FPS as f32;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Side {
@@ -205,7 +205,7 @@ pub fn classify_name(name: &str) -> Option<NameClass> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct SkeletonMapping {
     /// Per model joint, the source joint index; `None` = filled.
-    pub source: [Option<usize>; model::NUM_JOINTS],
+    pub source: [Option<usize>; rig::NUM_JOINTS],
     /// Source joints between two mapped joints; their rotation is folded into the mapped child.
     pub skipped: Vec<usize>,
     /// Source joints above the hips (static transforms such as Bandai's `joint_Root`).
@@ -309,10 +309,10 @@ pub fn map_skeleton(path: &Path, sk: &Skeleton) -> Result<SkeletonMapping, IoErr
         }
         None
     };
-    let mut src: [Option<usize>; model::NUM_JOINTS] = [None; model::NUM_JOINTS];
+    let mut src: [Option<usize>; rig::NUM_JOINTS] = [None; rig::NUM_JOINTS];
     let mut problems: Vec<String> = Vec::new();
     let hips = best(&[Kind::Hips], None, None);
-    src[model::HIPS] = hips;
+    src[rig::HIPS] = hips;
     let sides = [(Side::Left, 5usize, 13usize), (Side::Right, 9, 17)];
     for (side, arm0, leg0) in sides {
         let s = Some(side);
@@ -346,9 +346,9 @@ pub fn map_skeleton(path: &Path, sk: &Skeleton) -> Result<SkeletonMapping, IoErr
                     problems.push(format!(
                         "{} ({}) is not below {} ({})",
                         sk.joints[b].name,
-                        model::skeleton().joints[w[1]].name,
+                        rig::skeleton().joints[w[1]].name,
                         sk.joints[a].name,
-                        model::skeleton().joints[w[0]].name
+                        rig::skeleton().joints[w[0]].name
                     ));
                 }
             }
@@ -360,14 +360,14 @@ pub fn map_skeleton(path: &Path, sk: &Skeleton) -> Result<SkeletonMapping, IoErr
     if let (Some(h), Some(l), Some(r)) = (hips, arm_root(5), arm_root(9)) {
         let branch = lca(sk, l, r);
         if branch != h && is_ancestor(sk, h, branch) {
-            src[model::HIPS + 2] = Some(branch);
+            src[rig::HIPS + 2] = Some(branch);
             let path = between(sk, h, branch);
             if let Some(&first) = path.first() {
                 src[1] = Some(first);
             }
             // Head and neck above the branch.
-            src[model::HEAD] = best(&[Kind::Head], None, Some(branch));
-            if let Some(head) = src[model::HEAD] {
+            src[rig::HEAD] = best(&[Kind::Head], None, Some(branch));
+            if let Some(head) = src[rig::HEAD] {
                 src[3] = between(sk, branch, head).last().copied();
             } else {
                 src[3] = best(&[Kind::Neck], None, Some(branch));
@@ -385,7 +385,7 @@ pub fn map_skeleton(path: &Path, sk: &Skeleton) -> Result<SkeletonMapping, IoErr
     let missing: Vec<String> = ESSENTIAL
         .iter()
         .filter(|&&j| src[j].is_none())
-        .map(|&j| format!("{} ({})", model::skeleton().joints[j].name, describe(j)))
+        .map(|&j| format!("{} ({})", rig::skeleton().joints[j].name, describe(j)))
         .collect();
     if !missing.is_empty() {
         problems.insert(0, format!("missing {}", missing.join(", ")));
@@ -400,8 +400,8 @@ pub fn map_skeleton(path: &Path, sk: &Skeleton) -> Result<SkeletonMapping, IoErr
         ));
     }
     // Skipped = between a mapped joint and its nearest mapped model ancestor.
-    let msk = model::skeleton();
-    for j in 1..model::NUM_JOINTS {
+    let msk = rig::skeleton();
+    for j in 1..rig::NUM_JOINTS {
         let Some(s) = src[j] else { continue };
         let mut p = msk.joints[j].parent;
         while let Some(pp) = p {
@@ -414,13 +414,13 @@ pub fn map_skeleton(path: &Path, sk: &Skeleton) -> Result<SkeletonMapping, IoErr
     }
     skipped.sort_unstable();
     skipped.dedup();
-    let hips = src[model::HIPS].unwrap_or(0);
+    let hips = src[rig::HIPS].unwrap_or(0);
     let mut above_root = ancestors_inclusive(sk, hips);
     above_root.remove(0);
     above_root.reverse();
     // Same names, same parents and the same bone directions as the model: then the zero pose is
     // the model's straight line, not a natural pose.
-    let model_convention = (0..model::NUM_JOINTS).all(|j| {
+    let model_convention = (0..rig::NUM_JOINTS).all(|j| {
         src[j].is_some_and(|s| {
             sk.joints[s].name == msk.joints[j].name
                 && (msk.joints[j].parent.is_none()
@@ -449,7 +449,7 @@ pub fn map_skeleton(path: &Path, sk: &Skeleton) -> Result<SkeletonMapping, IoErr
 /// spine's local Y points forward and Z left; a left limb's Y points up (arm) or left (leg), the
 /// knee and elbow hinge about local Y; right-side bones point along −X and their frames are the
 /// left ones turned half a turn about the left axis).
-pub fn reference_frames() -> [Quat; model::NUM_JOINTS] {
+pub fn reference_frames() -> [Quat; rig::NUM_JOINTS] {
     let (l, u, f) = (Vec3::X, Vec3::Y, Vec3::Z);
     let fr = |x: Vec3, y: Vec3, z: Vec3| Quat::from_mat3(&Mat3::from_cols(x, y, z));
     let hips = fr(u, -l, f);
@@ -467,10 +467,10 @@ pub fn reference_frames() -> [Quat; model::NUM_JOINTS] {
 }
 
 /// Local rotations that pose the model skeleton in its reference T-pose.
-pub fn reference_local_rotations() -> [Quat; model::NUM_JOINTS] {
+pub fn reference_local_rotations() -> [Quat; rig::NUM_JOINTS] {
     let frames = reference_frames();
-    let sk = model::skeleton();
-    let mut out = [Quat::IDENTITY; model::NUM_JOINTS];
+    let sk = rig::skeleton();
+    let mut out = [Quat::IDENTITY; rig::NUM_JOINTS];
     for (j, joint) in sk.joints.iter().enumerate() {
         out[j] = match joint.parent {
             Some(p) => (frames[p].inverse() * frames[j]).normalize(),
@@ -590,7 +590,7 @@ fn axis_name(v: Vec3) -> String {
 }
 
 /// Model-chain child used for each model joint's bone direction (leaves use their end site).
-const CHAIN_CHILD: [Option<usize>; model::NUM_JOINTS] = [
+const CHAIN_CHILD: [Option<usize>; rig::NUM_JOINTS] = [
     Some(1),
     Some(2),
     Some(3),
@@ -642,13 +642,13 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
     }
     let map = map_skeleton(path, sk)?;
     let src = map.source;
-    let s_hips = src[model::HIPS].expect("mapped");
+    let s_hips = src[rig::HIPS].expect("mapped");
     let s_chest = src[2].expect("mapped");
-    let msk = model::skeleton();
+    let msk = rig::skeleton();
     let parents_s: Vec<Option<usize>> = sk.joints.iter().map(|j| j.parent).collect();
 
     // Up axis from the animation (the zero pose of Bandai-style rigs is not upright).
-    let up_probe = src[model::HEAD].unwrap_or(s_chest);
+    let up_probe = src[rig::HEAD].unwrap_or(s_chest);
     let mut pose = WorldPose::default();
     let mut up_sum = Vec3::ZERO;
     let step = (source.num_frames() / 200).max(1);
@@ -690,7 +690,7 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
     world_pose(&t_parents, &ref_local, &t_offsets, &mut t_pose);
     let mut s_local: Vec<Quat> = vec![Quat::IDENTITY; sk.len()];
     if map.model_convention {
-        for j in 0..model::NUM_JOINTS {
+        for j in 0..rig::NUM_JOINTS {
             s_local[src[j].expect("mapped")] = ref_local[j];
         }
     }
@@ -735,8 +735,8 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
     let b = (b_s * b_t.inverse()).normalize();
 
     // Fixed per-joint alignment C[j].
-    let mut align = [Quat::IDENTITY; model::NUM_JOINTS];
-    for j in 0..model::NUM_JOINTS {
+    let mut align = [Quat::IDENTITY; rig::NUM_JOINTS];
+    for j in 0..rig::NUM_JOINTS {
         let Some(s) = src[j] else { continue };
         let mut u_t = None;
         let mut u_s = None;
@@ -789,7 +789,7 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
     let clip = resample(source, TARGET_FPS);
     let frames = clip.num_frames();
     let mut out = Motion::rest(msk.clone(), TARGET_FPS, frames);
-    let mut g_t = [Quat::IDENTITY; model::NUM_JOINTS];
+    let mut g_t = [Quat::IDENTITY; rig::NUM_JOINTS];
     for f in 0..frames {
         world_pose(
             &parents_s,
@@ -797,7 +797,7 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
             clip.translations(f),
             &mut pose,
         );
-        for j in 0..model::NUM_JOINTS {
+        for j in 0..rig::NUM_JOINTS {
             g_t[j] = match (src[j], msk.joints[j].parent) {
                 (Some(s), _) => (r_up * pose.rotations[s] * align[j]).normalize(),
                 (None, Some(p)) => (g_t[p] * ref_local[j]).normalize(),
@@ -807,7 +807,7 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
         let hip_mid_s = 0.5 * (pose.positions[sidx(13)] + pose.positions[sidx(17)]);
         let root = scale * (r_up * hip_mid_s) - g_t[0] * hip_mid_t_local;
         let rots = out.rotations_mut(f);
-        for j in 0..model::NUM_JOINTS {
+        for j in 0..rig::NUM_JOINTS {
             rots[j] = match msk.joints[j].parent {
                 Some(p) => (g_t[p].inverse() * g_t[j]).normalize(),
                 None => g_t[j],
@@ -819,7 +819,7 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
     let name = |s: usize| sk.joints[s].name.clone();
     let mapped: Vec<usize> = src.iter().flatten().copied().collect();
     let report = RetargetReport {
-        mapping: (0..model::NUM_JOINTS)
+        mapping: (0..rig::NUM_JOINTS)
             .map(|j| MappedJoint {
                 model: msk.joints[j].name.clone(),
                 source: src[j].map(name),
@@ -831,7 +831,7 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
             .collect(),
         skipped: map.skipped.iter().map(|&s| name(s)).collect(),
         above_root: map.above_root.iter().map(|&s| name(s)).collect(),
-        filled: (0..model::NUM_JOINTS)
+        filled: (0..rig::NUM_JOINTS)
             .filter(|&j| src[j].is_none())
             .map(|j| msk.joints[j].name.clone())
             .collect(),

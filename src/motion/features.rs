@@ -13,7 +13,7 @@
 //! frame repeats the one before it.
 
 use super::fk::{world_pose, WorldPose};
-use super::model::{self, NUM_JOINTS};
+use super::rig::{self, NUM_JOINTS};
 use super::Motion;
 use glam::{Mat3, Quat, Vec3};
 
@@ -89,8 +89,8 @@ pub fn rot_from_6d(v: &[f32]) -> Quat {
 
 /// The Hips-local vector from the right hip to the left hip: its world image gives the pelvis's facing.
 fn hips_across_local() -> Vec3 {
-    let sk = model::skeleton();
-    (sk.joints[model::UPPER_LEG_L].offset - sk.joints[model::UPPER_LEG_R].offset).normalize()
+    let sk = rig::skeleton();
+    (sk.joints[rig::UPPER_LEG_L].offset - sk.joints[rig::UPPER_LEG_R].offset).normalize()
 }
 
 /// Heading (radians about +Y, 0 = facing +Z) of a pelvis world rotation; `fallback` when it is degenerate.
@@ -136,8 +136,8 @@ pub fn foot_contacts(positions: &[Vec3], frames: usize) -> Vec<[bool; 2]> {
                     || planted(f, toe, CONTACT_MAX_HEIGHT_TOE)
             };
             [
-                side(model::FOOT_L, model::TOES_L),
-                side(model::FOOT_R, model::TOES_R),
+                side(rig::FOOT_L, rig::TOES_L),
+                side(rig::FOOT_R, rig::TOES_R),
             ]
         })
         .collect()
@@ -165,8 +165,8 @@ pub fn encode(motion: &Motion) -> Result<Features, FeatureError> {
             motion.translations(f),
             &mut pose,
         );
-        hips_pos.push(pose.positions[model::HIPS]);
-        last_yaw = facing_yaw(pose.rotations[model::HIPS], last_yaw);
+        hips_pos.push(pose.positions[rig::HIPS]);
+        last_yaw = facing_yaw(pose.rotations[rig::HIPS], last_yaw);
         yaw.push(last_yaw);
         positions.extend_from_slice(&pose.positions);
     }
@@ -197,7 +197,7 @@ pub fn encode(motion: &Motion) -> Result<Features, FeatureError> {
         row[HIP_POS..HIP_POS + 3].copy_from_slice(&hip.to_array());
         let rots = motion.rotations(f);
         for j in 0..NUM_JOINTS {
-            let q = if j == model::HIPS {
+            let q = if j == rig::HIPS {
                 inv_root * rots[j]
             } else {
                 rots[j]
@@ -221,7 +221,7 @@ pub fn decode(features: &Features, fps: f32, start: RootStart) -> Result<Motion,
     if let Some(bad) = features.data.iter().position(|v| !v.is_finite()) {
         return Err(FeatureError::NotFinite(bad / FEATURE_DIM));
     }
-    let mut motion = Motion::rest(model::skeleton(), fps, features.frames);
+    let mut motion = Motion::rest(rig::skeleton(), fps, features.frames);
     let mut root = Vec3::new(start.position.x, 0.0, start.position.z);
     let mut yaw = start.yaw;
     for f in 0..features.frames {
@@ -231,13 +231,13 @@ pub fn decode(features: &Features, fps: f32, start: RootStart) -> Result<Motion,
         let rots = motion.rotations_mut(f);
         for (j, r) in rots.iter_mut().enumerate() {
             let q = rot_from_6d(&row[ROTATIONS + 6 * j..ROTATIONS + 6 * j + 6]);
-            *r = if j == model::HIPS {
+            *r = if j == rig::HIPS {
                 (q_root * q).normalize()
             } else {
                 q
             };
         }
-        motion.translations_mut(f)[model::HIPS] = root + q_root * hip;
+        motion.translations_mut(f)[rig::HIPS] = root + q_root * hip;
         let vel = Vec3::new(row[ROOT_LIN_VEL], 0.0, row[ROOT_LIN_VEL + 1]);
         root += q_root * vel;
         yaw = wrap_angle(yaw + row[ROOT_ANG_VEL]);
@@ -248,10 +248,10 @@ pub fn decode(features: &Features, fps: f32, start: RootStart) -> Result<Motion,
 /// The root (ground projection and heading) at frame `f`, to decode a clip back in place.
 pub fn root_start(motion: &Motion, frame: usize) -> RootStart {
     let pose = motion.world_pose(frame);
-    let h = pose.positions[model::HIPS];
+    let h = pose.positions[rig::HIPS];
     RootStart {
         position: Vec3::new(h.x, 0.0, h.z),
-        yaw: facing_yaw(pose.rotations[model::HIPS], 0.0),
+        yaw: facing_yaw(pose.rotations[rig::HIPS], 0.0),
     }
 }
 

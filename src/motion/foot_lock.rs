@@ -18,7 +18,7 @@ use super::features::{
     Features, CONTACTS, CONTACT_MAX_HEIGHT_ANKLE, CONTACT_MAX_HEIGHT_TOE, CONTACT_MAX_SPEED,
 };
 use super::fk::WorldPose;
-use super::model::{self, NUM_JOINTS};
+use super::rig::{self, NUM_JOINTS};
 use super::Motion;
 use glam::{Quat, Vec2, Vec3};
 
@@ -93,16 +93,16 @@ struct Leg {
 
 const LEGS: [Leg; 2] = [
     Leg {
-        upper: model::UPPER_LEG_L,
-        lower: model::LOWER_LEG_L,
-        foot: model::FOOT_L,
-        toe: model::TOES_L,
+        upper: rig::UPPER_LEG_L,
+        lower: rig::LOWER_LEG_L,
+        foot: rig::FOOT_L,
+        toe: rig::TOES_L,
     },
     Leg {
-        upper: model::UPPER_LEG_R,
-        lower: model::LOWER_LEG_R,
-        foot: model::FOOT_R,
-        toe: model::TOES_R,
+        upper: rig::UPPER_LEG_R,
+        lower: rig::LOWER_LEG_R,
+        foot: rig::FOOT_R,
+        toe: rig::TOES_R,
     },
 ];
 
@@ -227,7 +227,7 @@ fn correct_root(motion: &mut Motion, poses: &[WorldPose], planted: &[Vec<bool>])
         offsets[f + 1] = offsets[f] + step;
     }
     for (f, off) in offsets.iter().enumerate() {
-        motion.translations_mut(f)[model::HIPS] += *off;
+        motion.translations_mut(f)[rig::HIPS] += *off;
     }
     offsets
 }
@@ -339,7 +339,7 @@ fn reach(motion: &mut Motion, pose: &WorldPose, f: usize, leg: &Leg, shift: Vec3
     let rots = motion.rotations_mut(f);
     rots[leg.upper] = (rots[leg.upper] * (r0 * r2)).normalize();
     rots[leg.lower] = (rots[leg.lower] * r1).normalize();
-    let parent_world = pose.rotations[model::HIPS];
+    let parent_world = pose.rotations[rig::HIPS];
     let lower_world = parent_world * rots[leg.upper] * rots[leg.lower];
     rots[leg.foot] = (lower_world.inverse() * foot_world).normalize();
 }

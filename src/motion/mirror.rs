@@ -75,7 +75,7 @@ pub fn partners_by_name(skeleton: &Skeleton) -> Vec<usize> {
 impl MirrorTable {
     /// The table of the 21-joint model skeleton (see the module comment for how the turns were chosen).
     pub fn model() -> MirrorTable {
-        let sk = super::model::skeleton();
+        let sk = super::rig::skeleton();
         let turns = sk
             .joints
             .iter()
@@ -129,11 +129,8 @@ mod tests {
     #[test]
     fn model_partners() {
         let t = MirrorTable::model();
-        let sk = crate::motion::model::skeleton();
-        assert_eq!(
-            sk.joints[t.swap[crate::motion::model::HAND_L]].name,
-            "Hand_R"
-        );
+        let sk = crate::motion::rig::skeleton();
+        assert_eq!(sk.joints[t.swap[crate::motion::rig::HAND_L]].name, "Hand_R");
         assert_eq!(t.swap[0], 0);
         for (j, &s) in t.swap.iter().enumerate() {
             assert_eq!(t.swap[s], j);

@@ -7,8 +7,12 @@ pub mod features;
 pub mod fk;
 pub mod foot_lock;
 pub mod mirror;
-pub mod model;
+pub mod rig;
 pub mod skeleton;
+
+/// Frames per second of every motion the model reads and writes: the data set's rate, the
+/// timeline's, the retargeter's output and the generator's.
+pub const FPS: u32 = 30;
 
 pub use clip::Motion;
 pub use euler::EulerOrder;

@@ -8,9 +8,10 @@
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use crate::motion::model::BodyPart;
+use crate::motion::rig::BodyPart;
 
-use super::model::{SamplerSettings, StyleTrack, Timeline};
+use super::document::{StyleTrack, Timeline};
+use crate::inference::SamplerSettings;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct TextInterval {

@@ -10,9 +10,10 @@
 use std::collections::HashSet;
 use std::path::PathBuf;
 
-use super::model::{each_lane_mut, ClipId, LaneId, SamplerSettings, Span, StyleClip, TextClip};
-use super::model::{TextTrack, Timeline};
-use super::{MAX_FRAMES, MAX_STEPS, MAX_STRENGTH, MIN_CLIP_FRAMES};
+use super::document::{each_lane_mut, ClipId, LaneId, Span, StyleClip, TextClip};
+use super::document::{TextTrack, Timeline};
+use super::{MAX_FRAMES, MAX_STRENGTH, MIN_CLIP_FRAMES};
+use crate::inference::SamplerSettings;
 
 /// One user-level change to the document. Positions are `i64` so a widget can pass a pointer position
 /// left of 0 or past the end; they are clamped, never rejected for that.
@@ -415,7 +416,7 @@ impl Timeline {
                     take_ids(&mut t.clips, &set, &mut texts);
                 }
                 take_ids(&mut self.style.clips, &set, &mut styles);
-                for p in crate::motion::model::BodyPart::ALL {
+                for p in crate::motion::rig::BodyPart::ALL {
                     take_ids(&mut self.parts.get_mut(p).clips, &set, &mut styles);
                 }
                 let ok = match lane {
@@ -494,15 +495,7 @@ impl Timeline {
                 });
             }
             Edit::SetSampler(s) => {
-                if s.steps == 0 || s.steps > MAX_STEPS {
-                    return Err(EditError::Invalid(format!(
-                        "steps {} outside 1..={MAX_STEPS}",
-                        s.steps
-                    )));
-                }
-                if !(s.w_content.is_finite() && s.w_style.is_finite()) {
-                    return Err(EditError::Invalid("guidance weights must be finite".into()));
-                }
+                s.validate().map_err(EditError::Invalid)?;
                 self.sampler = s;
             }
         }

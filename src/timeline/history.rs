@@ -4,8 +4,8 @@
 use std::collections::VecDeque;
 use std::path::PathBuf;
 
+use super::document::Timeline;
 use super::edit::{Applied, Edit, EditError};
-use super::model::Timeline;
 
 /// Default number of undo steps kept.
 pub const DEFAULT_HISTORY: usize = 200;

@@ -6,28 +6,26 @@
 //! [`edit`]; mute/solo and layering rules are on [`Timeline::compile`].
 
 mod compile;
+mod document;
 pub mod edit;
 mod history;
-mod model;
+mod job;
 pub mod project;
 mod snap;
 mod view;
 
 pub use compile::{changed_range, CompiledTimeline, StyleInterval, TextInterval};
+pub use document::{
+    relative_to, ClipId, ClipRef, LaneId, PartLanes, StyleClip, StyleTrack, TextClip, TextTrack,
+    Timeline,
+};
 pub use edit::{Applied, Edit, EditError};
 pub use history::{Editor, DEFAULT_HISTORY};
-pub use model::{
-    relative_to, ClipId, ClipRef, LaneId, PartLanes, SamplerSettings, StyleClip, StyleTrack,
-    TextClip, TextTrack, Timeline,
-};
 pub use project::ProjectError;
 pub use snap::{snap, snap_delta, SnapSettings};
 pub use view::TimelineView;
 
-pub use crate::motion::model::BodyPart;
-
-/// Frames per second of the document (the model's rate).
-pub const DEFAULT_FPS: u32 = 30;
+pub use crate::motion::rig::BodyPart;
 
 /// Shortest clip: one latent token (4 frames). A shorter clip could fall between the frames a token is
 /// conditioned on and have no effect at all, which would be confusing.
@@ -38,6 +36,3 @@ pub const MAX_FRAMES: u32 = 30 * 60 * 60;
 
 /// Style strength range (0 = no style, 1 = the code as encoded, above exaggerates).
 pub const MAX_STRENGTH: f32 = 2.0;
-
-/// Most DDIM sampling steps: the number of training steps.
-pub const MAX_STEPS: u32 = 1000;

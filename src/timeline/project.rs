@@ -10,9 +10,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::model::{relative_to, ClipId, StyleClip, StyleTrack, TextClip, TextTrack, Timeline};
-use super::{BodyPart, DEFAULT_FPS, MAX_FRAMES, MAX_STEPS, MAX_STRENGTH, MIN_CLIP_FRAMES};
+use super::document::{relative_to, ClipId, StyleClip, StyleTrack, TextClip, TextTrack, Timeline};
+use super::{BodyPart, MAX_FRAMES, MAX_STRENGTH, MIN_CLIP_FRAMES};
+use crate::inference::SamplerSettings;
 use crate::io::IoError;
+use crate::motion::FPS;
 
 /// The only format version this build reads and writes.
 pub const VERSION: i64 = 1;
@@ -54,7 +56,7 @@ fn yes() -> bool {
 
 impl Default for FileSampler {
     fn default() -> Self {
-        let d = super::SamplerSettings::default();
+        let d = SamplerSettings::default();
         FileSampler {
             steps: d.steps.into(),
             w_content: d.w_content,
@@ -389,10 +391,8 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
         ));
     }
     if let Some(fps) = f.fps {
-        if fps != i64::from(DEFAULT_FPS) {
-            return Err(format!(
-                "fps {fps} not supported: frames are at {DEFAULT_FPS} fps"
-            ));
+        if fps != i64::from(FPS) {
+            return Err(format!("fps {fps} not supported: frames are at {FPS} fps"));
         }
     }
     if f.frames < i64::from(MIN_CLIP_FRAMES) || f.frames > i64::from(MAX_FRAMES) {
@@ -402,15 +402,15 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
         ));
     }
     let frames = f.frames as u32;
-    if f.sampler.steps < 1 || f.sampler.steps > i64::from(MAX_STEPS) {
-        return Err(format!(
-            "sampler.steps {} outside 1..={MAX_STEPS}",
-            f.sampler.steps
-        ));
-    }
-    if !(f.sampler.w_content.is_finite() && f.sampler.w_style.is_finite()) {
-        return Err("sampler weights must be finite numbers".into());
-    }
+    let sampler = SamplerSettings {
+        // Out of u32's range is out of 1..=MAX_STEPS too: validate names the value.
+        steps: u32::try_from(f.sampler.steps).unwrap_or(u32::MAX),
+        w_content: f.sampler.w_content,
+        w_style: f.sampler.w_style,
+        seed: f.seed,
+        foot_lock: f.sampler.foot_lock,
+    };
+    sampler.validate().map_err(|e| format!("sampler.{e}"))?;
 
     // Ids: keep the file's (so selections and recovery survive), unique; number the rest afterwards.
     let mut ids = IdCheck::default();
@@ -502,13 +502,7 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
 
     let mut tl = Timeline::new(frames);
     tl.project_dir = project_dir;
-    tl.sampler = super::SamplerSettings {
-        steps: f.sampler.steps as u32,
-        w_content: f.sampler.w_content,
-        w_style: f.sampler.w_style,
-        seed: f.seed,
-        foot_lock: f.sampler.foot_lock,
-    };
+    tl.sampler = sampler;
     let max_id = ids.used.iter().copied().max().unwrap_or(0);
     tl.next_id = f.next_id.unwrap_or(0).max(max_id + 1).max(1);
     let assign =

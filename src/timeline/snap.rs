@@ -1,7 +1,7 @@
 //! Snapping: pure functions the widget calls before sending an edit, so the document never knows about
 //! pixels. The threshold is in frames (the widget converts its pixel radius with the zoom).
 
-use super::model::{ClipId, Timeline};
+use super::document::{ClipId, Timeline};
 
 /// Snapping toggle and radius, kept in view state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -3,8 +3,8 @@
 
 use std::collections::BTreeSet;
 
+use super::document::{ClipId, Timeline};
 use super::edit::Applied;
-use super::model::{ClipId, Timeline};
 use super::snap::SnapSettings;
 
 #[derive(Clone, Debug, PartialEq)]

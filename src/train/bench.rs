@@ -12,8 +12,9 @@
 use super::batch::{Rng, Sampler, SamplerConfig, Window};
 use super::data_build::FeatureStore;
 use super::stages::{self, batch_loss, LossContext, Recipe, Record, Stage};
-use crate::inference::style::{StyleSlot, TRAJECTORY_COLUMNS};
-use crate::inference::{ModelConfig, NoiseSchedule};
+use crate::inference::NoiseSchedule;
+use crate::model::style::{StyleSlot, TRAJECTORY_COLUMNS};
+use crate::model::ModelConfig;
 use anyhow::Context;
 use candle_core::{Device, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
@@ -22,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// One stage's benchmark shape: the batch and window length of the shipped recipe
-/// (scripts/train_default.sh, scripts/train_session2.sh) and its learning rate.
+/// (scripts/train_default.sh) and its learning rate.
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct StageShape {
     pub stage: Stage,
@@ -71,7 +72,7 @@ impl TrainBenchOptions {
             data,
             model: None,
             config: ModelConfig::default_cpu(),
-            text_dir: crate::inference::text::TextEncoder::default_dir(),
+            text_dir: crate::model::text::TextEncoder::default_dir(),
             stages: [Stage::Vae, Stage::Style, Stage::T2m, Stage::Sam]
                 .into_iter()
                 .map(StageShape::recipe)

@@ -9,9 +9,9 @@ use super::data_build::FeatureStore;
 use super::metrics::{
     foot_skating_ratio, frechet_distance, mean_ci95, switch_measures, top_k_accuracy,
 };
-use crate::inference::text::TextEncoder;
 use crate::inference::{Model, SampleOptions};
 use crate::io::dataset::{Split, HELD_OUT_PAIRS, STYLES};
+use crate::model::text::TextEncoder;
 use crate::motion::features::{self, Features, FEATURE_DIM};
 use crate::motion::foot_lock;
 use anyhow::Context;
@@ -325,7 +325,8 @@ struct Row {
 /// The motion a generation exports (foot contacts cleaned up when `lock`), as features for the judges,
 /// with its skating ratio before and after the cleanup.
 fn exported(f: &Features, lock: bool) -> anyhow::Result<(Features, f32, f32)> {
-    let mut motion = features::decode(f, 30.0, Default::default()).context("decode")?;
+    let mut motion =
+        features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
     let raw = foot_skating_ratio(&motion);
     if !lock {
         return Ok((f.clone(), raw, raw));
@@ -1014,7 +1015,8 @@ fn manner_section(cx: &SectionContext, text: &mut TextEncoder) -> anyhow::Result
     }
     let frames = 200;
     let describe = |f: &Features| -> anyhow::Result<Vec<f32>> {
-        let m = features::decode(f, 30.0, Default::default()).context("decode")?;
+        let m =
+            features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
         Ok(descriptor(&m))
     };
     let clips = &store.index.clips;

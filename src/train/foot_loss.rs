@@ -7,7 +7,7 @@
 //! to f+1 in frame f's root is `v(f) + R_y(ω(f)) p(f+1) − p(f)`: local in time, no integration.
 
 use crate::motion::features::{CONTACTS, HIP_POS, ROOT_ANG_VEL, ROOT_LIN_VEL, ROTATIONS};
-use crate::motion::model;
+use crate::motion::rig;
 use candle_core::{Result, Tensor, D};
 
 /// The 6D rotation at feature column `col` as its three matrix columns, each `(B, T, 3)`.
@@ -47,25 +47,15 @@ fn apply_const(r: &[Tensor; 3], o: glam::Vec3, offset: glam::Vec3) -> Result<Ten
 /// Ankle and toe positions of both legs in the root's frame, `(B, T, 4, 3)` in the order ankle L, toe L,
 /// ankle R, toe R, from unnormalized features `(B, T, 134)`.
 pub fn foot_positions(raw: &Tensor) -> Result<Tensor> {
-    let sk = model::skeleton();
+    let sk = rig::skeleton();
     let off = |j: usize| sk.joints[j].offset;
     let rot = |j: usize| rotation(raw, ROTATIONS + 6 * j);
-    let hips = rot(model::HIPS)?;
+    let hips = rot(rig::HIPS)?;
     let hip = raw.narrow(2, HIP_POS, 3)?;
     let mut out = Vec::with_capacity(4);
     for (up, low, foot, toes) in [
-        (
-            model::UPPER_LEG_L,
-            model::LOWER_LEG_L,
-            model::FOOT_L,
-            model::TOES_L,
-        ),
-        (
-            model::UPPER_LEG_R,
-            model::LOWER_LEG_R,
-            model::FOOT_R,
-            model::TOES_R,
-        ),
+        (rig::UPPER_LEG_L, rig::LOWER_LEG_L, rig::FOOT_L, rig::TOES_L),
+        (rig::UPPER_LEG_R, rig::LOWER_LEG_R, rig::FOOT_R, rig::TOES_R),
     ] {
         let (r_up, r_low, r_foot) = (rot(up)?, rot(low)?, rot(foot)?);
         let ankle = apply_const(&r_low, off(foot), off(low))?;
@@ -135,18 +125,18 @@ mod tests {
 
     /// A walking-like motion: the hips travel and turn while the legs swing.
     fn moving() -> Motion {
-        let sk = model::skeleton();
+        let sk = rig::skeleton();
         let mut m = Motion::rest(sk, 30.0, 12);
         for f in 0..12 {
             let a = f as f32 * 0.2;
-            m.translations_mut(f)[model::HIPS] = glam::Vec3::new(3.0 * f as f32, 90.0, 1.5 * a);
+            m.translations_mut(f)[rig::HIPS] = glam::Vec3::new(3.0 * f as f32, 90.0, 1.5 * a);
             let r = m.rotations_mut(f);
-            r[model::HIPS] = glam::Quat::from_rotation_y(0.05 * f as f32)
+            r[rig::HIPS] = glam::Quat::from_rotation_y(0.05 * f as f32)
                 * glam::Quat::from_rotation_z(0.1 * a.sin());
-            r[model::UPPER_LEG_L] = glam::Quat::from_rotation_z(0.4 * a.sin());
-            r[model::LOWER_LEG_L] = glam::Quat::from_rotation_z(0.3 * a.cos());
-            r[model::FOOT_R] = glam::Quat::from_rotation_x(0.2 * a);
-            r[model::UPPER_LEG_R] = glam::Quat::from_rotation_y(-0.3 * a.cos());
+            r[rig::UPPER_LEG_L] = glam::Quat::from_rotation_z(0.4 * a.sin());
+            r[rig::LOWER_LEG_L] = glam::Quat::from_rotation_z(0.3 * a.cos());
+            r[rig::FOOT_R] = glam::Quat::from_rotation_x(0.2 * a);
+            r[rig::UPPER_LEG_R] = glam::Quat::from_rotation_y(-0.3 * a.cos());
         }
         m
     }
@@ -164,10 +154,10 @@ mod tests {
         let dec = features::decode(&f, 30.0, features::root_start(&m, 0)).unwrap();
         let p = dec.world_positions();
         let nj = dec.num_joints();
-        let joints = [model::FOOT_L, model::TOES_L, model::FOOT_R, model::TOES_R];
+        let joints = [rig::FOOT_L, rig::TOES_L, rig::FOOT_R, rig::TOES_R];
         let mut worst = 0f32;
         for fr in 0..f.frames - 1 {
-            let yaw = features::facing_yaw(dec.world_pose(fr).rotations[model::HIPS], 0.0);
+            let yaw = features::facing_yaw(dec.world_pose(fr).rotations[rig::HIPS], 0.0);
             let inv = glam::Quat::from_rotation_y(yaw).inverse();
             for (k, &j) in joints.iter().enumerate() {
                 let d = inv * (p[(fr + 1) * nj + j] - p[fr * nj + j]);

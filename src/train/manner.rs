@@ -5,12 +5,12 @@
 //! when its descriptor is nearer its own reference than the other references.
 
 use crate::motion::features::facing_yaw;
-use crate::motion::{model, Motion};
+use crate::motion::{rig, Motion};
 use glam::{Quat, Vec3};
 
 /// Dimensions of [`descriptor`]: 21 joints × (3 means + 3 spreads + 1 speed), root speed, turn rate,
 /// cadence.
-pub const DESCRIPTOR_DIM: usize = model::NUM_JOINTS * 7 + 3;
+pub const DESCRIPTOR_DIM: usize = rig::NUM_JOINTS * 7 + 3;
 
 /// Smallest per-dimension spread used to standardize descriptors (their units are cm, cm per frame,
 /// degrees per frame and strides per second).
@@ -26,9 +26,9 @@ pub fn descriptor(m: &Motion) -> Vec<f32> {
     let mut last = 0.0;
     for f in 0..m.num_frames() {
         let pose = m.world_pose(f);
-        last = facing_yaw(pose.rotations[model::HIPS], last);
+        last = facing_yaw(pose.rotations[rig::HIPS], last);
         yaw.push(last);
-        let h = pose.positions[model::HIPS];
+        let h = pose.positions[rig::HIPS];
         let root = Vec3::new(h.x, 0.0, h.z);
         let inv = Quat::from_rotation_y(last).inverse();
         local.extend(pose.positions.iter().map(|&q| inv * (q - root)));
@@ -51,7 +51,7 @@ pub fn descriptor(m: &Motion) -> Vec<f32> {
             .sum();
         out.push(speed / steps);
     }
-    let hips = |f: usize| p[f * nj + model::HIPS] * Vec3::new(1.0, 0.0, 1.0);
+    let hips = |f: usize| p[f * nj + rig::HIPS] * Vec3::new(1.0, 0.0, 1.0);
     out.push(
         (1..frames)
             .map(|f| (hips(f) - hips(f - 1)).length())
@@ -75,7 +75,7 @@ pub fn descriptor(m: &Motion) -> Vec<f32> {
 /// two toes' heights; 0 when nothing repeats.
 fn cadence(local: &[Vec3], frames: usize, nj: usize) -> f32 {
     let s: Vec<f32> = (0..frames)
-        .map(|f| local[f * nj + model::TOES_L].y - local[f * nj + model::TOES_R].y)
+        .map(|f| local[f * nj + rig::TOES_L].y - local[f * nj + rig::TOES_R].y)
         .collect();
     let mean = s.iter().sum::<f32>() / frames.max(1) as f32;
     let s: Vec<f32> = s.iter().map(|v| v - mean).collect();
@@ -93,7 +93,7 @@ fn cadence(local: &[Vec3], frames: usize, nj: usize) -> f32 {
     if best.1 == 0 || best.0 < 0.2 {
         0.0
     } else {
-        30.0 / best.1 as f32
+        crate::motion::FPS as f32 / best.1 as f32
     }
 }
 
@@ -183,14 +183,14 @@ mod tests {
     use super::*;
 
     fn walk(stride: f32, stoop: f32, frames: usize) -> Motion {
-        let mut m = Motion::rest(model::skeleton(), 30.0, frames);
+        let mut m = Motion::rest(rig::skeleton(), 30.0, frames);
         for f in 0..frames {
             let ph = f as f32 * std::f32::consts::TAU / stride;
-            m.translations_mut(f)[model::HIPS] = Vec3::new(0.0, 90.0, 2.0 * f as f32);
+            m.translations_mut(f)[rig::HIPS] = Vec3::new(0.0, 90.0, 2.0 * f as f32);
             let r = m.rotations_mut(f);
             r[1] = Quat::from_rotation_z(stoop); // Spine
-            r[model::UPPER_LEG_L] = Quat::from_rotation_z(0.4 * ph.sin());
-            r[model::UPPER_LEG_R] = Quat::from_rotation_z(0.4 * ph.sin());
+            r[rig::UPPER_LEG_L] = Quat::from_rotation_z(0.4 * ph.sin());
+            r[rig::UPPER_LEG_R] = Quat::from_rotation_z(0.4 * ph.sin());
         }
         m
     }

@@ -2,7 +2,7 @@
 //! top-k accuracy, and the time-varying style measures (leak, delay, fail). The classifiers that feed them
 //! live in `train::classifier`.
 
-use crate::motion::{model, Motion};
+use crate::motion::{rig, Motion};
 
 /// A foot is on the ground when its toe joint is this low (cm) ...
 pub const SKATE_HEIGHT: f32 = 5.0;
@@ -21,7 +21,7 @@ pub fn foot_skating_ratio(motion: &Motion) -> f32 {
     let j = motion.num_joints();
     let mut skating = 0;
     for f in 0..n - 1 {
-        let slides = [model::TOES_L, model::TOES_R].iter().any(|&t| {
+        let slides = [rig::TOES_L, rig::TOES_R].iter().any(|&t| {
             let (a, b) = (p[f * j + t], p[(f + 1) * j + t]);
             let horizontal = ((b.x - a.x).powi(2) + (b.z - a.z).powi(2)).sqrt();
             a.y.min(b.y) < SKATE_HEIGHT && horizontal > SKATE_DISTANCE

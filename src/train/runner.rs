@@ -88,7 +88,7 @@ pub fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> any
     let data = varmap.data().lock().expect("varmap lock");
     for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
         let Some(t) = saved.get(name) else {
-            if crate::inference::weights::defaults_to_zero(name) {
+            if crate::model::weights::defaults_to_zero(name) {
                 continue;
             }
             anyhow::bail!("{}: no tensor {name}", path.display());

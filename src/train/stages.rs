@@ -7,11 +7,10 @@ use super::batch::{caption_table, Rng, Sampler, SamplerConfig, Window, TOKEN_FRA
 use super::classifier::{self, Target};
 use super::data_build::FeatureStore;
 use super::runner::{self, RunOptions, RunSummary, CHECKPOINT};
-use crate::inference::style::{StyleSlot, ERASER_PREFIX, TRAJECTORY_COLUMNS};
-use crate::inference::text::TextEncoder;
-use crate::inference::{
-    Model, ModelConfig, Networks, NoiseSchedule, WeightsSource, NORM_MEAN, NORM_STD,
-};
+use crate::inference::{Model, NoiseSchedule};
+use crate::model::style::{StyleSlot, ERASER_PREFIX, TRAJECTORY_COLUMNS};
+use crate::model::text::TextEncoder;
+use crate::model::{ModelConfig, Networks, WeightsSource, NORM_MEAN, NORM_STD};
 use crate::motion::features::FEATURE_DIM;
 use anyhow::Context;
 use candle_core::{DType, Device, Tensor, Var, D};

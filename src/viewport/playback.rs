@@ -25,7 +25,11 @@ impl Playback {
             speed: 1.0,
             looping: true,
             time: 0.0,
-            fps: if fps > 0.0 { fps } else { 30.0 },
+            fps: if fps > 0.0 {
+                fps
+            } else {
+                crate::motion::FPS as f32
+            },
             frames,
         }
     }

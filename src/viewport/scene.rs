@@ -3,7 +3,7 @@
 
 use super::camera::Aabb;
 use super::playback::{GhostFrame, Ghosts};
-use crate::motion::model::{self, BodyPart};
+use crate::motion::rig::{self, BodyPart};
 use crate::motion::{features, Motion, Skeleton};
 use eframe::egui::Color32;
 use glam::Vec3;
@@ -108,7 +108,7 @@ impl Palette {
 /// Body part of joint `j`: exact for the model skeleton, guessed from common joint names
 /// (CMU, Mixamo, …) for any other BVH skeleton.
 pub fn part_of(skeleton: &Skeleton, j: usize) -> BodyPart {
-    if is_model_skeleton(skeleton) {
+    if is_rig(skeleton) {
         return BodyPart::of_joint(j);
     }
     if skeleton.joints[j].parent.is_none() {
@@ -145,8 +145,8 @@ pub fn part_of(skeleton: &Skeleton, j: usize) -> BodyPart {
     BodyPart::Spine
 }
 
-fn is_model_skeleton(s: &Skeleton) -> bool {
-    s.len() == model::NUM_JOINTS && s.names().zip(model::joint_names()).all(|(a, b)| a == b)
+fn is_rig(s: &Skeleton) -> bool {
+    s.len() == rig::NUM_JOINTS && s.names().zip(rig::joint_names()).all(|(a, b)| a == b)
 }
 
 /// Pose of `motion` at `frame` as a drawable skeleton; joint positions are exactly
@@ -296,7 +296,7 @@ pub fn trajectory(
 /// Ground points under the planted feet at `frame` (the feature vector's contact rule).
 pub fn contacts(motion: &Motion, frame: usize) -> Vec<Vec3> {
     let n = motion.num_frames();
-    if !is_model_skeleton(&motion.skeleton) || n == 0 {
+    if !is_rig(&motion.skeleton) || n == 0 {
         return Vec::new();
     }
     // The rule looks one frame ahead (or back at the end), so two frames of FK are enough.
@@ -310,15 +310,15 @@ pub fn contacts(motion: &Motion, frame: usize) -> Vec<Vec3> {
     let pair = if a == b { 1 } else { 2 };
     let c = features::foot_contacts(&pos, pair)[if frame == a { 0 } else { pair - 1 }];
     let at = |j: usize| {
-        let p = pos[(frame - a) * model::NUM_JOINTS + j];
+        let p = pos[(frame - a) * rig::NUM_JOINTS + j];
         Vec3::new(p.x, 0.0, p.z)
     };
     let mut out = Vec::new();
     if c[0] {
-        out.push(at(model::FOOT_L).lerp(at(model::TOES_L), 0.5));
+        out.push(at(rig::FOOT_L).lerp(at(rig::TOES_L), 0.5));
     }
     if c[1] {
-        out.push(at(model::FOOT_R).lerp(at(model::TOES_R), 0.5));
+        out.push(at(rig::FOOT_R).lerp(at(rig::TOES_R), 0.5));
     }
     out
 }

@@ -2,13 +2,13 @@
 //!
 //! Sampling: candle-nn's fused CPU versions split their rows with rayon. Sampling runs with a
 //! one-thread rayon pool (`crate::configure_inference_threads`) and spreads each step over its own
-//! threads ([`super::chunked`], [`super::sharded`]), so every such call from those threads was handed
+//! threads ([`crate::inference::chunked`], [`crate::inference::sharded`]), so every such call from those threads was handed
 //! to the one rayon worker and waited for it: the threads queued behind each other at every
 //! normalization and softmax.
 //!
 //! Training: candle-nn's fused versions have no backward pass, so training composed them from ~5
 //! (softmax) and ~9 (layer norm) element-wise ops, each a pass over memory and a graph node with its
-//! own backward ops. Here each is one pass forward and one backward (issue 7; checked against
+//! own backward ops. Here each is one pass forward and one backward (checked against
 //! finite differences and against the composed ops in tests/kernels_grad.rs).
 //!
 //! f32 on the CPU only; anything else takes candle's ops.

@@ -17,7 +17,7 @@
 use super::attention::{layer_norm, BandPlan, Block, LayerNorm};
 use super::config::{ModelConfig, STYLE_SLOTS};
 use crate::motion::features::{CONTACTS, FEATURE_DIM, ROTATIONS};
-use crate::motion::model::BodyPart;
+use crate::motion::rig::BodyPart;
 use candle_core::{Device, Module, Result, Tensor, D};
 use candle_nn::{Init, Linear, VarBuilder};
 

@@ -1,11 +1,13 @@
 //! The document: tracks of clips on integer frames. Fields are private so that every change goes through
 //! [`Timeline::apply`], which keeps the invariants (sorted, non-overlapping lanes inside `[0, frames)`).
 
+use crate::inference::SamplerSettings;
 use std::path::{Path, PathBuf};
 
-use crate::motion::model::BodyPart;
+use crate::motion::rig::BodyPart;
 
-use super::{DEFAULT_FPS, MAX_FRAMES, MIN_CLIP_FRAMES};
+use super::{MAX_FRAMES, MIN_CLIP_FRAMES};
+use crate::motion::FPS;
 
 /// Stable clip identity: survives moves, resizes, edits of other clips, undo/redo and save/load, so a
 /// selection held outside the document keeps pointing at the same clips.
@@ -124,29 +126,6 @@ impl PartLanes {
     }
 }
 
-/// Sampler settings saved with the project (DESIGN.md: steps, CFG weights w_c and w_s, seed).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SamplerSettings {
-    pub steps: u32,
-    pub w_content: f32,
-    pub w_style: f32,
-    pub seed: u64,
-    /// Pin planted feet and correct the root path after sampling (`motion::foot_lock`).
-    pub foot_lock: bool,
-}
-
-impl Default for SamplerSettings {
-    fn default() -> Self {
-        SamplerSettings {
-            steps: 100,
-            w_content: crate::inference::diffusion::Guidance::RECOMMENDED.w_content,
-            w_style: crate::inference::diffusion::Guidance::RECOMMENDED.w_style,
-            seed: 0,
-            foot_lock: true,
-        }
-    }
-}
-
 /// A clip seen through its lane, for code that does not care about the clip kind.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ClipRef<'a> {
@@ -225,7 +204,7 @@ macro_rules! each_lane_mut {
             let $clips = &mut $tl.style.clips;
             $body
         }
-        for __p in $crate::motion::model::BodyPart::ALL {
+        for __p in $crate::motion::rig::BodyPart::ALL {
             #[allow(unused_variables)]
             let $lane = $crate::timeline::LaneId::Part(__p);
             let $clips = &mut $tl.parts.get_mut(__p).clips;
@@ -272,7 +251,7 @@ impl Timeline {
     pub fn new(frames: u32) -> Self {
         Timeline {
             frames: frames.clamp(MIN_CLIP_FRAMES, MAX_FRAMES),
-            fps: DEFAULT_FPS,
+            fps: FPS,
             text_tracks: vec![TextTrack::new("Text")],
             style: StyleTrack::default(),
             parts: PartLanes::default(),
@@ -569,18 +548,7 @@ impl Timeline {
                 ));
             }
         }
-        let sm = &self.sampler;
-        if sm.steps == 0 || sm.steps > super::MAX_STEPS {
-            return Err(format!(
-                "sampler steps {} outside 1..={}",
-                sm.steps,
-                super::MAX_STEPS
-            ));
-        }
-        if !(sm.w_content.is_finite() && sm.w_style.is_finite()) {
-            return Err("sampler weights must be finite".into());
-        }
-        Ok(())
+        self.sampler.validate().map_err(|e| format!("sampler {e}"))
     }
 }
 

@@ -13,8 +13,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use tokenizers::{PaddingParams, PaddingStrategy, Tokenizer, TruncationParams};
 
-/// Width of a text embedding.
-pub const TEXT_DIM: usize = 384;
+pub use super::config::TEXT_DIM;
 
 /// One L2-normalized sentence embedding.
 pub type TextEmbedding = [f32; TEXT_DIM];
@@ -59,14 +58,6 @@ fn read(path: &Path) -> Result<Vec<u8>, TextEncoderError> {
             source,
         },
     })
-}
-
-/// `$FLEXMOGEN_ASSETS` if set and not empty, else the source tree's `assets/`.
-fn assets_dir(env: Option<std::ffi::OsString>) -> PathBuf {
-    match env {
-        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
-        _ => Path::new(env!("CARGO_MANIFEST_DIR")).join("assets"),
-    }
 }
 
 /// Least-recently-used cache of embeddings keyed by prompt: prompts repeat across the timeline and
@@ -141,10 +132,9 @@ impl TextEncoder {
     /// Default number of cached prompts.
     pub const CACHE_CAPACITY: usize = 1024;
 
-    /// The shipped asset folder: `$FLEXMOGEN_ASSETS/text_encoder` when that variable is set (installed
-    /// builds, tests on a copy), else `assets/text_encoder` in the source tree this binary was built from.
+    /// The shipped text encoder: `text_encoder/` in [`super::assets_dir`].
     pub fn default_dir() -> PathBuf {
-        assets_dir(std::env::var_os("FLEXMOGEN_ASSETS")).join("text_encoder")
+        super::assets_dir().join("text_encoder")
     }
 
     /// Load from a folder holding `model.safetensors` (f16 or f32), `tokenizer.json` and `config.json`,
@@ -303,23 +293,9 @@ impl TextEncoder {
     }
 }
 
-impl crate::inference::score::TextEmbedder for TextEncoder {
-    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
-        Ok(self.encode(prompts)?)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn assets_dir_env_override() {
-        assert_eq!(assets_dir(Some("/opt/fm".into())), PathBuf::from("/opt/fm"));
-        let default = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
-        assert_eq!(assets_dir(Some("".into())), default);
-        assert_eq!(assets_dir(None), default);
-    }
 
     #[test]
     fn lru_evicts_least_recently_used() {

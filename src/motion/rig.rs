@@ -1,4 +1,4 @@
-//! The model skeleton: the 21 animated joints of Bandai Namco dataset 2 (its static `joint_Root` is
+//! The model's rig (its skeleton): the 21 animated joints of Bandai Namco dataset 2 (its static `joint_Root` is
 //! dropped; `Hips` is the root and carries the translation). Centimetres, Y up. In its rest pose every
 //! bone points along its parent's ±X, as in the data, so the rest pose is not a T-pose.
 

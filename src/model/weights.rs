@@ -4,7 +4,7 @@
 //! [`WeightsError`] naming the file and, where there is one, the tensor.
 
 use super::config::ModelConfig;
-use super::diffusion::SeededRng;
+use super::rng::SeededRng;
 use super::Networks;
 use candle_core::{DType, Device, Shape, Tensor};
 use candle_nn::var_builder::SimpleBackend;

@@ -1,0 +1,73 @@
+//! The sampler settings of one generation: what a project saves, an edit sets, the command line
+//! overrides and a job runs. One type and one check for all of them.
+
+use super::diffusion::Guidance;
+
+/// Most DDIM steps a generation may ask for (the schedule has 1000 training steps).
+pub const MAX_STEPS: u32 = 1000;
+
+/// DDIM steps, CFG weights w_c and w_s, seed and the foot cleanup (DESIGN.md's project fields).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SamplerSettings {
+    pub steps: u32,
+    pub w_content: f32,
+    pub w_style: f32,
+    pub seed: u64,
+    /// Pin planted feet and correct the root path after sampling (`motion::foot_lock`).
+    pub foot_lock: bool,
+}
+
+impl Default for SamplerSettings {
+    fn default() -> Self {
+        SamplerSettings {
+            steps: 100,
+            w_content: Guidance::RECOMMENDED.w_content,
+            w_style: Guidance::RECOMMENDED.w_style,
+            seed: 0,
+            foot_lock: true,
+        }
+    }
+}
+
+impl SamplerSettings {
+    /// Steps in `1..=MAX_STEPS` and finite guidance weights; the message names the bad field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.steps == 0 || self.steps > MAX_STEPS {
+            return Err(format!("steps {} outside 1..={MAX_STEPS}", self.steps));
+        }
+        if !(self.w_content.is_finite() && self.w_style.is_finite()) {
+            return Err(format!(
+                "guidance weights must be finite numbers (w_c {}, w_s {})",
+                self.w_content, self.w_style
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validate_names_the_bad_field() {
+        assert!(SamplerSettings::default().validate().is_ok());
+        let steps = |steps| {
+            SamplerSettings {
+                steps,
+                ..Default::default()
+            }
+            .validate()
+        };
+        assert!(steps(0).unwrap_err().contains("steps 0"));
+        assert!(steps(MAX_STEPS + 1)
+            .unwrap_err()
+            .contains("outside 1..=1000"));
+        assert!(steps(MAX_STEPS).is_ok());
+        let w = SamplerSettings {
+            w_style: f32::NAN,
+            ..Default::default()
+        };
+        assert!(w.validate().unwrap_err().contains("w_s NaN"));
+    }
+}
