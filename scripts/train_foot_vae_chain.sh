@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The chain on a decoder trained with foot terms, on datasets 2 and 1 (issue: model foundations):
+# The chain on a decoder trained with foot terms, on datasets 2 and 1:
 #   1. vae from scratch: reconstruction + KL + foot velocity and contact terms (`train::foot_loss`);
 #   2. t2m on it: the previous-stage checkpoint is the shipped model with the new VAE composed in
 #      (`scripts/compose_model.py`), so the style encoder stays the shipped one and the denoiser starts
