@@ -9,7 +9,7 @@
 //! Training: candle-nn's fused versions have no backward pass, so training composed them from ~5
 //! (softmax) and ~9 (layer norm) element-wise ops, each a pass over memory and a graph node with its
 //! own backward ops. Here each is one pass forward and one backward (checked against
-//! finite differences and against the composed ops in tests/kernels_grad.rs).
+//! finite differences and against the composed ops in tests/model/kernels_grad.rs).
 //!
 //! f32 on the CPU only; anything else takes candle's ops.
 

@@ -1,7 +1,7 @@
 //! UI tests that drive the real widgets through egui_kittest: clips are found by their accesskit
 //! labels and moved with raw pointer events, as a user would.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::time::Duration;

@@ -5,34 +5,16 @@ use candle_core::Device;
 use flexmogen::inference::score::*;
 use flexmogen::inference::worker::*;
 use flexmogen::inference::{Model, SamplerSettings};
-use flexmogen::model::text::{TextEmbedding, TEXT_DIM};
 use flexmogen::model::ModelConfig;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-/// Deterministic stand-in for MiniLM: a unit vector picked from the prompt's bytes.
-struct FakeText;
-
-impl TextEmbedder for FakeText {
-    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
-        Ok(prompts
-            .iter()
-            .map(|p| {
-                let mut e = [0.0; TEXT_DIM];
-                let h = p
-                    .bytes()
-                    .fold(7usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize));
-                e[h % TEXT_DIM] = 1.0;
-                e
-            })
-            .collect())
-    }
-}
+use crate::common::FakeText;
 
 fn worker() -> Worker {
     let model = Model::random(&ModelConfig::tiny(), 3, &Device::Cpu).unwrap();
-    Worker::spawn(Arc::new(model), FakeText)
+    Worker::spawn(Arc::new(model), FakeText::default())
 }
 
 fn fixture(name: &str) -> PathBuf {
@@ -199,7 +181,7 @@ fn style_codes_from_bvh_are_cached_and_usable() {
         assert!(a.part(s)[w..].iter().all(|&v| v == 0.0));
     }
 
-    let w = Worker::spawn(model, FakeText);
+    let w = Worker::spawn(model, FakeText::default());
     let (plain, _) = done(w.start(request(24, 3, 0)).wait(|_| {}));
     let mut req = request(24, 3, 0);
     if let JobInput::Clips(c) = &mut req.input {

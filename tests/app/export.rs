@@ -1,7 +1,7 @@
 //! The app's export and `flexmogen generate` on the same project give byte-identical files: the app
 //! runs its real worker backend (a tiny random model, the shipped text encoder) through the UI.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -4,29 +4,7 @@ use flexmogen::inference::score::*;
 use flexmogen::model::text::{TextEmbedding, TEXT_DIM};
 use std::path::{Path, PathBuf};
 
-/// Deterministic fake: embedding = one-hot-ish vector from the prompt's bytes; records every call.
-#[derive(Default)]
-struct FakeText {
-    calls: Vec<Vec<String>>,
-}
-
-fn fake_embedding(prompt: &str) -> TextEmbedding {
-    let mut e = [0.0; TEXT_DIM];
-    let h = prompt
-        .bytes()
-        .fold(17usize, |h, b| h.wrapping_mul(31).wrapping_add(b as usize));
-    e[h % TEXT_DIM] = 1.0;
-    e[(h / 7) % TEXT_DIM] += 0.5;
-    e
-}
-
-impl TextEmbedder for FakeText {
-    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
-        self.calls
-            .push(prompts.iter().map(|p| p.to_string()).collect());
-        Ok(prompts.iter().map(|p| fake_embedding(p)).collect())
-    }
-}
+use crate::common::{fake_embedding, FakeText};
 
 fn code(v: f32) -> StyleCode {
     let mut c = [0.0; STYLE_DIM];

@@ -4,30 +4,15 @@
 use candle_core::Device;
 use flexmogen::app::generation::{GenerationBackend, GenerationEvent, GenerationRequest, Notify};
 use flexmogen::app::worker_backend::WorkerBackend;
-use flexmogen::inference::score::TextEmbedder;
 use flexmogen::inference::worker::Worker;
 use flexmogen::inference::Model;
-use flexmogen::model::text::{TextEmbedding, TEXT_DIM};
 use flexmogen::model::ModelConfig;
 use flexmogen::motion::Motion;
 use flexmogen::timeline::Timeline;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-struct FakeText;
-
-impl TextEmbedder for FakeText {
-    fn embed(&mut self, prompts: &[&str]) -> anyhow::Result<Vec<TextEmbedding>> {
-        Ok(prompts
-            .iter()
-            .map(|p| {
-                let mut e = [0.0; TEXT_DIM];
-                e[p.len() % TEXT_DIM] = 1.0;
-                e
-            })
-            .collect())
-    }
-}
+use crate::common::FakeText;
 
 fn run(backend: &mut WorkerBackend, request: GenerationRequest) -> (usize, usize, Arc<Motion>) {
     let notify: Notify = Arc::new(|| {});
@@ -49,7 +34,8 @@ fn run(backend: &mut WorkerBackend, request: GenerationRequest) -> (usize, usize
 #[test]
 fn demo_timeline_generates_and_regenerates_a_range() {
     let model = Model::random(&ModelConfig::tiny(), 1, &Device::Cpu).unwrap();
-    let mut backend = WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText), "tiny");
+    let mut backend =
+        WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText::default()), "tiny");
     assert_eq!(backend.status().as_deref(), Some("tiny"));
     let mut tl = Timeline::demo();
     tl.set_project_dir(Some(PathBuf::from(env!("CARGO_MANIFEST_DIR"))));
