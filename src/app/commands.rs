@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use eframe::egui::{self, Key, KeyboardShortcut, Modifiers};
 
+use crate::io::MotionFormat;
 use crate::timeline::Edit;
 
 /// Commands that have a name, a menu entry and (maybe) a shortcut.
@@ -16,9 +17,8 @@ pub enum UICommand {
     Open,
     Save,
     SaveAs,
-    ExportBvh,
-    ExportGlb,
-    ExportGltf,
+    /// One entry per [`MotionFormat::ALL`].
+    Export(MotionFormat),
     ImportStyle,
     Undo,
     Redo,
@@ -58,9 +58,9 @@ impl UICommand {
         UICommand::Save,
         UICommand::SaveAs,
         UICommand::ImportStyle,
-        UICommand::ExportBvh,
-        UICommand::ExportGlb,
-        UICommand::ExportGltf,
+        UICommand::Export(MotionFormat::ALL[0]),
+        UICommand::Export(MotionFormat::ALL[1]),
+        UICommand::Export(MotionFormat::ALL[2]),
         UICommand::Undo,
         UICommand::Redo,
         UICommand::Duplicate,
@@ -88,9 +88,11 @@ impl UICommand {
             UICommand::Open => "Open…",
             UICommand::Save => "Save",
             UICommand::SaveAs => "Save As…",
-            UICommand::ExportBvh => "Export BVH…",
-            UICommand::ExportGlb => "Export GLB…",
-            UICommand::ExportGltf => "Export glTF…",
+            UICommand::Export(f) => match f {
+                MotionFormat::Bvh => "Export BVH…",
+                MotionFormat::Glb => "Export GLB…",
+                MotionFormat::Gltf => "Export glTF…",
+            },
             UICommand::ImportStyle => "Import style clip…",
             UICommand::Undo => "Undo",
             UICommand::Redo => "Redo",
@@ -116,9 +118,7 @@ impl UICommand {
     pub fn menu(self) -> Menu {
         use UICommand::*;
         match self {
-            New | Open | Save | SaveAs | ExportBvh | ExportGlb | ExportGltf | ImportStyle => {
-                Menu::File
-            }
+            New | Open | Save | SaveAs | Export(_) | ImportStyle => Menu::File,
             Undo | Redo | Duplicate | SplitAtPlayhead | Delete | SelectAll | Generate => Menu::Edit,
             ToggleSeconds | ToggleSnap | FrameViewport => Menu::View,
             PlayPause | StepBack | StepForward | StepBack10 | StepForward10 | GoToStart
@@ -170,7 +170,7 @@ pub const BINDINGS: &[Binding] = &[
     bind(UICommand::Open, CMD, Key::O),
     bind(UICommand::Save, CMD, Key::S),
     bind(UICommand::SaveAs, CMD_SHIFT, Key::S),
-    bind(UICommand::ExportBvh, CMD, Key::E),
+    bind(UICommand::Export(MotionFormat::Bvh), CMD, Key::E),
     bind(UICommand::ImportStyle, CMD, Key::I),
     bind(UICommand::Undo, CMD, Key::Z),
     bind(UICommand::Redo, CMD_SHIFT, Key::Z),
@@ -222,9 +222,6 @@ pub fn consume_shortcuts(input: &mut egui::InputState, typing: bool) -> Vec<UICo
     out
 }
 
-/// Export formats (the menu's three export entries): the io module's.
-pub use crate::io::MotionFormat as ExportFormat;
-
 /// What widgets ask the app to do. Paths are `Option`s: `None` opens a file dialog (off the UI thread)
 /// that sends the same command back with `Some(path)`, so everything behind a dialog is also reachable
 /// with a path (tests, and machines without a portal).
@@ -245,7 +242,7 @@ pub enum AppCommand {
     },
     Open(Option<PathBuf>),
     SaveAs(Option<PathBuf>),
-    Export(ExportFormat, Option<PathBuf>),
+    Export(MotionFormat, Option<PathBuf>),
     ImportStyle(Option<PathBuf>),
     /// Files dropped from the file manager: projects open, BVH files join the library and, when
     /// dropped on a style lane at a frame, become clips there once they pass the check.

@@ -5,10 +5,11 @@
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{self, Receiver, TryRecvError};
+use std::sync::mpsc::{self, TryRecvError};
 use std::sync::Arc;
 use std::time::Duration;
 
+pub use crate::inference::worker::{JobHandle, Notify};
 use crate::motion::Motion;
 use crate::timeline::{changed_range, CompiledTimeline};
 
@@ -38,21 +39,6 @@ pub enum GenerationEvent {
     Cancelled,
 }
 
-/// Called by the backend after each event so the UI wakes up (the app passes `ctx.request_repaint`).
-pub type Notify = Arc<dyn Fn() + Send + Sync>;
-
-/// A running job: its event stream and a cancel flag the backend polls between steps.
-pub struct JobHandle {
-    pub events: Receiver<GenerationEvent>,
-    pub cancel: Arc<AtomicBool>,
-}
-
-impl JobHandle {
-    pub fn cancel(&self) {
-        self.cancel.store(true, Ordering::Relaxed);
-    }
-}
-
 /// Starts generation jobs. Implementations must not block: run the work on a thread (or a worker)
 /// and return at once.
 pub trait GenerationBackend: Send {
@@ -63,7 +49,7 @@ pub trait GenerationBackend: Send {
     fn status(&self) -> Option<String> {
         None
     }
-    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle;
+    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle<GenerationEvent>;
 }
 
 /// Pretends to denoise: `steps` ticks of `step_time` on a thread, rest poses of the model skeleton as
@@ -77,7 +63,7 @@ impl GenerationBackend for SimulatedBackend {
     fn name(&self) -> &str {
         "simulated (rest pose, no model)"
     }
-    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle {
+    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle<GenerationEvent> {
         let (tx, rx) = mpsc::channel();
         let cancel = Arc::new(AtomicBool::new(false));
         let flag = cancel.clone();
@@ -149,7 +135,7 @@ impl Progress {
 }
 
 struct Running {
-    handle: JobHandle,
+    handle: JobHandle<GenerationEvent>,
     started: f64,
     compiled: CompiledTimeline,
     progress: Option<Progress>,

@@ -32,7 +32,8 @@ use crate::motion::Motion;
 use crate::timeline::project::{self, Recovered};
 use crate::timeline::{ClipId, CompiledTimeline, Edit, Editor, Timeline, TimelineView};
 
-use commands::{AppCommand, Confirmation, ExportFormat, UICommand};
+use crate::io::MotionFormat;
+use commands::{AppCommand, Confirmation, UICommand};
 use generation::{GenerationBackend, GenerationController, Notify};
 use library::StyleLibrary;
 use timeline_widget::{InlineEdit, TimelineWidget};
@@ -699,11 +700,7 @@ impl Studio {
                 None => self.command(AppCommand::SaveAs(None), now),
             },
             UICommand::SaveAs => self.command(AppCommand::SaveAs(None), now),
-            UICommand::ExportBvh => self.command(AppCommand::Export(ExportFormat::Bvh, None), now),
-            UICommand::ExportGlb => self.command(AppCommand::Export(ExportFormat::Glb, None), now),
-            UICommand::ExportGltf => {
-                self.command(AppCommand::Export(ExportFormat::Gltf, None), now)
-            }
+            UICommand::Export(f) => self.command(AppCommand::Export(f, None), now),
             UICommand::ImportStyle => self.command(AppCommand::ImportStyle(None), now),
             UICommand::Undo => {
                 self.timeline_ui.editing = None;
@@ -786,15 +783,11 @@ impl Studio {
             Guarded::Open(Some(path)) => {
                 // Opening counts as confirmed now; load off the UI thread.
                 self.force_dirty = false;
-                let tx = self.task_tx.clone();
-                let wake = self.wake();
-                self.busy += 1;
-                std::thread::spawn(move || {
+                self.spawn_task(move || {
                     let result = project::load(&path)
                         .map(Box::new)
                         .map_err(|e| e.to_string());
-                    let _ = tx.send(TaskDone::Loaded { path, result });
-                    wake();
+                    TaskDone::Loaded { path, result }
                 });
             }
             Guarded::Quit => {
@@ -814,27 +807,35 @@ impl Studio {
             self.editor.relocate(Some(project::project_dir_of(&path)));
         }
         let snapshot = Box::new(self.editor.timeline().clone());
-        let tx = self.task_tx.clone();
-        let wake = self.wake();
         let recovery = self.recovery_path.clone();
-        self.busy += 1;
-        std::thread::spawn(move || {
+        self.spawn_task(move || {
             let result = project::save(&path, &snapshot).map_err(|e| e.to_string());
             if result.is_ok() {
                 if let Some(r) = recovery {
                     let _ = project::discard_recovery_at(&r);
                 }
             }
-            let _ = tx.send(TaskDone::Saved {
+            TaskDone::Saved {
                 path,
                 snapshot,
                 result,
-            });
+            }
+        });
+    }
+
+    /// Runs `work` off the UI thread: its result comes back as a [`TaskDone`] on the next frame, and
+    /// the UI wakes for it. `busy` counts it until then.
+    fn spawn_task(&mut self, work: impl FnOnce() -> TaskDone + Send + 'static) {
+        let tx = self.task_tx.clone();
+        let wake = self.wake();
+        self.busy += 1;
+        std::thread::spawn(move || {
+            let _ = tx.send(work());
             wake();
         });
     }
 
-    fn export(&mut self, format: ExportFormat, path: PathBuf) {
+    fn export(&mut self, format: MotionFormat, path: PathBuf) {
         let Some(motion) = self.generation.result.clone() else {
             self.status.error(
                 "Nothing to export yet: generate the motion first (Generate in the right panel).",
@@ -845,10 +846,7 @@ impl Studio {
             .timeline()
             .loop_region()
             .filter(|_| self.export_loop_only);
-        let tx = self.task_tx.clone();
-        let wake = self.wake();
-        self.busy += 1;
-        std::thread::spawn(move || {
+        self.spawn_task(move || {
             let motion = match region {
                 Some((s, e)) => Arc::new(motion.slice(s as usize, e as usize)),
                 None => motion,
@@ -856,8 +854,7 @@ impl Studio {
             let result = crate::io::export_motion(&path, format, &motion)
                 .map(|()| motion.num_frames())
                 .map_err(|e| e.to_string());
-            let _ = tx.send(TaskDone::Exported { path, result });
-            wake();
+            TaskDone::Exported { path, result }
         });
     }
 
@@ -935,13 +932,11 @@ impl Studio {
         let snapshot = self.editor.timeline().clone();
         self.autosaved = Some(snapshot.clone());
         let project = self.path.clone();
-        let tx = self.task_tx.clone();
-        self.busy += 1;
-        std::thread::spawn(move || {
+        self.spawn_task(move || {
             let r = project::save_recovery_to(&path, &snapshot, project.as_deref())
                 .map(|()| path)
                 .map_err(|e| e.to_string());
-            let _ = tx.send(TaskDone::Autosaved(r));
+            TaskDone::Autosaved(r)
         });
     }
 
@@ -963,7 +958,7 @@ enum Dialog {
     OpenProject,
     SaveProject,
     ImportStyle,
-    Export(ExportFormat),
+    Export(MotionFormat),
 }
 
 /// What an edit does, for error messages ("Cannot split at frame 12: …").

@@ -72,9 +72,7 @@ impl Studio {
             UICommand::Undo => self.editor.can_undo(),
             UICommand::Redo => self.editor.can_redo(),
             UICommand::Duplicate | UICommand::Delete => !self.view.selection.is_empty(),
-            UICommand::ExportBvh | UICommand::ExportGlb | UICommand::ExportGltf => {
-                self.generation.result.is_some()
-            }
+            UICommand::Export(_) => self.generation.result.is_some(),
             _ => true,
         };
         let mut b = egui::Button::new(cmd.text());
@@ -90,10 +88,7 @@ impl Studio {
             b = b.selected(c);
         }
         let r = ui.add_enabled(enabled, b);
-        let r = if matches!(
-            cmd,
-            UICommand::ExportBvh | UICommand::ExportGlb | UICommand::ExportGltf
-        ) {
+        let r = if matches!(cmd, UICommand::Export(_)) {
             r.on_disabled_hover_text("Generate the motion first")
         } else {
             r

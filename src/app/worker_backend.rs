@@ -125,7 +125,7 @@ impl GenerationBackend for WorkerBackend {
         Some(self.shared.status.lock().expect("status lock").clone())
     }
 
-    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle {
+    fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle<GenerationEvent> {
         let (tx, rx) = mpsc::channel();
         let cancel = Arc::new(AtomicBool::new(false));
         let flag = cancel.clone();

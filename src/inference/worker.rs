@@ -118,17 +118,20 @@ pub enum JobEvent {
     Cancelled,
 }
 
-/// A started job: its events and a cancel flag.
-pub struct JobHandle {
-    pub events: Receiver<JobEvent>,
+/// A started job: its events and a cancel flag its runner polls between steps. The worker's jobs send
+/// [`JobEvent`]s; the app's generation backends send their own events through the same handle.
+pub struct JobHandle<E> {
+    pub events: Receiver<E>,
     pub cancel: Arc<AtomicBool>,
 }
 
-impl JobHandle {
+impl<E> JobHandle<E> {
     pub fn cancel(&self) {
         self.cancel.store(true, Ordering::Relaxed);
     }
+}
 
+impl JobHandle<JobEvent> {
     /// Blocks until the job ends, passing every event to `f`; returns the last one.
     pub fn wait(self, mut f: impl FnMut(&JobEvent)) -> JobEvent {
         for e in self.events.iter() {
@@ -144,7 +147,7 @@ impl JobHandle {
     }
 }
 
-/// Called after every event is sent (the app passes `ctx.request_repaint`).
+/// Called after every event is sent, so the receiver wakes up (the app passes `ctx.request_repaint`).
 pub type Notify = Arc<dyn Fn() + Send + Sync>;
 
 struct Job {
@@ -198,12 +201,12 @@ impl Worker {
         &self.model
     }
 
-    pub fn start(&self, request: JobRequest) -> JobHandle {
+    pub fn start(&self, request: JobRequest) -> JobHandle<JobEvent> {
         self.start_notify(request, None)
     }
 
     /// [`Self::start`], calling `notify` after each event.
-    pub fn start_notify(&self, request: JobRequest, notify: Option<Notify>) -> JobHandle {
+    pub fn start_notify(&self, request: JobRequest, notify: Option<Notify>) -> JobHandle<JobEvent> {
         self.start_with(request, Arc::new(AtomicBool::new(false)), notify)
     }
 
@@ -213,7 +216,7 @@ impl Worker {
         request: JobRequest,
         cancel: Arc<AtomicBool>,
         notify: Option<Notify>,
-    ) -> JobHandle {
+    ) -> JobHandle<JobEvent> {
         let (tx, rx) = mpsc::channel();
         let job = Job {
             request,

@@ -9,7 +9,7 @@ pub mod retarget;
 pub use error::IoError;
 
 /// The formats motion is exported in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum MotionFormat {
     Bvh,
     Glb,
@@ -17,6 +17,17 @@ pub enum MotionFormat {
 }
 
 impl MotionFormat {
+    pub const ALL: [MotionFormat; 3] = [MotionFormat::Bvh, MotionFormat::Glb, MotionFormat::Gltf];
+
+    /// The format's usual name, as menus show it.
+    pub fn name(self) -> &'static str {
+        match self {
+            MotionFormat::Bvh => "BVH",
+            MotionFormat::Glb => "GLB",
+            MotionFormat::Gltf => "glTF",
+        }
+    }
+
     pub fn extension(self) -> &'static str {
         match self {
             MotionFormat::Bvh => "bvh",

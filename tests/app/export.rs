@@ -9,10 +9,11 @@ use std::time::Duration;
 
 use candle_core::Device;
 use egui_kittest::Harness;
-use flexmogen::app::commands::{AppCommand, ExportFormat, UICommand};
+use flexmogen::app::commands::{AppCommand, UICommand};
 use flexmogen::app::worker_backend::{ModelPaths, WorkerBackend};
 use flexmogen::app::{AppConfig, Studio};
 use flexmogen::inference::Model;
+use flexmogen::io::MotionFormat;
 use flexmogen::model::ModelConfig;
 
 fn assets() -> PathBuf {
@@ -77,7 +78,7 @@ fn app_export_equals_cli_generate_byte_for_byte() {
         s.generation.result.is_some() && !s.generation.is_running()
     });
 
-    for format in [ExportFormat::Bvh, ExportFormat::Glb, ExportFormat::Gltf] {
+    for format in MotionFormat::ALL {
         let ext = format.extension();
         let from_app = tmp.path().join(format!("app.{ext}"));
         send(&h, AppCommand::Export(format, Some(from_app.clone())));

@@ -25,7 +25,7 @@ impl GenerationBackend for Scripted {
     fn name(&self) -> &str {
         "scripted"
     }
-    fn start(&mut self, request: GenerationRequest, _notify: Notify) -> JobHandle {
+    fn start(&mut self, request: GenerationRequest, _notify: Notify) -> JobHandle<GenerationEvent> {
         let (tx, rx) = mpsc::channel();
         let cancel = Arc::new(AtomicBool::new(false));
         self.jobs
