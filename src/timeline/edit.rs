@@ -163,343 +163,426 @@ impl Timeline {
                 start,
                 end,
                 prompt,
-            } => {
-                let lane = LaneId::Text(track);
-                let frames = self.frames;
-                let t = self
-                    .text_tracks
-                    .get(track)
-                    .ok_or(EditError::UnknownLane(lane))?;
-                let (s, e) = fit_in_gap(&t.clips, frames, lane, start, end)?;
-                let id = self.alloc_id();
-                insert_sorted(
-                    &mut self.text_tracks[track].clips,
-                    TextClip {
-                        id,
-                        start: s,
-                        end: e,
-                        prompt,
-                    },
-                );
-                out.created.push(id);
-            }
+            } => self.edit_add_text_clip(track, start, end, prompt, &mut out)?,
             Edit::AddStyleClip {
                 lane,
                 start,
                 end,
                 reference,
                 strength,
-            } => {
-                if lane.is_text() {
-                    return Err(EditError::UnknownLane(lane));
-                }
-                let strength = check_strength(strength)?;
-                let frames = self.frames;
-                let clips = &self.style_lane(lane).expect("style lane").clips;
-                let (s, e) = fit_in_gap(clips, frames, lane, start, end)?;
-                let id = self.alloc_id();
-                let reference = self.normalize_reference(reference);
-                insert_sorted(
-                    self.style_clips_of(lane),
-                    StyleClip {
-                        id,
-                        start: s,
-                        end: e,
-                        reference,
-                        strength,
-                    },
-                );
-                out.created.push(id);
-            }
-            Edit::Move { ids, delta } => {
-                let set = self.known(&ids)?;
-                let frames = i64::from(self.frames);
-                let (mut lo, mut hi) = (i64::MIN, i64::MAX);
-                each_lane_mut!(self, |lane, clips| {
-                    let (l, h) = move_bounds(clips, &set, frames);
-                    lo = lo.max(l);
-                    hi = hi.min(h);
-                });
-                let d = delta.clamp(lo, hi);
-                if d != 0 {
-                    each_lane_mut!(self, |lane, clips| {
-                        for c in clips.iter_mut().filter(|c| set.contains(&c.id())) {
-                            let (s, e) = (i64::from(c.start()) + d, i64::from(c.end()) + d);
-                            c.set(s as u32, e as u32);
-                        }
-                    });
-                }
-                out.delta = d;
-            }
-            Edit::ResizeStart { id, new } => {
-                self.known(&[id])?;
-                each_lane_mut!(self, |lane, clips| {
-                    if let Some(i) = clips.iter().position(|c| c.id() == id) {
-                        let lo = if i > 0 { clips[i - 1].end() } else { 0 };
-                        let hi = clips[i].end() - MIN_CLIP_FRAMES;
-                        let s = new.clamp(i64::from(lo), i64::from(hi)) as u32;
-                        let e = clips[i].end();
-                        clips[i].set(s, e);
-                    }
-                });
-            }
-            Edit::ResizeEnd { id, new } => {
-                self.known(&[id])?;
-                let frames = self.frames;
-                each_lane_mut!(self, |lane, clips| {
-                    if let Some(i) = clips.iter().position(|c| c.id() == id) {
-                        let lo = clips[i].start() + MIN_CLIP_FRAMES;
-                        let hi = clips.get(i + 1).map_or(frames, |n| n.start());
-                        let e = new.clamp(i64::from(lo), i64::from(hi)) as u32;
-                        let s = clips[i].start();
-                        clips[i].set(s, e);
-                    }
-                });
-            }
-            Edit::SplitAt { ids, frame } => {
-                let splittable = |(s, e): (u32, u32)| {
-                    frame >= s + MIN_CLIP_FRAMES && frame + MIN_CLIP_FRAMES <= e
-                };
-                let targets: Vec<ClipId> = match ids {
-                    Some(ids) => {
-                        self.known(&ids)?;
-                        for &id in &ids {
-                            let (_, c) = self.clip(id).expect("known");
-                            if !splittable((c.start(), c.end())) {
-                                return Err(EditError::CannotSplit { id, frame });
-                            }
-                        }
-                        ids
-                    }
-                    None => {
-                        let v: Vec<ClipId> = self
-                            .clips_at(frame)
-                            .into_iter()
-                            .filter(|&id| {
-                                let (_, c) = self.clip(id).expect("listed");
-                                splittable((c.start(), c.end()))
-                            })
-                            .collect();
-                        if v.is_empty() {
-                            return Err(EditError::NothingToSplit(frame));
-                        }
-                        v
-                    }
-                };
-                let mut seen = HashSet::new();
-                for id in targets {
-                    if !seen.insert(id) {
-                        continue;
-                    }
-                    let new_id = self.alloc_id();
-                    each_lane_mut!(self, |lane, clips| {
-                        if let Some(i) = clips.iter().position(|c| c.id() == id) {
-                            let mut right = clips[i].clone();
-                            right.set_id(new_id);
-                            right.set(frame, clips[i].end());
-                            let s = clips[i].start();
-                            clips[i].set(s, frame);
-                            clips.insert(i + 1, right);
-                        }
-                    });
-                    out.created.push(new_id);
-                }
-            }
-            Edit::Duplicate { ids } => {
-                let set = self.known(&ids)?;
-                let frames = i64::from(self.frames);
-                let (mut lo, mut hi) = (i64::MAX, i64::MIN);
-                let mut candidates = Vec::new();
-                each_lane_mut!(self, |lane, clips| {
-                    for c in clips.iter().filter(|c| set.contains(&c.id())) {
-                        lo = lo.min(i64::from(c.start()));
-                        hi = hi.max(i64::from(c.end()));
-                        for o in clips.iter() {
-                            candidates.push(i64::from(o.end()) - i64::from(c.start()));
-                        }
-                    }
-                });
-                let span = hi - lo;
-                candidates.push(span);
-                candidates.retain(|&o| o >= span);
-                candidates.sort_unstable();
-                candidates.dedup();
-                let fits = |tl: &mut Timeline, off: i64| {
-                    let mut ok = true;
-                    each_lane_mut!(tl, |lane, clips| {
-                        ok &= copies_fit(clips, &set, off, frames);
-                    });
-                    ok
-                };
-                let Some(off) = candidates.into_iter().find(|&o| fits(self, o)) else {
-                    return Err(EditError::NoRoom {
-                        lane: self.clip(ids[0]).expect("known").0,
-                        start: lo + span,
-                        end: hi + span,
-                    });
-                };
-                // Ids in the order given, so the caller can pair copies with originals.
-                let mut order: Vec<ClipId> = Vec::new();
-                for id in ids {
-                    if !order.contains(&id) {
-                        order.push(id);
-                    }
-                }
-                for id in order {
-                    let new_id = self.alloc_id();
-                    each_lane_mut!(self, |lane, clips| {
-                        if let Some(c) = clips.iter().find(|c| c.id() == id) {
-                            let mut copy = c.clone();
-                            copy.set_id(new_id);
-                            copy.set(
-                                (i64::from(c.start()) + off) as u32,
-                                (i64::from(c.end()) + off) as u32,
-                            );
-                            insert_sorted(clips, copy);
-                        }
-                    });
-                    out.created.push(new_id);
-                }
-            }
-            Edit::Delete { ids } => {
-                let set = self.known(&ids)?;
-                each_lane_mut!(self, |lane, clips| {
-                    clips.retain(|c| !set.contains(&c.id()));
-                });
-                let mut order: Vec<ClipId> = Vec::new();
-                for id in ids {
-                    if !order.contains(&id) {
-                        order.push(id);
-                    }
-                }
-                out.removed = order;
-            }
-            Edit::SetPrompt { id, prompt } => {
-                self.known(&[id])?;
-                let c = self
-                    .text_tracks
-                    .iter_mut()
-                    .flat_map(|t| t.clips.iter_mut())
-                    .find(|c| c.id == id)
-                    .ok_or(EditError::NotText(id))?;
-                c.prompt = prompt;
-            }
-            Edit::SetStrength { ids, strength } => {
-                let strength = check_strength(strength)?;
-                for c in self.style_targets(&ids)? {
-                    c.strength = strength;
-                }
-            }
-            Edit::SetReference { ids, reference } => {
-                let reference = self.normalize_reference(reference);
-                for c in self.style_targets(&ids)? {
-                    c.reference = reference.clone();
-                }
-            }
-            Edit::MoveToLane { ids, lane } => {
-                let set = self.known(&ids)?;
-                match lane {
-                    LaneId::Text(i) if i >= self.text_tracks.len() => {
-                        return Err(EditError::UnknownLane(lane))
-                    }
-                    _ => {}
-                }
-                for &id in &ids {
-                    let (from, _) = self.clip(id).expect("known");
-                    if from.is_text() != lane.is_text() {
-                        return Err(EditError::WrongLane { id, lane });
-                    }
-                }
-                let mut texts = Vec::new();
-                let mut styles = Vec::new();
-                for t in &mut self.text_tracks {
-                    take_ids(&mut t.clips, &set, &mut texts);
-                }
-                take_ids(&mut self.style.clips, &set, &mut styles);
-                for p in crate::motion::rig::BodyPart::ALL {
-                    take_ids(&mut self.parts.get_mut(p).clips, &set, &mut styles);
-                }
-                let ok = match lane {
-                    LaneId::Text(i) => put_all(&mut self.text_tracks[i].clips, texts),
-                    _ => put_all(self.style_clips_of(lane), styles),
-                };
-                if let Err((s, e)) = ok {
-                    return Err(EditError::NoRoom {
-                        lane,
-                        start: s.into(),
-                        end: e.into(),
-                    });
-                }
-            }
+            } => self.edit_add_style_clip(lane, start, end, reference, strength, &mut out)?,
+            Edit::Move { ids, delta } => self.edit_move(ids, delta, &mut out)?,
+            Edit::ResizeStart { id, new } => self.edit_resize_start(id, new)?,
+            Edit::ResizeEnd { id, new } => self.edit_resize_end(id, new)?,
+            Edit::SplitAt { ids, frame } => self.edit_split_at(ids, frame, &mut out)?,
+            Edit::Duplicate { ids } => self.edit_duplicate(ids, &mut out)?,
+            Edit::Delete { ids } => self.edit_delete(ids, &mut out)?,
+            Edit::SetPrompt { id, prompt } => self.edit_set_prompt(id, prompt)?,
+            Edit::SetStrength { ids, strength } => self.edit_set_strength(ids, strength)?,
+            Edit::SetReference { ids, reference } => self.edit_set_reference(ids, reference)?,
+            Edit::MoveToLane { ids, lane } => self.edit_move_to_lane(ids, lane)?,
             Edit::SetMute { lane, muted } => *self.flags_mut(lane)?.0 = muted,
             Edit::SetSolo { lane, solo } => *self.flags_mut(lane)?.1 = solo,
             Edit::AddTextTrack { name } => self.text_tracks.push(TextTrack::new(name)),
-            Edit::RemoveTextTrack { index } => {
-                if index >= self.text_tracks.len() {
-                    return Err(EditError::UnknownLane(LaneId::Text(index)));
-                }
-                if self.text_tracks.len() == 1 {
-                    return Err(EditError::LastTextTrack);
-                }
-                let t = self.text_tracks.remove(index);
-                out.removed = t.clips.iter().map(|c| c.id).collect();
-            }
-            Edit::RenameTextTrack { index, name } => {
-                self.text_tracks
-                    .get_mut(index)
-                    .ok_or(EditError::UnknownLane(LaneId::Text(index)))?
-                    .name = name;
-            }
-            Edit::SetLoop { region } => {
-                self.loop_region = match region {
-                    None => None,
-                    Some((s, e)) => {
-                        let (s, e) = (s.min(e), s.max(e).min(self.frames));
-                        if s >= e {
-                            return Err(EditError::Invalid(format!(
-                                "loop region [{s}, {e}) is empty within {} frames",
-                                self.frames
-                            )));
-                        }
-                        Some((s, e))
-                    }
-                };
-            }
-            Edit::SetLength { frames } => {
-                if !(MIN_CLIP_FRAMES..=MAX_FRAMES).contains(&frames) {
-                    return Err(EditError::Invalid(format!(
-                        "length {frames} outside {MIN_CLIP_FRAMES}..={MAX_FRAMES} frames"
-                    )));
-                }
-                self.frames = frames;
-                let mut removed = Vec::new();
-                each_lane_mut!(self, |lane, clips| {
-                    for c in clips.iter_mut() {
-                        if c.end() > frames {
-                            let s = c.start();
-                            c.set(s, frames.max(s));
-                        }
-                    }
-                    clips.retain(|c| {
-                        let keep = c.end() >= c.start() + MIN_CLIP_FRAMES;
-                        if !keep {
-                            removed.push(c.id());
-                        }
-                        keep
-                    });
-                });
-                out.removed = removed;
-                self.loop_region = self.loop_region.and_then(|(s, e)| {
-                    let e = e.min(frames);
-                    (s < e).then_some((s, e))
-                });
-            }
+            Edit::RemoveTextTrack { index } => self.edit_remove_text_track(index, &mut out)?,
+            Edit::RenameTextTrack { index, name } => self.edit_rename_text_track(index, name)?,
+            Edit::SetLoop { region } => self.edit_set_loop(region)?,
+            Edit::SetLength { frames } => self.edit_set_length(frames, &mut out)?,
             Edit::SetSampler(s) => {
                 s.validate().map_err(EditError::Invalid)?;
                 self.sampler = s;
             }
         }
         Ok(out)
+    }
+
+    /// [`Edit::AddTextClip`].
+    fn edit_add_text_clip(
+        &mut self,
+        track: usize,
+        start: i64,
+        end: i64,
+        prompt: String,
+        out: &mut Applied,
+    ) -> Result<()> {
+        let lane = LaneId::Text(track);
+        let frames = self.frames;
+        let t = self
+            .text_tracks
+            .get(track)
+            .ok_or(EditError::UnknownLane(lane))?;
+        let (s, e) = fit_in_gap(&t.clips, frames, lane, start, end)?;
+        let id = self.alloc_id();
+        insert_sorted(
+            &mut self.text_tracks[track].clips,
+            TextClip {
+                id,
+                start: s,
+                end: e,
+                prompt,
+            },
+        );
+        out.created.push(id);
+        Ok(())
+    }
+
+    /// [`Edit::AddStyleClip`].
+    fn edit_add_style_clip(
+        &mut self,
+        lane: LaneId,
+        start: i64,
+        end: i64,
+        reference: PathBuf,
+        strength: f32,
+        out: &mut Applied,
+    ) -> Result<()> {
+        if lane.is_text() {
+            return Err(EditError::UnknownLane(lane));
+        }
+        let strength = check_strength(strength)?;
+        let frames = self.frames;
+        let clips = &self.style_lane(lane).expect("style lane").clips;
+        let (s, e) = fit_in_gap(clips, frames, lane, start, end)?;
+        let id = self.alloc_id();
+        let reference = self.normalize_reference(reference);
+        insert_sorted(
+            self.style_clips_of(lane),
+            StyleClip {
+                id,
+                start: s,
+                end: e,
+                reference,
+                strength,
+            },
+        );
+        out.created.push(id);
+        Ok(())
+    }
+
+    /// [`Edit::Move`].
+    fn edit_move(&mut self, ids: Vec<ClipId>, delta: i64, out: &mut Applied) -> Result<()> {
+        let set = self.known(&ids)?;
+        let frames = i64::from(self.frames);
+        let (mut lo, mut hi) = (i64::MIN, i64::MAX);
+        each_lane_mut!(self, |lane, clips| {
+            let (l, h) = move_bounds(clips, &set, frames);
+            lo = lo.max(l);
+            hi = hi.min(h);
+        });
+        let d = delta.clamp(lo, hi);
+        if d != 0 {
+            each_lane_mut!(self, |lane, clips| {
+                for c in clips.iter_mut().filter(|c| set.contains(&c.id())) {
+                    let (s, e) = (i64::from(c.start()) + d, i64::from(c.end()) + d);
+                    c.set(s as u32, e as u32);
+                }
+            });
+        }
+        out.delta = d;
+        Ok(())
+    }
+
+    /// [`Edit::ResizeStart`].
+    fn edit_resize_start(&mut self, id: ClipId, new: i64) -> Result<()> {
+        self.known(&[id])?;
+        each_lane_mut!(self, |lane, clips| {
+            if let Some(i) = clips.iter().position(|c| c.id() == id) {
+                let lo = if i > 0 { clips[i - 1].end() } else { 0 };
+                let hi = clips[i].end() - MIN_CLIP_FRAMES;
+                let s = new.clamp(i64::from(lo), i64::from(hi)) as u32;
+                let e = clips[i].end();
+                clips[i].set(s, e);
+            }
+        });
+        Ok(())
+    }
+
+    /// [`Edit::ResizeEnd`].
+    fn edit_resize_end(&mut self, id: ClipId, new: i64) -> Result<()> {
+        self.known(&[id])?;
+        let frames = self.frames;
+        each_lane_mut!(self, |lane, clips| {
+            if let Some(i) = clips.iter().position(|c| c.id() == id) {
+                let lo = clips[i].start() + MIN_CLIP_FRAMES;
+                let hi = clips.get(i + 1).map_or(frames, |n| n.start());
+                let e = new.clamp(i64::from(lo), i64::from(hi)) as u32;
+                let s = clips[i].start();
+                clips[i].set(s, e);
+            }
+        });
+        Ok(())
+    }
+
+    /// [`Edit::SplitAt`].
+    fn edit_split_at(
+        &mut self,
+        ids: Option<Vec<ClipId>>,
+        frame: u32,
+        out: &mut Applied,
+    ) -> Result<()> {
+        let splittable =
+            |(s, e): (u32, u32)| frame >= s + MIN_CLIP_FRAMES && frame + MIN_CLIP_FRAMES <= e;
+        let targets: Vec<ClipId> = match ids {
+            Some(ids) => {
+                self.known(&ids)?;
+                for &id in &ids {
+                    let (_, c) = self.clip(id).expect("known");
+                    if !splittable((c.start(), c.end())) {
+                        return Err(EditError::CannotSplit { id, frame });
+                    }
+                }
+                ids
+            }
+            None => {
+                let v: Vec<ClipId> = self
+                    .clips_at(frame)
+                    .into_iter()
+                    .filter(|&id| {
+                        let (_, c) = self.clip(id).expect("listed");
+                        splittable((c.start(), c.end()))
+                    })
+                    .collect();
+                if v.is_empty() {
+                    return Err(EditError::NothingToSplit(frame));
+                }
+                v
+            }
+        };
+        let mut seen = HashSet::new();
+        for id in targets {
+            if !seen.insert(id) {
+                continue;
+            }
+            let new_id = self.alloc_id();
+            each_lane_mut!(self, |lane, clips| {
+                if let Some(i) = clips.iter().position(|c| c.id() == id) {
+                    let mut right = clips[i].clone();
+                    right.set_id(new_id);
+                    right.set(frame, clips[i].end());
+                    let s = clips[i].start();
+                    clips[i].set(s, frame);
+                    clips.insert(i + 1, right);
+                }
+            });
+            out.created.push(new_id);
+        }
+        Ok(())
+    }
+
+    /// [`Edit::Duplicate`].
+    fn edit_duplicate(&mut self, ids: Vec<ClipId>, out: &mut Applied) -> Result<()> {
+        let set = self.known(&ids)?;
+        let frames = i64::from(self.frames);
+        let (mut lo, mut hi) = (i64::MAX, i64::MIN);
+        let mut candidates = Vec::new();
+        each_lane_mut!(self, |lane, clips| {
+            for c in clips.iter().filter(|c| set.contains(&c.id())) {
+                lo = lo.min(i64::from(c.start()));
+                hi = hi.max(i64::from(c.end()));
+                for o in clips.iter() {
+                    candidates.push(i64::from(o.end()) - i64::from(c.start()));
+                }
+            }
+        });
+        let span = hi - lo;
+        candidates.push(span);
+        candidates.retain(|&o| o >= span);
+        candidates.sort_unstable();
+        candidates.dedup();
+        let fits = |tl: &mut Timeline, off: i64| {
+            let mut ok = true;
+            each_lane_mut!(tl, |lane, clips| {
+                ok &= copies_fit(clips, &set, off, frames);
+            });
+            ok
+        };
+        let Some(off) = candidates.into_iter().find(|&o| fits(self, o)) else {
+            return Err(EditError::NoRoom {
+                lane: self.clip(ids[0]).expect("known").0,
+                start: lo + span,
+                end: hi + span,
+            });
+        };
+        // Ids in the order given, so the caller can pair copies with originals.
+        let mut order: Vec<ClipId> = Vec::new();
+        for id in ids {
+            if !order.contains(&id) {
+                order.push(id);
+            }
+        }
+        for id in order {
+            let new_id = self.alloc_id();
+            each_lane_mut!(self, |lane, clips| {
+                if let Some(c) = clips.iter().find(|c| c.id() == id) {
+                    let mut copy = c.clone();
+                    copy.set_id(new_id);
+                    copy.set(
+                        (i64::from(c.start()) + off) as u32,
+                        (i64::from(c.end()) + off) as u32,
+                    );
+                    insert_sorted(clips, copy);
+                }
+            });
+            out.created.push(new_id);
+        }
+        Ok(())
+    }
+
+    /// [`Edit::Delete`].
+    fn edit_delete(&mut self, ids: Vec<ClipId>, out: &mut Applied) -> Result<()> {
+        let set = self.known(&ids)?;
+        each_lane_mut!(self, |lane, clips| {
+            clips.retain(|c| !set.contains(&c.id()));
+        });
+        let mut order: Vec<ClipId> = Vec::new();
+        for id in ids {
+            if !order.contains(&id) {
+                order.push(id);
+            }
+        }
+        out.removed = order;
+        Ok(())
+    }
+
+    /// [`Edit::SetPrompt`].
+    fn edit_set_prompt(&mut self, id: ClipId, prompt: String) -> Result<()> {
+        self.known(&[id])?;
+        let c = self
+            .text_tracks
+            .iter_mut()
+            .flat_map(|t| t.clips.iter_mut())
+            .find(|c| c.id == id)
+            .ok_or(EditError::NotText(id))?;
+        c.prompt = prompt;
+        Ok(())
+    }
+
+    /// [`Edit::SetStrength`].
+    fn edit_set_strength(&mut self, ids: Vec<ClipId>, strength: f32) -> Result<()> {
+        let strength = check_strength(strength)?;
+        for c in self.style_targets(&ids)? {
+            c.strength = strength;
+        }
+        Ok(())
+    }
+
+    /// [`Edit::SetReference`].
+    fn edit_set_reference(&mut self, ids: Vec<ClipId>, reference: PathBuf) -> Result<()> {
+        let reference = self.normalize_reference(reference);
+        for c in self.style_targets(&ids)? {
+            c.reference = reference.clone();
+        }
+        Ok(())
+    }
+
+    /// [`Edit::MoveToLane`].
+    fn edit_move_to_lane(&mut self, ids: Vec<ClipId>, lane: LaneId) -> Result<()> {
+        let set = self.known(&ids)?;
+        match lane {
+            LaneId::Text(i) if i >= self.text_tracks.len() => {
+                return Err(EditError::UnknownLane(lane))
+            }
+            _ => {}
+        }
+        for &id in &ids {
+            let (from, _) = self.clip(id).expect("known");
+            if from.is_text() != lane.is_text() {
+                return Err(EditError::WrongLane { id, lane });
+            }
+        }
+        let mut texts = Vec::new();
+        let mut styles = Vec::new();
+        for t in &mut self.text_tracks {
+            take_ids(&mut t.clips, &set, &mut texts);
+        }
+        take_ids(&mut self.style.clips, &set, &mut styles);
+        for p in crate::motion::rig::BodyPart::ALL {
+            take_ids(&mut self.parts.get_mut(p).clips, &set, &mut styles);
+        }
+        let ok = match lane {
+            LaneId::Text(i) => put_all(&mut self.text_tracks[i].clips, texts),
+            _ => put_all(self.style_clips_of(lane), styles),
+        };
+        if let Err((s, e)) = ok {
+            return Err(EditError::NoRoom {
+                lane,
+                start: s.into(),
+                end: e.into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// [`Edit::RemoveTextTrack`].
+    fn edit_remove_text_track(&mut self, index: usize, out: &mut Applied) -> Result<()> {
+        if index >= self.text_tracks.len() {
+            return Err(EditError::UnknownLane(LaneId::Text(index)));
+        }
+        if self.text_tracks.len() == 1 {
+            return Err(EditError::LastTextTrack);
+        }
+        let t = self.text_tracks.remove(index);
+        out.removed = t.clips.iter().map(|c| c.id).collect();
+        Ok(())
+    }
+
+    /// [`Edit::RenameTextTrack`].
+    fn edit_rename_text_track(&mut self, index: usize, name: String) -> Result<()> {
+        self.text_tracks
+            .get_mut(index)
+            .ok_or(EditError::UnknownLane(LaneId::Text(index)))?
+            .name = name;
+        Ok(())
+    }
+
+    /// [`Edit::SetLoop`].
+    fn edit_set_loop(&mut self, region: Option<(u32, u32)>) -> Result<()> {
+        self.loop_region = match region {
+            None => None,
+            Some((s, e)) => {
+                let (s, e) = (s.min(e), s.max(e).min(self.frames));
+                if s >= e {
+                    return Err(EditError::Invalid(format!(
+                        "loop region [{s}, {e}) is empty within {} frames",
+                        self.frames
+                    )));
+                }
+                Some((s, e))
+            }
+        };
+        Ok(())
+    }
+
+    /// [`Edit::SetLength`].
+    fn edit_set_length(&mut self, frames: u32, out: &mut Applied) -> Result<()> {
+        if !(MIN_CLIP_FRAMES..=MAX_FRAMES).contains(&frames) {
+            return Err(EditError::Invalid(format!(
+                "length {frames} outside {MIN_CLIP_FRAMES}..={MAX_FRAMES} frames"
+            )));
+        }
+        self.frames = frames;
+        let mut removed = Vec::new();
+        each_lane_mut!(self, |lane, clips| {
+            for c in clips.iter_mut() {
+                if c.end() > frames {
+                    let s = c.start();
+                    c.set(s, frames.max(s));
+                }
+            }
+            clips.retain(|c| {
+                let keep = c.end() >= c.start() + MIN_CLIP_FRAMES;
+                if !keep {
+                    removed.push(c.id());
+                }
+                keep
+            });
+        });
+        out.removed = removed;
+        self.loop_region = self.loop_region.and_then(|(s, e)| {
+            let e = e.min(frames);
+            (s < e).then_some((s, e))
+        });
+        Ok(())
     }
 
     /// All ids must exist; returns them as a set.
