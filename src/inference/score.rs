@@ -23,7 +23,7 @@
 //!   and index. Nothing panics.
 
 use crate::model::text::{TextEmbedding, TEXT_DIM};
-use crate::motion::rig::BodyPart;
+use crate::motion::rig::{BodyPart, PerPart};
 use std::collections::HashMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -93,49 +93,8 @@ pub struct StyleInterval<C = StyleCode> {
     pub strength: f32,
 }
 
-/// One style lane per body part, named as in the project file's `parts`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct PartLanes<C = StyleCode> {
-    pub legs: Vec<StyleInterval<C>>,
-    pub spine: Vec<StyleInterval<C>>,
-    pub left_arm: Vec<StyleInterval<C>>,
-    pub right_arm: Vec<StyleInterval<C>>,
-    pub root: Vec<StyleInterval<C>>,
-}
-
-impl<C> Default for PartLanes<C> {
-    fn default() -> Self {
-        Self {
-            legs: Vec::new(),
-            spine: Vec::new(),
-            left_arm: Vec::new(),
-            right_arm: Vec::new(),
-            root: Vec::new(),
-        }
-    }
-}
-
-impl<C> PartLanes<C> {
-    pub fn lane(&self, part: BodyPart) -> &[StyleInterval<C>] {
-        match part {
-            BodyPart::Legs => &self.legs,
-            BodyPart::Spine => &self.spine,
-            BodyPart::LeftArm => &self.left_arm,
-            BodyPart::RightArm => &self.right_arm,
-            BodyPart::Root => &self.root,
-        }
-    }
-
-    pub fn lane_mut(&mut self, part: BodyPart) -> &mut Vec<StyleInterval<C>> {
-        match part {
-            BodyPart::Legs => &mut self.legs,
-            BodyPart::Spine => &mut self.spine,
-            BodyPart::LeftArm => &mut self.left_arm,
-            BodyPart::RightArm => &mut self.right_arm,
-            BodyPart::Root => &mut self.root,
-        }
-    }
-}
+/// One style lane per body part.
+pub type PartLanes<C = StyleCode> = PerPart<Vec<StyleInterval<C>>>;
 
 /// What the timeline compiles into: plain intervals over `frames` frames, style given as codes.
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -323,7 +282,7 @@ impl Score {
         // Style: the whole-body track and each lane, then per slot lane → track → none.
         let mut tracks: Vec<(String, &[StyleInterval])> = vec![("style".into(), &input.style)];
         for part in BodyPart::ALL {
-            tracks.push((format!("parts.{}", part.name()), input.parts.lane(part)));
+            tracks.push((format!("parts.{}", part.name()), &input.parts[part]));
         }
         for (name, ivs) in &tracks {
             check_style(name, ivs)?;
@@ -343,7 +302,7 @@ impl Score {
         )?;
         let mut lanes = HashMap::new();
         for part in BodyPart::ALL {
-            let lane = input.parts.lane(part);
+            let lane = &input.parts[part];
             let name = format!("parts.{}", part.name());
             lanes.insert(
                 part,
@@ -498,7 +457,7 @@ impl ClipScoreInput {
         let style = convert(&self.style)?;
         let mut parts = PartLanes::default();
         for part in BodyPart::ALL {
-            *parts.lane_mut(part) = convert(self.parts.lane(part))?;
+            parts[part] = convert(&self.parts[part])?;
         }
         Ok(ScoreInput {
             frames: self.frames,

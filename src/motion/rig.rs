@@ -88,6 +88,39 @@ pub enum BodyPart {
     Root,
 }
 
+/// One value per body part, indexed by [`BodyPart`]: the one container behind the document's part
+/// lanes, the Score's and the compiled timeline's.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Hash)]
+pub struct PerPart<T>(pub [T; 5]);
+
+impl<T> PerPart<T> {
+    pub fn from_fn(mut f: impl FnMut(BodyPart) -> T) -> Self {
+        PerPart(BodyPart::ALL.map(&mut f))
+    }
+
+    /// `(part, value)` in [`BodyPart::ALL`] order.
+    pub fn iter(&self) -> impl Iterator<Item = (BodyPart, &T)> {
+        BodyPart::ALL.into_iter().zip(self.0.iter())
+    }
+
+    pub fn map<U>(&self, mut f: impl FnMut(BodyPart, &T) -> U) -> PerPart<U> {
+        PerPart::from_fn(|p| f(p, &self[p]))
+    }
+}
+
+impl<T> std::ops::Index<BodyPart> for PerPart<T> {
+    type Output = T;
+    fn index(&self, p: BodyPart) -> &T {
+        &self.0[p.index()]
+    }
+}
+
+impl<T> std::ops::IndexMut<BodyPart> for PerPart<T> {
+    fn index_mut(&mut self, p: BodyPart) -> &mut T {
+        &mut self.0[p.index()]
+    }
+}
+
 impl BodyPart {
     pub const ALL: [BodyPart; 5] = [
         BodyPart::Legs,
@@ -96,6 +129,11 @@ impl BodyPart {
         BodyPart::RightArm,
         BodyPart::Root,
     ];
+
+    /// Position in [`Self::ALL`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
 
     pub fn name(self) -> &'static str {
         match self {

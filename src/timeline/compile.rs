@@ -8,7 +8,7 @@
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use crate::motion::rig::BodyPart;
+use crate::motion::rig::{BodyPart, PerPart};
 
 use super::document::{StyleTrack, Timeline};
 use crate::inference::SamplerSettings;
@@ -38,12 +38,8 @@ pub struct CompiledTimeline {
     pub text: Vec<TextInterval>,
     /// Whole-body style.
     pub style: Vec<StyleInterval>,
-    /// Per part lane, in [`BodyPart::ALL`] order; only the lane's own clips (see [`Self::style_at`]).
-    pub parts: [Vec<StyleInterval>; 5],
-}
-
-fn part_index(p: BodyPart) -> usize {
-    BodyPart::ALL.iter().position(|&q| q == p).expect("in ALL")
+    /// Per part lane; only the lane's own clips (see [`Self::style_at`]).
+    pub parts: PerPart<Vec<StyleInterval>>,
 }
 
 fn at<T, F: Fn(&T) -> (u32, u32)>(v: &[T], frame: u32, span: F) -> Option<&T> {
@@ -53,7 +49,7 @@ fn at<T, F: Fn(&T) -> (u32, u32)>(v: &[T], frame: u32, span: F) -> Option<&T> {
 
 impl CompiledTimeline {
     pub fn part(&self, p: BodyPart) -> &[StyleInterval] {
-        &self.parts[part_index(p)]
+        &self.parts[p]
     }
 
     /// The prompt in force at `frame`.
@@ -98,7 +94,7 @@ impl Timeline {
     /// Where several active text tracks have a clip, the lowest index (the top) wins.
     pub fn compile(&self) -> CompiledTimeline {
         let text_solo = self.text_tracks.iter().any(|t| t.solo);
-        let style_solo = self.style.solo || BodyPart::ALL.iter().any(|&p| self.parts.get(p).solo);
+        let style_solo = self.style.solo || self.parts.0.iter().any(|t| t.solo);
 
         // Text: per frame, the top active track's clip; then run-length encode by clip identity, so a
         // clip partly covered by a higher track yields its visible pieces.
@@ -151,7 +147,7 @@ impl Timeline {
             sampler: self.sampler,
             text,
             style: style_of(&self.style),
-            parts: BodyPart::ALL.map(|p| style_of(self.parts.get(p))),
+            parts: self.parts.map(|_, t| style_of(t)),
         }
     }
 }

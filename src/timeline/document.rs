@@ -4,7 +4,7 @@
 use crate::inference::SamplerSettings;
 use std::path::{Path, PathBuf};
 
-use crate::motion::rig::BodyPart;
+use crate::motion::rig::{BodyPart, PerPart};
 
 use super::{MAX_FRAMES, MIN_CLIP_FRAMES};
 use crate::motion::FPS;
@@ -95,36 +95,7 @@ pub struct StyleTrack {
 }
 
 /// The five body-part lanes, each a style track that overrides the whole-body track for its part.
-#[derive(Clone, Debug, PartialEq, Default)]
-pub struct PartLanes {
-    pub legs: StyleTrack,
-    pub spine: StyleTrack,
-    pub left_arm: StyleTrack,
-    pub right_arm: StyleTrack,
-    pub root: StyleTrack,
-}
-
-impl PartLanes {
-    pub fn get(&self, part: BodyPart) -> &StyleTrack {
-        match part {
-            BodyPart::Legs => &self.legs,
-            BodyPart::Spine => &self.spine,
-            BodyPart::LeftArm => &self.left_arm,
-            BodyPart::RightArm => &self.right_arm,
-            BodyPart::Root => &self.root,
-        }
-    }
-
-    pub(crate) fn get_mut(&mut self, part: BodyPart) -> &mut StyleTrack {
-        match part {
-            BodyPart::Legs => &mut self.legs,
-            BodyPart::Spine => &mut self.spine,
-            BodyPart::LeftArm => &mut self.left_arm,
-            BodyPart::RightArm => &mut self.right_arm,
-            BodyPart::Root => &mut self.root,
-        }
-    }
-}
+pub type PartLanes = PerPart<StyleTrack>;
 
 /// A clip seen through its lane, for code that does not care about the clip kind.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -207,7 +178,7 @@ macro_rules! each_lane_mut {
         for __p in $crate::motion::rig::BodyPart::ALL {
             #[allow(unused_variables)]
             let $lane = $crate::timeline::LaneId::Part(__p);
-            let $clips = &mut $tl.parts.get_mut(__p).clips;
+            let $clips = &mut $tl.parts[__p].clips;
             $body
         }
     }};
@@ -328,7 +299,7 @@ impl Timeline {
         &self.parts
     }
     pub fn part_lane(&self, part: BodyPart) -> &StyleTrack {
-        self.parts.get(part)
+        &self.parts[part]
     }
     pub fn loop_region(&self) -> Option<(u32, u32)> {
         self.loop_region
@@ -353,7 +324,7 @@ impl Timeline {
         match lane {
             LaneId::Text(_) => None,
             LaneId::Style => Some(&self.style),
-            LaneId::Part(p) => Some(self.parts.get(p)),
+            LaneId::Part(p) => Some(&self.parts[p]),
         }
     }
 
@@ -447,7 +418,7 @@ impl Timeline {
     /// Every style clip: whole-body track, then the part lanes in [`BodyPart::ALL`] order.
     pub fn style_clips(&self) -> impl Iterator<Item = &StyleClip> {
         std::iter::once(&self.style)
-            .chain(BodyPart::ALL.map(|p| self.parts.get(p)))
+            .chain(self.parts.0.iter())
             .flat_map(|t| t.clips.iter())
     }
 
@@ -460,18 +431,10 @@ impl Timeline {
     }
 
     pub(crate) fn style_clips_mut(&mut self) -> impl Iterator<Item = &mut StyleClip> {
-        let parts = &mut self.parts;
-        self.style.clips.iter_mut().chain(
-            [
-                &mut parts.legs,
-                &mut parts.spine,
-                &mut parts.left_arm,
-                &mut parts.right_arm,
-                &mut parts.root,
-            ]
-            .into_iter()
-            .flat_map(|t| t.clips.iter_mut()),
-        )
+        self.style
+            .clips
+            .iter_mut()
+            .chain(self.parts.0.iter_mut().flat_map(|t| t.clips.iter_mut()))
     }
 
     pub(crate) fn alloc_id(&mut self) -> ClipId {

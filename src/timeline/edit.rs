@@ -497,7 +497,7 @@ impl Timeline {
         }
         take_ids(&mut self.style.clips, &set, &mut styles);
         for p in crate::motion::rig::BodyPart::ALL {
-            take_ids(&mut self.parts.get_mut(p).clips, &set, &mut styles);
+            take_ids(&mut self.parts[p].clips, &set, &mut styles);
         }
         let ok = match lane {
             LaneId::Text(i) => put_all(&mut self.text_tracks[i].clips, texts),
@@ -599,7 +599,7 @@ impl Timeline {
     fn style_clips_of(&mut self, lane: LaneId) -> &mut Vec<StyleClip> {
         match lane {
             LaneId::Style => &mut self.style.clips,
-            LaneId::Part(p) => &mut self.parts.get_mut(p).clips,
+            LaneId::Part(p) => &mut self.parts[p].clips,
             LaneId::Text(_) => unreachable!("callers check for text lanes"),
         }
     }
@@ -628,7 +628,7 @@ impl Timeline {
                 .ok_or(EditError::UnknownLane(lane)),
             LaneId::Style => Ok((&mut self.style.muted, &mut self.style.solo)),
             LaneId::Part(p) => {
-                let t = self.parts.get_mut(p);
+                let t = &mut self.parts[p];
                 Ok((&mut t.muted, &mut t.solo))
             }
         }

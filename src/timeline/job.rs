@@ -35,7 +35,7 @@ impl CompiledTimeline {
         };
         let mut parts = PartLanes::default();
         for p in BodyPart::ALL {
-            *parts.lane_mut(p) = style(self.part(p));
+            parts[p] = style(self.part(p));
         }
         ClipScoreInput {
             frames: self.frames as usize,

@@ -297,7 +297,7 @@ fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
         ..FileLanes::default()
     };
     for p in BodyPart::ALL {
-        let t = tl.parts.get(p);
+        let t = &tl.parts[p];
         *parts.get_mut(p) = style(t);
         *lanes.part(p) = flags(None, "", t.muted, t.solo);
     }
@@ -535,7 +535,7 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
     };
     tl.style = fill(style, &mut tl);
     for (p, lane) in BodyPart::ALL.into_iter().zip(parts) {
-        *tl.parts.get_mut(p) = fill(lane, &mut tl);
+        tl.parts[p] = fill(lane, &mut tl);
     }
     if let Some([s, e]) = f.loop_region {
         if s < 0 || e <= s || e > i64::from(frames) {

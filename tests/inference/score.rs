@@ -2,6 +2,7 @@
 
 use flexmogen::inference::score::*;
 use flexmogen::model::text::{TextEmbedding, TEXT_DIM};
+use flexmogen::motion::rig::BodyPart;
 use std::path::{Path, PathBuf};
 
 use crate::common::{fake_embedding, FakeText};
@@ -165,8 +166,8 @@ fn style_slots_follow_lane_then_track_then_none() {
         style: vec![style(0, 200, w, 1.0)],
         ..Default::default()
     };
-    input.parts.left_arm = vec![style(100, 300, l, 1.0)];
-    input.parts.root = vec![style(0, 40, r, 1.0)];
+    input.parts[BodyPart::LeftArm] = vec![style(100, 300, l, 1.0)];
+    input.parts[BodyPart::Root] = vec![style(0, 40, r, 1.0)];
     let s = compile(&input);
     for k in 0..100 {
         for part in StyleSlot::ALL {
@@ -230,7 +231,7 @@ fn legs_lane_fills_both_leg_slots_at_their_code_positions() {
         frames: 16,
         ..Default::default()
     };
-    input.parts.legs = vec![style(0, 16, StyleCode(c), 1.0)];
+    input.parts[BodyPart::Legs] = vec![style(0, 16, StyleCode(c), 1.0)];
     let s = compile(&input);
     for k in 0..s.tokens {
         assert!(s.has_part_style(k, StyleSlot::LeftLeg));
@@ -272,7 +273,7 @@ fn strength_zero_equals_no_style_and_scales_from_null() {
     // A strength-0 clip on a lane removes style from that part despite the whole-body track.
     let mut lane_off = base.clone();
     lane_off.style = vec![style(0, 80, c, 1.0)];
-    lane_off.parts.spine = vec![style(0, 80, code(5.0), 0.0)];
+    lane_off.parts[BodyPart::Spine] = vec![style(0, 80, code(5.0), 0.0)];
     let s = compile(&lane_off);
     for k in 0..20 {
         for part in StyleSlot::ALL {
@@ -307,17 +308,17 @@ fn bad_intervals_are_rejected_or_clamped() {
         frames: 40,
         ..Default::default()
     };
-    lane.parts.left_arm = vec![style(0, 40, code(1.0), f32::NAN)];
+    lane.parts[BodyPart::LeftArm] = vec![style(0, 40, code(1.0), f32::NAN)];
     let e = err(lane.clone());
     assert!(
         e.to_string().starts_with("parts.left_arm[0]: strength"),
         "{e}"
     );
-    lane.parts.left_arm = vec![style(0, 40, code(1.0), -1.0)];
+    lane.parts[BodyPart::LeftArm] = vec![style(0, 40, code(1.0), -1.0)];
     assert!(matches!(err(lane.clone()), ScoreError::BadStrength { .. }));
     let mut nan = code(1.0);
     nan.0[7] = f32::INFINITY;
-    lane.parts.left_arm = vec![style(0, 40, nan, 1.0)];
+    lane.parts[BodyPart::LeftArm] = vec![style(0, 40, nan, 1.0)];
     assert!(matches!(err(lane), ScoreError::BadCode { .. }));
 
     // Out of range: clamped to the sequence.
@@ -359,7 +360,7 @@ fn diff_finds_exactly_the_edited_range() {
 
     // A lane clip on one part over [300, 320): tokens 75..80.
     let mut lane = input.clone();
-    lane.parts.right_arm = vec![style(300, 320, code(2.0), 1.0)];
+    lane.parts[BodyPart::RightArm] = vec![style(300, 320, code(2.0), 1.0)];
     assert_eq!(a.diff(&compile(&lane)), Some(75..80));
 
     // Strength change only.
@@ -381,7 +382,7 @@ fn slice_takes_token_rows() {
         style: vec![style(20, 60, code(1.0), 1.0)],
         ..Default::default()
     };
-    input.parts.legs = vec![style(0, 100, code(3.0), 1.0)];
+    input.parts[BodyPart::Legs] = vec![style(0, 100, code(3.0), 1.0)];
     let s = compile(&input);
     let part = s.slice(10..20).unwrap();
     assert_eq!(part.tokens, 10);
@@ -431,16 +432,16 @@ fn clip_paths_resolve_once_per_clip() {
         style: vec![iv(0, 400, "styles/elderly.bvh")],
         ..Default::default()
     };
-    input.parts.left_arm = vec![iv(100, 300, "styles/active.bvh")];
-    input.parts.spine = vec![iv(0, 100, "styles/elderly.bvh")];
+    input.parts[BodyPart::LeftArm] = vec![iv(100, 300, "styles/active.bvh")];
+    input.parts[BodyPart::Spine] = vec![iv(0, 100, "styles/elderly.bvh")];
     let mut coder = FakeCoder::default();
     let resolved = input.resolve(&mut coder).unwrap();
     assert_eq!(coder.asked.len(), 2);
     assert_eq!(resolved.style[0].code, code(1.0));
-    assert_eq!(resolved.parts.left_arm[0].code, code(2.0));
-    assert_eq!(resolved.parts.left_arm[0].start, 100);
+    assert_eq!(resolved.parts[BodyPart::LeftArm][0].code, code(2.0));
+    assert_eq!(resolved.parts[BodyPart::LeftArm][0].start, 100);
 
-    input.parts.root = vec![iv(0, 10, "styles/missing.bvh")];
+    input.parts[BodyPart::Root] = vec![iv(0, 10, "styles/missing.bvh")];
     let e = input.resolve(&mut FakeCoder::default()).unwrap_err();
     assert_eq!(
         e.to_string(),

@@ -6,6 +6,7 @@ use flexmogen::inference::score::*;
 use flexmogen::inference::worker::*;
 use flexmogen::inference::{Model, SamplerSettings};
 use flexmogen::model::ModelConfig;
+use flexmogen::motion::rig::BodyPart;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -185,7 +186,7 @@ fn style_codes_from_bvh_are_cached_and_usable() {
     let (plain, _) = done(w.start(request(24, 3, 0)).wait(|_| {}));
     let mut req = request(24, 3, 0);
     if let JobInput::Clips(c) = &mut req.input {
-        c.parts.legs = vec![StyleInterval {
+        c.parts[BodyPart::Legs] = vec![StyleInterval {
             start: 0,
             end: 24,
             code: path,

@@ -369,7 +369,7 @@ fn check_compiled(c: &CompiledTimeline) -> Result<(), TestCaseError> {
         .chain(
             c.parts
                 .iter()
-                .map(|v| v.iter().map(|s| (s.start, s.end)).collect()),
+                .map(|(_, v)| v.iter().map(|s| (s.start, s.end)).collect()),
         )
         .chain(std::iter::once(
             c.text.iter().map(|t| (t.start, t.end)).collect(),
