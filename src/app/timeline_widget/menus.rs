@@ -1,0 +1,222 @@
+//! Context menus: a lane's background, a clip, the ruler.
+
+use std::sync::mpsc::Sender;
+
+use eframe::egui::{self, Ui};
+
+use super::{
+    lane_title, send, AppCommand, ClipId, ClipRef, Ctx, Edit, InlineEdit, LaneId, TimelineView,
+    TimelineWidget, NEW_STYLE_FRAMES, NEW_TEXT_FRAMES,
+};
+
+impl TimelineWidget {
+    /// The right-click menu of a lane's background; `frame` is where it was opened.
+    pub(super) fn lane_menu(
+        &mut self,
+        ui: &mut Ui,
+        cx: &Ctx,
+        view: &TimelineView,
+        lane: LaneId,
+        frame: i64,
+    ) {
+        let (doc, library, tx) = (cx.doc, cx.library, cx.tx);
+        let (muted, solo) = doc.lane_flags(lane).unwrap_or((false, false));
+        match lane {
+            LaneId::Text(track) => {
+                if ui.button("Add text clip here").clicked() {
+                    send(
+                        tx,
+                        AppCommand::AddTextClipAndEdit {
+                            track,
+                            start: frame,
+                            end: frame + NEW_TEXT_FRAMES,
+                        },
+                    );
+                    ui.close();
+                }
+            }
+            _ => {
+                ui.menu_button("Add style clip here", |ui| {
+                    if library.usable().next().is_none() {
+                        ui.label("the library has no usable clips yet");
+                    }
+                    for e in library.usable() {
+                        if ui.button(&e.name).clicked() {
+                            send(
+                                tx,
+                                AppCommand::Edit(Edit::AddStyleClip {
+                                    lane,
+                                    start: frame,
+                                    end: frame + NEW_STYLE_FRAMES,
+                                    reference: e.path.clone(),
+                                    strength: 1.0,
+                                }),
+                            );
+                            ui.close();
+                        }
+                    }
+                });
+            }
+        }
+        if ui.button("Split at playhead").clicked() {
+            send(
+                tx,
+                AppCommand::Edit(Edit::SplitAt {
+                    ids: None,
+                    frame: view.playhead,
+                }),
+            );
+            ui.close();
+        }
+        ui.separator();
+        mute_lane_entry(ui, lane, muted, tx);
+        if ui
+            .button(if solo { "Unsolo lane" } else { "Solo lane" })
+            .clicked()
+        {
+            send(tx, AppCommand::Edit(Edit::SetSolo { lane, solo: !solo }));
+            ui.close();
+        }
+        if lane.is_text() {
+            ui.separator();
+            if ui.button("Add text track").clicked() {
+                let name = format!("Text {}", doc.text_tracks().len() + 1);
+                send(tx, AppCommand::Edit(Edit::AddTextTrack { name }));
+                ui.close();
+            }
+            if let LaneId::Text(index) = lane {
+                if ui
+                    .add_enabled(
+                        doc.text_tracks().len() > 1,
+                        egui::Button::new("Remove this track"),
+                    )
+                    .clicked()
+                {
+                    send(tx, AppCommand::Edit(Edit::RemoveTextTrack { index }));
+                    ui.close();
+                }
+            }
+        }
+    }
+
+    /// The right-click menu of a clip (acting on the selection when the clip is in it).
+    pub(super) fn clip_menu(
+        &mut self,
+        ui: &mut Ui,
+        cx: &Ctx,
+        view: &TimelineView,
+        lane: LaneId,
+        clip: &ClipRef<'_>,
+    ) {
+        let (doc, library, tx) = (cx.doc, cx.library, cx.tx);
+        let ids: Vec<ClipId> = if view.selection.contains(&clip.id()) {
+            view.selected()
+        } else {
+            vec![clip.id()]
+        };
+        let ph = view.playhead;
+        let can_split = ph >= clip.start() + crate::timeline::MIN_CLIP_FRAMES
+            && ph + crate::timeline::MIN_CLIP_FRAMES <= clip.end();
+        if let ClipRef::Text(t) = clip {
+            if ui.button("Edit prompt").clicked() {
+                self.editing = Some(InlineEdit::new(t.id, t.prompt.clone()));
+                ui.close();
+            }
+        }
+        if ui
+            .add_enabled(can_split, egui::Button::new("Split at playhead"))
+            .clicked()
+        {
+            send(
+                tx,
+                AppCommand::Edit(Edit::SplitAt {
+                    ids: Some(vec![clip.id()]),
+                    frame: ph,
+                }),
+            );
+            ui.close();
+        }
+        if ui.button("Duplicate").clicked() {
+            send(tx, AppCommand::Edit(Edit::Duplicate { ids: ids.clone() }));
+            ui.close();
+        }
+        if ui.button("Delete").clicked() {
+            send(tx, AppCommand::Edit(Edit::Delete { ids: ids.clone() }));
+            ui.close();
+        }
+        if let ClipRef::Style(s) = clip {
+            ui.separator();
+            ui.menu_button("Set style reference", |ui| {
+                for e in library.usable() {
+                    let current = doc.resolve_reference(&s.reference) == e.path;
+                    if ui
+                        .add(egui::Button::new(&e.name).selected(current))
+                        .clicked()
+                    {
+                        send(
+                            tx,
+                            AppCommand::Edit(Edit::SetReference {
+                                ids: vec![clip.id()],
+                                reference: e.path.clone(),
+                            }),
+                        );
+                        ui.close();
+                    }
+                }
+            });
+            ui.menu_button("Move to lane", |ui| {
+                for target in doc
+                    .lanes()
+                    .into_iter()
+                    .filter(|l| !l.is_text() && *l != lane)
+                {
+                    if ui.button(lane_title(doc, target)).clicked() {
+                        send(
+                            tx,
+                            AppCommand::Edit(Edit::MoveToLane {
+                                ids: vec![clip.id()],
+                                lane: target,
+                            }),
+                        );
+                        ui.close();
+                    }
+                }
+            });
+        }
+        ui.separator();
+        let (muted, _) = doc.lane_flags(lane).unwrap_or((false, false));
+        mute_lane_entry(ui, lane, muted, tx);
+    }
+}
+
+/// The ruler's right-click menu: clear the loop region.
+pub(super) fn ruler_menu(ui: &mut Ui, cx: &Ctx) {
+    if ui
+        .add_enabled(
+            cx.doc.loop_region().is_some(),
+            egui::Button::new("Clear loop region"),
+        )
+        .clicked()
+    {
+        send(cx.tx, AppCommand::Edit(Edit::SetLoop { region: None }));
+        ui.close();
+    }
+    ui.label(egui::RichText::new("Shift+drag in the ruler sets a loop").weak());
+}
+
+/// The "Mute lane" / "Unmute lane" entry of the lane and clip context menus.
+fn mute_lane_entry(ui: &mut egui::Ui, lane: LaneId, muted: bool, tx: &Sender<AppCommand>) {
+    if ui
+        .button(if muted { "Unmute lane" } else { "Mute lane" })
+        .clicked()
+    {
+        send(
+            tx,
+            AppCommand::Edit(Edit::SetMute {
+                lane,
+                muted: !muted,
+            }),
+        );
+        ui.close();
+    }
+}
