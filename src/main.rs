@@ -6,35 +6,6 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// `flexmogen eval --style-term`: which style direction the guidance adds (`Guidance::style_given_text`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum StyleTerm {
-    /// w_s (G(c,s) − G(c,∅))
-    GivenText,
-    /// w_s (G(∅,s) − G(∅,∅)), the paper's
-    Paper,
-}
-
-impl Default for StyleTerm {
-    fn default() -> Self {
-        if flexmogen::inference::diffusion::Guidance::RECOMMENDED.style_given_text {
-            StyleTerm::GivenText
-        } else {
-            StyleTerm::Paper
-        }
-    }
-}
-
-/// `flexmogen eval --only`: one part of the report.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum EvalOnly {
-    /// The decoder alone: real clips through the VAE, judged as in the single-style tables.
-    Vae,
-    /// Manners the generator never trained on: SRA on the withheld styles (with --withheld-styles)
-    /// and manner retrieval of unseen references.
-    Unseen,
-}
-
 #[derive(Parser)]
 #[command(
     name = "flexmogen",
@@ -72,57 +43,7 @@ enum Command {
     /// Train one stage of the model (vae → style → t2m → sam; classifiers for evaluation).
     Train(cli::TrainArgs),
     /// DESIGN.md's evaluation protocol: writes a Markdown report.
-    Eval {
-        #[arg(long)]
-        model: PathBuf,
-        #[arg(long)]
-        data: PathBuf,
-        /// classifiers.safetensors (from `train classifiers`); default MODEL/classifiers.safetensors.
-        #[arg(long)]
-        classifiers: Option<PathBuf>,
-        /// Judges of both data sets' labels; default MODEL/classifiers_all.safetensors when it exists.
-        /// Adds their SRA and content columns and judges dataset 1's new actions.
-        #[arg(long)]
-        classifiers_all: Option<PathBuf>,
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long, default_value_t = 8)]
-        cases: usize,
-        #[arg(long, default_value_t = 3)]
-        seeds: u64,
-        #[arg(long, default_value_t = 20)]
-        steps: usize,
-        /// Only 200-frame sequences (quick check).
-        #[arg(long)]
-        quick: bool,
-        /// Content guidance w_c of the generated rows.
-        #[arg(long, default_value_t = flexmogen::inference::diffusion::Guidance::RECOMMENDED.w_content)]
-        wc: f32,
-        /// Style guidance w_s of the generated rows (the No-style row uses 0).
-        #[arg(long, default_value_t = flexmogen::inference::diffusion::Guidance::RECOMMENDED.w_style)]
-        ws: f32,
-        /// Judge generated motion without the foot-contact cleanup the app applies.
-        #[arg(long)]
-        no_foot_lock: bool,
-        /// The style term of the guidance: the style direction with the prompt present (default), or
-        /// the paper's, without it.
-        #[arg(long, value_enum, default_value_t = StyleTerm::default())]
-        style_term: StyleTerm,
-        /// Also write one CSV line per two-style sequence (measures and per-window margins).
-        #[arg(long)]
-        details: Option<PathBuf>,
-        /// Judge cases drawn from the training split instead of the held-out ones (for choosing
-        /// sampler settings such as --ws without looking at the held-out clips).
-        #[arg(long)]
-        tune: bool,
-        /// Write only these sections: `vae` (the decoder alone: real clips through the VAE, no
-        /// generation) or `unseen` (the withheld styles and manner retrieval).
-        #[arg(long, value_enum)]
-        only: Option<EvalOnly>,
-        /// Styles withheld from a held-out-styles variant (comma-separated): report SRA on them.
-        #[arg(long, value_delimiter = ',')]
-        withheld_styles: Vec<String>,
-    },
+    Eval(cli::eval::EvalArgs),
     /// Generate motion from a project file, or from a prompt (and an optional style reference).
     ///
     /// Uses the weights in assets/models/default (random-initialized, with a warning, when missing).
@@ -285,7 +206,7 @@ fn main() -> ExitCode {
     if matches!(
         cli.command,
         None | Some(Command::Generate { .. })
-            | Some(Command::Eval { .. })
+            | Some(Command::Eval(_))
             | Some(Command::Bench { train: false, .. })
     ) {
         flexmogen::configure_inference_threads();
@@ -306,78 +227,7 @@ fn main() -> ExitCode {
             .map_err(Into::into)
             .map(|msg| eprintln!("{msg}")),
         Some(Command::Train(a)) => cli::train(a),
-        Some(Command::Eval {
-            model,
-            data,
-            classifiers,
-            classifiers_all,
-            out,
-            cases,
-            seeds,
-            steps,
-            quick,
-            wc,
-            ws,
-            no_foot_lock,
-            details,
-            tune,
-            style_term,
-            only,
-            withheld_styles,
-        }) => {
-            let withheld_styles = withheld_styles
-                .iter()
-                .map(|w| {
-                    flexmogen::io::dataset::STYLES
-                        .iter()
-                        .position(|s| s == w)
-                        .ok_or_else(|| anyhow::anyhow!("--withheld-styles: unknown style '{w}'"))
-                })
-                .collect::<anyhow::Result<Vec<usize>>>();
-            withheld_styles.and_then(|withheld_styles| {
-                let o = flexmogen::train::eval::EvalOptions {
-                    classifiers: classifiers
-                        .unwrap_or_else(|| model.join("classifiers.safetensors")),
-                    classifiers_all: classifiers_all.or_else(|| {
-                        Some(model.join("classifiers_all.safetensors")).filter(|p| p.exists())
-                    }),
-                    model,
-                    data,
-                    out,
-                    cases,
-                    seeds: (0..seeds).collect(),
-                    steps,
-                    single_lengths: if quick { vec![200] } else { vec![200, 400] },
-                    switch_lengths: if quick {
-                        vec![200]
-                    } else {
-                        vec![200, 400, 800]
-                    },
-                    guidance: flexmogen::inference::diffusion::Guidance {
-                        w_content: wc,
-                        w_style: ws,
-                        style_given_text: style_term == StyleTerm::GivenText,
-                    },
-                    foot_lock: !no_foot_lock,
-                    details,
-                    withheld_styles,
-                    sections: match only {
-                        None => flexmogen::train::eval::Sections::All,
-                        Some(EvalOnly::Vae) => flexmogen::train::eval::Sections::Vae,
-                        Some(EvalOnly::Unseen) => flexmogen::train::eval::Sections::Unseen,
-                    },
-                    splits: if tune {
-                        vec![flexmogen::io::dataset::Split::Train]
-                    } else {
-                        vec![
-                            flexmogen::io::dataset::Split::HeldOutTake,
-                            flexmogen::io::dataset::Split::HeldOutPair,
-                        ]
-                    },
-                };
-                flexmogen::train::eval::run(&o).map(|md| print!("{md}"))
-            })
-        }
+        Some(Command::Eval(a)) => cli::eval::eval(a),
         Some(Command::Generate {
             project,
             out,

@@ -15,6 +15,8 @@ const FLOORS: &[(&str, u32)] = &[
     ("timeline", 4),
     ("viewport", 4),
     ("app", 5),
+    // The binary's command line (`flexmogen::…` paths; nothing in the library names it).
+    ("cli", 6),
 ];
 
 fn floor(m: &str) -> Option<u32> {

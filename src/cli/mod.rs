@@ -1,6 +1,8 @@
 //! Command logic behind `flexmogen inspect` and `flexmogen convert`; `main.rs` only parses
 //! arguments. Every failure comes back as an `IoError`, which names the file.
 
+pub mod eval;
+
 use flexmogen::io::bvh::{self, BvhClip};
 use flexmogen::io::retarget::{self, RetargetReport};
 use flexmogen::io::{IoError, MotionFormat};
