@@ -383,7 +383,11 @@ impl IdCheck {
     }
 }
 
-fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, String> {
+/// A lane's clips as read, with the file's id (if any) beside each; ids are assigned afterwards.
+type ReadClips<C> = Vec<(Option<u64>, C)>;
+
+/// Version, fps, length and sampler of a file: the length in frames and the sampler settings.
+fn read_header(f: &FileProject) -> Result<(u32, SamplerSettings), String> {
     if f.version != VERSION {
         return Err(format!(
             "unsupported version {} (this build reads version {VERSION})",
@@ -401,7 +405,6 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
             f.frames
         ));
     }
-    let frames = f.frames as u32;
     let sampler = SamplerSettings {
         // Out of u32's range is out of 1..=MAX_STEPS too: validate names the value.
         steps: u32::try_from(f.sampler.steps).unwrap_or(u32::MAX),
@@ -411,61 +414,72 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
         foot_lock: f.sampler.foot_lock,
     };
     sampler.validate().map_err(|e| format!("sampler.{e}"))?;
+    Ok((f.frames as u32, sampler))
+}
 
+fn read_text_clips(
+    what: &str,
+    v: Vec<FileText>,
+    frames: u32,
+    ids: &mut IdCheck,
+) -> Result<ReadClips<TextClip>, String> {
+    let mut out = Vec::new();
+    for (i, c) in v.into_iter().enumerate() {
+        let w = format!("{what}[{i}]");
+        let (s, e) = interval(&w, c.start, c.end, frames)?;
+        out.push((
+            ids.check(&w, c.id)?,
+            TextClip {
+                id: ClipId(0),
+                start: s,
+                end: e,
+                prompt: c.prompt,
+            },
+        ));
+    }
+    sorted_lane(what, out, |(_, c)| (c.start, c.end))
+}
+
+fn read_style_clips(
+    what: &str,
+    v: Vec<FileStyle>,
+    frames: u32,
+    ids: &mut IdCheck,
+) -> Result<ReadClips<StyleClip>, String> {
+    let mut out = Vec::new();
+    for (i, c) in v.into_iter().enumerate() {
+        let w = format!("{what}[{i}]");
+        let (s, e) = interval(&w, c.start, c.end, frames)?;
+        if c.clip.trim().is_empty() {
+            return Err(format!("{w}: clip path is empty"));
+        }
+        if !(c.strength.is_finite() && (0.0..=MAX_STRENGTH).contains(&c.strength)) {
+            return Err(format!(
+                "{w}: strength {} outside 0..={MAX_STRENGTH}",
+                c.strength
+            ));
+        }
+        out.push((
+            ids.check(&w, c.id)?,
+            StyleClip {
+                id: ClipId(0),
+                start: s,
+                end: e,
+                reference: PathBuf::from(c.clip),
+                strength: c.strength,
+            },
+        ));
+    }
+    sorted_lane(what, out, |(_, c)| (c.start, c.end))
+}
+
+/// A style lane as read: mute, solo and its clips.
+type ReadStyleLane = (bool, bool, ReadClips<StyleClip>);
+
+fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, String> {
+    let (frames, sampler) = read_header(&f)?;
     // Ids: keep the file's (so selections and recovery survive), unique; number the rest afterwards.
     let mut ids = IdCheck::default();
-    let check_id = &mut ids;
-
-    let text_clips = |what: &str,
-                      v: Vec<FileText>,
-                      check_id: &mut IdCheck|
-     -> Result<Vec<(Option<u64>, TextClip)>, String> {
-        let mut out = Vec::new();
-        for (i, c) in v.into_iter().enumerate() {
-            let w = format!("{what}[{i}]");
-            let (s, e) = interval(&w, c.start, c.end, frames)?;
-            out.push((
-                check_id.check(&w, c.id)?,
-                TextClip {
-                    id: ClipId(0),
-                    start: s,
-                    end: e,
-                    prompt: c.prompt,
-                },
-            ));
-        }
-        sorted_lane(what, out, |(_, c)| (c.start, c.end))
-    };
-    let style_clips = |what: &str,
-                       v: Vec<FileStyle>,
-                       check_id: &mut IdCheck|
-     -> Result<Vec<(Option<u64>, StyleClip)>, String> {
-        let mut out = Vec::new();
-        for (i, c) in v.into_iter().enumerate() {
-            let w = format!("{what}[{i}]");
-            let (s, e) = interval(&w, c.start, c.end, frames)?;
-            if c.clip.trim().is_empty() {
-                return Err(format!("{w}: clip path is empty"));
-            }
-            if !(c.strength.is_finite() && (0.0..=MAX_STRENGTH).contains(&c.strength)) {
-                return Err(format!(
-                    "{w}: strength {} outside 0..={MAX_STRENGTH}",
-                    c.strength
-                ));
-            }
-            out.push((
-                check_id.check(&w, c.id)?,
-                StyleClip {
-                    id: ClipId(0),
-                    start: s,
-                    end: e,
-                    reference: PathBuf::from(c.clip),
-                    strength: c.strength,
-                },
-            ));
-        }
-        sorted_lane(what, out, |(_, c)| (c.start, c.end))
-    };
 
     let mut lanes = f.lanes;
     let flags = |o: Option<FileFlags>| o.unwrap_or_default();
@@ -474,7 +488,7 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
         first_flags.name.unwrap_or_else(|| "Text".into()),
         first_flags.muted,
         first_flags.solo,
-        text_clips("text", f.text, check_id)?,
+        read_text_clips("text", f.text, frames, &mut ids)?,
     )];
     for (i, t) in f.extra_text_tracks.into_iter().enumerate() {
         let what = format!("extra_text_tracks[{i}].clips");
@@ -482,14 +496,14 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
             t.name,
             t.muted,
             t.solo,
-            text_clips(&what, t.clips, check_id)?,
+            read_text_clips(&what, t.clips, frames, &mut ids)?,
         ));
     }
     let style_flags = flags(lanes.style.take());
     let style = (
         style_flags.muted,
         style_flags.solo,
-        style_clips("style", f.style, check_id)?,
+        read_style_clips("style", f.style, frames, &mut ids)?,
     );
     let mut parts_in = f.parts;
     let mut parts = Vec::new();
@@ -497,7 +511,11 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
         let fl = flags(lanes.part(p).take());
         let what = format!("parts.{}", p.name());
         let v = std::mem::take(parts_in.get_mut(p));
-        parts.push((fl.muted, fl.solo, style_clips(&what, v, check_id)?));
+        parts.push((
+            fl.muted,
+            fl.solo,
+            read_style_clips(&what, v, frames, &mut ids)?,
+        ));
     }
 
     let mut tl = Timeline::new(frames);
@@ -505,6 +523,24 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
     tl.sampler = sampler;
     let max_id = ids.used.iter().copied().max().unwrap_or(0);
     tl.next_id = f.next_id.unwrap_or(0).max(max_id + 1).max(1);
+    fill_lanes(&mut tl, text_tracks, style, parts);
+    if let Some([s, e]) = f.loop_region {
+        if s < 0 || e <= s || e > i64::from(frames) {
+            return Err(format!("loop [{s}, {e}) is not inside [0, {frames})"));
+        }
+        tl.loop_region = Some((s as u32, e as u32));
+    }
+    tl.check()?;
+    Ok(tl)
+}
+
+/// Puts the lanes as read into `tl`, giving clips without an id a fresh one (in file order).
+fn fill_lanes(
+    tl: &mut Timeline,
+    text_tracks: Vec<(String, bool, bool, ReadClips<TextClip>)>,
+    style: ReadStyleLane,
+    parts: Vec<ReadStyleLane>,
+) {
     let assign =
         |id: Option<u64>, tl: &mut Timeline| id.map(ClipId).unwrap_or_else(|| tl.alloc_id());
     tl.text_tracks.clear();
@@ -513,14 +549,12 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
         t.muted = muted;
         t.solo = solo;
         for (id, mut c) in clips {
-            c.id = assign(id, &mut tl);
+            c.id = assign(id, tl);
             t.clips.push(c);
         }
         tl.text_tracks.push(t);
     }
-    let fill = |(muted, solo, clips): (bool, bool, Vec<(Option<u64>, StyleClip)>),
-                tl: &mut Timeline|
-     -> StyleTrack {
+    let fill = |(muted, solo, clips): ReadStyleLane, tl: &mut Timeline| -> StyleTrack {
         StyleTrack {
             muted,
             solo,
@@ -533,18 +567,10 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
                 .collect(),
         }
     };
-    tl.style = fill(style, &mut tl);
+    tl.style = fill(style, tl);
     for (p, lane) in BodyPart::ALL.into_iter().zip(parts) {
-        tl.parts[p] = fill(lane, &mut tl);
+        tl.parts[p] = fill(lane, tl);
     }
-    if let Some([s, e]) = f.loop_region {
-        if s < 0 || e <= s || e > i64::from(frames) {
-            return Err(format!("loop [{s}, {e}) is not inside [0, {frames})"));
-        }
-        tl.loop_region = Some((s as u32, e as u32));
-    }
-    tl.check()?;
-    Ok(tl)
 }
 
 fn parse(text: &str, path: &Path) -> Result<FileProject, ProjectError> {
