@@ -1,0 +1,171 @@
+//! The generation controls (right, under the inspector): sampler settings, generate / stop, and the
+//! progress and backend of the running generation.
+
+use std::sync::mpsc::Sender;
+
+use eframe::egui::{self, RichText, Ui};
+
+use super::{gesture_or_edit, send, ERROR_RED};
+use crate::app::commands::{AppCommand, UICommand};
+use crate::app::generation::Progress;
+use crate::app::Studio;
+use crate::inference::{SamplerSettings, MAX_STEPS};
+use crate::timeline::Edit;
+
+impl Studio {
+    pub(super) fn generation_panel(&mut self, ui: &mut Ui, tx: &Sender<AppCommand>) {
+        ui.heading("Generation");
+        let s: SamplerSettings = *self.editor.timeline().sampler();
+        sampler_grid(ui, s, tx);
+        let mut foot_lock = s.foot_lock;
+        if ui
+            .checkbox(&mut foot_lock, "Clean up foot contacts")
+            .on_hover_text(
+                "Pin planted feet where they land and take their slide off the root's path",
+            )
+            .changed()
+        {
+            send(
+                tx,
+                AppCommand::Edit(Edit::SetSampler(SamplerSettings { foot_lock, ..s })),
+            );
+        }
+        self.run_controls(ui, tx);
+        self.generation_status(ui);
+    }
+
+    fn run_controls(&self, ui: &mut Ui, tx: &Sender<AppCommand>) {
+        let mut auto = self.generation.auto;
+        if ui
+            .checkbox(&mut auto, "Regenerate automatically after edits")
+            .changed()
+        {
+            send(tx, AppCommand::SetAutoGenerate(auto));
+        }
+        ui.horizontal(|ui| {
+            let running = self.generation.is_running();
+            let g = ui.add(
+                egui::Button::new(RichText::new("Generate").strong())
+                    .min_size(egui::vec2(90.0, 24.0)),
+            );
+            if g.on_hover_text("Generate the motion now (ctrl+G)")
+                .clicked()
+            {
+                send(tx, AppCommand::Ui(UICommand::Generate));
+            }
+            if ui
+                .add_enabled(running, egui::Button::new("Stop"))
+                .on_hover_text("Cancel the running generation")
+                .clicked()
+            {
+                send(tx, AppCommand::CancelGeneration);
+            }
+        });
+    }
+
+    /// Progress, or the auto-generation countdown, or the last result; then what was regenerated,
+    /// the last error and the backend.
+    fn generation_status(&self, ui: &mut Ui) {
+        let now = ui.input(|i| i.time);
+        if let Some(p) = self.generation.progress() {
+            ui.add(egui::ProgressBar::new(p.fraction()).text(progress_text(&p)));
+        } else if self.generation.is_running() {
+            ui.add(egui::ProgressBar::new(0.0).text("starting…"));
+        } else if let Some(w) = self.generation.pending_in(now) {
+            ui.add(egui::ProgressBar::new(0.0).text(format!("starting in {w:.1} s")));
+        } else if let Some(m) = &self.generation.result {
+            ui.label(format!("Done: {} frames.", m.num_frames()));
+        }
+        if let Some(r) = &self.generation.last_range {
+            ui.label(
+                RichText::new(format!("regenerating frames {}–{} only", r.start, r.end))
+                    .weak()
+                    .small(),
+            );
+        }
+        if let Some(e) = &self.generation.last_error {
+            ui.label(RichText::new(e).color(ERROR_RED));
+        }
+        ui.label(
+            RichText::new(format!("backend: {}", self.generation.backend_name()))
+                .weak()
+                .small(),
+        );
+        if let Some(line) = self.generation.backend_status() {
+            ui.label(RichText::new(line).weak().small());
+        }
+    }
+}
+
+/// Each value widget is `labelled_by` its row's label, so assistive tools name it by the setting.
+fn sampler_grid(ui: &mut Ui, s: SamplerSettings, tx: &Sender<AppCommand>) {
+    let d = SamplerSettings::default();
+    egui::Grid::new("sampler grid")
+        .num_columns(2)
+        .spacing([8.0, 6.0])
+        .show(ui, |ui| {
+            let l = ui.label("Steps");
+            let mut steps = s.steps;
+            let r = ui
+                .add(egui::DragValue::new(&mut steps).range(1..=MAX_STEPS))
+                .labelled_by(l.id);
+            gesture_or_edit(&r, Edit::SetSampler(SamplerSettings { steps, ..s }), tx);
+            ui.end_row();
+            let l = ui.label("Text weight").on_hover_text(format!(
+                "w_content: classifier-free guidance on the prompt \
+                     (recommended for the shipped model: {:.2})",
+                d.w_content
+            ));
+            let mut wc = s.w_content;
+            let r = ui
+                .add(
+                    egui::Slider::new(&mut wc, 0.0..=5.0)
+                        .show_value(false)
+                        .text(format!("{:.2}", s.w_content)),
+                )
+                .labelled_by(l.id);
+            gesture_or_edit(
+                &r,
+                Edit::SetSampler(SamplerSettings { w_content: wc, ..s }),
+                tx,
+            );
+            ui.end_row();
+            let l = ui.label("Style weight").on_hover_text(format!(
+                "w_style: classifier-free guidance on the style \
+                     (recommended for the shipped model: {:.2}; higher follows the references \
+                     more closely and switches styles more sharply, at some cost to the prompt)",
+                d.w_style
+            ));
+            let mut ws = s.w_style;
+            let r = ui
+                .add(
+                    egui::Slider::new(&mut ws, 0.0..=5.0)
+                        .show_value(false)
+                        .text(format!("{:.2}", s.w_style)),
+                )
+                .labelled_by(l.id);
+            gesture_or_edit(
+                &r,
+                Edit::SetSampler(SamplerSettings { w_style: ws, ..s }),
+                tx,
+            );
+            ui.end_row();
+            let l = ui.label("Seed");
+            ui.horizontal(|ui| {
+                let mut seed = s.seed;
+                let r = ui.add(egui::DragValue::new(&mut seed)).labelled_by(l.id);
+                gesture_or_edit(&r, Edit::SetSampler(SamplerSettings { seed, ..s }), tx);
+                if ui.button("New seed").clicked() {
+                    send(tx, AppCommand::NewSeed);
+                }
+            });
+            ui.end_row();
+        });
+}
+
+fn progress_text(p: &Progress) -> String {
+    match p.eta_seconds() {
+        Some(eta) => format!("step {}/{} · ETA {:.1} s", p.step, p.steps, eta),
+        None => format!("step {}/{}", p.step, p.steps),
+    }
+}

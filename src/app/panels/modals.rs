@@ -1,0 +1,92 @@
+//! The modal dialogs: restoring an autosave, unsaved changes, the shortcut list.
+
+use eframe::egui::{self, RichText, Ui};
+
+use super::send;
+use crate::app::commands::{AppCommand, Confirmation, BINDINGS};
+use crate::app::{Guarded, ModalState, Studio};
+
+impl Studio {
+    pub(in crate::app) fn modals(&mut self, ui: &mut Ui) {
+        let ctx = ui.ctx().clone();
+        let tx = self.tx.clone();
+        match &self.modal {
+            Some(ModalState::Recovery(r)) => {
+                let from = r
+                    .project
+                    .as_ref()
+                    .map_or("an unsaved project".to_string(), |p| {
+                        p.display().to_string()
+                    });
+                egui::Modal::new(egui::Id::unique("recovery modal")).show(&ctx, |ui| {
+                    ui.set_width(380.0);
+                    ui.heading("Restore unsaved work?");
+                    ui.label(format!(
+                        "FlexMoGen Studio did not close cleanly. An autosave of {from} was found."
+                    ));
+                    ui.add_space(8.0);
+                    ui.horizontal(|ui| {
+                        if ui.button("Restore").clicked() {
+                            send(&tx, AppCommand::Restore(true));
+                        }
+                        if ui.button("Discard").clicked() {
+                            send(&tx, AppCommand::Restore(false));
+                        }
+                    });
+                });
+            }
+            Some(ModalState::Unsaved(g)) => {
+                let what = match g {
+                    Guarded::New => "starting a new project",
+                    Guarded::Open(_) => "opening another project",
+                    Guarded::Quit => "quitting",
+                };
+                let r = egui::Modal::new(egui::Id::unique("unsaved modal")).show(&ctx, |ui| {
+                    ui.set_width(360.0);
+                    ui.heading("Unsaved changes");
+                    ui.label(format!("Save the changes to this project before {what}?"));
+                    ui.add_space(8.0);
+                    ui.horizontal(|ui| {
+                        if ui.button("Save").clicked() {
+                            send(&tx, AppCommand::Confirm(Confirmation::Save));
+                        }
+                        if ui.button("Discard").clicked() {
+                            send(&tx, AppCommand::Confirm(Confirmation::Discard));
+                        }
+                        if ui.button("Cancel").clicked() {
+                            send(&tx, AppCommand::Confirm(Confirmation::Cancel));
+                        }
+                    });
+                });
+                if r.should_close() {
+                    send(&tx, AppCommand::Confirm(Confirmation::Cancel));
+                }
+            }
+            Some(ModalState::Shortcuts) => {
+                let r = egui::Modal::new(egui::Id::unique("shortcuts modal")).show(&ctx, |ui| {
+                    ui.heading("Keyboard shortcuts");
+                    egui::Grid::new("shortcut grid")
+                        .striped(true)
+                        .show(ui, |ui| {
+                            for b in BINDINGS {
+                                ui.label(
+                                    RichText::new(ctx.format_shortcut(&b.shortcut)).monospace(),
+                                );
+                                ui.label(b.command.text());
+                                ui.end_row();
+                            }
+                        });
+                    ui.label(
+                        RichText::new("Single-key shortcuts are off while typing in a text field.")
+                            .weak(),
+                    );
+                    ui.button("Close").clicked()
+                });
+                if r.should_close() || r.inner {
+                    self.modal = None;
+                }
+            }
+            None => {}
+        }
+    }
+}
