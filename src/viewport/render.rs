@@ -62,64 +62,115 @@ impl Gpu {
             label: Some("viewport shaders"),
             source: wgpu::ShaderSource::Wgsl(include_str!("shaders.wgsl").into()),
         });
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("viewport globals"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<Globals>() as u64),
-                },
-                count: None,
-            }],
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("viewport"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let make = |label: &str,
-                    vs: &str,
-                    fs: &str,
-                    buffers: &[Option<wgpu::VertexBufferLayout>],
-                    blend: Option<wgpu::BlendState>,
-                    depth_write: bool,
-                    compare: wgpu::CompareFunction,
-                    cull: Option<wgpu::Face>| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(&pipeline_layout),
+        let layout = globals_layout(device);
+        let pipelines = PipelineFactory {
+            device,
+            layout: device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("viewport"),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            }),
+            module,
+            color_format,
+            sample_count,
+            depth_format,
+        };
+        let (sky, ground) = pipelines.background();
+        let overlay = pipelines.overlay();
+        let (capsule_opaque, capsule_ghost) = pipelines.capsules();
+        let mesh = CapsuleMeshes::new(device);
+        Gpu {
+            sample_count,
+            encode_srgb: !color_format.is_srgb(),
+            layout,
+            sky,
+            ground,
+            overlay,
+            capsule_opaque,
+            capsule_ghost,
+            mesh_vertices: mesh.vertices,
+            mesh_indices: mesh.indices,
+            mesh_index_count: mesh.index_count,
+            ghost_mesh: mesh.ghost,
+        }
+    }
+}
+
+/// One uniform buffer of [`Globals`], read by every stage of every pipeline.
+fn globals_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("viewport globals"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<Globals>() as u64),
+            },
+            count: None,
+        }],
+    })
+}
+
+/// What tells the viewport's pipelines apart; everything else is shared.
+struct PipelineSpec<'a> {
+    label: &'a str,
+    vs: &'a str,
+    fs: &'a str,
+    buffers: &'a [Option<wgpu::VertexBufferLayout<'a>>],
+    blend: Option<wgpu::BlendState>,
+    depth_write: bool,
+    compare: wgpu::CompareFunction,
+    cull: Option<wgpu::Face>,
+}
+
+/// What all the pipelines share: one shader module and layout, and egui's pass formats (see the
+/// module doc: they must match the pass we draw into).
+struct PipelineFactory<'a> {
+    device: &'a wgpu::Device,
+    layout: wgpu::PipelineLayout,
+    module: wgpu::ShaderModule,
+    color_format: wgpu::TextureFormat,
+    sample_count: u32,
+    depth_format: wgpu::TextureFormat,
+}
+
+impl PipelineFactory<'_> {
+    fn make(&self, spec: PipelineSpec) -> wgpu::RenderPipeline {
+        self.device
+            .create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(spec.label),
+                layout: Some(&self.layout),
                 vertex: wgpu::VertexState {
-                    module: &module,
-                    entry_point: Some(vs),
-                    buffers,
+                    module: &self.module,
+                    entry_point: Some(spec.vs),
+                    buffers: spec.buffers,
                     compilation_options: Default::default(),
                 },
                 primitive: wgpu::PrimitiveState {
                     topology: wgpu::PrimitiveTopology::TriangleList,
-                    cull_mode: cull,
+                    cull_mode: spec.cull,
                     ..Default::default()
                 },
                 depth_stencil: Some(wgpu::DepthStencilState {
-                    format: depth_format,
-                    depth_write_enabled: Some(depth_write),
-                    depth_compare: Some(compare),
+                    format: self.depth_format,
+                    depth_write_enabled: Some(spec.depth_write),
+                    depth_compare: Some(spec.compare),
                     stencil: Default::default(),
                     bias: Default::default(),
                 }),
                 multisample: wgpu::MultisampleState {
-                    count: sample_count,
+                    count: self.sample_count,
                     mask: !0,
                     alpha_to_coverage_enabled: false,
                 },
                 fragment: Some(wgpu::FragmentState {
-                    module: &module,
-                    entry_point: Some(fs),
+                    module: &self.module,
+                    entry_point: Some(spec.fs),
                     targets: &[Some(wgpu::ColorTargetState {
-                        format: color_format,
-                        blend,
+                        format: self.color_format,
+                        blend: spec.blend,
                         write_mask: wgpu::ColorWrites::ALL,
                     })],
                     compilation_options: Default::default(),
@@ -127,43 +178,58 @@ impl Gpu {
                 multiview_mask: None,
                 cache: None,
             })
-        };
-        use wgpu::CompareFunction::{Always, Less, LessEqual};
-        let sky = make(
-            "viewport sky",
-            "vs_sky",
-            "fs_sky",
-            &[],
-            None,
-            false,
-            Always,
-            None,
-        );
-        let ground = make(
-            "viewport ground",
-            "vs_ground",
-            "fs_ground",
-            &[],
-            None,
-            true,
-            LessEqual,
-            None,
-        );
+    }
+
+    /// Sky and ground grid: full-screen triangles with no vertex buffers. The sky ignores depth;
+    /// the ground writes it so the overlays and capsules sort against the floor.
+    fn background(&self) -> (wgpu::RenderPipeline, wgpu::RenderPipeline) {
+        use wgpu::CompareFunction::{Always, LessEqual};
+        let sky = self.make(PipelineSpec {
+            label: "viewport sky",
+            vs: "vs_sky",
+            fs: "fs_sky",
+            buffers: &[],
+            blend: None,
+            depth_write: false,
+            compare: Always,
+            cull: None,
+        });
+        let ground = self.make(PipelineSpec {
+            label: "viewport ground",
+            vs: "vs_ground",
+            fs: "fs_ground",
+            buffers: &[],
+            blend: None,
+            depth_write: true,
+            compare: LessEqual,
+            cull: None,
+        });
+        (sky, ground)
+    }
+
+    /// Shadows, trajectory and contacts: blended on the ground, writing no depth.
+    fn overlay(&self) -> wgpu::RenderPipeline {
         let overlay_layout = wgpu::VertexBufferLayout {
             array_stride: std::mem::size_of::<OverlayVertex>() as u64,
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32, 2 => Float32x2, 3 => Float32x4],
         };
-        let overlay = make(
-            "viewport overlay",
-            "vs_overlay",
-            "fs_overlay",
-            &[Some(overlay_layout)],
-            Some(PREMULTIPLIED),
-            false,
-            LessEqual,
-            None,
-        );
+        self.make(PipelineSpec {
+            label: "viewport overlay",
+            vs: "vs_overlay",
+            fs: "fs_overlay",
+            buffers: &[Some(overlay_layout)],
+            blend: Some(PREMULTIPLIED),
+            depth_write: false,
+            compare: wgpu::CompareFunction::LessEqual,
+            cull: None,
+        })
+    }
+
+    /// Opaque and ghost capsules: the unit mesh per vertex, one [`CapsuleInstance`] per bone or
+    /// joint.
+    fn capsules(&self) -> (wgpu::RenderPipeline, wgpu::RenderPipeline) {
+        use wgpu::CompareFunction::Less;
         let capsule_buffers = [
             Some(wgpu::VertexBufferLayout {
                 array_stride: std::mem::size_of::<CapsuleVertex>() as u64,
@@ -177,58 +243,65 @@ impl Gpu {
             }),
         ];
         let back = Some(wgpu::Face::Back);
-        let capsule_opaque = make(
-            "viewport bones",
-            "vs_capsule",
-            "fs_capsule",
-            &capsule_buffers,
-            None,
-            true,
-            Less,
-            back,
-        );
+        let opaque = self.make(PipelineSpec {
+            label: "viewport bones",
+            vs: "vs_capsule",
+            fs: "fs_capsule",
+            buffers: &capsule_buffers,
+            blend: None,
+            depth_write: true,
+            compare: Less,
+            cull: back,
+        });
         // Ghosts write depth too: each ghost then shows only its nearest surface, not a muddle of
         // every overlapping bone end.
-        let capsule_ghost = make(
-            "viewport ghosts",
-            "vs_capsule",
-            "fs_capsule",
-            &capsule_buffers,
-            Some(PREMULTIPLIED),
-            true,
-            Less,
-            back,
-        );
+        let ghost = self.make(PipelineSpec {
+            label: "viewport ghosts",
+            vs: "vs_capsule",
+            fs: "fs_capsule",
+            buffers: &capsule_buffers,
+            blend: Some(PREMULTIPLIED),
+            depth_write: true,
+            compare: Less,
+            cull: back,
+        });
+        (opaque, ghost)
+    }
+}
 
+/// The full capsule and the ghosts' coarser one in one vertex and one index buffer, so both draw
+/// from the same bindings.
+struct CapsuleMeshes {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    index_count: u32,
+    /// (first index, index count, base vertex) of the ghost capsule.
+    ghost: (u32, u32, i32),
+}
+
+impl CapsuleMeshes {
+    fn new(device: &wgpu::Device) -> CapsuleMeshes {
         let (mut verts, mut idx) = geometry::capsule_mesh(10, 3);
         let (ghost_verts, ghost_idx) = geometry::capsule_mesh(6, 2);
-        let ghost_mesh = (idx.len() as u32, ghost_idx.len() as u32, verts.len() as i32);
-        let mesh_index_count = idx.len() as u32;
+        let ghost = (idx.len() as u32, ghost_idx.len() as u32, verts.len() as i32);
+        let index_count = idx.len() as u32;
         verts.extend(ghost_verts);
         idx.extend(ghost_idx);
-        Gpu {
-            sample_count,
-            encode_srgb: !color_format.is_srgb(),
-            layout,
-            sky,
-            ground,
-            overlay,
-            capsule_opaque,
-            capsule_ghost,
-            mesh_vertices: buffer_with(
+        CapsuleMeshes {
+            vertices: buffer_with(
                 device,
                 "capsule vertices",
                 bytemuck::cast_slice(&verts),
                 wgpu::BufferUsages::VERTEX,
             ),
-            mesh_indices: buffer_with(
+            indices: buffer_with(
                 device,
                 "capsule indices",
                 bytemuck::cast_slice(&idx),
                 wgpu::BufferUsages::INDEX,
             ),
-            mesh_index_count,
-            ghost_mesh,
+            index_count,
+            ghost,
         }
     }
 }
