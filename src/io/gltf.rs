@@ -11,6 +11,7 @@ use crate::motion::Motion;
 use base64::Engine as _;
 use glam::{Mat4, Quat, Vec3};
 use gltf_json as json;
+use json::accessor::ComponentType;
 use json::validation::{Checked::Valid, USize64};
 use json::Index;
 use std::borrow::Cow;
@@ -248,12 +249,7 @@ fn bone_triangles(head: Vec3, tip: Option<Vec3>) -> Vec<[Vec3; 3]> {
 
 /// The glTF document (buffer 0 has no uri yet) and its binary buffer.
 fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
-    use json::accessor::{ComponentType as C, Type as T};
-    use json::buffer::Target;
     check(motion)?;
-    let sk = &motion.skeleton;
-    let n = sk.len();
-    let frames = motion.num_frames();
     let mut b = Builder {
         root: json::Root::default(),
         bin: Vec::new(),
@@ -266,8 +262,28 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
         min_version: None,
         version: "2.0".into(),
     };
+    push_joint_nodes(&mut b, motion);
+    // Bind pose = rest pose; the mesh lives in world space under an identity node.
+    let rest = motion.skeleton.rest_positions();
+    let mesh = push_bone_mesh(&mut b, motion, &rest);
+    push_skin_and_scene(&mut b, &rest, mesh);
+    push_animation(&mut b, motion)?;
+    while !b.bin.len().is_multiple_of(4) {
+        b.bin.push(0);
+    }
+    b.root.push(json::Buffer {
+        byte_length: USize64(b.bin.len() as u64),
+        name: None,
+        uri: None,
+        extensions: None,
+        extras: Default::default(),
+    });
+    Ok((b.root, b.bin))
+}
 
-    // Joint nodes: index = joint index; rest pose = offsets, identity rotation.
+/// Joint nodes come first, so node index = joint index; rest pose = offsets, identity rotation.
+fn push_joint_nodes(b: &mut Builder, motion: &Motion) {
+    let sk = &motion.skeleton;
     for (j, joint) in sk.joints.iter().enumerate() {
         let children: Vec<Index<json::Node>> =
             sk.children(j).map(|c| Index::new(c as u32)).collect();
@@ -278,55 +294,91 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
             ..Default::default()
         });
     }
+}
 
-    // Bind pose = rest pose; the mesh lives in world space under an identity node.
-    let rest = sk.rest_positions();
-    let mut positions: Vec<[f32; 3]> = Vec::new();
-    let mut normals: Vec<[f32; 3]> = Vec::new();
-    let mut joint_of: Vec<usize> = Vec::new();
+/// Vertices of every joint's bone shape at rest: positions, flat normals, and the joint each one
+/// belongs to (its only skin influence).
+struct BoneGeometry {
+    positions: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+    joint_of: Vec<usize>,
+}
+
+/// The bone shapes of all joints, at the rest positions `rest`.
+fn bone_geometry(motion: &Motion, rest: &[Vec3]) -> BoneGeometry {
+    let mut g = BoneGeometry {
+        positions: Vec::new(),
+        normals: Vec::new(),
+        joint_of: Vec::new(),
+    };
     for (j, &head) in rest.iter().enumerate() {
         for tri in bone_triangles(head, bone_tip(motion, j)) {
             let nrm = (tri[1] - tri[0])
                 .cross(tri[2] - tri[0])
                 .normalize_or(Vec3::Y);
             for p in tri {
-                positions.push(p.to_array());
-                normals.push(nrm.to_array());
-                joint_of.push(j);
+                g.positions.push(p.to_array());
+                g.normals.push(nrm.to_array());
+                g.joint_of.push(j);
             }
         }
     }
-    let nv = positions.len();
-    let pos_acc = b.accessor(
-        &f32_bytes(positions.iter().flatten().copied()),
-        Some(Target::ArrayBuffer),
-        nv,
-        C::F32,
-        T::Vec3,
-        Some(min_max(&positions)),
-        None,
-    );
-    let nrm_acc = b.accessor(
-        &f32_bytes(normals.iter().flatten().copied()),
-        Some(Target::ArrayBuffer),
-        nv,
-        C::F32,
-        T::Vec3,
-        None,
-        None,
-    );
-    // JOINTS_0: one influence; unused slots name joint 0 with weight 0, as the spec allows.
-    let (joints_bytes, joints_ct) = if n <= 256 {
+    g
+}
+
+/// JOINTS_0: one influence; unused slots name joint 0 with weight 0, as the spec allows. Bytes
+/// while every joint index fits in one, else shorts.
+fn joint_indices(joint_of: &[usize], num_joints: usize) -> (Vec<u8>, ComponentType) {
+    if num_joints <= 256 {
         let bytes: Vec<u8> = joint_of.iter().flat_map(|&j| [j as u8, 0, 0, 0]).collect();
-        (bytes, C::U8)
+        (bytes, ComponentType::U8)
     } else {
         let bytes: Vec<u8> = joint_of
             .iter()
             .flat_map(|&j| [j as u16, 0, 0, 0])
             .flat_map(u16::to_le_bytes)
             .collect();
-        (bytes, C::U16)
-    };
+        (bytes, ComponentType::U16)
+    }
+}
+
+/// Triangle indices `0..nv` (no vertex is shared): shorts where they fit, else ints.
+fn vertex_indices(nv: usize) -> (Vec<u8>, ComponentType) {
+    if nv <= u16::MAX as usize {
+        let bytes: Vec<u8> = (0..nv as u16).flat_map(u16::to_le_bytes).collect();
+        (bytes, ComponentType::U16)
+    } else {
+        let bytes: Vec<u8> = (0..nv as u32).flat_map(u32::to_le_bytes).collect();
+        (bytes, ComponentType::U32)
+    }
+}
+
+/// The skinned mesh of bone shapes (so DCC tools import an armature, not loose empties): its vertex
+/// accessors, then the mesh.
+fn push_bone_mesh(b: &mut Builder, motion: &Motion, rest: &[Vec3]) -> Index<json::Mesh> {
+    use json::accessor::{ComponentType as C, Type as T};
+    use json::buffer::Target;
+    let g = bone_geometry(motion, rest);
+    let nv = g.positions.len();
+    let pos_acc = b.accessor(
+        &f32_bytes(g.positions.iter().flatten().copied()),
+        Some(Target::ArrayBuffer),
+        nv,
+        C::F32,
+        T::Vec3,
+        Some(min_max(&g.positions)),
+        None,
+    );
+    let nrm_acc = b.accessor(
+        &f32_bytes(g.normals.iter().flatten().copied()),
+        Some(Target::ArrayBuffer),
+        nv,
+        C::F32,
+        T::Vec3,
+        None,
+        None,
+    );
+    let (joints_bytes, joints_ct) = joint_indices(&g.joint_of, motion.skeleton.len());
     let joints_acc = b.accessor(
         &joints_bytes,
         Some(Target::ArrayBuffer),
@@ -345,13 +397,7 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
         None,
         None,
     );
-    let (index_bytes, index_ct) = if nv <= u16::MAX as usize {
-        let bytes: Vec<u8> = (0..nv as u16).flat_map(u16::to_le_bytes).collect();
-        (bytes, C::U16)
-    } else {
-        let bytes: Vec<u8> = (0..nv as u32).flat_map(u32::to_le_bytes).collect();
-        (bytes, C::U32)
-    };
+    let (index_bytes, index_ct) = vertex_indices(nv);
     let index_acc = b.accessor(
         &index_bytes,
         Some(Target::ElementArrayBuffer),
@@ -366,7 +412,7 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
     attributes.insert(Valid(json::mesh::Semantic::Normals), nrm_acc);
     attributes.insert(Valid(json::mesh::Semantic::Joints(0)), joints_acc);
     attributes.insert(Valid(json::mesh::Semantic::Weights(0)), weights_acc);
-    let mesh = b.root.push(json::Mesh {
+    b.root.push(json::Mesh {
         extensions: None,
         extras: Default::default(),
         name: Some("Bones".into()),
@@ -380,8 +426,14 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
             targets: None,
         }],
         weights: None,
-    });
+    })
+}
 
+/// The skin that binds `mesh` to the joint nodes, the node that holds it, and the one scene (the
+/// root joint and that node).
+fn push_skin_and_scene(b: &mut Builder, rest: &[Vec3], mesh: Index<json::Mesh>) {
+    use json::accessor::{ComponentType as C, Type as T};
+    let n = rest.len();
     // Inverse bind matrices: the inverse of each joint's rest world transform (a pure translation).
     let ibm: Vec<f32> = rest
         .iter()
@@ -409,8 +461,88 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
         nodes: vec![Index::new(0), mesh_node],
     });
     b.root.scene = Some(Index::new(0));
+}
 
-    // Animation: one shared time input, LINEAR samplers, keyframe k = frame k.
+/// The animation's samplers and channels while they are added; every sampler shares one time input.
+struct AnimationBuilder {
+    time_acc: Index<json::Accessor>,
+    frames: usize,
+    samplers: Vec<json::animation::Sampler>,
+    channels: Vec<json::animation::Channel>,
+}
+
+impl AnimationBuilder {
+    /// One LINEAR sampler over `bytes` (one value per frame) and the channel that drives `path` of
+    /// joint node `j` with it.
+    fn channel(
+        &mut self,
+        b: &mut Builder,
+        j: usize,
+        bytes: Vec<u8>,
+        type_: json::accessor::Type,
+        path: json::animation::Property,
+    ) {
+        let out = b.accessor(
+            &bytes,
+            None,
+            self.frames,
+            ComponentType::F32,
+            type_,
+            None,
+            None,
+        );
+        let s = Index::new(self.samplers.len() as u32);
+        self.samplers.push(json::animation::Sampler {
+            extensions: None,
+            extras: Default::default(),
+            input: self.time_acc,
+            interpolation: Valid(json::animation::Interpolation::Linear),
+            output: out,
+        });
+        self.channels.push(json::animation::Channel {
+            sampler: s,
+            target: json::animation::Target {
+                extensions: None,
+                extras: Default::default(),
+                node: Index::new(j as u32),
+                path: Valid(path),
+            },
+            extensions: None,
+            extras: Default::default(),
+        });
+    }
+}
+
+/// Joint `j`'s rotation keys, normalized and sign-continuous so LINEAR slerp takes the short way
+/// between keys.
+fn rotation_keys(motion: &Motion, j: usize) -> Vec<f32> {
+    let frames = motion.num_frames();
+    let mut prev = Quat::IDENTITY;
+    let mut rot = Vec::with_capacity(frames * 4);
+    for f in 0..frames {
+        let mut q = motion.rotations(f)[j].normalize();
+        if f > 0 && q.dot(prev) < 0.0 {
+            q = -q;
+        }
+        prev = q;
+        rot.extend(q.to_array());
+    }
+    rot
+}
+
+/// Whether joint `j`'s translation ever leaves its rest offset (else it gets no channel).
+fn translation_moves(motion: &Motion, j: usize) -> bool {
+    let offset = motion.skeleton.joints[j].offset;
+    (0..motion.num_frames()).any(|f| {
+        (motion.translations(f)[j] - offset).abs().max_element() > STATIC_TRANSLATION_EPS_CM
+    })
+}
+
+/// The one animation: keyframe k = frame k, a rotation channel per joint, translation channels for
+/// the root and for every joint whose translation moves.
+fn push_animation(b: &mut Builder, motion: &Motion) -> Result<(), ExportError> {
+    use json::accessor::Type as T;
+    let frames = motion.num_frames();
     let times: Vec<f32> = (0..frames).map(|f| f as f32 / motion.fps).collect();
     if times.windows(2).any(|w| w[1] <= w[0]) {
         return Err(ExportError("too many frames for f32 key times".into()));
@@ -419,65 +551,30 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
         &f32_bytes(times.iter().copied()),
         None,
         frames,
-        C::F32,
+        ComponentType::F32,
         T::Scalar,
         Some((vec![times[0]], vec![times[frames - 1]])),
         Some("time".into()),
     );
-    let mut samplers = Vec::new();
-    let mut channels = Vec::new();
-    let mut channel =
-        |b: &mut Builder, j: usize, bytes: Vec<u8>, type_: T, path: json::animation::Property| {
-            let out = b.accessor(&bytes, None, frames, C::F32, type_, None, None);
-            let s = Index::new(samplers.len() as u32);
-            samplers.push(json::animation::Sampler {
-                extensions: None,
-                extras: Default::default(),
-                input: time_acc,
-                interpolation: Valid(json::animation::Interpolation::Linear),
-                output: out,
-            });
-            channels.push(json::animation::Channel {
-                sampler: s,
-                target: json::animation::Target {
-                    extensions: None,
-                    extras: Default::default(),
-                    node: Index::new(j as u32),
-                    path: Valid(path),
-                },
-                extensions: None,
-                extras: Default::default(),
-            });
-        };
-    for (j, joint) in sk.joints.iter().enumerate() {
-        // Normalized and sign-continuous, so LINEAR slerp takes the short way between keys.
-        let mut prev = Quat::IDENTITY;
-        let mut rot = Vec::with_capacity(frames * 4);
-        for f in 0..frames {
-            let mut q = motion.rotations(f)[j].normalize();
-            if f > 0 && q.dot(prev) < 0.0 {
-                q = -q;
-            }
-            prev = q;
-            rot.extend(q.to_array());
-        }
-        channel(
-            &mut b,
+    let mut anim = AnimationBuilder {
+        time_acc,
+        frames,
+        samplers: Vec::new(),
+        channels: Vec::new(),
+    };
+    for (j, joint) in motion.skeleton.joints.iter().enumerate() {
+        let rot = rotation_keys(motion, j);
+        anim.channel(
+            b,
             j,
             f32_bytes(rot),
             T::Vec4,
             json::animation::Property::Rotation,
         );
-        let moves = (0..frames).any(|f| {
-            (motion.translations(f)[j] - joint.offset)
-                .abs()
-                .max_element()
-                > STATIC_TRANSLATION_EPS_CM
-        });
-        if joint.parent.is_none() || moves {
+        if joint.parent.is_none() || translation_moves(motion, j) {
             let tr = (0..frames).flat_map(|f| (motion.translations(f)[j] * CM_TO_M).to_array());
-            channel(
-                &mut b,
+            anim.channel(
+                b,
                 j,
                 f32_bytes(tr),
                 T::Vec3,
@@ -488,20 +585,9 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
     b.root.push(json::Animation {
         extensions: None,
         extras: Default::default(),
-        channels,
+        channels: anim.channels,
         name: Some("Take".into()),
-        samplers,
+        samplers: anim.samplers,
     });
-
-    while !b.bin.len().is_multiple_of(4) {
-        b.bin.push(0);
-    }
-    b.root.push(json::Buffer {
-        byte_length: USize64(b.bin.len() as u64),
-        name: None,
-        uri: None,
-        extensions: None,
-        extras: Default::default(),
-    });
-    Ok((b.root, b.bin))
+    Ok(())
 }
