@@ -17,7 +17,7 @@ use crate::model::style::{StyleSlot, TRAJECTORY_COLUMNS};
 use crate::model::ModelConfig;
 use anyhow::Context;
 use candle_core::{Device, Tensor, Var};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -189,17 +189,7 @@ fn save(map: &HashMap<String, Tensor>, path: &Path) -> anyhow::Result<()> {
 pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
     let dev = Device::Cpu;
     let store = FeatureStore::open(&o.data)?;
-    let (cfg, weights) = match &o.model {
-        Some(dir) => {
-            let p = dir.join("config.json");
-            let cfg: ModelConfig = serde_json::from_slice(
-                &std::fs::read(&p).with_context(|| p.display().to_string())?,
-            )
-            .with_context(|| format!("{}: not a model config", p.display()))?;
-            (cfg, Some(dir.join("model.safetensors")))
-        }
-        None => (o.config.clone(), None),
-    };
+    let (cfg, weights) = model_config(o)?;
     let needs_text = o.stages.iter().any(|s| s.stage != Stage::Vae);
     let captions = if needs_text {
         Some(stages::caption_embeddings(&o.text_dir, &dev)?)
@@ -215,155 +205,19 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
     if let Some(d) = &o.dump {
         std::fs::create_dir_all(d).with_context(|| d.display().to_string())?;
     }
+    let bench = Bench {
+        o,
+        store: &store,
+        cfg: &cfg,
+        weights: weights.as_deref(),
+        captions: captions.as_ref(),
+        recipe: &recipe,
+        schedule: &schedule,
+        dev: &dev,
+    };
     let mut out = Vec::new();
     for shape in &o.stages {
-        anyhow::ensure!(
-            shape.stage != Stage::Classifiers,
-            "the classifiers are not benchmarked"
-        );
-        // Fresh networks per stage, so every stage starts from the same weights.
-        let mut built = stages::build_nets(&cfg, &store, weights.as_deref(), &dev)?;
-        if shape.stage == Stage::Sam && recipe.erase_content {
-            // As `train_stage` does when SAM starts: the style codes go through the content eraser
-            // (the weights' own, else one fitted now).
-            stages::ensure_eraser(&mut built, &store, &dev)?;
-        }
-        let sampler = Sampler::new(
-            &store,
-            SamplerConfig {
-                min_frames: shape.frames,
-                max_frames: shape.frames,
-                pair_prob: if matches!(shape.stage, Stage::T2m | Stage::Sam) {
-                    recipe.pair_prob
-                } else {
-                    0.0
-                },
-                blend_frames: 8,
-                same_content_prob: recipe.pair_same_content,
-            },
-        );
-        anyhow::ensure!(
-            !sampler.clips.is_empty(),
-            "no training clips in {}",
-            o.data.display()
-        );
-        let nets = stages::stage_networks(&built.varmap, &cfg, shape.stage, &dev)?;
-        let ctx = LossContext {
-            stage: shape.stage,
-            nets: &nets,
-            sampler: &sampler,
-            captions: captions.as_ref(),
-            recipe: &recipe,
-            schedule: &schedule,
-            dev: &dev,
-        };
-        let named = stages::stage_named_vars(&built.varmap, shape.stage);
-        let vars: Vec<Var> = named.iter().map(|(_, v)| v.clone()).collect();
-        let parameters = vars.iter().map(|v| v.elem_count()).sum();
-        let mut opt = AdamW::new(
-            vars,
-            ParamsAdamW {
-                lr: shape.lr,
-                weight_decay: 0.01,
-                ..Default::default()
-            },
-        )?;
-        let dump_dir = o.dump.as_ref().map(|d| d.join(shape.stage.name()));
-        let (mut data, mut fwd, mut bwd, mut adam, mut step) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let mut loss_value = f32::NAN;
-        for i in 0..o.warmup + o.repeats {
-            let mut rng = Rng(o.seed);
-            let t = Instant::now();
-            let ws: Vec<Window> = (0..shape.batch)
-                .map(|_| sampler.window(shape.frames, &mut rng))
-                .collect();
-            let t_data = ms(t);
-            let dump_now = i == 0 && dump_dir.is_some();
-            let mut rec: Record = dump_now.then(HashMap::new);
-            if dump_now {
-                let d = dump_dir.as_ref().expect("dump dir");
-                std::fs::create_dir_all(d)?;
-                let all: HashMap<String, Tensor> = built
-                    .varmap
-                    .data()
-                    .lock()
-                    .expect("varmap lock")
-                    .iter()
-                    .map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?)))
-                    .collect::<candle_core::Result<_>>()?;
-                save(&all, &d.join("weights.safetensors"))?;
-            }
-            let t = Instant::now();
-            let loss = batch_loss(&ctx, &ws, &mut rng, &mut rec)?;
-            let value = loss.to_scalar::<f32>()?;
-            let t_fwd = ms(t);
-            let t = Instant::now();
-            let grads = loss.backward()?;
-            let t_bwd = ms(t);
-            let t = Instant::now();
-            opt.step(&grads)?;
-            let t_adam = ms(t);
-            anyhow::ensure!(value.is_finite(), "{}: loss is {value}", shape.stage.name());
-            if let (Some(mut rec), Some(d)) = (rec, dump_dir.as_ref()) {
-                rec.insert("loss".into(), loss.detach());
-                save(&rec, &d.join("batch.safetensors"))?;
-                let mut g = HashMap::new();
-                let mut after = HashMap::new();
-                for (name, v) in &named {
-                    let gv = grads
-                        .get(v.as_tensor())
-                        .with_context(|| format!("{name}: no gradient"))?;
-                    g.insert(name.clone(), gv.clone());
-                    after.insert(name.clone(), v.as_tensor().copy()?);
-                }
-                save(&g, &d.join("grads.safetensors"))?;
-                save(&after, &d.join("after.safetensors"))?;
-                std::fs::write(
-                    d.join("step.json"),
-                    serde_json::to_string_pretty(&serde_json::json!({
-                        "stage": shape.stage.name(),
-                        "batch": shape.batch,
-                        "frames": shape.frames,
-                        "lr": shape.lr,
-                        "weight_decay": 0.01,
-                        "beta1": 0.9,
-                        "beta2": 0.999,
-                        "eps": 1e-8,
-                        "recipe": recipe,
-                        "loss": value,
-                        "config": cfg,
-                        "style_columns": StyleSlot::ALL
-                            .iter()
-                            .map(|s| (s.name(), s.feature_columns()))
-                            .collect::<Vec<_>>(),
-                        "trajectory_columns": [TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.end],
-                        "trained": named.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
-                    }))?,
-                )?;
-            }
-            drop(grads);
-            if i >= o.warmup {
-                data.push(t_data);
-                fwd.push(t_fwd);
-                bwd.push(t_bwd);
-                adam.push(t_adam);
-                step.push(t_fwd + t_bwd + t_adam);
-                loss_value = value;
-            }
-        }
-        out.push(StageTiming {
-            stage: shape.stage.name(),
-            batch: shape.batch,
-            frames: shape.frames,
-            parameters,
-            loss: loss_value,
-            data: Part::new(data),
-            forward: Part::new(fwd),
-            backward: Part::new(bwd),
-            optimizer: Part::new(adam),
-            step: Part::new(step),
-        });
+        out.push(bench.stage(shape)?);
     }
     let total_step_ms = out.iter().map(|s| s.step.median_ms).sum();
     let report = TrainBenchReport {
@@ -385,4 +239,233 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
         )?;
     }
     Ok(report)
+}
+
+/// The network sizes and, with a model folder, its weights file.
+fn model_config(o: &TrainBenchOptions) -> anyhow::Result<(ModelConfig, Option<PathBuf>)> {
+    Ok(match &o.model {
+        Some(dir) => {
+            let p = dir.join("config.json");
+            let cfg: ModelConfig = serde_json::from_slice(
+                &std::fs::read(&p).with_context(|| p.display().to_string())?,
+            )
+            .with_context(|| format!("{}: not a model config", p.display()))?;
+            (cfg, Some(dir.join("model.safetensors")))
+        }
+        None => (o.config.clone(), None),
+    })
+}
+
+/// What every stage's benchmark shares.
+struct Bench<'a> {
+    o: &'a TrainBenchOptions,
+    store: &'a FeatureStore,
+    cfg: &'a ModelConfig,
+    weights: Option<&'a Path>,
+    captions: Option<&'a Tensor>,
+    recipe: &'a Recipe,
+    schedule: &'a NoiseSchedule,
+    dev: &'a Device,
+}
+
+/// One step's milliseconds: drawing the batch, forward, backward, AdamW.
+struct StepTimes {
+    data: f64,
+    forward: f64,
+    backward: f64,
+    optimizer: f64,
+}
+
+impl Bench<'_> {
+    /// Times `o.warmup + o.repeats` steps of one stage, each on the same batch and draws; the first
+    /// is dumped when asked for.
+    fn stage(&self, shape: &StageShape) -> anyhow::Result<StageTiming> {
+        let (o, store, cfg, dev) = (self.o, self.store, self.cfg, self.dev);
+        anyhow::ensure!(
+            shape.stage != Stage::Classifiers,
+            "the classifiers are not benchmarked"
+        );
+        // Fresh networks per stage, so every stage starts from the same weights.
+        let mut built = stages::build_nets(cfg, store, self.weights, dev)?;
+        if shape.stage == Stage::Sam && self.recipe.erase_content {
+            // As `train_stage` does when SAM starts: the style codes go through the content eraser
+            // (the weights' own, else one fitted now).
+            stages::ensure_eraser(&mut built, store, dev)?;
+        }
+        let sampler = self.sampler(shape)?;
+        let nets = stages::stage_networks(&built.varmap, cfg, shape.stage, dev)?;
+        let ctx = LossContext {
+            stage: shape.stage,
+            nets: &nets,
+            sampler: &sampler,
+            captions: self.captions,
+            recipe: self.recipe,
+            schedule: self.schedule,
+            dev,
+        };
+        let named = stages::stage_named_vars(&built.varmap, shape.stage);
+        let vars: Vec<Var> = named.iter().map(|(_, v)| v.clone()).collect();
+        let parameters = vars.iter().map(|v| v.elem_count()).sum();
+        let mut opt = AdamW::new(
+            vars,
+            ParamsAdamW {
+                lr: shape.lr,
+                weight_decay: 0.01,
+                ..Default::default()
+            },
+        )?;
+        let dump_dir = o.dump.as_ref().map(|d| d.join(shape.stage.name()));
+        let (mut data, mut fwd, mut bwd, mut adam, mut step) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut loss_value = f32::NAN;
+        for i in 0..o.warmup + o.repeats {
+            let dump = dump_dir.as_deref().filter(|_| i == 0);
+            let (value, t) = self.step(shape, &ctx, &built.varmap, &named, &mut opt, dump)?;
+            if i >= o.warmup {
+                data.push(t.data);
+                fwd.push(t.forward);
+                bwd.push(t.backward);
+                adam.push(t.optimizer);
+                step.push(t.forward + t.backward + t.optimizer);
+                loss_value = value;
+            }
+        }
+        Ok(StageTiming {
+            stage: shape.stage.name(),
+            batch: shape.batch,
+            frames: shape.frames,
+            parameters,
+            loss: loss_value,
+            data: Part::new(data),
+            forward: Part::new(fwd),
+            backward: Part::new(bwd),
+            optimizer: Part::new(adam),
+            step: Part::new(step),
+        })
+    }
+
+    /// Windows of exactly the shape's length; pairs only for the diffusion stages, as in training.
+    fn sampler(&self, shape: &StageShape) -> anyhow::Result<Sampler<'_>> {
+        let sampler = Sampler::new(
+            self.store,
+            SamplerConfig {
+                min_frames: shape.frames,
+                max_frames: shape.frames,
+                pair_prob: if matches!(shape.stage, Stage::T2m | Stage::Sam) {
+                    self.recipe.pair_prob
+                } else {
+                    0.0
+                },
+                blend_frames: 8,
+                same_content_prob: self.recipe.pair_same_content,
+            },
+        );
+        anyhow::ensure!(
+            !sampler.clips.is_empty(),
+            "no training clips in {}",
+            self.o.data.display()
+        );
+        Ok(sampler)
+    }
+
+    /// One timed step from the seed (so every step draws the same batch); with `dump`, what the
+    /// PyTorch reference needs to recompute it is written there.
+    fn step(
+        &self,
+        shape: &StageShape,
+        ctx: &LossContext,
+        varmap: &VarMap,
+        named: &[(String, Var)],
+        opt: &mut AdamW,
+        dump: Option<&Path>,
+    ) -> anyhow::Result<(f32, StepTimes)> {
+        let mut rng = Rng(self.o.seed);
+        let t = Instant::now();
+        let ws: Vec<Window> = (0..shape.batch)
+            .map(|_| ctx.sampler.window(shape.frames, &mut rng))
+            .collect();
+        let t_data = ms(t);
+        let mut rec: Record = dump.is_some().then(HashMap::new);
+        if let Some(d) = dump {
+            std::fs::create_dir_all(d)?;
+            let all: HashMap<String, Tensor> = varmap
+                .data()
+                .lock()
+                .expect("varmap lock")
+                .iter()
+                .map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?)))
+                .collect::<candle_core::Result<_>>()?;
+            save(&all, &d.join("weights.safetensors"))?;
+        }
+        let t = Instant::now();
+        let loss = batch_loss(ctx, &ws, &mut rng, &mut rec)?;
+        let value = loss.to_scalar::<f32>()?;
+        let t_fwd = ms(t);
+        let t = Instant::now();
+        let grads = loss.backward()?;
+        let t_bwd = ms(t);
+        let t = Instant::now();
+        opt.step(&grads)?;
+        let t_adam = ms(t);
+        anyhow::ensure!(value.is_finite(), "{}: loss is {value}", shape.stage.name());
+        if let (Some(mut rec), Some(d)) = (rec, dump) {
+            rec.insert("loss".into(), loss.detach());
+            self.dump_step(shape, d, &rec, &grads, named, value)?;
+        }
+        drop(grads);
+        let times = StepTimes {
+            data: t_data,
+            forward: t_fwd,
+            backward: t_bwd,
+            optimizer: t_adam,
+        };
+        Ok((value, times))
+    }
+
+    /// The step's batch and draws, gradients, weights after the step, and its settings.
+    fn dump_step(
+        &self,
+        shape: &StageShape,
+        d: &Path,
+        rec: &HashMap<String, Tensor>,
+        grads: &candle_core::backprop::GradStore,
+        named: &[(String, Var)],
+        value: f32,
+    ) -> anyhow::Result<()> {
+        save(rec, &d.join("batch.safetensors"))?;
+        let mut g = HashMap::new();
+        let mut after = HashMap::new();
+        for (name, v) in named {
+            let gv = grads
+                .get(v.as_tensor())
+                .with_context(|| format!("{name}: no gradient"))?;
+            g.insert(name.clone(), gv.clone());
+            after.insert(name.clone(), v.as_tensor().copy()?);
+        }
+        save(&g, &d.join("grads.safetensors"))?;
+        save(&after, &d.join("after.safetensors"))?;
+        std::fs::write(
+            d.join("step.json"),
+            serde_json::to_string_pretty(&serde_json::json!({
+                "stage": shape.stage.name(),
+                "batch": shape.batch,
+                "frames": shape.frames,
+                "lr": shape.lr,
+                "weight_decay": 0.01,
+                "beta1": 0.9,
+                "beta2": 0.999,
+                "eps": 1e-8,
+                "recipe": self.recipe,
+                "loss": value,
+                "config": self.cfg,
+                "style_columns": StyleSlot::ALL
+                    .iter()
+                    .map(|s| (s.name(), s.feature_columns()))
+                    .collect::<Vec<_>>(),
+                "trajectory_columns": [TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.end],
+                "trained": named.iter().map(|(n, _)| n.as_str()).collect::<Vec<_>>(),
+            }))?,
+        )?;
+        Ok(())
+    }
 }
