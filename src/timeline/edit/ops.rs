@@ -1,203 +1,10 @@
-//! Edit commands and how they change the document.
-//!
-//! **Overlap rule (Blender NLA-like clamping):** clips on one lane never overlap, and an edit never
-//! pushes or trims a neighbour. A moved clip group stops at the first neighbour (or timeline edge) any of
-//! its clips would touch; a resized edge stops at the neighbour's edge and at [`MIN_CLIP_FRAMES`]; an
-//! added clip is clipped to the free gap its start lies in; duplicates go to the first place after the
-//! originals where they all fit. Edits that cannot be done without an overlap (moving to a lane without
-//! room, adding inside a clip) fail with an [`EditError`] and change nothing: every edit is atomic.
+//! One method per [`Edit`], and the lane arithmetic they share (gaps, bounds, sorted insertion).
 
-use std::collections::HashSet;
-use std::path::PathBuf;
-
-use super::document::{each_lane_mut, ClipId, LaneId, Span, StyleClip, TextClip};
-use super::document::{TextTrack, Timeline};
-use super::{MAX_FRAMES, MAX_STRENGTH, MIN_CLIP_FRAMES};
-use crate::inference::SamplerSettings;
-
-/// One user-level change to the document. Positions are `i64` so a widget can pass a pointer position
-/// left of 0 or past the end; they are clamped, never rejected for that.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Edit {
-    AddTextClip {
-        track: usize,
-        start: i64,
-        end: i64,
-        prompt: String,
-    },
-    /// `lane` is [`LaneId::Style`] or a [`LaneId::Part`].
-    AddStyleClip {
-        lane: LaneId,
-        start: i64,
-        end: i64,
-        reference: PathBuf,
-        strength: f32,
-    },
-    /// Shift clips (any lanes) by one common delta, clamped so none overlaps a clip not being moved.
-    Move {
-        ids: Vec<ClipId>,
-        delta: i64,
-    },
-    /// Move a clip's start edge to `new`, clamped between its left neighbour and `end - MIN_CLIP_FRAMES`.
-    ResizeStart {
-        id: ClipId,
-        new: i64,
-    },
-    /// Move a clip's end edge to `new`, clamped between `start + MIN_CLIP_FRAMES` and its right neighbour.
-    ResizeEnd {
-        id: ClipId,
-        new: i64,
-    },
-    /// Cut clips in two at `frame`; the left part keeps the id. `ids: None` cuts every clip under
-    /// `frame` (the playhead) on every lane where both parts would be at least `MIN_CLIP_FRAMES` long.
-    SplitAt {
-        ids: Option<Vec<ClipId>>,
-        frame: u32,
-    },
-    /// Copy clips onto their own lanes, after the originals (see the module doc).
-    Duplicate {
-        ids: Vec<ClipId>,
-    },
-    Delete {
-        ids: Vec<ClipId>,
-    },
-    SetPrompt {
-        id: ClipId,
-        prompt: String,
-    },
-    SetStrength {
-        ids: Vec<ClipId>,
-        strength: f32,
-    },
-    SetReference {
-        ids: Vec<ClipId>,
-        reference: PathBuf,
-    },
-    /// Move clips to another lane of their kind at the same frames; fails if they do not fit there.
-    MoveToLane {
-        ids: Vec<ClipId>,
-        lane: LaneId,
-    },
-    SetMute {
-        lane: LaneId,
-        muted: bool,
-    },
-    SetSolo {
-        lane: LaneId,
-        solo: bool,
-    },
-    AddTextTrack {
-        name: String,
-    },
-    RemoveTextTrack {
-        index: usize,
-    },
-    RenameTextTrack {
-        index: usize,
-        name: String,
-    },
-    /// `None` clears the loop; the region is clamped to the timeline.
-    SetLoop {
-        region: Option<(u32, u32)>,
-    },
-    /// Change the length; shrinking trims clips at the new end and drops those left too short.
-    SetLength {
-        frames: u32,
-    },
-    SetSampler(SamplerSettings),
-}
-
-/// What an edit did, for the caller to update view state (select created clips, forget removed ones).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Applied {
-    /// False when the edit was valid but clamping left the document as it was (a drag against a wall).
-    pub changed: bool,
-    pub created: Vec<ClipId>,
-    pub removed: Vec<ClipId>,
-    /// For `Move`: the delta actually applied after clamping.
-    pub delta: i64,
-}
-
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum EditError {
-    #[error("no clip {0}")]
-    UnknownClip(ClipId),
-    #[error("no {0}")]
-    UnknownLane(LaneId),
-    #[error("clip {id} cannot go on the {lane}")]
-    WrongLane { id: ClipId, lane: LaneId },
-    #[error("clip {0} is not a text clip")]
-    NotText(ClipId),
-    #[error("clip {0} is not a style clip")]
-    NotStyle(ClipId),
-    #[error("no room on the {lane} for [{start}, {end})")]
-    NoRoom { lane: LaneId, start: i64, end: i64 },
-    #[error("clip {id} cannot be split at frame {frame}: both parts need {min} frames", min = MIN_CLIP_FRAMES)]
-    CannotSplit { id: ClipId, frame: u32 },
-    #[error("no clip to split at frame {0}")]
-    NothingToSplit(u32),
-    #[error("the last text track cannot be removed")]
-    LastTextTrack,
-    #[error("invalid value: {0}")]
-    Invalid(String),
-}
-
-type Result<T> = std::result::Result<T, EditError>;
+use super::*;
 
 impl Timeline {
-    /// Apply one edit atomically: on error the document is unchanged. Undo lives in [`super::Editor`].
-    pub fn apply(&mut self, edit: Edit) -> Result<Applied> {
-        let mut next = self.clone();
-        let mut applied = next.apply_inner(edit)?;
-        debug_assert_eq!(next.check(), Ok(()), "edit broke an invariant");
-        applied.changed = next != *self;
-        *self = next;
-        Ok(applied)
-    }
-
-    fn apply_inner(&mut self, edit: Edit) -> Result<Applied> {
-        let mut out = Applied::default();
-        match edit {
-            Edit::AddTextClip {
-                track,
-                start,
-                end,
-                prompt,
-            } => self.edit_add_text_clip(track, start, end, prompt, &mut out)?,
-            Edit::AddStyleClip {
-                lane,
-                start,
-                end,
-                reference,
-                strength,
-            } => self.edit_add_style_clip(lane, start, end, reference, strength, &mut out)?,
-            Edit::Move { ids, delta } => self.edit_move(ids, delta, &mut out)?,
-            Edit::ResizeStart { id, new } => self.edit_resize_start(id, new)?,
-            Edit::ResizeEnd { id, new } => self.edit_resize_end(id, new)?,
-            Edit::SplitAt { ids, frame } => self.edit_split_at(ids, frame, &mut out)?,
-            Edit::Duplicate { ids } => self.edit_duplicate(ids, &mut out)?,
-            Edit::Delete { ids } => self.edit_delete(ids, &mut out)?,
-            Edit::SetPrompt { id, prompt } => self.edit_set_prompt(id, prompt)?,
-            Edit::SetStrength { ids, strength } => self.edit_set_strength(ids, strength)?,
-            Edit::SetReference { ids, reference } => self.edit_set_reference(ids, reference)?,
-            Edit::MoveToLane { ids, lane } => self.edit_move_to_lane(ids, lane)?,
-            Edit::SetMute { lane, muted } => *self.flags_mut(lane)?.0 = muted,
-            Edit::SetSolo { lane, solo } => *self.flags_mut(lane)?.1 = solo,
-            Edit::AddTextTrack { name } => self.text_tracks.push(TextTrack::new(name)),
-            Edit::RemoveTextTrack { index } => self.edit_remove_text_track(index, &mut out)?,
-            Edit::RenameTextTrack { index, name } => self.edit_rename_text_track(index, name)?,
-            Edit::SetLoop { region } => self.edit_set_loop(region)?,
-            Edit::SetLength { frames } => self.edit_set_length(frames, &mut out)?,
-            Edit::SetSampler(s) => {
-                s.validate().map_err(EditError::Invalid)?;
-                self.sampler = s;
-            }
-        }
-        Ok(out)
-    }
-
     /// [`Edit::AddTextClip`].
-    fn edit_add_text_clip(
+    pub(super) fn edit_add_text_clip(
         &mut self,
         track: usize,
         start: i64,
@@ -227,7 +34,7 @@ impl Timeline {
     }
 
     /// [`Edit::AddStyleClip`].
-    fn edit_add_style_clip(
+    pub(super) fn edit_add_style_clip(
         &mut self,
         lane: LaneId,
         start: i64,
@@ -260,7 +67,12 @@ impl Timeline {
     }
 
     /// [`Edit::Move`].
-    fn edit_move(&mut self, ids: Vec<ClipId>, delta: i64, out: &mut Applied) -> Result<()> {
+    pub(super) fn edit_move(
+        &mut self,
+        ids: Vec<ClipId>,
+        delta: i64,
+        out: &mut Applied,
+    ) -> Result<()> {
         let set = self.known(&ids)?;
         let frames = i64::from(self.frames);
         let (mut lo, mut hi) = (i64::MIN, i64::MAX);
@@ -283,7 +95,7 @@ impl Timeline {
     }
 
     /// [`Edit::ResizeStart`].
-    fn edit_resize_start(&mut self, id: ClipId, new: i64) -> Result<()> {
+    pub(super) fn edit_resize_start(&mut self, id: ClipId, new: i64) -> Result<()> {
         self.known(&[id])?;
         each_lane_mut!(self, |lane, clips| {
             if let Some(i) = clips.iter().position(|c| c.id() == id) {
@@ -298,7 +110,7 @@ impl Timeline {
     }
 
     /// [`Edit::ResizeEnd`].
-    fn edit_resize_end(&mut self, id: ClipId, new: i64) -> Result<()> {
+    pub(super) fn edit_resize_end(&mut self, id: ClipId, new: i64) -> Result<()> {
         self.known(&[id])?;
         let frames = self.frames;
         each_lane_mut!(self, |lane, clips| {
@@ -314,7 +126,7 @@ impl Timeline {
     }
 
     /// [`Edit::SplitAt`].
-    fn edit_split_at(
+    pub(super) fn edit_split_at(
         &mut self,
         ids: Option<Vec<ClipId>>,
         frame: u32,
@@ -370,7 +182,7 @@ impl Timeline {
     }
 
     /// [`Edit::Duplicate`].
-    fn edit_duplicate(&mut self, ids: Vec<ClipId>, out: &mut Applied) -> Result<()> {
+    pub(super) fn edit_duplicate(&mut self, ids: Vec<ClipId>, out: &mut Applied) -> Result<()> {
         let set = self.known(&ids)?;
         let frames = i64::from(self.frames);
         let (mut lo, mut hi) = (i64::MAX, i64::MIN);
@@ -429,7 +241,7 @@ impl Timeline {
     }
 
     /// [`Edit::Delete`].
-    fn edit_delete(&mut self, ids: Vec<ClipId>, out: &mut Applied) -> Result<()> {
+    pub(super) fn edit_delete(&mut self, ids: Vec<ClipId>, out: &mut Applied) -> Result<()> {
         let set = self.known(&ids)?;
         each_lane_mut!(self, |lane, clips| {
             clips.retain(|c| !set.contains(&c.id()));
@@ -445,7 +257,7 @@ impl Timeline {
     }
 
     /// [`Edit::SetPrompt`].
-    fn edit_set_prompt(&mut self, id: ClipId, prompt: String) -> Result<()> {
+    pub(super) fn edit_set_prompt(&mut self, id: ClipId, prompt: String) -> Result<()> {
         self.known(&[id])?;
         let c = self
             .text_tracks
@@ -458,7 +270,7 @@ impl Timeline {
     }
 
     /// [`Edit::SetStrength`].
-    fn edit_set_strength(&mut self, ids: Vec<ClipId>, strength: f32) -> Result<()> {
+    pub(super) fn edit_set_strength(&mut self, ids: Vec<ClipId>, strength: f32) -> Result<()> {
         let strength = check_strength(strength)?;
         for c in self.style_targets(&ids)? {
             c.strength = strength;
@@ -467,7 +279,11 @@ impl Timeline {
     }
 
     /// [`Edit::SetReference`].
-    fn edit_set_reference(&mut self, ids: Vec<ClipId>, reference: PathBuf) -> Result<()> {
+    pub(super) fn edit_set_reference(
+        &mut self,
+        ids: Vec<ClipId>,
+        reference: PathBuf,
+    ) -> Result<()> {
         let reference = self.normalize_reference(reference);
         for c in self.style_targets(&ids)? {
             c.reference = reference.clone();
@@ -476,7 +292,7 @@ impl Timeline {
     }
 
     /// [`Edit::MoveToLane`].
-    fn edit_move_to_lane(&mut self, ids: Vec<ClipId>, lane: LaneId) -> Result<()> {
+    pub(super) fn edit_move_to_lane(&mut self, ids: Vec<ClipId>, lane: LaneId) -> Result<()> {
         let set = self.known(&ids)?;
         match lane {
             LaneId::Text(i) if i >= self.text_tracks.len() => {
@@ -514,7 +330,7 @@ impl Timeline {
     }
 
     /// [`Edit::RemoveTextTrack`].
-    fn edit_remove_text_track(&mut self, index: usize, out: &mut Applied) -> Result<()> {
+    pub(super) fn edit_remove_text_track(&mut self, index: usize, out: &mut Applied) -> Result<()> {
         if index >= self.text_tracks.len() {
             return Err(EditError::UnknownLane(LaneId::Text(index)));
         }
@@ -527,7 +343,7 @@ impl Timeline {
     }
 
     /// [`Edit::RenameTextTrack`].
-    fn edit_rename_text_track(&mut self, index: usize, name: String) -> Result<()> {
+    pub(super) fn edit_rename_text_track(&mut self, index: usize, name: String) -> Result<()> {
         self.text_tracks
             .get_mut(index)
             .ok_or(EditError::UnknownLane(LaneId::Text(index)))?
@@ -536,7 +352,7 @@ impl Timeline {
     }
 
     /// [`Edit::SetLoop`].
-    fn edit_set_loop(&mut self, region: Option<(u32, u32)>) -> Result<()> {
+    pub(super) fn edit_set_loop(&mut self, region: Option<(u32, u32)>) -> Result<()> {
         self.loop_region = match region {
             None => None,
             Some((s, e)) => {
@@ -554,7 +370,7 @@ impl Timeline {
     }
 
     /// [`Edit::SetLength`].
-    fn edit_set_length(&mut self, frames: u32, out: &mut Applied) -> Result<()> {
+    pub(super) fn edit_set_length(&mut self, frames: u32, out: &mut Applied) -> Result<()> {
         if !(MIN_CLIP_FRAMES..=MAX_FRAMES).contains(&frames) {
             return Err(EditError::Invalid(format!(
                 "length {frames} outside {MIN_CLIP_FRAMES}..={MAX_FRAMES} frames"
@@ -584,58 +400,9 @@ impl Timeline {
         });
         Ok(())
     }
-
-    /// All ids must exist; returns them as a set.
-    fn known(&self, ids: &[ClipId]) -> Result<HashSet<ClipId>> {
-        let all: HashSet<ClipId> = self.clip_ids().into_iter().collect();
-        for id in ids {
-            if !all.contains(id) {
-                return Err(EditError::UnknownClip(*id));
-            }
-        }
-        Ok(ids.iter().copied().collect())
-    }
-
-    fn style_clips_of(&mut self, lane: LaneId) -> &mut Vec<StyleClip> {
-        match lane {
-            LaneId::Style => &mut self.style.clips,
-            LaneId::Part(p) => &mut self.parts[p].clips,
-            LaneId::Text(_) => unreachable!("callers check for text lanes"),
-        }
-    }
-
-    fn style_targets(&mut self, ids: &[ClipId]) -> Result<Vec<&mut StyleClip>> {
-        let set = self.known(ids)?;
-        let mut found: Vec<&mut StyleClip> = self
-            .style_clips_mut()
-            .filter(|c| set.contains(&c.id))
-            .collect();
-        if found.len() != set.len() {
-            let have: HashSet<ClipId> = found.iter().map(|c| c.id).collect();
-            let id = *set.iter().find(|id| !have.contains(id)).expect("missing");
-            return Err(EditError::NotStyle(id));
-        }
-        found.sort_by_key(|c| c.id);
-        Ok(found)
-    }
-
-    fn flags_mut(&mut self, lane: LaneId) -> Result<(&mut bool, &mut bool)> {
-        match lane {
-            LaneId::Text(i) => self
-                .text_tracks
-                .get_mut(i)
-                .map(|t| (&mut t.muted, &mut t.solo))
-                .ok_or(EditError::UnknownLane(lane)),
-            LaneId::Style => Ok((&mut self.style.muted, &mut self.style.solo)),
-            LaneId::Part(p) => {
-                let t = &mut self.parts[p];
-                Ok((&mut t.muted, &mut t.solo))
-            }
-        }
-    }
 }
 
-fn check_strength(s: f32) -> Result<f32> {
+pub(super) fn check_strength(s: f32) -> Result<f32> {
     if !s.is_finite() {
         return Err(EditError::Invalid(format!("strength {s} is not a number")));
     }
@@ -643,7 +410,7 @@ fn check_strength(s: f32) -> Result<f32> {
 }
 
 /// Clamp `[start, end)` to the timeline and to the free gap containing `start`.
-fn fit_in_gap<C: Span>(
+pub(super) fn fit_in_gap<C: Span>(
     clips: &[C],
     frames: u32,
     lane: LaneId,
@@ -666,13 +433,17 @@ fn fit_in_gap<C: Span>(
     Ok((s, e))
 }
 
-fn insert_sorted<C: Span>(clips: &mut Vec<C>, c: C) {
+pub(super) fn insert_sorted<C: Span>(clips: &mut Vec<C>, c: C) {
     let i = clips.partition_point(|o| o.start() < c.start());
     clips.insert(i, c);
 }
 
 /// The range of deltas the moving clips of one lane can take without touching a clip that stays.
-fn move_bounds<C: Span>(clips: &[C], moving: &HashSet<ClipId>, frames: i64) -> (i64, i64) {
+pub(super) fn move_bounds<C: Span>(
+    clips: &[C],
+    moving: &HashSet<ClipId>,
+    frames: i64,
+) -> (i64, i64) {
     let (mut lo, mut hi) = (i64::MIN, i64::MAX);
     let mut left_wall = 0i64;
     for (i, c) in clips.iter().enumerate() {
@@ -691,7 +462,12 @@ fn move_bounds<C: Span>(clips: &[C], moving: &HashSet<ClipId>, frames: i64) -> (
 }
 
 /// Whether copies of the `set` clips of this lane, shifted by `off`, fit beside every existing clip.
-fn copies_fit<C: Span>(clips: &[C], set: &HashSet<ClipId>, off: i64, frames: i64) -> bool {
+pub(super) fn copies_fit<C: Span>(
+    clips: &[C],
+    set: &HashSet<ClipId>,
+    off: i64,
+    frames: i64,
+) -> bool {
     clips.iter().filter(|c| set.contains(&c.id())).all(|c| {
         let (s, e) = (i64::from(c.start()) + off, i64::from(c.end()) + off);
         s >= 0
@@ -702,7 +478,7 @@ fn copies_fit<C: Span>(clips: &[C], set: &HashSet<ClipId>, off: i64, frames: i64
     })
 }
 
-fn take_ids<C: Span>(clips: &mut Vec<C>, set: &HashSet<ClipId>, out: &mut Vec<C>) {
+pub(super) fn take_ids<C: Span>(clips: &mut Vec<C>, set: &HashSet<ClipId>, out: &mut Vec<C>) {
     let mut i = 0;
     while i < clips.len() {
         if set.contains(&clips[i].id()) {
@@ -714,7 +490,10 @@ fn take_ids<C: Span>(clips: &mut Vec<C>, set: &HashSet<ClipId>, out: &mut Vec<C>
 }
 
 /// Insert all clips, failing with the first interval that overlaps something.
-fn put_all<C: Span>(clips: &mut Vec<C>, new: Vec<C>) -> std::result::Result<(), (u32, u32)> {
+pub(super) fn put_all<C: Span>(
+    clips: &mut Vec<C>,
+    new: Vec<C>,
+) -> std::result::Result<(), (u32, u32)> {
     for c in new {
         if clips
             .iter()

@@ -1,47 +1,10 @@
-//! Project files: the JSON format of DESIGN.md "Files and commands", plus optional fields (clip ids,
-//! strength, more text tracks, lane flags, loop, fps) with serde defaults, so contract files load and
-//! contract readers can ignore what they do not know.
-//!
-//! Style clip paths are written relative to the project file and kept relative in the loaded document,
-//! whose project dir is the file's directory. A broken file gives a [`ProjectError`] naming the file and
-//! the problem (with line and column for JSON errors), never a panic.
+//! The project file's JSON shapes (DESIGN.md's contract) and the conversions between them and the
+//! document, with every check a hand-edited or hostile file needs.
 
-use std::path::{Path, PathBuf};
-
-use serde::{Deserialize, Serialize};
-
-use super::document::{relative_to, ClipId, StyleClip, StyleTrack, TextClip, TextTrack, Timeline};
-use super::{BodyPart, MAX_FRAMES, MAX_STRENGTH, MIN_CLIP_FRAMES};
-use crate::inference::SamplerSettings;
-use crate::io::IoError;
-use crate::motion::FPS;
-
-/// The only format version this build reads and writes.
-pub const VERSION: i64 = 1;
-
-#[derive(Debug, thiserror::Error)]
-pub enum ProjectError {
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{}:{line}:{column}: {message}", path.display())]
-    Json {
-        path: PathBuf,
-        line: usize,
-        column: usize,
-        message: String,
-    },
-    #[error("{}: {message}", path.display())]
-    Invalid { path: PathBuf, message: String },
-    #[error(transparent)]
-    Write(#[from] IoError),
-}
+use super::*;
 
 #[derive(Serialize, Deserialize)]
-struct FileSampler {
+pub(super) struct FileSampler {
     steps: i64,
     w_content: f32,
     w_style: f32,
@@ -50,7 +13,7 @@ struct FileSampler {
     foot_lock: bool,
 }
 
-fn yes() -> bool {
+pub(super) fn yes() -> bool {
     true
 }
 
@@ -68,7 +31,7 @@ impl Default for FileSampler {
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct FileText {
+pub(super) struct FileText {
     start: i64,
     end: i64,
     prompt: String,
@@ -76,16 +39,16 @@ struct FileText {
     id: Option<u64>,
 }
 
-fn is_one(s: &f32) -> bool {
+pub(super) fn is_one(s: &f32) -> bool {
     *s == 1.0
 }
-fn one() -> f32 {
+pub(super) fn one() -> f32 {
     1.0
 }
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct FileStyle {
+pub(super) struct FileStyle {
     start: i64,
     end: i64,
     clip: String,
@@ -98,7 +61,7 @@ struct FileStyle {
 /// Part lanes by name; unknown names are rejected by serde with the expected ones listed.
 #[derive(Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
-struct FileParts {
+pub(super) struct FileParts {
     #[serde(default)]
     left_arm: Vec<FileStyle>,
     #[serde(default)]
@@ -125,7 +88,7 @@ impl FileParts {
 
 #[derive(Serialize, Deserialize, Default, PartialEq)]
 #[serde(deny_unknown_fields)]
-struct FileFlags {
+pub(super) struct FileFlags {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     name: Option<String>,
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
@@ -137,7 +100,7 @@ struct FileFlags {
 /// Flags of the lanes that the contract lists (text = the first text track).
 #[derive(Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
-struct FileLanes {
+pub(super) struct FileLanes {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     text: Option<FileFlags>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -168,7 +131,7 @@ impl FileLanes {
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct FileTextTrack {
+pub(super) struct FileTextTrack {
     #[serde(default)]
     name: String,
     #[serde(default)]
@@ -181,14 +144,14 @@ struct FileTextTrack {
 
 /// Where a recovery file came from, so it resolves references like the project did.
 #[derive(Serialize, Deserialize, Clone)]
-struct FileRecovery {
+pub(super) struct FileRecovery {
     #[serde(default)]
-    project: Option<PathBuf>,
+    pub(super) project: Option<PathBuf>,
     #[serde(default)]
-    project_dir: Option<PathBuf>,
+    pub(super) project_dir: Option<PathBuf>,
 }
 
-fn is_empty_lanes(l: &FileLanes) -> bool {
+pub(super) fn is_empty_lanes(l: &FileLanes) -> bool {
     [
         &l.text,
         &l.style,
@@ -203,7 +166,7 @@ fn is_empty_lanes(l: &FileLanes) -> bool {
 }
 
 #[derive(Serialize, Deserialize)]
-struct FileProject {
+pub(super) struct FileProject {
     version: i64,
     frames: i64,
     #[serde(default)]
@@ -229,16 +192,16 @@ struct FileProject {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     next_id: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    recovery: Option<FileRecovery>,
+    pub(super) recovery: Option<FileRecovery>,
 }
 
 /// How references are written: relative to a target directory, or exactly as in the document.
-enum Refs<'a> {
+pub(super) enum Refs<'a> {
     RelativeTo(&'a Path),
     Verbatim,
 }
 
-fn path_to_string(p: &Path) -> String {
+pub(super) fn path_to_string(p: &Path) -> String {
     if p.is_relative() {
         p.components()
             .map(|c| c.as_os_str().to_string_lossy().into_owned())
@@ -249,11 +212,11 @@ fn path_to_string(p: &Path) -> String {
     }
 }
 
-fn absolute(p: &Path) -> PathBuf {
+pub(super) fn absolute(p: &Path) -> PathBuf {
     std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
 }
 
-fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
+pub(super) fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
     let write_ref = |r: &Path| -> String {
         match refs {
             Refs::Verbatim => path_to_string(r),
@@ -332,7 +295,7 @@ fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
 }
 
 /// Check one clip interval of the file; `what` names it like `parts.left_arm[0]`.
-fn interval(what: &str, s: i64, e: i64, frames: u32) -> Result<(u32, u32), String> {
+pub(super) fn interval(what: &str, s: i64, e: i64, frames: u32) -> Result<(u32, u32), String> {
     if s < 0 {
         return Err(format!("{what}: start {s} is negative"));
     }
@@ -351,7 +314,7 @@ fn interval(what: &str, s: i64, e: i64, frames: u32) -> Result<(u32, u32), Strin
 }
 
 /// Sort a lane and reject overlaps, naming both intervals.
-fn sorted_lane<C>(
+pub(super) fn sorted_lane<C>(
     what: &str,
     mut clips: Vec<C>,
     span: impl Fn(&C) -> (u32, u32),
@@ -368,7 +331,7 @@ fn sorted_lane<C>(
 
 /// Clip ids from the file must be unique and non-zero.
 #[derive(Default)]
-struct IdCheck {
+pub(super) struct IdCheck {
     used: std::collections::HashSet<u64>,
 }
 
@@ -384,10 +347,10 @@ impl IdCheck {
 }
 
 /// A lane's clips as read, with the file's id (if any) beside each; ids are assigned afterwards.
-type ReadClips<C> = Vec<(Option<u64>, C)>;
+pub(super) type ReadClips<C> = Vec<(Option<u64>, C)>;
 
 /// Version, fps, length and sampler of a file: the length in frames and the sampler settings.
-fn read_header(f: &FileProject) -> Result<(u32, SamplerSettings), String> {
+pub(super) fn read_header(f: &FileProject) -> Result<(u32, SamplerSettings), String> {
     if f.version != VERSION {
         return Err(format!(
             "unsupported version {} (this build reads version {VERSION})",
@@ -417,7 +380,7 @@ fn read_header(f: &FileProject) -> Result<(u32, SamplerSettings), String> {
     Ok((f.frames as u32, sampler))
 }
 
-fn read_text_clips(
+pub(super) fn read_text_clips(
     what: &str,
     v: Vec<FileText>,
     frames: u32,
@@ -440,7 +403,7 @@ fn read_text_clips(
     sorted_lane(what, out, |(_, c)| (c.start, c.end))
 }
 
-fn read_style_clips(
+pub(super) fn read_style_clips(
     what: &str,
     v: Vec<FileStyle>,
     frames: u32,
@@ -474,9 +437,9 @@ fn read_style_clips(
 }
 
 /// A style lane as read: mute, solo and its clips.
-type ReadStyleLane = (bool, bool, ReadClips<StyleClip>);
+pub(super) type ReadStyleLane = (bool, bool, ReadClips<StyleClip>);
 
-fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, String> {
+pub(super) fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, String> {
     let (frames, sampler) = read_header(&f)?;
     // Ids: keep the file's (so selections and recovery survive), unique; number the rest afterwards.
     let mut ids = IdCheck::default();
@@ -535,7 +498,7 @@ fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<Timeline, S
 }
 
 /// Puts the lanes as read into `tl`, giving clips without an id a fresh one (in file order).
-fn fill_lanes(
+pub(super) fn fill_lanes(
     tl: &mut Timeline,
     text_tracks: Vec<(String, bool, bool, ReadClips<TextClip>)>,
     style: ReadStyleLane,
@@ -571,159 +534,4 @@ fn fill_lanes(
     for (p, lane) in BodyPart::ALL.into_iter().zip(parts) {
         tl.parts[p] = fill(lane, tl);
     }
-}
-
-fn parse(text: &str, path: &Path) -> Result<FileProject, ProjectError> {
-    serde_json::from_str(text).map_err(|e| ProjectError::Json {
-        path: path.to_path_buf(),
-        line: e.line(),
-        column: e.column(),
-        message: e.to_string(),
-    })
-}
-
-fn read(path: &Path) -> Result<String, ProjectError> {
-    std::fs::read_to_string(path).map_err(|source| ProjectError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
-fn invalid(path: &Path) -> impl FnOnce(String) -> ProjectError + '_ {
-    move |message| ProjectError::Invalid {
-        path: path.to_path_buf(),
-        message,
-    }
-}
-
-/// The project directory of a project file: its absolute parent.
-pub fn project_dir_of(path: &Path) -> PathBuf {
-    let abs = absolute(path);
-    abs.parent().map(Path::to_path_buf).unwrap_or(abs)
-}
-
-/// Load a project. References stay as written (relative), and the document's project dir is the
-/// file's directory, so [`Timeline::resolve_reference`] finds the clips.
-pub fn load(path: &Path) -> Result<Timeline, ProjectError> {
-    let text = read(path)?;
-    from_json(&text, path)
-}
-
-/// Parse project JSON; `path` names the file in errors and gives the project dir.
-pub fn from_json(text: &str, path: &Path) -> Result<Timeline, ProjectError> {
-    let f = parse(text, path)?;
-    from_file(f, Some(project_dir_of(path))).map_err(invalid(path))
-}
-
-/// The JSON that [`save`] writes to `path` (references made relative to its directory).
-pub fn to_json(tl: &Timeline, path: &Path) -> String {
-    let dir = project_dir_of(path);
-    let f = to_file(tl, Refs::RelativeTo(&dir));
-    let mut s = serde_json::to_string_pretty(&f).expect("project serializes");
-    s.push('\n');
-    s
-}
-
-/// Save atomically. References are written relative to the file's directory. After a "Save As" into
-/// another directory, call [`super::Editor::relocate`] with [`project_dir_of`] the file, so the
-/// document's references match the file's.
-pub fn save(path: &Path, tl: &Timeline) -> Result<(), ProjectError> {
-    crate::io::write_atomic(path, to_json(tl, path).as_bytes())?;
-    Ok(())
-}
-
-/// A document brought back from a recovery file.
-#[derive(Clone, Debug)]
-pub struct Recovered {
-    pub timeline: Timeline,
-    /// The project file it was autosaved from, if it had one.
-    pub project: Option<PathBuf>,
-}
-
-/// The per-user recovery file the app autosaves to: `$XDG_STATE_HOME/flexmogen/recovery.json`
-/// (`~/.local/state/...`), `%LOCALAPPDATA%\flexmogen\recovery.json` on Windows, else the temp dir.
-pub fn recovery_path() -> PathBuf {
-    let env = |k: &str| {
-        std::env::var_os(k)
-            .filter(|v| !v.is_empty())
-            .map(PathBuf::from)
-    };
-    let base = env("XDG_STATE_HOME")
-        .or_else(|| env("LOCALAPPDATA"))
-        .or_else(|| env("HOME").map(|h| h.join(".local").join("state")))
-        .unwrap_or_else(std::env::temp_dir);
-    base.join("flexmogen").join("recovery.json")
-}
-
-/// Autosave `tl` to `path` (creating its directory). References are written as in the document, with
-/// the project dir beside them, so the recovered document is the same document.
-pub fn save_recovery_to(
-    path: &Path,
-    tl: &Timeline,
-    project: Option<&Path>,
-) -> Result<(), ProjectError> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| ProjectError::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-    }
-    let mut f = to_file(tl, Refs::Verbatim);
-    f.recovery = Some(FileRecovery {
-        project: project.map(absolute),
-        project_dir: tl.project_dir.clone(),
-    });
-    let s = serde_json::to_string_pretty(&f).expect("project serializes");
-    crate::io::write_atomic(path, s.as_bytes())?;
-    Ok(())
-}
-
-/// Autosave to [`recovery_path`]; returns where it went.
-pub fn save_recovery(tl: &Timeline, project: Option<&Path>) -> Result<PathBuf, ProjectError> {
-    let p = recovery_path();
-    save_recovery_to(&p, tl, project)?;
-    Ok(p)
-}
-
-/// Read a recovery file; `Ok(None)` when there is none (the normal case after a clean exit).
-pub fn load_recovery_from(path: &Path) -> Result<Option<Recovered>, ProjectError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(source) => {
-            return Err(ProjectError::Io {
-                path: path.to_path_buf(),
-                source,
-            })
-        }
-    };
-    let mut f = parse(&text, path)?;
-    let rec = f.recovery.take().unwrap_or(FileRecovery {
-        project: None,
-        project_dir: None,
-    });
-    let timeline = from_file(f, rec.project_dir).map_err(invalid(path))?;
-    Ok(Some(Recovered {
-        timeline,
-        project: rec.project,
-    }))
-}
-
-pub fn load_recovery() -> Result<Option<Recovered>, ProjectError> {
-    load_recovery_from(&recovery_path())
-}
-
-/// Remove a recovery file after a clean save or exit; a missing file is fine.
-pub fn discard_recovery_at(path: &Path) -> Result<(), ProjectError> {
-    match std::fs::remove_file(path) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(ProjectError::Io {
-            path: path.to_path_buf(),
-            source: e,
-        }),
-        _ => Ok(()),
-    }
-}
-
-pub fn discard_recovery() -> Result<(), ProjectError> {
-    discard_recovery_at(&recovery_path())
 }
