@@ -205,46 +205,10 @@ pub fn forward_sharded(
             phase += 1;
         };
         for (i, (layer, ls)) in den.layers.iter().zip(&shard.layers).enumerate() {
-            let attn = ok.then(|| {
-                guarded(|| {
-                    let biases = match &prep.sam {
-                        Some(v) => Some((
-                            v[i].0.narrow(2, shard.c0, shard.cw)?,
-                            v[i].1.narrow(2, shard.c0, shard.cw)?,
-                        )),
-                        None => None,
-                    };
-                    let sam = biases.as_ref().map(|(dk, dv)| SamBias { dk, dv });
-                    let a = banded_heads(
-                        &ls.q,
-                        &ls.k,
-                        &ls.v,
-                        &layer.attn.rel_pos,
-                        &ls.k_pos,
-                        &ls.v_pos,
-                        shard.heads,
-                        &layer.ln1.forward(&x)?,
-                        plan,
-                        sam,
-                    )?;
-                    let p = ls.o.forward(&a)?;
-                    match (w, layer.attn.o.bias()) {
-                        (0, Some(b)) => p.broadcast_add(b),
-                        _ => Ok(p),
-                    }
-                })
-            });
+            let attn =
+                ok.then(|| guarded(|| attention_part(layer, ls, shard, i, w, &x, prep, plan)));
             exchange(&mut ok, &mut x, attn);
-            let mlp = ok.then(|| {
-                guarded(|| {
-                    let m = ls.fc1.forward(&layer.ln2.forward(&x)?)?.silu()?;
-                    let p = ls.fc2.forward(&m)?;
-                    match (w, layer.mlp.fc2.bias()) {
-                        (0, Some(b)) => p.broadcast_add(b),
-                        _ => Ok(p),
-                    }
-                })
-            });
+            let mlp = ok.then(|| guarded(|| mlp_part(layer, ls, w, &x)));
             exchange(&mut ok, &mut x, mlp);
         }
         ok.then_some(x)
@@ -265,6 +229,55 @@ pub fn forward_sharded(
             .into_inner()
             .unwrap_or_else(|e| e.into_inner())
             .unwrap_or_else(|| candle_core::Error::Msg("sharded denoiser pass failed".into()))),
+    }
+}
+
+/// One shard's share of layer `i`'s attention output (its heads, projected); shard 0 adds the bias.
+#[allow(clippy::too_many_arguments)]
+fn attention_part(
+    layer: &Block,
+    ls: &LayerShard,
+    shard: &Shard,
+    i: usize,
+    w: usize,
+    x: &Tensor,
+    prep: &Prepared,
+    plan: &BandPlan,
+) -> Result<Tensor> {
+    let biases = match &prep.sam {
+        Some(v) => Some((
+            v[i].0.narrow(2, shard.c0, shard.cw)?,
+            v[i].1.narrow(2, shard.c0, shard.cw)?,
+        )),
+        None => None,
+    };
+    let sam = biases.as_ref().map(|(dk, dv)| SamBias { dk, dv });
+    let a = banded_heads(
+        &ls.q,
+        &ls.k,
+        &ls.v,
+        &layer.attn.rel_pos,
+        &ls.k_pos,
+        &ls.v_pos,
+        shard.heads,
+        &layer.ln1.forward(x)?,
+        plan,
+        sam,
+    )?;
+    let p = ls.o.forward(&a)?;
+    match (w, layer.attn.o.bias()) {
+        (0, Some(b)) => p.broadcast_add(b),
+        _ => Ok(p),
+    }
+}
+
+/// One shard's share of the layer's MLP output (its hidden columns); shard 0 adds the bias.
+fn mlp_part(layer: &Block, ls: &LayerShard, w: usize, x: &Tensor) -> Result<Tensor> {
+    let m = ls.fc1.forward(&layer.ln2.forward(x)?)?.silu()?;
+    let p = ls.fc2.forward(&m)?;
+    match (w, layer.mlp.fc2.bias()) {
+        (0, Some(b)) => p.broadcast_add(b),
+        _ => Ok(p),
     }
 }
 
