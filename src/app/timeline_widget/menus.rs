@@ -4,6 +4,8 @@ use std::sync::mpsc::Sender;
 
 use eframe::egui::{self, Ui};
 
+use crate::app::commands::UICommand;
+
 use super::{
     lane_title, send, AppCommand, ClipId, ClipRef, Ctx, Edit, InlineEdit, LaneId, TimelineView,
     TimelineWidget, NEW_STYLE_FRAMES, NEW_TEXT_FRAMES,
@@ -58,7 +60,7 @@ impl TimelineWidget {
                 });
             }
         }
-        if ui.button("Split at playhead").clicked() {
+        if command_entry(ui, UICommand::SplitAtPlayhead, true) {
             send(
                 tx,
                 AppCommand::Edit(Edit::SplitAt {
@@ -123,10 +125,7 @@ impl TimelineWidget {
                 ui.close();
             }
         }
-        if ui
-            .add_enabled(can_split, egui::Button::new("Split at playhead"))
-            .clicked()
-        {
+        if command_entry(ui, UICommand::SplitAtPlayhead, can_split) {
             send(
                 tx,
                 AppCommand::Edit(Edit::SplitAt {
@@ -136,11 +135,11 @@ impl TimelineWidget {
             );
             ui.close();
         }
-        if ui.button("Duplicate").clicked() {
+        if command_entry(ui, UICommand::Duplicate, true) {
             send(tx, AppCommand::Edit(Edit::Duplicate { ids: ids.clone() }));
             ui.close();
         }
-        if ui.button("Delete").clicked() {
+        if command_entry(ui, UICommand::Delete, true) {
             send(tx, AppCommand::Edit(Edit::Delete { ids: ids.clone() }));
             ui.close();
         }
@@ -219,4 +218,15 @@ fn mute_lane_entry(ui: &mut egui::Ui, lane: LaneId, muted: bool, tx: &Sender<App
         );
         ui.close();
     }
+}
+
+/// A context-menu entry for a command of the shortcut table: its name and shortcut come from the
+/// table, so the menu, the context menu and the key always agree. The caller sends the edit for the
+/// clicked clip (the menu bar's command acts on the selection).
+fn command_entry(ui: &mut Ui, cmd: UICommand, enabled: bool) -> bool {
+    let mut b = egui::Button::new(cmd.text());
+    if let Some(sc) = cmd.primary_shortcut() {
+        b = b.shortcut_text(ui.ctx().format_shortcut(&sc));
+    }
+    ui.add_enabled(enabled, b).clicked()
 }
