@@ -88,8 +88,8 @@ fn shipped_model_follows_its_style_references_and_the_prompt() {
     );
 }
 
-// Measured when the model was shipped (session 6: session 5's t2m 20,000 steps + session 6's SAM,
-// judged by the classifiers retrained after the conv1d gradient fix), at session 7's default style
+// Measured when the model was shipped (v1.6 of the model card: t2m 20,000 steps and SAM with
+// style-only switches, judged by the classifiers retrained after the conv1d gradient fix), at the default style
 // guidance (style term given the prompt, w_s = 1.75): SRA 12/14 = 0.857, content 9/14 = 0.643,
 // skating 0.388 raw and 0.074 after the cleanup (the paper's term at w_s = 1.75: 12/14, 9/14, 0.363,
 // 0.074; at w_s = 1: 11/14, 9/14, 0.387, 0.057). Two generations of margin each way, since other CPUs
