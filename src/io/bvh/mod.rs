@@ -10,6 +10,13 @@
 //! (bvh_anim drops a leaf joint that has no `End Site` and lets a root `End Site` overwrite the root
 //! offset), the frame time and motion values from bvh_anim.
 //!
+//! Why bvh_anim stays beside the pre-pass: the pre-pass counts the frame values but does not convert
+//! them, and bvh_anim's numbers (lexical's float syntax, the frame time cut to whole nanoseconds) are
+//! what every clip read so far was built from. One parser would change what loads: lexical reads `e5`
+//! as 0 where `str::parse` refuses it, and about a third of frame times with more than nine decimals
+//! would land one f32 step away. Dropping bvh_anim is a deliberate format change, with a test for
+//! those cases, not a refactor.
+//!
 //! `header.rs` is the pre-pass up to `Frame Time:`, `frames.rs` the frame lines (our count,
 //! bvh_anim's numbers, the clip built from both), `write.rs` the writer.
 
