@@ -8,6 +8,8 @@
 # Every stage resumes from its checkpoint: rerun the script to continue where it stopped. One thread per
 # stage (CANDLE_NUM_THREADS=1), so the other core stays free on this 2-core machine.
 # Usage: scripts/train_foot_vae_chain.sh [DATA_DIR] [RUN_DIR] [STAGES...]   (default stages: vae t2m sam)
+# T2M_STEPS (default 16000) lengthens t2m's cosine schedule on a resume; a SAM for the longer t2m then
+# starts again with --warm-start in a new run folder (--resume keeps the backbone it was saved with).
 set -euo pipefail
 data=${1:-data/built}; run=${2:-runs/foot_chain}; shift 2 || true
 stages=${*:-vae t2m sam}
@@ -29,8 +31,8 @@ for s in $stages; do
         cp "$run/style.composed/model.safetensors" "$run/style/checkpoint.safetensors"
         cp "$base/config.json" "$run/style/config.json"
       fi
-      "$bin" train t2m --data "$data" --out "$run" --steps 16000 --minutes 70 --batch 16 --max-frames 160 \
-        --lr 3e-4 --resume ;;
+      "$bin" train t2m --data "$data" --out "$run" --steps "${T2M_STEPS:-16000}" --minutes 70 --batch 16 \
+        --max-frames 160 --lr 3e-4 --resume ;;
     sam)
       if [ -f "$run/sam/checkpoint.safetensors" ]; then
         "$bin" train sam --data "$data" --out "$run" --steps 4000 --minutes 60 --batch 8 --max-frames 120 \
