@@ -1,5 +1,6 @@
 //! Training-side work: data set checks and building, training stages, evaluation.
 
+pub mod augment;
 pub mod batch;
 pub mod bench;
 pub mod captions;

@@ -2,6 +2,7 @@
 //! report.
 //! One binary per floor (each links candle and wgpu once); one module per topic.
 
+mod augment;
 mod bench;
 mod classifier;
 mod data_build;
