@@ -29,8 +29,8 @@ impl Default for StyleTerm {
 pub enum EvalOnly {
     /// The decoder alone: real clips through the VAE, judged as in the single-style tables.
     Vae,
-    /// Manners the generator never trained on: SRA on the withheld styles (with --withheld-styles)
-    /// and manner retrieval of unseen references.
+    /// Manners the generator never trained on: SRA on the withheld styles (with --withheld-styles),
+    /// manner retrieval of unseen references and the recovery of made manners.
     Unseen,
 }
 
@@ -80,7 +80,7 @@ pub struct EvalArgs {
     #[arg(long)]
     pub tune: bool,
     /// Write only these sections: `vae` (the decoder alone: real clips through the VAE, no
-    /// generation) or `unseen` (the withheld styles and manner retrieval).
+    /// generation) or `unseen` (the withheld styles, manner retrieval, made-manner recovery).
     #[arg(long, value_enum)]
     pub only: Option<EvalOnly>,
     /// Styles withheld from a held-out-styles variant (comma-separated): report SRA on them.

@@ -6,6 +6,7 @@
 mod cases;
 mod judges;
 mod probes;
+mod recovery;
 mod sections;
 mod tables;
 
@@ -123,6 +124,7 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             md.push_str(&sections::withheld(&cx, wide, &mut text)?);
         }
         md.push_str(&sections::manner(&cx, &mut text)?);
+        md.push_str(&recovery::recovery(&cx, &mut text)?);
         crate::io::write_atomic(&o.out, md.as_bytes())?;
         return Ok(md);
     }
@@ -147,6 +149,7 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         }
         md.push_str(&sections::new_actions(&cx, wide, &mut text)?);
         md.push_str(&sections::manner(&cx, &mut text)?);
+        md.push_str(&recovery::recovery(&cx, &mut text)?);
     }
     crate::io::write_atomic(&o.out, md.as_bytes())?;
     if let Some(p) = &o.details {

@@ -283,7 +283,7 @@ fn manner_rows(
 }
 
 /// The manner descriptor of raw features, decoded as the app plays them.
-fn describe(f: &Features) -> anyhow::Result<Vec<f32>> {
+pub(super) fn describe(f: &Features) -> anyhow::Result<Vec<f32>> {
     let m = features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
     Ok(descriptor(&m))
 }
@@ -329,7 +329,7 @@ fn manner_table(
     let _ = writeln!(md);
 }
 
-fn walk_content() -> usize {
+pub(super) fn walk_content() -> usize {
     crate::io::dataset::CONTENTS
         .iter()
         .position(|c| *c == "walk")
@@ -339,7 +339,7 @@ fn walk_content() -> usize {
 /// Walk references the generator never trained on, one per (data set, style): a held-out take, or a
 /// take of a held-out pair (dataset 2's walk × elderly). With each, another real walk of the same data
 /// set and style for the Real row, when there is one.
-fn manner_references(store: &FeatureStore) -> Vec<(usize, Option<usize>)> {
+pub(super) fn manner_references(store: &FeatureStore) -> Vec<(usize, Option<usize>)> {
     let clips = &store.index.clips;
     let walk = walk_content();
     let mut out: Vec<(usize, Option<usize>)> = Vec::new();
