@@ -250,6 +250,10 @@ pub struct TrainArgs {
     /// vae: weight of the foot velocity and contact terms (recipe default 0.1; 0 turns them off).
     #[arg(long)]
     pub foot_loss: Option<f64>,
+    /// style: share of windows put in a made manner (`train::augment`) before encoding (recipe
+    /// default 0).
+    #[arg(long)]
+    pub manner_aug: Option<f32>,
 }
 
 /// `flexmogen train STAGE`.
@@ -274,6 +278,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 pair_prob: a.pair_prob.unwrap_or(d.pair_prob),
                 pair_same_content: a.pair_same_content.unwrap_or(d.pair_same_content),
                 vae_foot: a.foot_loss.unwrap_or(d.vae_foot),
+                style_manner_aug: a.manner_aug.unwrap_or(d.style_manner_aug),
                 ..d
             }
         },

@@ -2,8 +2,8 @@
 //! of its joint rotations that forward kinematics keeps a valid motion. Twelve real manners are few
 //! points for a style space; a transform sampled fresh per batch gives a continuum.
 //!
-//! A [`Manner`] is, per body part, a posture offset (a small rotation composed onto every joint of the
-//! part), a swing amplitude (each joint's rotation scaled about its mean over the clip), a left/right
+//! A [`Manner`] is, per body part, a posture offset (every joint of the part turned further along the
+//! axis it swings about in this clip, so the pose stays in the plane the joint really moves in), a swing amplitude (each joint's rotation scaled about its mean over the clip), a left/right
 //! asymmetry of that amplitude, and a tempo (a time warp; the root travels the same path faster or
 //! slower). After the transform the root is lowered or raised so that the lowest foot point over the
 //! clip stays where it was, so the feet stay on the ground; foot contacts come from the positions when
@@ -12,15 +12,17 @@
 //! Magnitudes come in two disjoint ranges ([`Range`]): training draws from the inner one, evaluation
 //! of how well a model recovers a transform it never trained on from the outer one.
 //!
-//! The offsets are about the joints' local axes (bones point along the parent's ±X in this rig):
-//! z bends a joint in the plane of its bone, y swings it out of that plane, x twists it.
+//! Offsets about arbitrary axes would turn joints in ways the data never does (a knee sideways, a
+//! twist the capture never has): the features of those rotations sit tens of standard deviations
+//! outside the data. A joint whose swing over the clip is under 2° gets no offset.
 
 use crate::io::retarget::resample;
 use crate::motion::rig::{self, BodyPart, PerPart};
 use crate::motion::Motion;
 use glam::{Quat, Vec3};
 
-use super::batch::Rng;
+use super::batch::{Rng, Window};
+use crate::motion::features::{self, Features, FEATURE_DIM};
 
 /// Which magnitudes a sampled manner takes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -35,8 +37,8 @@ pub enum Range {
 /// One made manner.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Manner {
-    /// Axis-angle offset (radians, local axes) composed onto every joint of the part.
-    pub posture: PerPart<Vec3>,
+    /// Signed angle (radians) every joint of the part turns further along its own swing axis.
+    pub posture: PerPart<f32>,
     /// Scale of each joint's swing about its mean rotation over the clip (1 = as captured).
     pub amplitude: PerPart<f32>,
     /// The left side's amplitude is multiplied by `1 + asymmetry`, the right side's by `1 − asymmetry`.
@@ -49,7 +51,7 @@ impl Default for Manner {
     /// The identity: the clip as captured.
     fn default() -> Self {
         Manner {
-            posture: PerPart::from_fn(|_| Vec3::ZERO),
+            posture: PerPart::from_fn(|_| 0.0),
             amplitude: PerPart::from_fn(|_| 1.0),
             asymmetry: 0.0,
             tempo: 1.0,
@@ -80,13 +82,7 @@ impl Manner {
             Range::Train => uniform(rng, -12.0, 12.0) * deg,
             Range::HeldOut => either_side(rng, 15.0, 22.0) * deg,
         };
-        let posture = PerPart::from_fn(|p| {
-            if p == BodyPart::Root {
-                Vec3::ZERO
-            } else {
-                Vec3::new(angle(rng), angle(rng), angle(rng))
-            }
-        });
+        let posture = PerPart::from_fn(|p| if p == BodyPart::Root { 0.0 } else { angle(rng) });
         let amplitude = PerPart::from_fn(|_| match range {
             Range::Train => uniform(rng, 0.7, 1.4),
             Range::HeldOut if rng.uniform() < 0.5 => uniform(rng, 0.5, 0.6),
@@ -130,8 +126,11 @@ impl Manner {
                 _ => 0.0,
             };
             let amp = self.amplitude[part] * (1.0 + side * self.asymmetry);
-            let offset = Quat::from_scaled_axis(self.posture[part]);
             let mean = mean_rotation((0..n).map(|f| m.rotations(f)[j]));
+            let offset = swing_axis(mean, (0..n).map(|f| m.rotations(f)[j]))
+                .map_or(Quat::IDENTITY, |axis| {
+                    Quat::from_axis_angle(axis, self.posture[part])
+                });
             for f in 0..n {
                 let q = out.rotations(f)[j];
                 let swing = mean.inverse() * q;
@@ -150,6 +149,68 @@ impl Manner {
         }
         out
     }
+}
+
+/// `ws` with each window, with probability `p`, put in a fresh training-range manner: its features
+/// (normalized by `mean` and `std`) decoded to motion, transformed, encoded back and looped or cut to
+/// the window's own length. Labels and captions stay (the action is the same).
+pub fn augment_windows(
+    ws: &[Window],
+    mean: &[f32],
+    std: &[f32],
+    p: f32,
+    rng: &mut Rng,
+) -> anyhow::Result<Vec<Window>> {
+    let mut out = Vec::with_capacity(ws.len());
+    for w in ws {
+        if rng.uniform() >= p {
+            out.push(w.clone());
+            continue;
+        }
+        let manner = Manner::sample(rng, Range::Train);
+        let raw: Vec<f32> =
+            w.x.iter()
+                .enumerate()
+                .map(|(i, v)| v * std[i % FEATURE_DIM] + mean[i % FEATURE_DIM])
+                .collect();
+        let f = Features {
+            data: raw,
+            frames: w.frames,
+        };
+        let m = features::decode(&f, crate::motion::FPS as f32, Default::default())?;
+        let made = features::encode(&manner.apply(&m))?;
+        let n = made.frames.max(1);
+        let x = (0..w.frames)
+            .flat_map(|t| {
+                let row = &made.data[(t % n) * FEATURE_DIM..(t % n + 1) * FEATURE_DIM];
+                row.iter()
+                    .enumerate()
+                    .map(|(c, v)| (v - mean[c]) / std[c])
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        out.push(Window { x, ..w.clone() });
+    }
+    Ok(out)
+}
+
+/// The axis (in the mean's frame) of the largest swing away from `mean`, when it exceeds 2°.
+fn swing_axis(mean: Quat, qs: impl Iterator<Item = Quat>) -> Option<Vec3> {
+    let (axis, angle) = qs
+        .map(|q| (mean.inverse() * q).to_axis_angle())
+        .map(|(a, ang)| {
+            let ang = if ang > std::f32::consts::PI {
+                std::f32::consts::TAU - ang
+            } else {
+                ang
+            };
+            (a, ang)
+        })
+        .fold(
+            (Vec3::X, 0.0f32),
+            |best, c| if c.1 > best.1 { c } else { best },
+        );
+    (angle > 2f32.to_radians()).then(|| axis.normalize())
 }
 
 /// The mean of unit quaternions (sign-aligned to the first, then normalized): close to the Karcher
@@ -248,17 +309,20 @@ mod tests {
     fn posture_offsets_move_the_pose_and_keep_the_feet_on_the_ground() {
         let m = walk();
         let mut manner = Manner::default();
-        manner.posture[BodyPart::Legs] = Vec3::new(0.0, 0.0, 0.3);
-        manner.posture[BodyPart::Spine] = Vec3::new(0.0, 0.0, -0.2);
+        manner.posture[BodyPart::Legs] = 0.3;
+        manner.posture[BodyPart::LeftArm] = -0.3;
         let out = manner.apply(&m);
         assert!((lowest_foot(&out) - lowest_foot(&m)).abs() < 1e-3);
-        // The spine's offset moves the head relative to the hips (by ~sin 0.2 of the spine's 47 cm).
-        let head = |x: &Motion| {
+        // The left arm's offset moves the hand relative to the hips (the forearm and hand, ~46 cm,
+        // turned 0.3 rad further along the elbow's swing).
+        let hand = |x: &Motion| {
             let p = x.world_positions();
-            p[rig::HEAD] - p[rig::HIPS]
+            p[rig::HAND_L] - p[rig::HIPS]
         };
-        let moved = (head(&out) - head(&m)).length();
-        assert!(moved > 5.0, "head moved {moved} cm");
+        let moved = (hand(&out) - hand(&m)).length();
+        assert!(moved > 5.0, "hand moved {moved} cm");
+        // The spine does not swing in this clip, so it gets no offset.
+        assert_eq!(out.rotations(0)[2], m.rotations(0)[2]);
     }
 
     #[test]
@@ -270,14 +334,39 @@ mod tests {
             assert!((0.85..1.2).contains(&t.tempo) && t.asymmetry.abs() <= 0.15);
             assert!(!(0.8..1.3).contains(&h.tempo) && h.asymmetry.abs() >= 0.2);
             for p in BodyPart::ALL {
-                assert!(t.posture[p].max_element() <= 12f32.to_radians() + 1e-6);
+                assert!(t.posture[p].abs() <= 12f32.to_radians() + 1e-6);
                 assert!((0.7..1.4).contains(&t.amplitude[p]));
                 assert!(!(0.6..1.6).contains(&h.amplitude[p]));
                 if p != BodyPart::Root {
-                    assert!(h.posture[p].abs().min_element() >= 15f32.to_radians() - 1e-6);
+                    assert!(h.posture[p].abs() >= 15f32.to_radians() - 1e-6);
                 }
             }
-            assert_eq!(t.posture[BodyPart::Root], Vec3::ZERO);
+            assert_eq!(t.posture[BodyPart::Root], 0.0);
         }
+    }
+
+    #[test]
+    fn windows_keep_their_length_and_labels_and_change_only_when_drawn() {
+        let f = features::encode(&walk()).unwrap();
+        let w = Window {
+            x: f.data.clone(),
+            frames: f.frames,
+            content: vec![3; f.frames],
+            style: vec![1; f.frames],
+            caption: vec![7; f.frames],
+            clip: vec![0; f.frames],
+        };
+        let (mean, std) = (vec![0.0; FEATURE_DIM], vec![1.0; FEATURE_DIM]);
+        let mut rng = Rng(2);
+        let same = augment_windows(std::slice::from_ref(&w), &mean, &std, 0.0, &mut rng).unwrap();
+        assert_eq!(same[0].x, w.x);
+        let made = augment_windows(&[w.clone(), w.clone()], &mean, &std, 1.0, &mut rng).unwrap();
+        for m in &made {
+            assert_eq!((m.frames, m.x.len()), (w.frames, w.x.len()));
+            assert_eq!((&m.content, &m.caption), (&w.content, &w.caption));
+            assert!(m.x.iter().all(|v| v.is_finite()));
+            assert_ne!(m.x, w.x);
+        }
+        assert_ne!(made[0].x, made[1].x, "each window draws its own manner");
     }
 }

@@ -93,6 +93,20 @@ pub fn batch_loss(
     rng: &mut Rng,
     rec: &mut Record,
 ) -> anyhow::Result<Tensor> {
+    let augmented;
+    let ws = if ctx.stage == Stage::Style && ctx.recipe.style_manner_aug > 0.0 {
+        let store = ctx.sampler.store;
+        augmented = crate::train::augment::augment_windows(
+            ws,
+            &store.mean,
+            &store.std,
+            ctx.recipe.style_manner_aug,
+            rng,
+        )?;
+        &augmented[..]
+    } else {
+        ws
+    };
     let x = windows_tensor(ws, ctx.dev)?;
     put(rec, "x", &x);
     match ctx.stage {

@@ -74,6 +74,9 @@ pub struct Recipe {
     /// VAE: weight of the foot velocity and contact terms (`train::foot_loss`).
     pub vae_foot: f64,
     pub style_kl: f64,
+    /// Style: share of windows put in a made manner before encoding (`train::augment`, a fresh
+    /// training-range manner each time), so the code learns a continuum, not the labelled manners.
+    pub style_manner_aug: f32,
     pub part_noise_prob: f32,
     pub text_dropout: f32,
     pub style_dropout: f32,
@@ -94,6 +97,7 @@ impl Default for Recipe {
             vae_kl: 1e-4,
             vae_foot: 0.1,
             style_kl: 1e-4,
+            style_manner_aug: 0.0,
             part_noise_prob: 0.3,
             text_dropout: 0.1,
             style_dropout: 0.1,
