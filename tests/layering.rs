@@ -1,22 +1,21 @@
 //! The floors of DESIGN.md's layout point only down: a module under `src/` names only modules of lower
-//! floors (and itself) in its code. Comments may point anywhere (a doc link up is a reading hint, not a
-//! dependency).
+//! floors (and itself), in code and in doc links alike. Plain `//` comments are not read.
 
 use std::path::Path;
 
 /// Floor of each top module; the same floor may not import each other either.
+/// DESIGN.md's table, its numbers.
 const FLOORS: &[(&str, u32)] = &[
-    ("motion", 0),
-    ("io", 1),
-    ("model", 2),
-    ("inference", 3),
-    // Training samples with the inference API to evaluate; the document compiles to inference jobs.
-    ("train", 4),
-    ("timeline", 4),
-    ("viewport", 4),
-    ("app", 5),
+    ("motion", 1),
+    ("io", 2),
+    ("model", 3),
+    ("inference", 4),
+    ("timeline", 5),
+    ("viewport", 6),
+    ("train", 6),
+    ("app", 7),
     // The binary's command line (`flexmogen::…` paths; nothing in the library names it).
-    ("cli", 6),
+    ("cli", 8),
 ];
 
 fn floor(m: &str) -> Option<u32> {
@@ -71,10 +70,15 @@ fn upward_imports(src: &Path) -> Vec<(String, String, String)> {
             let text = std::fs::read_to_string(&file).unwrap();
             for (n, line) in text.lines().enumerate() {
                 let code = line.trim_start();
-                if code.starts_with("//") {
+                let doc = code.starts_with("///") || code.starts_with("//!");
+                if code.starts_with("//") && !doc {
                     continue;
                 }
-                let code = code.split(" //").next().unwrap_or(code);
+                let code = if doc {
+                    code
+                } else {
+                    code.split(" //").next().unwrap_or(code)
+                };
                 for to in named_modules(code) {
                     if to != module && floor(&to).is_some_and(|g| g >= f) {
                         bad.push((

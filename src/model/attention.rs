@@ -216,7 +216,7 @@ impl BandedAttention {
 
 /// Banded attention of `heads` heads before the output projection: `x` `(B, N, d_in)` → `(B, N, c)`,
 /// `c` the projections' output width (`heads × head width`). The weights may be a slice of a layer's
-/// heads (rows of `q`, `k`, `v`, `k_pos`, `v_pos`), which is how [`crate::inference::sharded`] splits a layer
+/// heads (rows of `q`, `k`, `v`, `k_pos`, `v_pos`), which is how the inference floor's sharded pass splits a layer
 /// over threads; the head width, and so the logit scale, is the same either way.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn banded_heads(

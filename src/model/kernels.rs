@@ -2,7 +2,7 @@
 //!
 //! Sampling: candle-nn's fused CPU versions split their rows with rayon. Sampling runs with a
 //! one-thread rayon pool (`crate::configure_inference_threads`) and spreads each step over its own
-//! threads ([`crate::inference::chunked`], [`crate::inference::sharded`]), so every such call from those threads was handed
+//! threads (the inference floor's chunked and sharded passes), so every such call from those threads was handed
 //! to the one rayon worker and waited for it: the threads queued behind each other at every
 //! normalization and softmax.
 //!

@@ -1,6 +1,6 @@
 //! The networks and their files: motion VAE, per-part style encoder and decoder, denoiser with SAM,
 //! sizes (`config.json`), weights (`model.safetensors`), the text encoder, and where the shipped assets
-//! are. No sampling here ([`crate::inference`] samples with these), no training ([`crate::train`]).
+//! are. No sampling here (the inference floor above samples with these), and no training.
 
 pub mod attention;
 pub mod config;
