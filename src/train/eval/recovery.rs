@@ -12,7 +12,6 @@ use crate::model::text::TextEncoder;
 use crate::motion::features::{self, Features};
 use crate::train::augment::{Manner, Range};
 use crate::train::batch::Rng;
-use crate::train::captions;
 use crate::train::manner::spreads;
 use anyhow::Context as _;
 use std::fmt::Write as _;
@@ -56,30 +55,6 @@ impl Family {
                 ..id
             },
         }
-    }
-}
-
-impl Context<'_> {
-    /// A walk generated with the style code of `reference` (raw features).
-    fn walk_with(
-        &self,
-        text: &mut TextEncoder,
-        reference: &Features,
-        frames: usize,
-        seed: u64,
-    ) -> anyhow::Result<Vec<f32>> {
-        let emb = text
-            .encode(&[captions::canonical(walk_content())])
-            .map_err(|e| anyhow::anyhow!("{e}"))?[0];
-        let code = self
-            .model
-            .encode_style(reference)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let mut cond = self.model.conditions(frames);
-        cond.set_text(0..cond.tokens, &emb);
-        cond.set_style(0..cond.tokens, &code);
-        let f = (self.sample)(&cond, frames, seed, self.o.guidance.w_style)?;
-        describe(&f)
     }
 }
 
@@ -148,6 +123,22 @@ pub(super) fn recovery(cx: &Context, text: &mut TextEncoder) -> anyhow::Result<S
         refs.len(),
         o.seeds
     );
+    let walk = |text: &mut TextEncoder, reference: &Features, seed: u64| {
+        describe(&cx.styled_like(
+            text,
+            walk_content(),
+            reference,
+            frames,
+            seed,
+            o.guidance.w_style,
+        )?)
+    };
+    // The walks with the untransformed references, per seed: every family compares against them.
+    let plain: Vec<Vec<Vec<f32>>> = o
+        .seeds
+        .iter()
+        .map(|&seed| originals.iter().map(|f| walk(text, f, seed)).collect())
+        .collect::<anyhow::Result<_>>()?;
     for family in Family::ALL {
         let mut rng = Rng(0x5eed ^ family as u64);
         let mut pairs = Vec::new();
@@ -163,12 +154,11 @@ pub(super) fn recovery(cx: &Context, text: &mut TextEncoder) -> anyhow::Result<S
                 Ok((aug, standardized(&d, b)))
             })
             .collect::<anyhow::Result<_>>()?;
-        for &seed in &o.seeds {
+        for (&seed, g0s) in o.seeds.iter().zip(&plain) {
             let mut seed_pairs = Vec::new();
-            for (orig, (aug, dref)) in originals.iter().zip(&made) {
-                let g0 = cx.walk_with(text, orig, frames, seed)?;
-                let g1 = cx.walk_with(text, aug, frames, seed)?;
-                seed_pairs.push((dref.clone(), standardized(&g1, &g0)));
+            for ((aug, dref), g0) in made.iter().zip(g0s) {
+                let g1 = walk(text, aug, seed)?;
+                seed_pairs.push((dref.clone(), standardized(&g1, g0)));
             }
             per_seed.push(fit(&seed_pairs).0);
             pairs.extend(seed_pairs);

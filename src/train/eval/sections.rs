@@ -24,13 +24,27 @@ impl Context<'_> {
         seed: u64,
         w_style: f32,
     ) -> anyhow::Result<Features> {
+        let clip = &self.store.index.clips[reference];
+        let reference = fit_length(self.store, reference, clip.frames);
+        self.styled_like(text, content, &reference, frames, seed, w_style)
+    }
+
+    /// [`Self::styled`] with the reference given as raw features (a made manner, say).
+    pub(super) fn styled_like(
+        &self,
+        text: &mut TextEncoder,
+        content: usize,
+        reference: &Features,
+        frames: usize,
+        seed: u64,
+        w_style: f32,
+    ) -> anyhow::Result<Features> {
         let emb = text
             .encode(&[captions::canonical(content)])
             .map_err(|e| anyhow::anyhow!("{e}"))?[0];
-        let clip = &self.store.index.clips[reference];
         let code = self
             .model
-            .encode_style(&fit_length(self.store, reference, clip.frames))
+            .encode_style(reference)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut cond = self.model.conditions(frames);
         cond.set_text(0..cond.tokens, &emb);
