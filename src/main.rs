@@ -73,6 +73,10 @@ enum Command {
         /// Style guidance weight w_s.
         #[arg(long)]
         ws: Option<f32>,
+        /// Weight of the training-free manner term: each reference's posture statistics imposed
+        /// on the parts it styles (0 = off, 1 = all the way).
+        #[arg(long)]
+        wm: Option<f32>,
         /// Model folder (config.json + model.safetensors) instead of assets/models/default.
         #[arg(long)]
         model: Option<PathBuf>,
@@ -153,6 +157,14 @@ enum DataCommand {
         #[arg(long, value_delimiter = ',')]
         withhold_styles: Vec<String>,
     },
+    /// Fit the manner term's eraser of action directions on a built data set's training clips and
+    /// write it beside the model's weights (MODEL/manner_eraser.safetensors).
+    FitMannerEraser {
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long)]
+        model: PathBuf,
+    },
 }
 
 /// The authoring app on the demo project, offering to restore an autosave if the last session did
@@ -180,8 +192,11 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
     config.recovered = match project::load_recovery_from(&recovery) {
         Ok(r) => r,
         Err(e) => {
-            // A broken autosave must not stop the app; say so and start fresh.
-            eprintln!("warning: ignoring the recovery file: {e}");
+            // A broken autosave must not stop the app: say so (it was moved aside, not lost) and
+            // start fresh.
+            let line = format!("The recovery file {e}");
+            eprintln!("warning: {line}");
+            config.startup_notice = Some(line);
             None
         }
     };
@@ -238,6 +253,7 @@ fn main() -> ExitCode {
             steps,
             wc,
             ws,
+            wm,
             model,
             no_foot_lock,
         }) => cli::generate(&cli::GenerateArgs {
@@ -250,6 +266,7 @@ fn main() -> ExitCode {
             steps,
             w_content: wc,
             w_style: ws,
+            manner_weight: wm,
             model,
             foot_lock: !no_foot_lock,
         })
@@ -292,14 +309,30 @@ fn main() -> ExitCode {
                 out,
                 withhold_styles,
             } => cli::data_build(&src, &out, &withhold_styles),
+            DataCommand::FitMannerEraser { data, model } => cli::fit_manner_eraser(&data, &model),
         },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // IoError's message already starts with the file.
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// The error and its causes joined by ": ", each said once: errors that name the file often print
+/// their cause in their own message too, and `{:#}` would repeat it.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if !msg.contains(&s) {
+            if !msg.is_empty() {
+                msg.push_str(": ");
+            }
+            msg.push_str(&s);
+        }
+    }
+    msg
 }

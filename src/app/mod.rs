@@ -60,6 +60,9 @@ pub struct AppConfig {
     pub quit_after: Option<f64>,
     /// Start playing at once.
     pub play: bool,
+    /// A problem found before the window opened (an unreadable recovery file), shown in the status
+    /// line.
+    pub startup_notice: Option<String>,
 }
 
 impl AppConfig {
@@ -73,6 +76,7 @@ impl AppConfig {
             profile_ui: false,
             quit_after: None,
             play: false,
+            startup_notice: None,
         }
     }
 }
@@ -263,6 +267,9 @@ impl Studio {
         s.status.info(
             "Demo project loaded. Double-click a lane to add a clip; drag styles from the library.",
         );
+        if let Some(notice) = config.startup_notice {
+            s.status.error(notice);
+        }
         s
     }
 

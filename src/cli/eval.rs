@@ -65,6 +65,9 @@ pub struct EvalArgs {
     /// Style guidance w_s of the generated rows (the No-style row uses 0).
     #[arg(long, default_value_t = flexmogen::inference::diffusion::Guidance::RECOMMENDED.w_style)]
     pub ws: f32,
+    /// Weight of the training-free manner term (`inference::manner`) in the rows with a reference.
+    #[arg(long, default_value_t = 0.0)]
+    pub wm: f32,
     /// Judge generated motion without the foot-contact cleanup the app applies.
     #[arg(long)]
     pub no_foot_lock: bool,
@@ -124,6 +127,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             w_style: a.ws,
             style_given_text: a.style_term == StyleTerm::GivenText,
         },
+        manner_weight: a.wm,
         foot_lock: !a.no_foot_lock,
         details: a.details,
         withheld_styles,

@@ -6,7 +6,6 @@ pub mod eval;
 use flexmogen::io::bvh::{self, BvhClip};
 use flexmogen::io::retarget::{self, RetargetReport};
 use flexmogen::io::{IoError, MotionFormat};
-use flexmogen::motion::rig;
 use serde::Serialize;
 use std::path::Path;
 
@@ -136,29 +135,12 @@ pub fn inspection_text(i: &Inspection) -> String {
 
 /// Retarget `input` onto the model skeleton and write `output` (format from its extension).
 pub fn convert(input: &Path, output: &Path) -> Result<String, IoError> {
-    let ext = output
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
-    // Check the format before doing the work.
-    match ext.as_str() {
-        "bvh" | "glb" | "gltf" => {}
-        _ => {
-            return Err(IoError::invalid(
-                output,
-                "unsupported output format (use .bvh, .glb or .gltf)",
-            ))
-        }
-    }
+    // Check the format and the output path before doing the work.
+    MotionFormat::from_path(output)?;
+    flexmogen::io::check_writable(output)?;
     let clip = bvh::read_file(input)?;
     let r = retarget::retarget(input, &clip.motion)?;
-    match ext.as_str() {
-        "bvh" => bvh::write_file(output, &r.motion, &bvh::default_layout(&rig::skeleton()))?,
-        "glb" => flexmogen::io::gltf::write_glb(output, &r.motion)?,
-        "gltf" => flexmogen::io::gltf::write_gltf(output, &r.motion)?,
-        _ => unreachable!("checked above"),
-    }
+    write_motion(output, &r.motion)?;
     Ok(format!(
         "wrote {}: {} frames at {} fps on the model skeleton (from {} frames at {} fps, scale {:.4})",
         output.display(),
@@ -201,6 +183,21 @@ pub fn data_check(src: &Path, json: bool) -> anyhow::Result<()> {
 }
 
 /// `flexmogen data build`: the training feature store.
+/// `flexmogen data fit-manner-eraser`.
+pub fn fit_manner_eraser(data: &Path, model: &Path) -> anyhow::Result<()> {
+    let store = flexmogen::train::data_build::FeatureStore::open(data)?;
+    let m = flexmogen::inference::Model::load(model)?;
+    let (e, clips) = flexmogen::train::manner_eraser::fit(&store, &m)?;
+    e.save(model)?;
+    println!(
+        "wrote {}: fitted on {clips} training clips",
+        model
+            .join(flexmogen::inference::manner::ERASER_FILE)
+            .display()
+    );
+    Ok(())
+}
+
 pub fn data_build(src: &Path, out: &Path, withhold_styles: &[String]) -> anyhow::Result<()> {
     let r = flexmogen::train::data_build::build_withholding(src, out, withhold_styles)?;
     println!("{}", serde_json::to_string_pretty(&r)?);
@@ -250,8 +247,8 @@ pub struct TrainArgs {
     /// vae: weight of the foot velocity and contact terms (recipe default 0.1; 0 turns them off).
     #[arg(long)]
     pub foot_loss: Option<f64>,
-    /// style: share of windows put in a made manner (`train::augment`) before encoding (recipe
-    /// default 0).
+    /// style, sam: share of windows put in a made manner (`train::augment`); SAM puts the row's
+    /// style references in the same manner (recipe default 0).
     #[arg(long)]
     pub manner_aug: Option<f32>,
 }
@@ -278,7 +275,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 pair_prob: a.pair_prob.unwrap_or(d.pair_prob),
                 pair_same_content: a.pair_same_content.unwrap_or(d.pair_same_content),
                 vae_foot: a.foot_loss.unwrap_or(d.vae_foot),
-                style_manner_aug: a.manner_aug.unwrap_or(d.style_manner_aug),
+                manner_aug: a.manner_aug.unwrap_or(d.manner_aug),
                 ..d
             }
         },
@@ -309,6 +306,7 @@ pub struct GenerateArgs {
     pub steps: Option<usize>,
     pub w_content: Option<f32>,
     pub w_style: Option<f32>,
+    pub manner_weight: Option<f32>,
     pub model: Option<std::path::PathBuf>,
     /// False turns the foot-contact cleanup off even where the project has it on.
     pub foot_lock: bool,
@@ -326,6 +324,8 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     use flexmogen::inference::score::{ClipScoreInput, StyleInterval, TextInterval};
     use flexmogen::inference::worker::{JobEvent, JobInput, JobRequest, PreviewEvery, Worker};
     MotionFormat::from_path(&a.out)?;
+    // A bad output path is reported now, not after the whole generation.
+    flexmogen::io::check_writable(&a.out)?;
     let mut job = match (&a.project, &a.text) {
         (Some(p), None) => {
             if a.style.is_some() || a.frames.is_some() {
@@ -338,8 +338,9 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
             let frames = a
                 .frames
                 .context("--text needs --frames N (30 frames = 1 s)")?;
-            if frames == 0 {
-                anyhow::bail!("--frames must be at least 1");
+            let max = flexmogen::motion::MAX_FRAMES as usize;
+            if frames == 0 || frames > max {
+                anyhow::bail!("--frames {frames} outside 1..={max} (one hour at 30 fps)");
             }
             let end = frames as i64;
             let input = ClipScoreInput {
@@ -379,10 +380,20 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
         .map_or(s.steps, |n| u32::try_from(n).unwrap_or(u32::MAX));
     s.w_content = a.w_content.unwrap_or(s.w_content);
     s.w_style = a.w_style.unwrap_or(s.w_style);
+    s.manner_weight = a.manner_weight.unwrap_or(s.manner_weight);
     s.foot_lock &= a.foot_lock;
     s.validate()
         .map_err(|e| anyhow::anyhow!("sampler settings: {e}"))?;
 
+    if let Some(m) = &a.model {
+        // An explicit model that is not there is a mistake, not a reason for random weights.
+        if !m.join("config.json").is_file() {
+            anyhow::bail!(
+                "--model {}: no model there (config.json missing)",
+                m.display()
+            );
+        }
+    }
     let dir = a.model.clone().unwrap_or_else(|| {
         flexmogen::model::assets_dir()
             .join("models")

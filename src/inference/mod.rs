@@ -46,6 +46,7 @@
 pub mod bench;
 pub mod chunked;
 pub mod diffusion;
+pub mod manner;
 pub mod reference;
 pub mod score;
 pub mod settings;
@@ -67,6 +68,7 @@ use candle_nn::VarBuilder;
 use std::collections::HashMap;
 use std::ops::Range;
 use std::path::Path;
+use std::sync::Arc;
 
 /// Threads a denoiser step spreads its work over: `FLEXMOGEN_THREADS`, else every core this process
 /// may run on. See [`chunked::forward_chunked`] and [`crate::configure_inference_threads`].
@@ -102,6 +104,9 @@ pub struct Conditions {
     /// `tokens × style_dim`, row-major, slots in [`StyleSlot`] order.
     pub style: Vec<f32>,
     pub has_style: Vec<bool>,
+    /// Posture statistics of the references, for the training-free manner term
+    /// ([`manner`]; used when [`SampleOptions::manner_weight`] is not 0).
+    pub manner: manner::MannerTargets,
 }
 
 impl Conditions {
@@ -115,6 +120,7 @@ impl Conditions {
             has_text: vec![false; tokens],
             style: vec![0.0; tokens * style_dim],
             has_style: vec![false; tokens],
+            manner: manner::MannerTargets::new(tokens),
         }
     }
 
@@ -171,8 +177,17 @@ impl Conditions {
         {
             return bad("condition arrays do not match the token count".into());
         }
-        if self.text.iter().chain(&self.style).any(|v| !v.is_finite()) {
+        if self.text.iter().chain(&self.style).any(|v| !v.is_finite())
+            || !self
+                .manner
+                .targets
+                .iter()
+                .all(manner::MannerStats::is_finite)
+        {
             return bad("conditions contain a non-finite value".into());
+        }
+        if self.manner.tokens() != self.tokens {
+            return bad("manner targets do not match the token count".into());
         }
         Ok(())
     }
@@ -187,6 +202,9 @@ pub struct SampleOptions {
     pub chunk_tokens: Option<usize>,
     /// VAE decode chunk in tokens.
     pub decode_chunk_tokens: usize,
+    /// Weight of the training-free manner term ([`manner`]): 0 = off, 1 = the predicted motion's
+    /// posture statistics moved all the way to the reference's after every step.
+    pub manner_weight: f32,
 }
 
 impl Default for SampleOptions {
@@ -196,6 +214,7 @@ impl Default for SampleOptions {
             guidance: Guidance::default(),
             chunk_tokens: Some(1024),
             decode_chunk_tokens: 512,
+            manner_weight: 0.0,
         }
     }
 }
@@ -257,6 +276,8 @@ pub struct Model {
     pub schedule: NoiseSchedule,
     pub source: WeightsSource,
     pub device: Device,
+    /// The manner term's eraser of action directions (`manner::ERASER_FILE` beside the weights).
+    pub manner_eraser: Option<Arc<manner::MannerEraser>>,
     tensors: HashMap<String, Tensor>,
 }
 
@@ -281,6 +302,7 @@ impl Model {
             nets,
             source,
             device: device.clone(),
+            manner_eraser: None,
             tensors,
         })
     }
@@ -307,7 +329,9 @@ impl Model {
         device: &Device,
     ) -> Result<Self, InferenceError> {
         let w = weights::load_dir(dir, expect, device)?;
-        Self::from_tensors(w.config, w.tensors, w.source, device)
+        let mut m = Self::from_tensors(w.config, w.tensors, w.source, device)?;
+        m.manner_eraser = manner::MannerEraser::load(dir)?.map(Arc::new);
+        Ok(m)
     }
 
     /// Loads `dir` if it exists, else a seeded random model of `config` (check `is_random_init`).
@@ -370,11 +394,13 @@ impl Model {
 
     /// Empty conditions for a sequence of `frames` frames.
     pub fn conditions(&self, frames: usize) -> Conditions {
-        Conditions::empty(
+        let mut c = Conditions::empty(
             self.tokens_for(frames),
             self.config.text_dim,
             self.config.style_dim(),
-        )
+        );
+        c.manner.eraser = self.manner_eraser.clone();
+        c
     }
 
     fn features_tensor(&self, clip: &Features) -> Result<Tensor, InferenceError> {
@@ -399,6 +425,15 @@ impl Model {
             .erase(&mean)?
             .flatten_all()?
             .to_vec1()?)
+    }
+
+    /// Posture statistics of a reference clip (raw features) for the manner term.
+    pub fn manner_of(&self, clip: &Features) -> Result<manner::MannerStats, InferenceError> {
+        let x = self
+            .features_tensor(clip)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        Ok(manner::MannerStats::of(&x, clip.frames))
     }
 
     /// The style encoder's mean code before the eraser (for the evaluation's probes).
@@ -448,8 +483,15 @@ impl Model {
             opts.chunk_tokens,
             &self.device,
         )?;
+        let m = manner::MannerGuided {
+            inner: &g,
+            vae: &self.nets.vae,
+            targets: &cond.manner,
+            weight: opts.manner_weight,
+            frames_per_token: self.config.frames_per_token,
+        };
         ddim_sample_inpaint(
-            &g,
+            &m,
             &self.schedule,
             &[1, cond.tokens, self.config.latent_dim()],
             &opts.ddim,
@@ -498,6 +540,59 @@ impl Model {
             )));
         }
         let z = self.sample(cond, opts, on_step, cancel)?;
-        self.decode(&z, frames, opts.decode_chunk_tokens)
+        self.decode_guided(&z, frames, cond, opts)
     }
+
+    /// [`Self::decode`] with the manner term's last projection ([`manner`]) at `opts.manner_weight`:
+    /// what a finished generation returns (previews decode without it).
+    pub fn decode_guided(
+        &self,
+        latent: &Tensor,
+        frames: usize,
+        cond: &Conditions,
+        opts: &SampleOptions,
+    ) -> Result<Features, InferenceError> {
+        let mut f = self.decode(latent, frames, opts.decode_chunk_tokens)?;
+        if opts.manner_weight != 0.0 && !cond.manner.is_empty() {
+            let x = Tensor::from_slice(&f.data, (1, f.frames, FEATURE_DIM), &self.device)?;
+            let mut y = self.nets.normalize(&x)?.flatten_all()?.to_vec1::<f32>()?;
+            cond.manner.project(
+                &mut y,
+                f.frames,
+                self.config.frames_per_token,
+                opts.manner_weight,
+            );
+            let y = Tensor::from_vec(y, (1, f.frames, FEATURE_DIM), &self.device)?;
+            let before = std::mem::replace(
+                &mut f.data,
+                self.nets.denormalize(&y)?.flatten_all()?.to_vec1()?,
+            );
+            ground_like(&mut f, &before)?;
+        }
+        Ok(f)
+    }
+}
+
+/// Raises or lowers the hips of `f` so its feet reach as low as those of the features `before` did: a
+/// new leg posture must not put the feet through the floor or in the air.
+fn ground_like(f: &mut Features, before: &[f32]) -> Result<(), InferenceError> {
+    use crate::motion::features::{self, HIP_POS};
+    use crate::motion::foot_lock::lowest_foot;
+    let fps = crate::motion::FPS as f32;
+    let low = |data: &[f32]| -> Result<f32, InferenceError> {
+        let g = Features {
+            data: data.to_vec(),
+            frames: f.frames,
+        };
+        let m = features::decode(&g, fps, Default::default())
+            .map_err(|e| InferenceError::BadInput(format!("decoding the result: {e}")))?;
+        Ok(lowest_foot(&m))
+    };
+    let lift = low(before)? - low(&f.data)?;
+    if lift.is_finite() {
+        for r in 0..f.frames {
+            f.data[r * FEATURE_DIM + HIP_POS + 1] += lift;
+        }
+    }
+    Ok(())
 }

@@ -175,6 +175,18 @@ pub struct Score {
     pub style: Vec<f32>,
     /// `tokens × 6`, row-major: slot `p` of token `k` carries style.
     pub style_mask: Vec<bool>,
+    /// `tokens × 6`, row-major: the interval whose reference styles slot `p` of token `k` (where
+    /// `style_mask` is set), so the worker can find the reference clip's posture statistics.
+    pub style_source: Vec<Option<StyleSource>>,
+}
+
+/// Which input interval a token's slot takes its style from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StyleSource {
+    /// `ScoreInput::style[i]`.
+    Track(usize),
+    /// `ScoreInput::parts[part][i]`.
+    Lane(BodyPart, usize),
 }
 
 /// Number of latent tokens of a sequence of `frames` frames.
@@ -315,15 +327,18 @@ impl Score {
 
         let mut style = Vec::with_capacity(tokens * STYLE_DIM);
         let mut style_mask = Vec::with_capacity(tokens * NUM_STYLE_PARTS);
+        let mut style_source = Vec::with_capacity(tokens * NUM_STYLE_PARTS);
         for k in 0..tokens {
             for slot in StyleSlot::ALL {
-                let (lane, in_lane) = &lanes[&lane_of(slot)];
+                let part = lane_of(slot);
+                let (lane, in_lane) = &lanes[&part];
                 let in_force = match in_lane[k] {
-                    Some(i) => Some(&lane[i]),
-                    None => whole[k].map(|i| &input.style[i]),
+                    Some(i) => Some((&lane[i], StyleSource::Lane(part, i))),
+                    None => whole[k].map(|i| (&input.style[i], StyleSource::Track(i))),
                 };
                 let r = slot_range(slot);
-                match in_force {
+                style_source.push(in_force.filter(|(iv, _)| iv.strength > 0.0).map(|(_, s)| s));
+                match in_force.map(|(iv, _)| iv) {
                     Some(iv) if iv.strength > 0.0 => {
                         let s = iv.strength;
                         style.extend(
@@ -348,6 +363,7 @@ impl Score {
             text_mask,
             style,
             style_mask,
+            style_source,
         })
     }
 
@@ -390,6 +406,8 @@ impl Score {
             text_mask: self.text_mask[r.clone()].to_vec(),
             style: self.style[r.start * STYLE_DIM..r.end * STYLE_DIM].to_vec(),
             style_mask: self.style_mask[r.start * NUM_STYLE_PARTS..r.end * NUM_STYLE_PARTS]
+                .to_vec(),
+            style_source: self.style_source[r.start * NUM_STYLE_PARTS..r.end * NUM_STYLE_PARTS]
                 .to_vec(),
         })
     }

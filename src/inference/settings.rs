@@ -6,6 +6,9 @@ use super::diffusion::Guidance;
 /// Most DDIM steps a generation may ask for (the schedule has 1000 training steps).
 pub const MAX_STEPS: u32 = 1000;
 
+/// The manner term's weight in new projects, the CLI and the app (docs/EVAL.md has its measurement).
+pub const DEFAULT_MANNER_WEIGHT: f32 = 0.0;
+
 /// DDIM steps, CFG weights w_c and w_s, seed and the foot cleanup (DESIGN.md's project fields).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SamplerSettings {
@@ -15,6 +18,9 @@ pub struct SamplerSettings {
     pub seed: u64,
     /// Pin planted feet and correct the root path after sampling (`motion::foot_lock`).
     pub foot_lock: bool,
+    /// Weight of the training-free manner term (`inference::manner`): each reference's posture
+    /// statistics imposed on the parts it styles (0 = off, 1 = all the way).
+    pub manner_weight: f32,
 }
 
 impl Default for SamplerSettings {
@@ -25,6 +31,7 @@ impl Default for SamplerSettings {
             w_style: Guidance::RECOMMENDED.w_style,
             seed: 0,
             foot_lock: true,
+            manner_weight: DEFAULT_MANNER_WEIGHT,
         }
     }
 }
@@ -39,6 +46,12 @@ impl SamplerSettings {
             return Err(format!(
                 "guidance weights must be finite numbers (w_c {}, w_s {})",
                 self.w_content, self.w_style
+            ));
+        }
+        if !(self.manner_weight.is_finite() && (0.0..=4.0).contains(&self.manner_weight)) {
+            return Err(format!(
+                "manner weight {} outside 0..=4",
+                self.manner_weight
             ));
         }
         Ok(())

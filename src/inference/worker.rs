@@ -20,6 +20,8 @@ use super::settings::SamplerSettings;
 use super::{
     Conditions, DdimOptions, Guidance, InferenceError, Inpaint, Model, SampleOptions, StepPreview,
 };
+use crate::inference::manner::MannerStats;
+use crate::inference::score::StyleSource;
 use crate::io::IoError;
 use crate::motion::features::{self, FeatureError, RootStart};
 use crate::motion::foot_lock;
@@ -342,7 +344,10 @@ fn generate(
         JobInput::Resolved(s) => s.clone(),
     };
     let score = Score::compile(&input, text)?;
-    let cond = conditions_from_score(model, &score)?;
+    let mut cond = conditions_from_score(model, &score)?;
+    if let (JobInput::Clips(clips), true) = (&req.input, req.sampler.manner_weight != 0.0) {
+        set_manner_targets(&mut cond, &score, clips, coder)?;
+    }
     let opts = SampleOptions {
         ddim: DdimOptions {
             steps: req.sampler.steps as usize,
@@ -354,6 +359,7 @@ fn generate(
             w_style: req.sampler.w_style,
             ..Guidance::RECOMMENDED
         },
+        manner_weight: req.sampler.manner_weight,
         ..SampleOptions::default()
     };
     let keep = req
@@ -411,8 +417,33 @@ fn generate(
     if let Some(e) = preview_error {
         return Err(e);
     }
-    let f = model.decode(&z, frames, opts.decode_chunk_tokens)?;
+    let f = model.decode_guided(&z, frames, &cond, &opts)?;
     Ok((features_to_motion(&f, req.sampler.foot_lock)?, z))
+}
+
+/// The manner term's targets: each styled slot of each token takes the posture statistics of the
+/// reference clip in force there (the score's [`StyleSource`]).
+fn set_manner_targets(
+    cond: &mut Conditions,
+    score: &Score,
+    clips: &ClipScoreInput,
+    coder: &mut ModelStyleCoder,
+) -> Result<(), WorkerError> {
+    for k in 0..score.tokens {
+        for slot in crate::inference::manner::MANNER_SLOTS {
+            let path = match score.style_source[k * NUM_STYLE_PARTS + slot.index()] {
+                Some(StyleSource::Track(i)) => &clips.style[i].code,
+                Some(StyleSource::Lane(part, i)) => &clips.parts[part][i].code,
+                None => continue,
+            };
+            let stats = coder.manner(path).map_err(|source| ScoreError::Style {
+                clip: path.clone(),
+                source,
+            })?;
+            cond.manner.set(k..k + 1, &[slot], &stats);
+        }
+    }
+    Ok(())
 }
 
 /// Style codes of reference BVH files through the model's style encoder: read → retarget onto the
@@ -420,7 +451,7 @@ fn generate(
 /// timeline does not re-encode, while re-saving a reference does.
 pub struct ModelStyleCoder {
     model: Arc<Model>,
-    cache: HashMap<PathBuf, (Option<SystemTime>, StyleCode)>,
+    cache: HashMap<PathBuf, (Option<SystemTime>, StyleCode, Arc<MannerStats>)>,
 }
 
 impl ModelStyleCoder {
@@ -436,9 +467,16 @@ impl ModelStyleCoder {
         self.cache.len()
     }
 
-    fn encode(&self, path: &Path) -> anyhow::Result<StyleCode> {
+    /// The posture statistics of a reference (for the manner term), cached with its code.
+    pub fn manner(&mut self, clip: &Path) -> anyhow::Result<Arc<MannerStats>> {
+        self.style_code(clip)?;
+        Ok(self.cache[clip].2.clone())
+    }
+
+    fn encode(&self, path: &Path) -> anyhow::Result<(StyleCode, Arc<MannerStats>)> {
         let clip = crate::io::bvh::read_file(path)?;
-        let r = crate::io::retarget::retarget(path, &clip.motion)?;
+        let source = reference_window(&clip.motion);
+        let r = crate::io::retarget::retarget(path, &source)?;
         let f = features::encode(&r.motion)
             .map_err(|e| IoError::invalid(path, format!("feature encoding: {e}")))?;
         let code = self
@@ -458,8 +496,30 @@ impl ModelStyleCoder {
         for s in 0..NUM_STYLE_PARTS {
             out[s * PART_DIM..s * PART_DIM + w].copy_from_slice(&code[s * w..(s + 1) * w]);
         }
-        Ok(StyleCode(out))
+        let manner = self
+            .model
+            .manner_of(&f)
+            .map_err(|e| IoError::invalid(path, format!("posture statistics: {e}")))?;
+        Ok((StyleCode(out), Arc::new(manner)))
     }
+}
+
+/// Longest stretch of a reference the style encoder reads, in seconds: longer than every clip of the
+/// training data (the longest is 63 s), so no evaluation case changes, while a reference of any
+/// length costs at most this much retargeting, feature and encoder memory.
+pub const REFERENCE_WINDOW_SECONDS: f32 = 68.0;
+
+/// The middle [`REFERENCE_WINDOW_SECONDS`] of a clip (all of a shorter one): a style is the same
+/// throughout a reference, and the middle skips a T-pose at either end.
+pub fn reference_window(m: &Motion) -> std::borrow::Cow<'_, Motion> {
+    let n = m.num_frames();
+    let keep = (REFERENCE_WINDOW_SECONDS * m.fps).ceil();
+    if !(keep.is_finite() && keep >= 1.0) || (n as f32) <= keep {
+        return std::borrow::Cow::Borrowed(m);
+    }
+    let keep = keep as usize;
+    let start = (n - keep) / 2;
+    std::borrow::Cow::Owned(m.slice(start, start + keep))
 }
 
 impl StyleCoder for ModelStyleCoder {
@@ -468,13 +528,13 @@ impl StyleCoder for ModelStyleCoder {
             .map_err(|e| IoError::io(clip, e))?
             .modified()
             .ok();
-        if let Some((t, c)) = self.cache.get(clip) {
+        if let Some((t, c, _)) = self.cache.get(clip) {
             if *t == mtime {
                 return Ok(*c);
             }
         }
-        let c = self.encode(clip)?;
-        self.cache.insert(clip.to_path_buf(), (mtime, c));
+        let (c, m) = self.encode(clip)?;
+        self.cache.insert(clip.to_path_buf(), (mtime, c, m));
         Ok(c)
     }
 }

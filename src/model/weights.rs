@@ -104,6 +104,10 @@ pub enum WeightsError {
 /// Records every requested (name, shape) and hands out zeros.
 struct Recorder(Mutex<Vec<(String, Vec<usize>)>>);
 
+/// Most parameters a model may have (4 GB of f32; the shipped one has about ten million). A config
+/// asking for more is refused before anything that size is allocated.
+pub const MAX_PARAMETERS: u64 = 1 << 30;
+
 impl SimpleBackend for Recorder {
     fn get(
         &self,
@@ -113,10 +117,25 @@ impl SimpleBackend for Recorder {
         dtype: DType,
         dev: &Device,
     ) -> candle_core::Result<Tensor> {
-        self.0
-            .lock()
-            .unwrap()
-            .push((name.to_string(), s.dims().to_vec()));
+        let mut rec = self.0.lock().unwrap();
+        let elements = |d: &[usize]| {
+            d.iter()
+                .try_fold(1u64, |a, &x| a.checked_mul(x as u64))
+                .unwrap_or(u64::MAX)
+        };
+        let total = rec
+            .iter()
+            .map(|(_, d)| elements(d))
+            .fold(elements(s.dims()), u64::saturating_add);
+        if total > MAX_PARAMETERS {
+            candle_core::bail!(
+                "the config asks for more than {MAX_PARAMETERS} parameters (at {name}, shape {:?}): \
+                 its sizes are not those of any model",
+                s.dims()
+            );
+        }
+        rec.push((name.to_string(), s.dims().to_vec()));
+        drop(rec);
         Tensor::zeros(s, dtype, dev)
     }
     fn get_unchecked(&self, name: &str, _: DType, _: &Device) -> candle_core::Result<Tensor> {

@@ -74,6 +74,16 @@ pub struct FootLockReport {
     pub max_shift: f32,
 }
 
+/// The lowest height any ankle or toe reaches over the clip (cm): what a transform of the pose must
+/// keep for the feet to stay on the floor.
+pub fn lowest_foot(m: &Motion) -> f32 {
+    let nj = m.num_joints();
+    let p = m.world_positions();
+    (0..m.num_frames())
+        .flat_map(|f| [rig::FOOT_L, rig::TOES_L, rig::FOOT_R, rig::TOES_R].map(|j| p[f * nj + j].y))
+        .fold(f32::INFINITY, f32::min)
+}
+
 /// The decoded contact channel of each frame as (left, right) values.
 pub fn contact_values(features: &Features) -> Vec<[f32; 2]> {
     (0..features.frames)

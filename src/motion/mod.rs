@@ -14,6 +14,10 @@ pub mod skeleton;
 /// timeline's, the retargeter's output and the generator's.
 pub const FPS: u32 = 30;
 
+/// Longest motion any entry point makes or reads: one hour at [`FPS`] (the timeline, the command
+/// line's `--frames`, a reference after resampling). Guards against absurd input, not real use.
+pub const MAX_FRAMES: u32 = FPS * 60 * 60;
+
 pub use clip::Motion;
 pub use euler::EulerOrder;
 pub use skeleton::{Joint, Skeleton};

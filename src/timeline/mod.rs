@@ -31,8 +31,8 @@ pub use crate::motion::rig::BodyPart;
 /// conditioned on and have no effect at all, which would be confusing.
 pub const MIN_CLIP_FRAMES: u32 = 4;
 
-/// Longest timeline: one hour at 30 fps. Guards against absurd files rather than limiting real use.
-pub const MAX_FRAMES: u32 = 30 * 60 * 60;
+/// Longest timeline: the crate-wide limit of one hour.
+pub use crate::motion::MAX_FRAMES;
 
 /// Style strength range (0 = no style, 1 = the code as encoded, above exaggerates).
 pub const MAX_STRENGTH: f32 = 2.0;

@@ -17,6 +17,7 @@
 //! outside the data. A joint whose swing over the clip is under 2° gets no offset.
 
 use crate::io::retarget::resample;
+use crate::motion::foot_lock::lowest_foot;
 use crate::motion::rig::{self, BodyPart, PerPart};
 use crate::motion::Motion;
 use glam::{Quat, Vec3};
@@ -151,9 +152,8 @@ impl Manner {
     }
 }
 
-/// `ws` with each window, with probability `p`, put in a fresh training-range manner: its features
-/// (normalized by `mean` and `std`) decoded to motion, transformed, encoded back and looped or cut to
-/// the window's own length. Labels and captions stay (the action is the same).
+/// `ws` with each window, with probability `p`, put in a fresh training-range manner (see
+/// [`augment_windows_with_manners`]).
 pub fn augment_windows(
     ws: &[Window],
     mean: &[f32],
@@ -161,26 +161,55 @@ pub fn augment_windows(
     p: f32,
     rng: &mut Rng,
 ) -> anyhow::Result<Vec<Window>> {
+    Ok(augment_windows_with_manners(ws, mean, std, p, rng)?.0)
+}
+
+/// `ws` with each window, with probability `p`, put in a fresh training-range manner, and the manner
+/// each took (`None`: as captured), so a reference can be put in the same one. Labels and captions
+/// stay (the action is the same).
+pub fn augment_windows_with_manners(
+    ws: &[Window],
+    mean: &[f32],
+    std: &[f32],
+    p: f32,
+    rng: &mut Rng,
+) -> anyhow::Result<(Vec<Window>, Vec<Option<Manner>>)> {
     let mut out = Vec::with_capacity(ws.len());
+    let mut manners = Vec::with_capacity(ws.len());
     for w in ws {
         if rng.uniform() >= p {
             out.push(w.clone());
+            manners.push(None);
             continue;
         }
         let manner = Manner::sample(rng, Range::Train);
-        let raw: Vec<f32> =
-            w.x.iter()
-                .enumerate()
-                .map(|(i, v)| v * std[i % FEATURE_DIM] + mean[i % FEATURE_DIM])
-                .collect();
-        let f = Features {
-            data: raw,
-            frames: w.frames,
-        };
+        let x = manner.apply_normalized(&w.x, w.frames, mean, std)?;
+        out.push(Window { x, ..w.clone() });
+        manners.push(Some(manner));
+    }
+    Ok((out, manners))
+}
+
+impl Manner {
+    /// Normalized features `x` (`frames × FEATURE_DIM`, normalized by `mean` and `std`) in this
+    /// manner: decoded to motion, transformed, encoded back and looped or cut to `frames`.
+    pub fn apply_normalized(
+        &self,
+        x: &[f32],
+        frames: usize,
+        mean: &[f32],
+        std: &[f32],
+    ) -> anyhow::Result<Vec<f32>> {
+        let raw: Vec<f32> = x
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v * std[i % FEATURE_DIM] + mean[i % FEATURE_DIM])
+            .collect();
+        let f = Features { data: raw, frames };
         let m = features::decode(&f, crate::motion::FPS as f32, Default::default())?;
-        let made = features::encode(&manner.apply(&m))?;
+        let made = features::encode(&self.apply(&m))?;
         let n = made.frames.max(1);
-        let x = (0..w.frames)
+        Ok((0..frames)
             .flat_map(|t| {
                 let row = &made.data[(t % n) * FEATURE_DIM..(t % n + 1) * FEATURE_DIM];
                 row.iter()
@@ -188,10 +217,8 @@ pub fn augment_windows(
                     .map(|(c, v)| (v - mean[c]) / std[c])
                     .collect::<Vec<_>>()
             })
-            .collect();
-        out.push(Window { x, ..w.clone() });
+            .collect())
     }
-    Ok(out)
 }
 
 /// The axis (in the mean's frame) of the largest swing away from `mean`, when it exceeds 2°.
@@ -229,15 +256,6 @@ fn mean_rotation(qs: impl Iterator<Item = Quat>) -> Quat {
     } else {
         Quat::IDENTITY
     }
-}
-
-/// The lowest height any ankle or toe reaches over the clip (cm).
-fn lowest_foot(m: &Motion) -> f32 {
-    let nj = m.num_joints();
-    let p = m.world_positions();
-    (0..m.num_frames())
-        .flat_map(|f| [rig::FOOT_L, rig::TOES_L, rig::FOOT_R, rig::TOES_R].map(|j| p[f * nj + j].y))
-        .fold(f32::INFINITY, f32::min)
 }
 
 #[cfg(test)]

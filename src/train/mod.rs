@@ -11,6 +11,7 @@ pub mod erase;
 pub mod eval;
 pub mod foot_loss;
 pub mod manner;
+pub mod manner_eraser;
 pub mod metrics;
 pub mod runner;
 pub mod stages;

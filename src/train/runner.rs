@@ -99,6 +99,28 @@ pub fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> any
     Ok(())
 }
 
+/// Whether every picked parameter of `varmap` equals the tensor of that name in the file at `path`
+/// (a parameter the file lacks counts as different).
+pub fn matches(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<bool> {
+    let saved = candle_core::safetensors::load(path, &Device::Cpu)
+        .with_context(|| format!("{}: cannot load", path.display()))?;
+    let data = varmap.data().lock().expect("varmap lock");
+    for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
+        let Some(t) = saved.get(name) else {
+            return Ok(false);
+        };
+        let a = var
+            .as_tensor()
+            .to_device(&Device::Cpu)?
+            .to_dtype(candle_core::DType::F32)?;
+        let b = t.to_dtype(candle_core::DType::F32)?;
+        if a.shape() != b.shape() || (a - b)?.abs()?.max_all()?.to_scalar::<f32>()? != 0.0 {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
 /// Load `out/checkpoint.safetensors` into `varmap` and return the saved state, if resuming.
 pub fn resume_state(o: &RunOptions, varmap: &mut VarMap) -> anyhow::Result<RunState> {
     let ckpt = o.out.join(CHECKPOINT);

@@ -205,6 +205,75 @@ fn style_codes_from_bvh_are_cached_and_usable() {
 }
 
 #[test]
+fn the_manner_term_gives_a_lane_its_references_posture_and_only_that_lane() {
+    use flexmogen::inference::manner::MannerStats;
+    use flexmogen::model::style::StyleSlot;
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/default");
+    let model = Arc::new(Model::load(&shipped).unwrap());
+    let path = fixture("dataset-2_walk_elderly_002.bvh");
+    let target = ModelStyleCoder::new(model.clone()).manner(&path).unwrap();
+    let w = Worker::spawn(model.clone(), FakeText::default());
+    let run = |manner_weight: f32| {
+        let mut req = request(48, 3, 0);
+        req.sampler.manner_weight = manner_weight;
+        req.sampler.foot_lock = false;
+        if let JobInput::Clips(c) = &mut req.input {
+            c.parts[BodyPart::Legs] = vec![StyleInterval {
+                start: 0,
+                end: 48,
+                code: path.clone(),
+                strength: 1.0,
+            }];
+        }
+        let (m, _) = done(w.start(req).wait(|_| {}));
+        let f = flexmogen::motion::features::encode(&m).unwrap();
+        model.manner_of(&f).unwrap()
+    };
+    let dist = |a: &MannerStats, b: &MannerStats, s: StyleSlot| -> f32 {
+        let i = s.index();
+        a.mean[i]
+            .iter()
+            .zip(&b.mean[i])
+            .map(|(x, y)| (x - y).abs())
+            .sum::<f32>()
+            / a.mean[i].len() as f32
+    };
+    let (plain, matched) = (run(0.0), run(1.0));
+    for leg in [StyleSlot::LeftLeg, StyleSlot::RightLeg] {
+        let (before, after) = (dist(&plain, &target, leg), dist(&matched, &target, leg));
+        // Not exact: the moved 6D rotation features are made rotations again when decoded.
+        assert!(after < 0.2 * before, "{leg:?}: {before} → {after}");
+    }
+    // The arms have no reference: the term imposes nothing on them (they still follow what the
+    // legs' change does to the shared latent).
+    let (arm, leg) = (
+        dist(&matched, &target, StyleSlot::LeftArm),
+        dist(&matched, &target, StyleSlot::LeftLeg),
+    );
+    assert!(arm > 3.0 * leg, "arm {arm} vs leg {leg} from the reference");
+}
+
+#[test]
+fn long_references_are_read_through_a_window() {
+    let clip = flexmogen::io::bvh::read_file(&fixture("dataset-2_walk_elderly_002.bvh")).unwrap();
+    let short = reference_window(&clip.motion);
+    assert_eq!(short.num_frames(), clip.motion.num_frames());
+    let mut long = clip.motion.clone();
+    for _ in 0..6 {
+        let l = long.clone();
+        long.rotations.extend_from_slice(&l.rotations);
+        long.translations.extend_from_slice(&l.translations);
+    }
+    let n = long.num_frames();
+    let keep = (REFERENCE_WINDOW_SECONDS * long.fps).ceil() as usize;
+    assert!(n > keep, "{n} frames");
+    let w = reference_window(&long);
+    assert_eq!(w.num_frames(), keep);
+    let start = (n - keep) / 2;
+    assert_eq!(w.rotations(0), long.rotations(start));
+}
+
+#[test]
 fn regenerating_a_range_keeps_the_latent_outside_it() {
     let w = worker();
     let frames = 240; // 60 tokens; tiny receptive field = 2 layers × K 2 = 4 tokens

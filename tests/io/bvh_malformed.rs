@@ -84,6 +84,11 @@ const CASES: &[(&str, Option<usize>, &str)] = &[
     ("frames_overflow.bvh", Some(17), "is not a whole number"),
     ("hierarchy_inside_joint.bvh", Some(9), "a second HIERARCHY"),
     (
+        "huge_frame_time.bvh",
+        Some(18),
+        "frame time 100000 s is above the 1 s maximum",
+    ),
+    (
         "inf_value.bvh",
         Some(19),
         "motion value 6 ('inf') is not a finite number",

@@ -368,3 +368,19 @@ fn resample_is_time_based_and_keeps_the_last_frame() {
     assert!((r.root_position(1).x - 25.0 / 30.0).abs() < 1e-4);
     assert!((r.root_position(30).x - 25.0).abs() < 1e-4);
 }
+
+#[test]
+fn a_clip_longer_than_an_hour_after_resampling_is_refused_before_any_allocation() {
+    // Two frames at 0.0001 fps are 10,000 s apart: 300,001 frames at 30 fps.
+    let mut m = animated(skeleton_from(&mixamo_joints(), "mixamorig:"));
+    m.fps = 1e-4;
+    let err = retarget::retarget(Path::new("slow.bvh"), &m)
+        .unwrap_err()
+        .to_string();
+    assert!(err.starts_with("slow.bvh: "), "{err}");
+    assert!(err.contains("over the 108000-frame limit"), "{err}");
+    assert_eq!(
+        retarget::resampled_frames(m.num_frames(), m.fps, 30.0),
+        300_001.0
+    );
+}

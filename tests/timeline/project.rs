@@ -119,6 +119,7 @@ fn round_trip_with_extras_and_relative_paths() {
             w_style: 0.5,
             seed: 123,
             foot_lock: false,
+            manner_weight: 0.75,
         }),
     ];
     for e in edits {
@@ -182,6 +183,35 @@ fn recovery_round_trip() {
     project::discard_recovery_at(&rec).unwrap();
     assert!(project::load_recovery_from(&rec).unwrap().is_none());
     assert!(project::recovery_path().ends_with("flexmogen/recovery.json"));
+
+    // One that cannot be read (a newer version's, say) is moved aside with its bytes, not left to
+    // be deleted by the next clean exit.
+    let future = r#"{"version":9,"frames":400}"#;
+    std::fs::write(&rec, future).unwrap();
+    let e = project::load_recovery_from(&rec).unwrap_err().to_string();
+    assert!(
+        e.contains("unsupported version 9") && e.contains("kept as"),
+        "{e}"
+    );
+    assert!(!rec.exists());
+    let kept: Vec<_> = std::fs::read_dir(rec.parent().unwrap())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(kept.len(), 1, "{kept:?}");
+    let name = kept[0].file_name().unwrap().to_string_lossy().into_owned();
+    assert!(
+        name.starts_with("recovery.unreadable-") && name.ends_with(".json"),
+        "{name}"
+    );
+    assert_eq!(std::fs::read_to_string(&kept[0]).unwrap(), future);
+}
+
+#[test]
+fn a_byte_order_mark_is_not_an_error() {
+    let json = "\u{feff}{\"version\":1,\"frames\":400}";
+    let tl = project::from_json(json, Path::new("bom.json")).unwrap();
+    assert_eq!(tl.frames(), 400);
 }
 
 fn broken(json: &str) -> String {
@@ -268,6 +298,15 @@ fn broken_files_name_the_file_and_the_problem() {
             "clip id 3 is zero or used twice",
         ),
         (r#"{"version":"one","frames":400}"#.into(), "invalid type"),
+        (with("colour", r#""red""#), "unknown field `colour`"),
+        (
+            r#"{"version":1,"frames":400,"sampler":{"steps":10,"w_content":2,"w_style":1,"w_manner":1}}"#.into(),
+            "unknown field `w_manner`",
+        ),
+        (
+            r#"{"version":1,"frames":400,"sampler":{"steps":10,"w_content":2,"w_style":1,"manner_weight":9}}"#.into(),
+            "sampler.manner weight 9 outside 0..=4",
+        ),
     ];
     for (json, want) in cases {
         let msg = broken(json);

@@ -281,6 +281,7 @@ fn edit_for(t: &Timeline, op: &Op) -> Option<Edit> {
             w_style: 1.0,
             seed: (*seed).into(),
             foot_lock: seed % 2 == 0,
+            manner_weight: f32::from(*steps % 3) * 0.5,
         }),
         Op::Ghost => Edit::Delete {
             ids: vec![ClipId(u64::MAX - 1)],

@@ -26,6 +26,9 @@ fn eval_writes_its_tables_and_one_details_line_per_two_style_sequence() {
         single_lengths: vec![64],
         switch_lengths: vec![80],
         guidance: Guidance::default(),
+        // The manner term runs in every row with a reference (its own effect is measured by the
+        // full evaluation, not here).
+        manner_weight: 0.5,
         foot_lock: true,
         details: Some(out.path().join("details.csv")),
         splits: vec![Split::Train],
@@ -35,6 +38,10 @@ fn eval_writes_its_tables_and_one_details_line_per_two_style_sequence() {
     let md = run(&o).unwrap();
     assert_eq!(std::fs::read_to_string(&o.out).unwrap(), md);
     assert!(md.contains("style term G(c,s) − G(c,∅)"), "{md}");
+    assert!(
+        md.contains("manner term (`inference::manner`) at weight 0.5"),
+        "{md}"
+    );
     assert!(md.contains("## Train (2 cases)"), "{md}");
     assert!(md.contains("No held-out takes in the data set"), "{md}");
     assert!(!md.contains("NaN"), "{md}");

@@ -53,8 +53,11 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         let tail: f32 = l[l.len() - 30..].iter().sum::<f32>() / 30.0;
         assert!(tail < head, "{}: loss {head} → {tail}", stage.name());
     }
-    // Resuming continues from the checkpoint's step count.
-    let s = train_stage(Stage::Sam, &opts(130, true)).unwrap();
+    // Resuming continues from the checkpoint's step count; these steps put every row, target and
+    // references alike, in a made manner.
+    let mut more = opts(130, true);
+    more.recipe.manner_aug = 1.0;
+    let s = train_stage(Stage::Sam, &more).unwrap();
     assert_eq!(s.steps, 130);
     let model = Model::load(&run.path().join("model")).unwrap();
     assert!(!model.is_random_init());
@@ -110,6 +113,32 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
     );
     let e2 = max_abs(&(&model2.nets.style_encoder.eraser_proj - &enc.eraser_proj).unwrap());
     assert!(e2 < 1e-6, "warm start refitted the eraser ({e2})");
+
+    // With another style encoder in the run, the warm start's eraser does not fit it: it is fitted
+    // again on this encoder's codes.
+    let style_ckpt = run2.path().join("style").join("checkpoint.safetensors");
+    let mut tensors =
+        candle_core::safetensors::load(&style_ckpt, &candle_core::Device::Cpu).unwrap();
+    for (k, t) in tensors.iter_mut() {
+        // Not a uniform scale: LEACE is equivariant under linear maps of the codes, so a scaled
+        // encoder would get the same eraser back.
+        if k == "style_encoder.head.weight" {
+            let n = t.elem_count();
+            let bump: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin() * 0.5).collect();
+            let bump = candle_core::Tensor::from_vec(bump, t.shape(), t.device()).unwrap();
+            *t = (&*t + bump).unwrap();
+        }
+    }
+    candle_core::safetensors::save(&tensors, &style_ckpt).unwrap();
+    std::fs::remove_dir_all(run2.path().join("sam")).unwrap();
+    train_stage(Stage::Sam, &warm).unwrap();
+    let model3 = Model::load(&run2.path().join("model")).unwrap();
+    let e3 = &model3.nets.style_encoder.eraser_proj;
+    assert!(max_abs(e3) > 0.0, "eraser not fitted for the new encoder");
+    assert!(
+        max_abs(&(e3 - &enc.eraser_proj).unwrap()) > 1e-4,
+        "the warm start's eraser was kept for another encoder"
+    );
 }
 
 fn max_abs(t: &candle_core::Tensor) -> f32 {

@@ -150,6 +150,28 @@ fn sampler_grid(ui: &mut Ui, s: SamplerSettings, tx: &Sender<AppCommand>) {
                 tx,
             );
             ui.end_row();
+            let l = ui.label("Posture match").on_hover_text(
+                "w_manner: how far each reference's posture (mean joint angles of every body part \
+                 it styles) and swing amplitude are imposed on the generated motion, beside the \
+                 learned style code: 0 = off, 1 = matched. Works for manners the model never saw.",
+            );
+            let mut wm = s.manner_weight;
+            let r = ui
+                .add(
+                    egui::Slider::new(&mut wm, 0.0..=1.0)
+                        .show_value(false)
+                        .text(format!("{:.2}", s.manner_weight)),
+                )
+                .labelled_by(l.id);
+            gesture_or_edit(
+                &r,
+                Edit::SetSampler(SamplerSettings {
+                    manner_weight: wm,
+                    ..s
+                }),
+                tx,
+            );
+            ui.end_row();
             let l = ui.label("Seed");
             ui.horizontal(|ui| {
                 let mut seed = s.seed;

@@ -3,7 +3,7 @@
 //! that bvh_anim reads the same way (see the module doc of [`super`]).
 
 use super::fields::{check_name, parse_channels, parse_offset, rest_after, Slots};
-use super::{quote, JointChannels, Lines, MAX_DEPTH, MAX_JOINTS, MIN_FRAME_TIME};
+use super::{quote, JointChannels, Lines, MAX_DEPTH, MAX_FRAME_TIME, MAX_JOINTS, MIN_FRAME_TIME};
 use crate::io::IoError;
 use crate::motion::{EulerOrder, Joint};
 use glam::Vec3;
@@ -443,7 +443,7 @@ impl<'p> Scan<'p> {
         Ok(())
     }
 
-    /// `Frame Time: <seconds>`, at least [`MIN_FRAME_TIME`]; the last header line, so this is also
+    /// `Frame Time: <seconds>`, in [`MIN_FRAME_TIME`]..=[`MAX_FRAME_TIME`]; the last header line, so this is also
     /// where a hierarchy without channels is rejected.
     fn frame_time(&self, l: &HeaderLine) -> Result<(), IoError> {
         let line = l.line;
@@ -470,6 +470,12 @@ impl<'p> Scan<'p> {
             return Err(self.at(
                 line,
                 format!("frame time {dt} s is below the {MIN_FRAME_TIME} s minimum"),
+            ));
+        }
+        if dt > MAX_FRAME_TIME {
+            return Err(self.at(
+                line,
+                format!("frame time {dt} s is above the {MAX_FRAME_TIME} s maximum (1 fps)"),
             ));
         }
         if self.num_channels == 0 {

@@ -54,6 +54,9 @@ pub const MAX_JOINTS: usize = 1024;
 pub const MAX_DEPTH: usize = 256;
 /// Shortest frame time accepted, in seconds (100 000 fps).
 pub const MIN_FRAME_TIME: f64 = 1e-5;
+/// Longest frame time accepted, in seconds (1 fps): a larger one is a broken file, and resampling it
+/// to 30 fps would ask for 30 frames per frame.
+pub const MAX_FRAME_TIME: f64 = 1.0;
 
 pub fn read_file(path: &Path) -> Result<BvhClip, IoError> {
     let meta = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;

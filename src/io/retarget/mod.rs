@@ -39,7 +39,7 @@ pub use names::{classify_name, name_tokens, normalize_name, Kind, NameClass, Sid
 use super::IoError;
 use crate::motion::fk::{world_pose, WorldPose};
 use crate::motion::rig;
-use crate::motion::{Motion, Skeleton};
+use crate::motion::{Motion, Skeleton, MAX_FRAMES};
 use glam::{Quat, Vec3};
 use serde::Serialize;
 use std::path::Path;
@@ -51,6 +51,18 @@ const TARGET_FPS: f32 = crate::motion::FPS as f32;
 pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
     if source.num_frames() == 0 {
         return Err(IoError::invalid(path, "the clip has zero frames"));
+    }
+    let out_frames = resampled_frames(source.num_frames(), source.fps, TARGET_FPS);
+    if !(source.fps.is_finite() && source.fps > 0.0) || out_frames > MAX_FRAMES as f64 {
+        return Err(IoError::invalid(
+            path,
+            format!(
+                "{} frames at {} fps make {out_frames:.0} frames at {TARGET_FPS} fps, over the \
+                 {MAX_FRAMES}-frame limit (one hour)",
+                source.num_frames(),
+                source.fps
+            ),
+        ));
     }
     let map = map_skeleton(path, &source.skeleton)?;
     let rigs = Rigs::new(path, &source.skeleton, &map);
@@ -316,6 +328,16 @@ pub struct Retargeted {
     pub report: RetargetReport,
 }
 
+/// How many frames [`resample`] makes of `n_in` frames at `from` fps, computed before any allocation
+/// (a float, so an absurd rate cannot overflow it).
+pub fn resampled_frames(n_in: usize, from: f32, to: f32) -> f64 {
+    if n_in == 0 || (from - to).abs() < 1e-6 {
+        return n_in as f64;
+    }
+    let span = (n_in - 1) as f64 * to as f64 / from as f64;
+    (span + 1e-4).floor() + 1.0
+}
+
 /// Resample to `fps` by time: slerp rotations, lerp translations. Output frame `k` is at `k / fps`
 /// seconds; the last one is the last such instant inside the clip (a tolerance keeps an exactly
 /// aligned last frame, e.g. 121 frames at 120 fps give 31 at 30 fps).
@@ -327,8 +349,7 @@ pub fn resample(m: &Motion, fps: f32) -> Motion {
         return out;
     }
     let ratio = m.fps as f64 / fps as f64;
-    let span = (n_in - 1) as f64 / ratio;
-    let n_out = (span + 1e-4).floor() as usize + 1;
+    let n_out = resampled_frames(n_in, m.fps, fps) as usize;
     let nj = m.num_joints();
     let mut rotations = Vec::with_capacity(n_out * nj);
     let mut translations = Vec::with_capacity(n_out * nj);

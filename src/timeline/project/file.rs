@@ -4,6 +4,7 @@
 use super::*;
 
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub(super) struct FileSampler {
     steps: i64,
     w_content: f32,
@@ -11,6 +12,13 @@ pub(super) struct FileSampler {
     /// Absent in projects written before the foot-contact cleanup existed: on, as for new projects.
     #[serde(default = "yes")]
     foot_lock: bool,
+    /// Absent in projects written before the manner term existed: its default.
+    #[serde(default = "default_manner_weight")]
+    manner_weight: f32,
+}
+
+fn default_manner_weight() -> f32 {
+    crate::inference::settings::DEFAULT_MANNER_WEIGHT
 }
 
 pub(super) fn yes() -> bool {
@@ -25,6 +33,7 @@ impl Default for FileSampler {
             w_content: d.w_content,
             w_style: d.w_style,
             foot_lock: d.foot_lock,
+            manner_weight: d.manner_weight,
         }
     }
 }
@@ -165,7 +174,10 @@ pub(super) fn is_empty_lanes(l: &FileLanes) -> bool {
     .all(|f| f.is_none())
 }
 
+/// Unknown fields are refused (as in every nested object): a misspelt field silently ignored would
+/// lose what the user meant, and a newer version's field cannot be kept on the next save.
 #[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub(super) struct FileProject {
     version: i64,
     frames: i64,
@@ -273,6 +285,7 @@ pub(super) fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
             w_content: tl.sampler.w_content,
             w_style: tl.sampler.w_style,
             foot_lock: tl.sampler.foot_lock,
+            manner_weight: tl.sampler.manner_weight,
         },
         text: first.clips.iter().map(text).collect(),
         style: style(&tl.style),
@@ -375,6 +388,7 @@ pub(super) fn read_header(f: &FileProject) -> Result<(u32, SamplerSettings), Str
         w_style: f.sampler.w_style,
         seed: f.seed,
         foot_lock: f.sampler.foot_lock,
+        manner_weight: f.sampler.manner_weight,
     };
     sampler.validate().map_err(|e| format!("sampler.{e}"))?;
     Ok((f.frames as u32, sampler))

@@ -44,6 +44,8 @@ pub enum ProjectError {
 }
 
 fn parse(text: &str, path: &Path) -> Result<FileProject, ProjectError> {
+    // Windows editors often save UTF-8 with a byte-order mark; JSON itself has none.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     serde_json::from_str(text).map_err(|e| ProjectError::Json {
         path: path.to_path_buf(),
         line: e.line(),
@@ -167,16 +169,46 @@ pub fn load_recovery_from(path: &Path) -> Result<Option<Recovered>, ProjectError
             })
         }
     };
-    let mut f = parse(&text, path)?;
-    let rec = f.recovery.take().unwrap_or(FileRecovery {
-        project: None,
-        project_dir: None,
+    let read = parse(&text, path).and_then(|mut f| {
+        let rec = f.recovery.take().unwrap_or(FileRecovery {
+            project: None,
+            project_dir: None,
+        });
+        let timeline = from_file(f, rec.project_dir).map_err(invalid(path))?;
+        Ok(Recovered {
+            timeline,
+            project: rec.project,
+        })
     });
-    let timeline = from_file(f, rec.project_dir).map_err(invalid(path))?;
-    Ok(Some(Recovered {
-        timeline,
-        project: rec.project,
-    }))
+    match read {
+        Ok(r) => Ok(Some(r)),
+        // The user's only copy of unsaved work may be in there (a newer version's file, say): it is
+        // moved aside, never left to be deleted by the next clean exit.
+        Err(e) => Err(match set_aside(path) {
+            Ok(kept) => ProjectError::Invalid {
+                path: path.to_path_buf(),
+                message: format!("cannot be restored ({e}); kept as {}", kept.display()),
+            },
+            Err(_) => e,
+        }),
+    }
+}
+
+/// Renames an unreadable recovery file to `<stem>.unreadable-<unix seconds>.json` beside it.
+fn set_aside(path: &Path) -> Result<PathBuf, ProjectError> {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "recovery".into());
+    let kept = path.with_file_name(format!("{stem}.unreadable-{secs}.json"));
+    std::fs::rename(path, &kept).map_err(|source| ProjectError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(kept)
 }
 
 pub fn load_recovery() -> Result<Option<Recovered>, ProjectError> {

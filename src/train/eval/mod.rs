@@ -40,6 +40,8 @@ pub struct EvalOptions {
     pub switch_lengths: Vec<usize>,
     /// Guidance of the "Ours" rows (the No-style row uses w_s = 0).
     pub guidance: crate::inference::diffusion::Guidance,
+    /// Weight of the training-free manner term (`inference::manner`) in the rows with a reference.
+    pub manner_weight: f32,
     /// Clean up foot contacts of generated motion as the app does before judging it (`motion::foot_lock`).
     pub foot_lock: bool,
     /// Where to write one CSV line per two-style sequence (its measures and the per-window margin
@@ -65,8 +67,31 @@ pub enum Sections {
     Unseen,
 }
 
+/// The guidance weights of one generated row: style w_s and the manner term w_m.
+#[derive(Clone, Copy, Debug)]
+struct Weights {
+    style: f32,
+    manner: f32,
+}
+
+impl Weights {
+    /// The "Ours" rows: the options' w_s and w_m.
+    fn ours(o: &EvalOptions) -> Weights {
+        Weights {
+            style: o.guidance.w_style,
+            manner: o.manner_weight,
+        }
+    }
+
+    /// No reference at all.
+    const NONE: Weights = Weights {
+        style: 0.0,
+        manner: 0.0,
+    };
+}
+
 type SampleFn<'a> =
-    dyn Fn(&crate::inference::Conditions, usize, u64, f32) -> anyhow::Result<Features> + 'a;
+    dyn Fn(&crate::inference::Conditions, usize, u64, Weights) -> anyhow::Result<Features> + 'a;
 
 /// What every part of the report shares: the data, the model, the options and the sampler.
 struct Context<'a> {
@@ -74,6 +99,22 @@ struct Context<'a> {
     model: &'a Model,
     o: &'a EvalOptions,
     sample: &'a SampleFn<'a>,
+}
+
+/// Sets `reference`'s posture statistics as the manner target of every body part over `tokens`
+/// (used by the sampler when the manner weight is not 0).
+fn set_manner(
+    model: &Model,
+    cond: &mut crate::inference::Conditions,
+    tokens: std::ops::Range<usize>,
+    reference: &Features,
+) -> anyhow::Result<()> {
+    let stats = model
+        .manner_of(reference)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    cond.manner
+        .set(tokens, &crate::inference::manner::MANNER_SLOTS, &stats);
+    Ok(())
 }
 
 /// A mean with its 95 % CI half-width (the mean alone where a single seed gives no interval).
@@ -100,13 +141,14 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
     let sample = |cond: &crate::inference::Conditions,
                   frames: usize,
                   seed: u64,
-                  ws: f32|
+                  w: Weights|
      -> anyhow::Result<Features> {
         let mut opts = SampleOptions::default();
         opts.ddim.steps = o.steps;
         opts.ddim.seed = seed;
         opts.guidance = o.guidance;
-        opts.guidance.w_style = ws;
+        opts.guidance.w_style = w.style;
+        opts.manner_weight = w.manner;
         model
             .generate(cond, frames, &opts, &mut |_| {}, &|| false)
             .map_err(|e| anyhow::anyhow!("{e}"))
@@ -178,6 +220,13 @@ fn header(o: &EvalOptions, model: &Model) -> String {
             "the paper's style term G(∅,s) − G(∅,∅)"
         }
     );
+    if o.manner_weight != 0.0 {
+        let _ = writeln!(
+            md,
+            "Training-free manner term (`inference::manner`) at weight {} in every row with a reference.\n",
+            o.manner_weight
+        );
+    }
     if model.is_random_init() {
         let _ = writeln!(md, "**The model's weights are random-initialized.**\n");
     }

@@ -130,7 +130,7 @@ pub(super) fn recovery(cx: &Context, text: &mut TextEncoder) -> anyhow::Result<S
             reference,
             frames,
             seed,
-            o.guidance.w_style,
+            super::Weights::ours(o),
         )?)
     };
     // The walks with the untransformed references, per seed: every family compares against them.

@@ -2,7 +2,7 @@
 //! retrieval of unseen walking manners.
 
 use super::judges::{argmax, exported, fit_length, Judges};
-use super::{cell, Context};
+use super::{cell, Context, Weights};
 use crate::io::dataset::{Split, STYLES};
 use crate::model::text::TextEncoder;
 use crate::motion::features::{self, Features};
@@ -22,11 +22,11 @@ impl Context<'_> {
         reference: usize,
         frames: usize,
         seed: u64,
-        w_style: f32,
+        w: Weights,
     ) -> anyhow::Result<Features> {
         let clip = &self.store.index.clips[reference];
         let reference = fit_length(self.store, reference, clip.frames);
-        self.styled_like(text, content, &reference, frames, seed, w_style)
+        self.styled_like(text, content, &reference, frames, seed, w)
     }
 
     /// [`Self::styled`] with the reference given as raw features (a made manner, say).
@@ -37,7 +37,7 @@ impl Context<'_> {
         reference: &Features,
         frames: usize,
         seed: u64,
-        w_style: f32,
+        w: Weights,
     ) -> anyhow::Result<Features> {
         let emb = text
             .encode(&[captions::canonical(content)])
@@ -49,10 +49,8 @@ impl Context<'_> {
         let mut cond = self.model.conditions(frames);
         cond.set_text(0..cond.tokens, &emb);
         cond.set_style(0..cond.tokens, &code);
-        let (f, _, _) = exported(
-            &(self.sample)(&cond, frames, seed, w_style)?,
-            self.o.foot_lock,
-        )?;
+        super::set_manner(self.model, &mut cond, 0..usize::MAX, reference)?;
+        let (f, _, _) = exported(&(self.sample)(&cond, frames, seed, w)?, self.o.foot_lock)?;
         Ok(f)
     }
 }
@@ -102,7 +100,7 @@ pub(super) fn new_actions(
         let real_hit = (label(&fit_length(store, real, clips[real].frames))? == c) as u8 as f64;
         let mut hits = 0usize;
         for &seed in &o.seeds {
-            let f = cx.styled(text, c, real, frames, seed, o.guidance.w_style)?;
+            let f = cx.styled(text, c, real, frames, seed, Weights::ours(o))?;
             hits += (label(&f)? == c) as usize;
         }
         rows.push((c, real, real_hit, hits as f64 / o.seeds.len().max(1) as f64));
@@ -180,7 +178,7 @@ pub(super) fn withheld(
     for &seed in &o.seeds {
         let mut hits = 0usize;
         for &(r, content) in &cases {
-            let f = cx.styled(text, content, r, frames, seed, o.guidance.w_style)?;
+            let f = cx.styled(text, content, r, frames, seed, Weights::ours(o))?;
             let hit = argmax(&judges.probs(&judges.style, &f)?) == clips[r].style;
             hits += hit as usize;
             let e = &mut per_style[clips[r].style];
@@ -282,7 +280,23 @@ fn manner_rows(
             vec![retrieval(&q, &ref_desc)],
         ));
     }
-    for (name, ws) in [("Ours", o.guidance.w_style), ("No style (w_s = 0)", 0.0)] {
+    let ours = Weights::ours(o);
+    let mut generated = vec![("Ours".to_string(), ours)];
+    if ours.manner != 0.0 {
+        generated.push((
+            format!("Manner term alone (w_s = 0, w_m = {})", ours.manner),
+            Weights { style: 0.0, ..ours },
+        ));
+        generated.push((
+            format!("Learned path alone (w_m = 0, w_s = {})", ours.style),
+            Weights {
+                manner: 0.0,
+                ..ours
+            },
+        ));
+    }
+    generated.push(("No style (w_s = 0)".to_string(), Weights::NONE));
+    for (name, ws) in generated {
         let mut per_seed = Vec::new();
         for &seed in &o.seeds {
             let mut q = Vec::with_capacity(refs.len());
@@ -291,7 +305,7 @@ fn manner_rows(
             }
             per_seed.push(retrieval(&q, &ref_desc));
         }
-        rows.push((name.into(), per_seed));
+        rows.push((name, per_seed));
     }
     Ok(rows)
 }

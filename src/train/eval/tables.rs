@@ -3,6 +3,7 @@
 use super::cases::{cases, Case};
 use super::judges::{exported, fit_length, Judges};
 use super::{cell, Context, Sections};
+use super::{set_manner, Weights};
 use crate::io::dataset::{Split, STYLES};
 use crate::model::text::TextEncoder;
 use crate::motion::features::{Features, FEATURE_DIM};
@@ -202,16 +203,17 @@ impl SplitTables<'_> {
         let emb = text
             .encode(&[captions::canonical(c.content)])
             .map_err(|e| anyhow::anyhow!("{e}"))?[0];
+        let reference = fit_length(store, c.reference, store.index.clips[c.reference].frames);
         let code = model
-            .encode_style(&fit_length(
-                store,
-                c.reference,
-                store.index.clips[c.reference].frames,
-            ))
+            .encode_style(&reference)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut cond = model.conditions(frames);
         cond.set_text(0..cond.tokens, &emb);
         cond.set_style(0..cond.tokens, &code);
+        let mut no_style = cond.clone();
+        no_style.style.fill(0.0);
+        no_style.has_style.fill(false);
+        set_manner(model, &mut cond, 0..usize::MAX, &reference)?;
         let real = fit_length(store, c.real, frames);
         let round_trip = model
             .encode_motion(&real)
@@ -219,8 +221,8 @@ impl SplitTables<'_> {
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut outs = vec![real, round_trip];
         if generated {
-            outs.push((self.cx.sample)(&cond, frames, seed, o.guidance.w_style)?);
-            outs.push((self.cx.sample)(&cond, frames, seed, 0.0)?);
+            outs.push((self.cx.sample)(&cond, frames, seed, Weights::ours(o))?);
+            outs.push((self.cx.sample)(&no_style, frames, seed, Weights::NONE)?);
             outs.push(fit_length(store, c.reference, frames));
         }
         Ok(outs)
@@ -309,9 +311,10 @@ impl SplitTables<'_> {
             let emb = text
                 .encode(&[captions::canonical(c.content)])
                 .map_err(|e| anyhow::anyhow!("{e}"))?[0];
+            let whole = |clip: usize| fit_length(store, clip, store.index.clips[clip].frames);
             let code = |clip: usize| {
                 model
-                    .encode_style(&fit_length(store, clip, store.index.clips[clip].frames))
+                    .encode_style(&whole(clip))
                     .map_err(|e| anyhow::anyhow!("{e}"))
             };
             let (ca, cb) = (code(c.reference)?, code(c.second)?);
@@ -332,10 +335,12 @@ impl SplitTables<'_> {
                     if r == 1 {
                         cond.set_style(0..bt, &ca);
                         cond.set_style(bt..cond.tokens, &cb);
+                        set_manner(model, &mut cond, 0..bt, &whole(c.reference))?;
+                        set_manner(model, &mut cond, bt..usize::MAX, &whole(c.second))?;
                     } else {
                         cond.set_style(0..cond.tokens, &global);
                     }
-                    let f = (self.cx.sample)(&cond, frames, seed, o.guidance.w_style)?;
+                    let f = (self.cx.sample)(&cond, frames, seed, Weights::ours(o))?;
                     exported(&f, o.foot_lock)?.0
                 };
                 let j = judge_switch(self.judges, &f, frames, b, sa, sb)?;

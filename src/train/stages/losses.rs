@@ -5,6 +5,7 @@ use crate::inference::NoiseSchedule;
 use crate::model::style::{StyleSlot, TRAJECTORY_COLUMNS};
 use crate::model::Networks;
 use crate::motion::features::FEATURE_DIM;
+use crate::train::augment::Manner;
 use crate::train::batch::{Rng, Sampler, Window, TOKEN_FRAMES};
 use anyhow::Context;
 use candle_core::{DType, Device, Tensor, D};
@@ -94,13 +95,14 @@ pub fn batch_loss(
     rec: &mut Record,
 ) -> anyhow::Result<Tensor> {
     let augmented;
-    let ws = if ctx.stage == Stage::Style && ctx.recipe.style_manner_aug > 0.0 {
+    let mut manners = Vec::new();
+    let ws = if matches!(ctx.stage, Stage::Style | Stage::Sam) && ctx.recipe.manner_aug > 0.0 {
         let store = ctx.sampler.store;
-        augmented = crate::train::augment::augment_windows(
+        (augmented, manners) = crate::train::augment::augment_windows_with_manners(
             ws,
             &store.mean,
             &store.std,
-            ctx.recipe.style_manner_aug,
+            ctx.recipe.manner_aug,
             rng,
         )?;
         &augmented[..]
@@ -112,7 +114,7 @@ pub fn batch_loss(
     match ctx.stage {
         Stage::Vae => vae_loss(ctx, rec, &x),
         Stage::Style => style_loss(ctx, ws, rng, rec, &x),
-        Stage::T2m | Stage::Sam => diffusion_loss(ctx, ws, rng, rec, &x),
+        Stage::T2m | Stage::Sam => diffusion_loss(ctx, ws, &manners, rng, rec, &x),
         Stage::Classifiers => anyhow::bail!("the classifiers have their own loss"),
     }
 }
@@ -190,6 +192,7 @@ struct Diffusion {
 fn diffusion_loss(
     ctx: &LossContext,
     ws: &[Window],
+    manners: &[Option<Manner>],
     rng: &mut Rng,
     rec: &mut Record,
     x: &Tensor,
@@ -247,13 +250,15 @@ fn diffusion_loss(
         text,
         text_mask,
     };
-    sam_loss(ctx, ws, rng, rec, x, &d)
+    sam_loss(ctx, ws, manners, rng, rec, x, &d)
 }
 
-/// SAM's part of [`batch_loss`], after the diffusion inputs are drawn.
+/// SAM's part of [`batch_loss`], after the diffusion inputs are drawn. `manners[r]` (when the row
+/// was put in a made manner) is applied to row r's style references too.
 fn sam_loss(
     ctx: &LossContext,
     ws: &[Window],
+    manners: &[Option<Manner>],
     rng: &mut Rng,
     rec: &mut Record,
     x: &Tensor,
@@ -262,7 +267,7 @@ fn sam_loss(
     let (nets, recipe, dev) = (ctx.nets, ctx.recipe, ctx.dev);
     let (bsz, frames) = (ws.len(), ws[0].frames);
     let n = frames / TOKEN_FRAMES;
-    let (style, layout) = sam_style_codes(ctx, ws, rng, rec, x)?;
+    let (style, layout) = sam_style_codes(ctx, ws, manners, rng, rec, x)?;
     let style_mask = dropout_mask(rng, bsz, n, recipe.style_dropout, dev)?;
     put(
         rec,
@@ -290,6 +295,7 @@ fn sam_loss(
 fn sam_style_codes(
     ctx: &LossContext,
     ws: &[Window],
+    manners: &[Option<Manner>],
     rng: &mut Rng,
     rec: &mut Record,
     x: &Tensor,
@@ -302,16 +308,22 @@ fn sam_style_codes(
     // use it), the rest from their own clip. Segment k's encoder input and code noise are recorded
     // as `segment.k.x` / `segment.k.eps`; row r's layout as `segments[r] = [a, b, tokens of a]`.
     let mut segments = 0u32;
+    // The own clip is already in the row's manner; a reference is put in it here.
+    let store = sampler.store;
     let mut segment_code = |own: Tensor,
                             w: &Window,
+                            manner: Option<&Manner>,
                             at: usize,
                             rng: &mut Rng,
                             rec: &mut Record|
-     -> candle_core::Result<(Tensor, u32)> {
+     -> anyhow::Result<(Tensor, u32)> {
         let mut input = own;
         if rng.uniform() < recipe.cross_reference_prob {
             let len = input.dim(1)?.max(REFERENCE_MIN_FRAMES);
-            if let Some((_, r)) = sampler.reference(w.style[at], w.content[at], len, rng) {
+            if let Some((_, mut r)) = sampler.reference(w.style[at], w.content[at], len, rng) {
+                if let Some(m) = manner {
+                    r = m.apply_normalized(&r, len, &store.mean, &store.std)?;
+                }
                 input = Tensor::from_vec(r, (1, len, FEATURE_DIM), dev)?;
             }
         }
@@ -326,13 +338,21 @@ fn sam_style_codes(
     let mut codes = Vec::with_capacity(bsz);
     let mut layout = Vec::with_capacity(bsz * 3);
     for (r, w) in ws.iter().enumerate() {
+        let manner = manners.get(r).and_then(Option::as_ref);
         let xr = x.narrow(0, r, 1)?;
         let split = (1..frames)
             .find(|&f| w.clip[f] != w.clip[f - 1])
             .unwrap_or(frames);
-        let (ca, ia) = segment_code(xr.narrow(1, 0, split)?, w, 0, rng, rec)?;
+        let (ca, ia) = segment_code(xr.narrow(1, 0, split)?, w, manner, 0, rng, rec)?;
         let per_token = if split < frames {
-            let (cb, ib) = segment_code(xr.narrow(1, split, frames - split)?, w, split, rng, rec)?;
+            let (cb, ib) = segment_code(
+                xr.narrow(1, split, frames - split)?,
+                w,
+                manner,
+                split,
+                rng,
+                rec,
+            )?;
             let ka = split / TOKEN_FRAMES;
             layout.extend([ia, ib, ka as u32]);
             Tensor::cat(

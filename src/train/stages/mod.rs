@@ -74,9 +74,11 @@ pub struct Recipe {
     /// VAE: weight of the foot velocity and contact terms (`train::foot_loss`).
     pub vae_foot: f64,
     pub style_kl: f64,
-    /// Style: share of windows put in a made manner before encoding (`train::augment`, a fresh
-    /// training-range manner each time), so the code learns a continuum, not the labelled manners.
-    pub style_manner_aug: f32,
+    /// Share of windows put in a made manner (`train::augment`, a fresh training-range manner each
+    /// time), so style is a continuum, not the labelled manners. Style: before encoding. SAM: the
+    /// target, and every style reference of that row in the same manner, so the generator learns
+    /// to carry a manner it only sees through the reference.
+    pub manner_aug: f32,
     pub part_noise_prob: f32,
     pub text_dropout: f32,
     pub style_dropout: f32,
@@ -97,7 +99,7 @@ impl Default for Recipe {
             vae_kl: 1e-4,
             vae_foot: 0.1,
             style_kl: 1e-4,
-            style_manner_aug: 0.0,
+            manner_aug: 0.0,
             part_noise_prob: 0.3,
             text_dropout: 0.1,
             style_dropout: 0.1,
@@ -425,11 +427,31 @@ fn starting_networks(
             runner::overlay(&b.varmap, &style_ckpt, |n| Stage::Style.trains(n))?;
         }
     }
+    let mut keep_eraser = false;
     if let (Some(w), false) = (&o.warm_start, resuming) {
+        // The warm start's eraser was fitted on its own style encoder's codes: it comes along only
+        // when this run's encoder is that one; otherwise it is fitted again below.
+        let same_encoder = runner::matches(&b.varmap, w, |n| Stage::Style.trains(n))
+            .with_context(|| format!("{}: cannot warm-start from it", w.display()))?;
         runner::overlay(&b.varmap, w, |n| {
-            stage.trains(n) || n.starts_with(ERASER_PREFIX)
+            stage.trains(n) || (same_encoder && n.starts_with(ERASER_PREFIX))
         })
         .with_context(|| format!("{}: cannot warm-start from it", w.display()))?;
+        if !same_encoder && stage == Stage::Sam {
+            eprintln!(
+                "{}: its style encoder is not this run's; the content eraser is fitted again",
+                w.display()
+            );
+        }
+        keep_eraser = same_encoder;
+    }
+    if stage == Stage::Sam && !resuming && !keep_eraser {
+        // The previous stage's eraser may predate the style encoder taken from its owner above.
+        for (name, var) in b.varmap.data().lock().expect("varmap lock").iter() {
+            if name.starts_with(ERASER_PREFIX) {
+                var.set(&var.as_tensor().zeros_like()?)?;
+            }
+        }
     }
     if stage == Stage::Sam && o.recipe.erase_content {
         // Fitted once per SAM run: a resumed checkpoint keeps its eraser, and one from before the

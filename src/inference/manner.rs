@@ -1,0 +1,354 @@
+//! Training-free manner guidance: a second path from a reference to the generated motion, beside the
+//! learned style code. After every denoising step the predicted clean motion's per-part posture
+//! statistics (each joint rotation feature's mean over the reference's span, and its spread) are
+//! pulled toward the reference's. The style code carries only what the style encoder learned to see;
+//! these statistics carry any posture and any swing amplitude, so a manner the model never saw still
+//! reaches the motion.
+//!
+//! The pull is taken in feature space and brought back to the latent as a difference of two
+//! encodings, `x̂0 ← x̂0 + w (E(adjust(D(x̂0))) − E(D(x̂0)))`, so the VAE's reconstruction error cancels
+//! (to first order) and `w = 0` is exactly the unguided sampler. No gradients: one decode and two
+//! encodes of the small VAE per step. The decoder cannot reach every posture (a posture offset
+//! through the shipped VAE's round trip keeps about a fifth of its descriptor change), so the decoded
+//! result is projected once more in feature space ([`MannerTargets::project`]): in the loop the
+//! term keeps the rest of the body and the contacts consistent with the new posture, the last
+//! projection closes what the decoder leaves.
+
+use super::diffusion::X0Predictor;
+use super::InferenceError;
+use crate::model::config::STYLE_SLOTS;
+use crate::model::style::StyleSlot;
+use crate::model::vae::MotionVae;
+use crate::motion::features::{FEATURE_DIM, ROTATIONS};
+use candle_core::Tensor;
+
+/// Ratio limits of the spread correction: a part that barely moves in the generated motion (or the
+/// reference) is not blown up by a large ratio of two small numbers.
+const SPREAD_RATIO: (f32, f32) = (0.5, 2.0);
+
+/// Slots the manner term acts on: the root's path belongs to the prompt.
+pub const MANNER_SLOTS: [StyleSlot; 5] = [
+    StyleSlot::LeftLeg,
+    StyleSlot::RightLeg,
+    StyleSlot::Spine,
+    StyleSlot::LeftArm,
+    StyleSlot::RightArm,
+];
+
+/// The joint rotation columns (6D, six per joint) of a slot.
+pub fn manner_columns(slot: StyleSlot) -> Vec<usize> {
+    slot.joints()
+        .iter()
+        .flat_map(|&j| ROTATIONS + 6 * j..ROTATIONS + 6 * j + 6)
+        .collect()
+}
+
+/// Per-slot posture statistics of one clip, in normalized feature units: for every column of
+/// [`manner_columns`] its mean and standard deviation over the clip's frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MannerStats {
+    /// Indexed by [`StyleSlot::index`]; the root slot is empty.
+    pub mean: Vec<Vec<f32>>,
+    pub std: Vec<Vec<f32>>,
+}
+
+impl MannerStats {
+    /// The statistics of normalized features `x` (`frames × FEATURE_DIM`, row-major).
+    pub fn of(x: &[f32], frames: usize) -> MannerStats {
+        let rows: Vec<usize> = (0..frames).collect();
+        let mut mean = vec![Vec::new(); STYLE_SLOTS];
+        let mut std = vec![Vec::new(); STYLE_SLOTS];
+        for s in MANNER_SLOTS {
+            let (m, d) = column_stats(x, &rows, &manner_columns(s));
+            mean[s.index()] = m;
+            std[s.index()] = d;
+        }
+        MannerStats { mean, std }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        self.mean
+            .iter()
+            .chain(&self.std)
+            .flatten()
+            .all(|v| v.is_finite())
+    }
+}
+
+fn column_stats(x: &[f32], rows: &[usize], cols: &[usize]) -> (Vec<f32>, Vec<f32>) {
+    let n = rows.len().max(1) as f32;
+    let mean: Vec<f32> = cols
+        .iter()
+        .map(|&c| rows.iter().map(|&r| x[r * FEATURE_DIM + c]).sum::<f32>() / n)
+        .collect();
+    let std = cols
+        .iter()
+        .zip(&mean)
+        .map(|(&c, &m)| {
+            let v = rows
+                .iter()
+                .map(|&r| (x[r * FEATURE_DIM + c] - m).powi(2))
+                .sum::<f32>()
+                / n;
+            v.sqrt()
+        })
+        .collect();
+    (mean, std)
+}
+
+/// Width of one slot's statistics vector: mean and spread of its four joints' six rotation columns.
+pub const SLOT_STATS: usize = 2 * 6 * 4;
+
+/// File of a model folder holding its [`MannerEraser`] (`flexmogen data fit-manner-eraser`).
+pub const ERASER_FILE: &str = "manner_eraser.safetensors";
+
+/// Which directions of a slot's statistics tell the action (a per-slot LEACE eraser fitted on the
+/// training clips' statistics with their content labels, as the style code's eraser is). A reference
+/// of another action must give its manner, not its action: the target keeps the generated motion's
+/// own component along these directions and takes the reference's in all others, `ref + E (own −
+/// ref)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MannerEraser {
+    /// `MANNER_SLOTS.len() × SLOT_STATS × SLOT_STATS`, row-major.
+    pub proj: Vec<f32>,
+}
+
+impl MannerEraser {
+    /// Reads `dir/ERASER_FILE`; `Ok(None)` when the model has none.
+    pub fn load(dir: &std::path::Path) -> Result<Option<MannerEraser>, InferenceError> {
+        let path = dir.join(ERASER_FILE);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let bad = |m: String| InferenceError::BadInput(format!("{}: {m}", path.display()));
+        let t = candle_core::safetensors::load(&path, &candle_core::Device::Cpu)
+            .map_err(|e| bad(e.to_string()))?;
+        let proj = t
+            .get("proj")
+            .ok_or_else(|| bad("no tensor 'proj'".into()))?;
+        let want = [MANNER_SLOTS.len(), SLOT_STATS, SLOT_STATS];
+        if proj.dims() != want {
+            return Err(bad(format!("proj is {:?}, expected {want:?}", proj.dims())));
+        }
+        let proj: Vec<f32> = proj
+            .to_dtype(candle_core::DType::F32)
+            .and_then(|p| p.flatten_all()?.to_vec1())
+            .map_err(|e| bad(e.to_string()))?;
+        if proj.iter().any(|v| !v.is_finite()) {
+            return Err(bad("proj holds a non-finite value".into()));
+        }
+        Ok(Some(MannerEraser { proj }))
+    }
+
+    /// Writes it to `dir/ERASER_FILE` (atomically).
+    pub fn save(&self, dir: &std::path::Path) -> Result<(), InferenceError> {
+        use safetensors::tensor::TensorView;
+        let bytes: Vec<u8> = self.proj.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let shape = vec![MANNER_SLOTS.len(), SLOT_STATS, SLOT_STATS];
+        let fail = |m: String| InferenceError::BadInput(format!("{}: {m}", dir.display()));
+        let view = TensorView::new(safetensors::Dtype::F32, shape, &bytes)
+            .map_err(|e| fail(e.to_string()))?;
+        let out =
+            safetensors::serialize([("proj", view)], None).map_err(|e| fail(e.to_string()))?;
+        crate::io::write_atomic(&dir.join(ERASER_FILE), &out).map_err(|e| fail(e.to_string()))
+    }
+
+    /// `reference + E (own − reference)` for slot number `k` of [`MANNER_SLOTS`].
+    fn keep_own_action(&self, k: usize, reference: &[f32], own: &[f32]) -> Vec<f32> {
+        let e = &self.proj[k * SLOT_STATS * SLOT_STATS..(k + 1) * SLOT_STATS * SLOT_STATS];
+        let d: Vec<f32> = own.iter().zip(reference).map(|(o, r)| o - r).collect();
+        (0..SLOT_STATS)
+            .map(|i| {
+                reference[i]
+                    + e[i * SLOT_STATS..(i + 1) * SLOT_STATS]
+                        .iter()
+                        .zip(&d)
+                        .map(|(a, b)| a * b)
+                        .sum::<f32>()
+            })
+            .collect()
+    }
+}
+
+/// Per-token manner targets of one sequence: `at[k · STYLE_SLOTS + slot]` indexes `targets` (the
+/// reference in force on that slot at token `k`), `None` where no reference is.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct MannerTargets {
+    pub targets: Vec<MannerStats>,
+    pub at: Vec<Option<usize>>,
+    /// The model's eraser of action directions, if it has one (without, the reference's statistics
+    /// are taken whole, action included).
+    pub eraser: Option<std::sync::Arc<MannerEraser>>,
+}
+
+impl MannerTargets {
+    pub fn new(tokens: usize) -> Self {
+        MannerTargets {
+            targets: Vec::new(),
+            at: vec![None; tokens * STYLE_SLOTS],
+            eraser: None,
+        }
+    }
+
+    pub fn tokens(&self) -> usize {
+        self.at.len() / STYLE_SLOTS
+    }
+
+    /// Sets `stats` as the target of `slots` over `tokens` (clipped to the sequence).
+    pub fn set(
+        &mut self,
+        tokens: std::ops::Range<usize>,
+        slots: &[StyleSlot],
+        stats: &MannerStats,
+    ) {
+        let i = match self.targets.iter().position(|t| t == stats) {
+            Some(i) => i,
+            None => {
+                self.targets.push(stats.clone());
+                self.targets.len() - 1
+            }
+        };
+        for k in tokens.start..tokens.end.min(self.tokens()) {
+            for s in slots {
+                self.at[k * STYLE_SLOTS + s.index()] = Some(i);
+            }
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.at.iter().all(Option::is_none)
+    }
+
+    /// [`Self::adjust`] blended: `y + weight (adjust(y) − y)`, `weight` clamped to `0..=1`.
+    pub fn project(&self, y: &mut [f32], frames: usize, frames_per_token: usize, weight: f32) {
+        let w = weight.clamp(0.0, 1.0);
+        if w == 0.0 || self.is_empty() {
+            return;
+        }
+        let before = y.to_vec();
+        self.adjust(y, frames, frames_per_token);
+        for (v, b) in y.iter_mut().zip(before) {
+            *v = b + w * (*v - b);
+        }
+    }
+
+    /// Normalized features `y` (`frames × FEATURE_DIM`, `frames_per_token` frames a token) moved
+    /// toward the targets: on each slot and each span sharing one target, every rotation column is
+    /// re-centred on the target mean and its spread scaled toward the target's.
+    pub fn adjust(&self, y: &mut [f32], frames: usize, frames_per_token: usize) {
+        for (slot_k, s) in MANNER_SLOTS.into_iter().enumerate() {
+            let cols = manner_columns(s);
+            for (i, target) in self.targets.iter().enumerate() {
+                let rows: Vec<usize> = (0..frames)
+                    .filter(|&f| {
+                        let k = (f / frames_per_token).min(self.tokens().saturating_sub(1));
+                        self.at[k * STYLE_SLOTS + s.index()] == Some(i)
+                    })
+                    .collect();
+                if rows.len() < 2 {
+                    continue;
+                }
+                let (m, d) = column_stats(y, &rows, &cols);
+                let (mut tm, mut td) = (
+                    target.mean[s.index()].clone(),
+                    target.std[s.index()].clone(),
+                );
+                if let Some(e) = &self.eraser {
+                    let reference = [tm.as_slice(), td.as_slice()].concat();
+                    let own = [m.as_slice(), d.as_slice()].concat();
+                    let t = e.keep_own_action(slot_k, &reference, &own);
+                    let half = t.len() / 2;
+                    tm = t[..half].to_vec();
+                    td = t[half..].iter().map(|v| v.max(0.0)).collect();
+                }
+                for (ci, &c) in cols.iter().enumerate() {
+                    let ratio = if d[ci] > 1e-4 {
+                        (td[ci] / d[ci]).clamp(SPREAD_RATIO.0, SPREAD_RATIO.1)
+                    } else {
+                        1.0
+                    };
+                    for &r in &rows {
+                        let v = &mut y[r * FEATURE_DIM + c];
+                        *v = (*v - m[ci]) * ratio + tm[ci];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// An [`X0Predictor`] with the manner term applied to the inner predictor's x̂0 at weight `weight`.
+pub struct MannerGuided<'a> {
+    pub inner: &'a dyn X0Predictor,
+    pub vae: &'a MotionVae,
+    pub targets: &'a MannerTargets,
+    pub weight: f32,
+    pub frames_per_token: usize,
+}
+
+impl X0Predictor for MannerGuided<'_> {
+    fn predict_x0(&self, z_t: &Tensor, t: usize) -> Result<Tensor, InferenceError> {
+        let x0 = self.inner.predict_x0(z_t, t)?;
+        if self.weight == 0.0 || self.targets.is_empty() {
+            return Ok(x0);
+        }
+        let y = self.vae.decode_chunked(&x0, 512)?;
+        let (_, frames, _) = y.dims3()?;
+        let mut adjusted = y.flatten_all()?.to_vec1::<f32>()?;
+        self.targets
+            .adjust(&mut adjusted, frames, self.frames_per_token);
+        let y2 = Tensor::from_vec(adjusted, y.shape(), y.device())?;
+        let (e1, _) = self.vae.encode(&y)?;
+        let (e2, _) = self.vae.encode(&y2)?;
+        Ok((x0 + ((e2 - e1)? * self.weight as f64)?)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn clip(frames: usize, offset: f32, scale: f32) -> Vec<f32> {
+        (0..frames * FEATURE_DIM)
+            .map(|i| offset + scale * ((i / FEATURE_DIM) as f32 * 0.3 + (i % 7) as f32).sin())
+            .collect()
+    }
+
+    #[test]
+    fn adjusting_toward_a_clips_statistics_reaches_them() {
+        let reference = MannerStats::of(&clip(40, 0.5, 2.0), 40);
+        let mut t = MannerTargets::new(10);
+        t.set(2..10, &MANNER_SLOTS, &reference);
+        let mut y = clip(40, 0.0, 1.0);
+        let before = y.clone();
+        t.adjust(&mut y, 40, 4);
+        // Tokens 0–1 have no target and stay; the rest take the reference's mean and spread.
+        assert_eq!(y[..8 * FEATURE_DIM], before[..8 * FEATURE_DIM]);
+        let got = MannerStats::of(&y[8 * FEATURE_DIM..], 32);
+        for s in MANNER_SLOTS {
+            for (a, b) in got.mean[s.index()].iter().zip(&reference.mean[s.index()]) {
+                assert!((a - b).abs() < 1e-4, "{s:?} mean {a} vs {b}");
+            }
+            for (a, b) in got.std[s.index()].iter().zip(&reference.std[s.index()]) {
+                assert!((a - b).abs() < 0.05 * b.max(0.1), "{s:?} spread {a} vs {b}");
+            }
+        }
+        // Columns outside the slots' rotations (root velocities, contacts) are untouched.
+        for r in 0..40 {
+            for c in (0..ROTATIONS).chain(crate::motion::features::CONTACTS..FEATURE_DIM) {
+                assert_eq!(y[r * FEATURE_DIM + c], before[r * FEATURE_DIM + c]);
+            }
+        }
+    }
+
+    #[test]
+    fn one_target_is_stored_once() {
+        let s = MannerStats::of(&clip(8, 0.0, 1.0), 8);
+        let mut t = MannerTargets::new(4);
+        t.set(0..2, &MANNER_SLOTS, &s);
+        t.set(2..4, &[StyleSlot::Spine], &s);
+        assert_eq!(t.targets.len(), 1);
+        assert_eq!(t.at[2 * STYLE_SLOTS + StyleSlot::Spine.index()], Some(0));
+        assert_eq!(t.at[2 * STYLE_SLOTS + StyleSlot::LeftArm.index()], None);
+    }
+}
