@@ -157,9 +157,9 @@ enum DataCommand {
         #[arg(long, value_delimiter = ',')]
         withhold_styles: Vec<String>,
     },
-    /// Fit the manner term's eraser of action directions on a built data set's training clips and
-    /// write it beside the model's weights (MODEL/manner_eraser.safetensors).
-    FitMannerEraser {
+    /// Fit the manner term's action means on a built data set's training clips and write them beside
+    /// the model's weights (MODEL/manner_actions.safetensors).
+    FitMannerActions {
         #[arg(long)]
         data: PathBuf,
         #[arg(long)]
@@ -309,7 +309,7 @@ fn main() -> ExitCode {
                 out,
                 withhold_styles,
             } => cli::data_build(&src, &out, &withhold_styles),
-            DataCommand::FitMannerEraser { data, model } => cli::fit_manner_eraser(&data, &model),
+            DataCommand::FitMannerActions { data, model } => cli::fit_manner_actions(&data, &model),
         },
     };
     match result {

@@ -183,17 +183,21 @@ pub fn data_check(src: &Path, json: bool) -> anyhow::Result<()> {
 }
 
 /// `flexmogen data build`: the training feature store.
-/// `flexmogen data fit-manner-eraser`.
-pub fn fit_manner_eraser(data: &Path, model: &Path) -> anyhow::Result<()> {
+/// `flexmogen data fit-manner-actions`.
+pub fn fit_manner_actions(data: &Path, model: &Path) -> anyhow::Result<()> {
     let store = flexmogen::train::data_build::FeatureStore::open(data)?;
     let m = flexmogen::inference::Model::load(model)?;
-    let (e, clips) = flexmogen::train::manner_eraser::fit(&store, &m)?;
-    e.save(model)?;
+    let (a, r) = flexmogen::train::manner_actions::fit(&store, &m)?;
+    a.save(model)?;
     println!(
-        "wrote {}: fitted on {clips} training clips",
+        "wrote {}: means of {} actions over {} training clips; the nearest mean names a clip's own \
+         action for {:.1} % of them",
         model
-            .join(flexmogen::inference::manner::ERASER_FILE)
-            .display()
+            .join(flexmogen::inference::manner::ACTIONS_FILE)
+            .display(),
+        r.actions,
+        r.clips,
+        100.0 * r.nearest_accuracy
     );
     Ok(())
 }

@@ -276,8 +276,8 @@ pub struct Model {
     pub schedule: NoiseSchedule,
     pub source: WeightsSource,
     pub device: Device,
-    /// The manner term's eraser of action directions (`manner::ERASER_FILE` beside the weights).
-    pub manner_eraser: Option<Arc<manner::MannerEraser>>,
+    /// The manner term's action means (`manner::ACTIONS_FILE` beside the weights).
+    pub manner_actions: Option<Arc<manner::ActionMeans>>,
     tensors: HashMap<String, Tensor>,
 }
 
@@ -302,7 +302,7 @@ impl Model {
             nets,
             source,
             device: device.clone(),
-            manner_eraser: None,
+            manner_actions: None,
             tensors,
         })
     }
@@ -330,7 +330,7 @@ impl Model {
     ) -> Result<Self, InferenceError> {
         let w = weights::load_dir(dir, expect, device)?;
         let mut m = Self::from_tensors(w.config, w.tensors, w.source, device)?;
-        m.manner_eraser = manner::MannerEraser::load(dir)?.map(Arc::new);
+        m.manner_actions = manner::ActionMeans::load(dir)?.map(Arc::new);
         Ok(m)
     }
 
@@ -399,7 +399,7 @@ impl Model {
             self.config.text_dim,
             self.config.style_dim(),
         );
-        c.manner.eraser = self.manner_eraser.clone();
+        c.manner.actions = self.manner_actions.clone();
         c
     }
 
@@ -476,6 +476,7 @@ impl Model {
         cancel: &dyn Fn() -> bool,
     ) -> Result<Tensor, InferenceError> {
         cond.check(&self.config)?;
+        cond.manner.own_action.reset();
         let g = GuidedDenoiser::new(
             &self.nets.denoiser,
             cond,

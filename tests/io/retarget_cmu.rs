@@ -197,3 +197,30 @@ fn cmu_bone_directions_match_source() {
         assert!(worst < 3.0, "{name}: {worst}°");
     }
 }
+
+#[test]
+fn a_stooped_reference_still_finds_its_up_axis() {
+    // The lower back bent 60° forward on every frame: the head is then nearer the horizontal than
+    // the vertical from the hips, as in a deep stoop; the legs still stand.
+    let mut c = load("131_01");
+    let back = c.src.skeleton.index_of("lowerback").unwrap();
+    let axis = {
+        // Forward is where the toes point from the ankles in the rest pose.
+        let ws = c.src.world_positions();
+        let (toe, ankle) = (
+            c.src.skeleton.index_of("LeftToe").unwrap(),
+            c.src.skeleton.index_of("LeftAnkle").unwrap(),
+        );
+        let fwd = (ws[toe] - ws[ankle]).with_y(0.0).normalize();
+        Vec3::Y.cross(fwd).normalize()
+    };
+    for f in 0..c.src.num_frames() {
+        let r = &mut c.src.rotations_mut(f)[back];
+        *r = glam::Quat::from_axis_angle(axis, 60f32.to_radians()) * *r;
+    }
+    let out = retarget::retarget(Path::new("stooped.bvh"), &c.src).unwrap();
+    assert_eq!(out.report.up_axis, c.out.report.up_axis);
+    // The legs are as before, so the feet reach the same floor.
+    let low = |m: &Motion| flexmogen::motion::foot_lock::lowest_foot(m);
+    assert!((low(&out.motion) - low(&c.out.motion)).abs() < 2.0);
+}

@@ -44,6 +44,9 @@ use glam::{Quat, Vec3};
 use serde::Serialize;
 use std::path::Path;
 
+/// Longest source leg accepted (hip to ankle, in the file's units): a kilometre in centimetres.
+const MAX_LEG: f32 = 1e5;
+
 /// Frame rate of everything retargeted onto the model skeleton.
 const TARGET_FPS: f32 = crate::motion::FPS as f32;
 
@@ -145,11 +148,13 @@ impl<'a> Rigs<'a> {
     }
 
     /// The source axis that points up, from the animation (the zero pose of Bandai-style rigs is not
-    /// upright): the mean hips-to-head direction over about 200 sampled frames, which must be close
-    /// to one axis.
+    /// upright): over about 200 sampled frames, the mean of the hips-to-head direction and, weighted
+    /// twice, the ankles-to-hips one, which must be close to one axis. The legs carry the weight: a
+    /// stooped, leaning or sprinting body tilts its spine far from vertical, its stance legs much less.
     fn up_axis(&self, source: &Motion) -> Result<Vec3, IoError> {
         let s_hips = self.sidx(rig::HIPS);
         let up_probe = self.src[rig::HEAD].unwrap_or(self.sidx(2));
+        let ankles = [self.sidx(rig::FOOT_L), self.sidx(rig::FOOT_R)];
         let mut pose = WorldPose::default();
         let mut up_sum = Vec3::ZERO;
         let step = (source.num_frames() / 200).max(1);
@@ -160,7 +165,10 @@ impl<'a> Rigs<'a> {
                 source.translations(f),
                 &mut pose,
             );
-            up_sum += (pose.positions[up_probe] - pose.positions[s_hips]).normalize_or_zero();
+            let hips = pose.positions[s_hips];
+            let feet = 0.5 * (pose.positions[ankles[0]] + pose.positions[ankles[1]]);
+            up_sum += (pose.positions[up_probe] - hips).normalize_or_zero()
+                + 2.0 * (hips - feet).normalize_or_zero();
         }
         let up_mean = up_sum.try_normalize().unwrap_or(Vec3::Y);
         let a = up_mean.abs();
@@ -168,7 +176,7 @@ impl<'a> Rigs<'a> {
             return Err(IoError::invalid(
                 self.path,
                 format!(
-                    "cannot tell which axis is up: the head is on average along ({:.2}, {:.2}, {:.2}) from the hips",
+                    "cannot tell which axis is up: head above hips above feet points on average along ({:.2}, {:.2}, {:.2})",
                     up_mean.x, up_mean.y, up_mean.z
                 ),
             ));
@@ -194,7 +202,16 @@ impl<'a> Rigs<'a> {
         let s = &rest.s.positions;
         let source_leg =
             0.5 * (leg(s, sidx(13), sidx(14), sidx(15)) + leg(s, sidx(17), sidx(18), sidx(19)));
-        if !(source_leg.is_finite() && source_leg > 1e-6) {
+        if !source_leg.is_finite() || source_leg > MAX_LEG {
+            return Err(IoError::invalid(
+                self.path,
+                format!(
+                    "the legs are {source_leg:e} units long in the rest pose; offsets that large \
+                     (over {MAX_LEG:e}) are not a skeleton in any unit"
+                ),
+            ));
+        }
+        if source_leg <= 1e-6 {
             return Err(IoError::invalid(
                 self.path,
                 "the legs have zero length in the rest pose",
