@@ -12,9 +12,13 @@ use std::process::ExitCode;
     version,
     about = "FlexMoGen Studio: text- and style-driven motion authoring"
 )]
+#[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    /// App only: open this project file instead of the demo.
+    #[arg(value_name = "PROJECT.json")]
+    project: Option<PathBuf>,
     /// App only: show the median UI frame time in the status bar.
     #[arg(long, global = true)]
     profile_ui: bool,
@@ -201,6 +205,7 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
         }
     };
     config.recovery_path = Some(recovery);
+    config.open = cli.project.clone();
     config.profile_ui = cli.profile_ui;
     config.quit_after = cli.quit_after;
     config.play = cli.play;

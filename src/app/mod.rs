@@ -63,6 +63,8 @@ pub struct AppConfig {
     /// A problem found before the window opened (an unreadable recovery file), shown in the status
     /// line.
     pub startup_notice: Option<String>,
+    /// A project to open at start (`flexmogen PROJECT.json`) instead of the demo.
+    pub open: Option<PathBuf>,
 }
 
 impl AppConfig {
@@ -77,6 +79,7 @@ impl AppConfig {
             quit_after: None,
             play: false,
             startup_notice: None,
+            open: None,
         }
     }
 }
@@ -269,6 +272,10 @@ impl Studio {
         );
         if let Some(notice) = config.startup_notice {
             s.status.error(notice);
+        }
+        if let Some(p) = config.open {
+            // Through the command queue, as File → Open does (a recovery offer still comes first).
+            let _ = s.tx.send(AppCommand::Open(Some(p)));
         }
         s
     }

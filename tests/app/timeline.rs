@@ -516,3 +516,36 @@ fn files_dropped_from_the_file_manager_join_the_library_or_say_why_not() {
         cmu.len()
     );
 }
+
+#[test]
+fn a_project_given_at_start_is_opened_and_an_unreadable_recovery_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut tl = Timeline::demo();
+    tl.apply(flexmogen::timeline::Edit::SetLength { frames: 450 })
+        .unwrap();
+    let p = dir.path().join("shot.json");
+    flexmogen::timeline::project::save(&p, &tl).unwrap();
+    let mut c = AppConfig::new(Box::new(SimulatedBackend {
+        step_time: Duration::from_millis(1),
+    }));
+    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    c.open = Some(p.clone());
+    c.startup_notice = Some("The recovery file x: cannot be restored; kept as y".into());
+    let mut s = Studio::new(c);
+    s.generation.auto = false;
+    let mut h = Harness::builder()
+        .with_size([1280.0, 800.0])
+        .with_step_dt(1.0 / 60.0)
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s);
+    wait(&mut h, "the project", |s| s.timeline().frames() == 450);
+    assert_eq!(h.state().path.as_deref(), Some(p.as_path()));
+    assert!(!h.state().is_dirty());
+    assert!(
+        h.state()
+            .status
+            .messages
+            .iter()
+            .any(|(_, l)| l.contains("kept as y")),
+        "the notice is not in the status log"
+    );
+}
