@@ -161,14 +161,6 @@ enum DataCommand {
         #[arg(long, value_delimiter = ',')]
         withhold_styles: Vec<String>,
     },
-    /// Fit the manner term's action means on a built data set's training clips and write them beside
-    /// the model's weights (MODEL/manner_actions.safetensors).
-    FitMannerActions {
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long)]
-        model: PathBuf,
-    },
 }
 
 /// The authoring app on the demo project, offering to restore an autosave if the last session did
@@ -314,7 +306,6 @@ fn main() -> ExitCode {
                 out,
                 withhold_styles,
             } => cli::data_build(&src, &out, &withhold_styles),
-            DataCommand::FitMannerActions { data, model } => cli::fit_manner_actions(&data, &model),
         },
     };
     match result {

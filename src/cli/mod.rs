@@ -183,25 +183,6 @@ pub fn data_check(src: &Path, json: bool) -> anyhow::Result<()> {
 }
 
 /// `flexmogen data build`: the training feature store.
-/// `flexmogen data fit-manner-actions`.
-pub fn fit_manner_actions(data: &Path, model: &Path) -> anyhow::Result<()> {
-    let store = flexmogen::train::data_build::FeatureStore::open(data)?;
-    let m = flexmogen::inference::Model::load(model)?;
-    let (a, r) = flexmogen::train::manner_actions::fit(&store, &m)?;
-    a.save(model)?;
-    println!(
-        "wrote {}: means of {} actions over {} training clips; the nearest mean names a clip's own \
-         action for {:.1} % of them",
-        model
-            .join(flexmogen::inference::manner::ACTIONS_FILE)
-            .display(),
-        r.actions,
-        r.clips,
-        100.0 * r.nearest_accuracy
-    );
-    Ok(())
-}
-
 pub fn data_build(src: &Path, out: &Path, withhold_styles: &[String]) -> anyhow::Result<()> {
     let r = flexmogen::train::data_build::build_withholding(src, out, withhold_styles)?;
     println!("{}", serde_json::to_string_pretty(&r)?);

@@ -70,27 +70,6 @@ impl MannerStats {
         MannerStats { mean, std }
     }
 
-    /// The whole statistics vector: per slot of [`MANNER_SLOTS`], means then spreads.
-    pub fn to_vec(&self) -> Vec<f32> {
-        MANNER_SLOTS
-            .iter()
-            .flat_map(|s| self.mean[s.index()].iter().chain(&self.std[s.index()]))
-            .copied()
-            .collect()
-    }
-
-    /// The inverse of [`Self::to_vec`].
-    pub fn from_vec(v: &[f32]) -> MannerStats {
-        let mut mean = vec![Vec::new(); STYLE_SLOTS];
-        let mut std = vec![Vec::new(); STYLE_SLOTS];
-        for (k, s) in MANNER_SLOTS.iter().enumerate() {
-            let o = k * SLOT_STATS;
-            mean[s.index()] = v[o..o + SLOT_STATS / 2].to_vec();
-            std[s.index()] = v[o + SLOT_STATS / 2..o + SLOT_STATS].to_vec();
-        }
-        MannerStats { mean, std }
-    }
-
     pub fn is_finite(&self) -> bool {
         self.mean
             .iter()
@@ -121,139 +100,12 @@ fn column_stats(x: &[f32], rows: &[usize], cols: &[usize]) -> (Vec<f32>, Vec<f32
     (mean, std)
 }
 
-/// Width of one slot's statistics vector: mean and spread of its four joints' six rotation columns.
-pub const SLOT_STATS: usize = 2 * 6 * 4;
-
-/// File of a model folder holding its [`ActionMeans`] (`flexmogen data fit-manner-actions`).
-pub const ACTIONS_FILE: &str = "manner_actions.safetensors";
-
-/// Width of a clip's whole statistics vector ([`MannerStats::to_vec`]).
-pub const STATS_DIM: usize = MANNER_SLOTS.len() * SLOT_STATS;
-
-/// The mean posture statistics of each action of the training data. A reference of another action
-/// must give the generated motion its manner, not its action: the manner is taken as the
-/// reference's deviation from the mean of the action it is nearest to, and added to the mean of the
-/// action the generated motion is nearest to, `A[own] + (ref − A[c(ref)])`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ActionMeans {
-    /// `actions × STATS_DIM`, row-major.
-    pub means: Vec<f32>,
-}
-
-impl ActionMeans {
-    pub fn actions(&self) -> usize {
-        self.means.len() / STATS_DIM
-    }
-
-    fn mean(&self, a: usize) -> &[f32] {
-        &self.means[a * STATS_DIM..(a + 1) * STATS_DIM]
-    }
-
-    /// The action whose mean is nearest to a statistics vector (Euclidean, normalized units).
-    pub fn nearest(&self, v: &[f32]) -> usize {
-        (0..self.actions())
-            .map(|a| {
-                let d: f32 = self
-                    .mean(a)
-                    .iter()
-                    .zip(v)
-                    .map(|(m, x)| (m - x).powi(2))
-                    .sum();
-                (a, d)
-            })
-            .fold((0, f32::INFINITY), |b, c| if c.1 < b.1 { c } else { b })
-            .0
-    }
-
-    /// The target of the whole statistics vector: the mean of action `own` plus `reference`'s
-    /// deviation from its own action's mean (the reference itself where both actions are one).
-    pub fn target(&self, reference: &[f32], own: usize) -> Vec<f32> {
-        let (a_ref, a_own) = (self.mean(self.nearest(reference)), self.mean(own));
-        (0..STATS_DIM)
-            .map(|i| a_own[i] + reference[i] - a_ref[i])
-            .collect()
-    }
-
-    /// Reads `dir/ACTIONS_FILE`; `Ok(None)` when the model has none.
-    pub fn load(dir: &std::path::Path) -> Result<Option<ActionMeans>, InferenceError> {
-        let path = dir.join(ACTIONS_FILE);
-        if !path.exists() {
-            return Ok(None);
-        }
-        let bad = |m: String| InferenceError::BadInput(format!("{}: {m}", path.display()));
-        let t = candle_core::safetensors::load(&path, &candle_core::Device::Cpu)
-            .map_err(|e| bad(e.to_string()))?;
-        let means = t
-            .get("means")
-            .ok_or_else(|| bad("no tensor 'means'".into()))?;
-        let d = means.dims();
-        if d.len() != 2 || d[1] != STATS_DIM || d[0] == 0 || d[0] > 1024 {
-            return Err(bad(format!(
-                "means is {d:?}, expected (actions, {STATS_DIM})"
-            )));
-        }
-        let means: Vec<f32> = means
-            .to_dtype(candle_core::DType::F32)
-            .and_then(|p| p.flatten_all()?.to_vec1())
-            .map_err(|e| bad(e.to_string()))?;
-        if means.iter().any(|v| !v.is_finite()) {
-            return Err(bad("means holds a non-finite value".into()));
-        }
-        Ok(Some(ActionMeans { means }))
-    }
-
-    /// Writes it to `dir/ACTIONS_FILE` (atomically).
-    pub fn save(&self, dir: &std::path::Path) -> Result<(), InferenceError> {
-        use safetensors::tensor::TensorView;
-        let bytes: Vec<u8> = self.means.iter().flat_map(|v| v.to_le_bytes()).collect();
-        let shape = vec![self.actions(), STATS_DIM];
-        let fail = |m: String| InferenceError::BadInput(format!("{}: {m}", dir.display()));
-        let view = TensorView::new(safetensors::Dtype::F32, shape, &bytes)
-            .map_err(|e| fail(e.to_string()))?;
-        let out =
-            safetensors::serialize([("means", view)], None).map_err(|e| fail(e.to_string()))?;
-        crate::io::write_atomic(&dir.join(ACTIONS_FILE), &out).map_err(|e| fail(e.to_string()))
-    }
-}
-
 /// Per-token manner targets of one sequence: `at[k · STYLE_SLOTS + slot]` indexes `targets` (the
 /// reference in force on that slot at token `k`), `None` where no reference is.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct MannerTargets {
     pub targets: Vec<MannerStats>,
     pub at: Vec<Option<usize>>,
-    /// The model's action means, if it has them (without, the reference's statistics are taken
-    /// whole, action included).
-    pub actions: Option<std::sync::Arc<ActionMeans>>,
-    /// Per target, the action the generated motion performs where it is in force, decided the first
-    /// time the term runs (x̂0 at the first step is near the mean motion of the prompted action) and
-    /// kept: decided again later, it would follow the term's own pull.
-    pub own_action: FrozenActions,
-}
-
-/// See [`MannerTargets::own_action`]; shared by clones of one sequence's conditions, equal to any.
-#[derive(Clone, Debug, Default)]
-pub struct FrozenActions(std::sync::Arc<std::sync::Mutex<Vec<Option<usize>>>>);
-
-impl PartialEq for FrozenActions {
-    fn eq(&self, _: &Self) -> bool {
-        true
-    }
-}
-
-impl FrozenActions {
-    /// Forgets the decisions (a new sampling of the same conditions decides again).
-    pub fn reset(&self) {
-        self.0.lock().expect("frozen actions").clear();
-    }
-
-    fn get_or(&self, i: usize, decide: impl FnOnce() -> usize) -> usize {
-        let mut v = self.0.lock().expect("frozen actions");
-        if v.len() <= i {
-            v.resize(i + 1, None);
-        }
-        *v[i].get_or_insert_with(decide)
-    }
 }
 
 impl MannerTargets {
@@ -261,8 +113,6 @@ impl MannerTargets {
         MannerTargets {
             targets: Vec::new(),
             at: vec![None; tokens * STYLE_SLOTS],
-            actions: None,
-            own_action: FrozenActions::default(),
         }
     }
 
@@ -310,8 +160,7 @@ impl MannerTargets {
 
     /// Normalized features `y` (`frames × FEATURE_DIM`, `frames_per_token` frames a token) moved
     /// toward the targets: on each slot and each span sharing one target, every rotation column is
-    /// re-centred on the target mean and its spread scaled toward the target's. With
-    /// [`ActionMeans`], the target of a span is first moved to the action `y` performs there.
+    /// re-centred on the target mean and its spread scaled toward the target's.
     pub fn adjust(&self, y: &mut [f32], frames: usize, frames_per_token: usize) {
         let last = self.tokens().saturating_sub(1);
         let rows_of = |i: usize, s: StyleSlot| -> Vec<usize> {
@@ -322,26 +171,7 @@ impl MannerTargets {
                 })
                 .collect()
         };
-        for (i, reference) in self.targets.iter().enumerate() {
-            let target = match &self.actions {
-                Some(a) => {
-                    // The action `y` performs where this reference is in force (any slot).
-                    let rows: Vec<usize> = (0..frames)
-                        .filter(|&f| {
-                            let k = (f / frames_per_token).min(last);
-                            (0..STYLE_SLOTS).any(|s| self.at[k * STYLE_SLOTS + s] == Some(i))
-                        })
-                        .collect();
-                    if rows.len() < 2 {
-                        continue;
-                    }
-                    let own = self
-                        .own_action
-                        .get_or(i, || a.nearest(&MannerStats::of_rows(y, &rows).to_vec()));
-                    MannerStats::from_vec(&a.target(&reference.to_vec(), own))
-                }
-                None => reference.clone(),
-            };
+        for (i, target) in self.targets.iter().enumerate() {
             for s in MANNER_SLOTS {
                 let rows = rows_of(i, s);
                 if rows.len() < 2 {
@@ -428,25 +258,6 @@ mod tests {
                 assert_eq!(y[r * FEATURE_DIM + c], before[r * FEATURE_DIM + c]);
             }
         }
-    }
-
-    #[test]
-    fn a_references_manner_is_its_deviation_from_its_actions_mean() {
-        let mut means = vec![0.0; 2 * STATS_DIM];
-        means[STATS_DIM..].fill(10.0);
-        let a = ActionMeans { means };
-        // The reference performs action 1 with a manner of +0.5; the generated motion action 0.
-        let reference = vec![10.5; STATS_DIM];
-        let own = vec![-0.3; STATS_DIM];
-        assert_eq!((a.nearest(&reference), a.nearest(&own)), (1, 0));
-        assert!(a
-            .target(&reference, a.nearest(&own))
-            .iter()
-            .all(|&v| (v - 0.5).abs() < 1e-6));
-        // The same action: the reference whole.
-        assert_eq!(a.target(&reference, 1), reference);
-        let v: Vec<f32> = (0..STATS_DIM).map(|i| i as f32).collect();
-        assert_eq!(MannerStats::from_vec(&v).to_vec(), v);
     }
 
     #[test]

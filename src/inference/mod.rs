@@ -68,7 +68,6 @@ use candle_nn::VarBuilder;
 use std::collections::HashMap;
 use std::ops::Range;
 use std::path::Path;
-use std::sync::Arc;
 
 /// Threads a denoiser step spreads its work over: `FLEXMOGEN_THREADS`, else every core this process
 /// may run on. See [`chunked::forward_chunked`] and [`crate::configure_inference_threads`].
@@ -276,8 +275,6 @@ pub struct Model {
     pub schedule: NoiseSchedule,
     pub source: WeightsSource,
     pub device: Device,
-    /// The manner term's action means (`manner::ACTIONS_FILE` beside the weights).
-    pub manner_actions: Option<Arc<manner::ActionMeans>>,
     tensors: HashMap<String, Tensor>,
 }
 
@@ -302,7 +299,6 @@ impl Model {
             nets,
             source,
             device: device.clone(),
-            manner_actions: None,
             tensors,
         })
     }
@@ -329,9 +325,7 @@ impl Model {
         device: &Device,
     ) -> Result<Self, InferenceError> {
         let w = weights::load_dir(dir, expect, device)?;
-        let mut m = Self::from_tensors(w.config, w.tensors, w.source, device)?;
-        m.manner_actions = manner::ActionMeans::load(dir)?.map(Arc::new);
-        Ok(m)
+        Self::from_tensors(w.config, w.tensors, w.source, device)
     }
 
     /// Loads `dir` if it exists, else a seeded random model of `config` (check `is_random_init`).
@@ -394,13 +388,11 @@ impl Model {
 
     /// Empty conditions for a sequence of `frames` frames.
     pub fn conditions(&self, frames: usize) -> Conditions {
-        let mut c = Conditions::empty(
+        Conditions::empty(
             self.tokens_for(frames),
             self.config.text_dim,
             self.config.style_dim(),
-        );
-        c.manner.actions = self.manner_actions.clone();
-        c
+        )
     }
 
     fn features_tensor(&self, clip: &Features) -> Result<Tensor, InferenceError> {
@@ -476,7 +468,6 @@ impl Model {
         cancel: &dyn Fn() -> bool,
     ) -> Result<Tensor, InferenceError> {
         cond.check(&self.config)?;
-        cond.manner.own_action.reset();
         let g = GuidedDenoiser::new(
             &self.nets.denoiser,
             cond,

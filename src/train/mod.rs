@@ -11,7 +11,6 @@ pub mod erase;
 pub mod eval;
 pub mod foot_loss;
 pub mod manner;
-pub mod manner_actions;
 pub mod metrics;
 pub mod runner;
 pub mod stages;

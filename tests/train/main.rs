@@ -7,7 +7,6 @@ mod bench;
 mod classifier;
 mod data_build;
 mod eval_report;
-mod manner_actions;
 mod metrics_real;
 mod stages;
 mod style_eraser;
