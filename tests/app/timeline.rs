@@ -549,3 +549,35 @@ fn a_project_given_at_start_is_opened_and_an_unreadable_recovery_is_reported() {
         "the notice is not in the status log"
     );
 }
+
+#[test]
+fn the_project_length_is_typed_in_the_generation_panel_and_undone() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let before = h.state().timeline().clone();
+    assert_eq!(before.frames(), 400);
+    // A drag value turns into a text field on click; select its text, type, confirm.
+    h.get_by_label("Project length").click();
+    h.step();
+    h.event(Event::Key {
+        key: Key::A,
+        physical_key: None,
+        pressed: true,
+        repeat: false,
+        modifiers: Modifiers::COMMAND,
+    });
+    h.event(Event::Text("2000".into()));
+    h.step();
+    h.key_press(Key::Enter);
+    h.step();
+    h.step();
+    assert_eq!(h.state().timeline().frames(), 2000);
+    h.state()
+        .sender()
+        .send(AppCommand::Ui(UICommand::Undo))
+        .unwrap();
+    h.step();
+    h.step();
+    assert_eq!(*h.state().timeline(), before);
+}

@@ -10,12 +10,14 @@ use crate::app::commands::{AppCommand, UICommand};
 use crate::app::generation::Progress;
 use crate::app::Studio;
 use crate::inference::{SamplerSettings, MAX_STEPS};
-use crate::timeline::Edit;
+use crate::timeline::{Edit, MAX_FRAMES, MIN_CLIP_FRAMES};
 
 impl Studio {
     pub(super) fn generation_panel(&mut self, ui: &mut Ui, tx: &Sender<AppCommand>) {
         ui.heading("Generation");
-        let s: SamplerSettings = *self.editor.timeline().sampler();
+        let doc = self.editor.timeline();
+        length_row(ui, doc.frames(), doc.fps(), tx);
+        let s: SamplerSettings = *doc.sampler();
         sampler_grid(ui, s, tx);
         let mut foot_lock = s.foot_lock;
         if ui
@@ -95,6 +97,26 @@ impl Studio {
             ui.label(RichText::new(line).weak().small());
         }
     }
+}
+
+/// The project's length in frames (with its seconds beside it): an undoable edit that trims clips
+/// past the new end.
+fn length_row(ui: &mut Ui, frames: u32, fps: u32, tx: &Sender<AppCommand>) {
+    ui.horizontal(|ui| {
+        let l = ui.label("Project length").on_hover_text(
+            "Frames in the project; clips past a shorter end are trimmed (undo restores them)",
+        );
+        let mut f = frames;
+        let r = ui
+            .add(
+                egui::DragValue::new(&mut f)
+                    .range(MIN_CLIP_FRAMES..=MAX_FRAMES)
+                    .suffix(" f"),
+            )
+            .labelled_by(l.id);
+        gesture_or_edit(&r, Edit::SetLength { frames: f }, tx);
+        ui.label(RichText::new(format!("{:.2} s", frames as f32 / fps.max(1) as f32)).weak());
+    });
 }
 
 /// Each value widget is `labelled_by` its row's label, so assistive tools name it by the setting.
