@@ -148,9 +148,10 @@ impl<'a> Rigs<'a> {
     }
 
     /// The source axis that points up, from the animation (the zero pose of Bandai-style rigs is not
-    /// upright): over about 200 sampled frames, the mean of the hips-to-head direction and, weighted
-    /// twice, the ankles-to-hips one, which must be close to one axis. The legs carry the weight: a
-    /// stooped, leaning or sprinting body tilts its spine far from vertical, its stance legs much less.
+    /// upright): over about 200 sampled frames, the mean of the hips-to-head and the ankles-to-hips
+    /// directions, which must be close to one axis. Each makes up for the other: a stooped, leaning or
+    /// sprinting body tilts its spine far from vertical and its stance legs much less; a seated one
+    /// the other way round.
     fn up_axis(&self, source: &Motion) -> Result<Vec3, IoError> {
         let s_hips = self.sidx(rig::HIPS);
         let up_probe = self.src[rig::HEAD].unwrap_or(self.sidx(2));
@@ -168,7 +169,7 @@ impl<'a> Rigs<'a> {
             let hips = pose.positions[s_hips];
             let feet = 0.5 * (pose.positions[ankles[0]] + pose.positions[ankles[1]]);
             up_sum += (pose.positions[up_probe] - hips).normalize_or_zero()
-                + 2.0 * (hips - feet).normalize_or_zero();
+                + (hips - feet).normalize_or_zero();
         }
         let up_mean = up_sum.try_normalize().unwrap_or(Vec3::Y);
         let a = up_mean.abs();
