@@ -186,6 +186,8 @@ pub struct Studio {
     pub player: crate::viewport::Playback,
     /// Export only the loop region (when there is one) instead of the whole timeline.
     pub export_loop_only: bool,
+    /// An export asked for while the first take was still generating: it runs when that finishes.
+    pending_export: Option<(crate::io::MotionFormat, PathBuf)>,
     /// The backend's state line last logged, to log each change once.
     backend_status: Option<String>,
     assets_dir: PathBuf,
@@ -247,6 +249,7 @@ impl Studio {
             view3d: view3d::View3d::default(),
             player: crate::viewport::Playback::new(0, crate::motion::FPS as f32),
             export_loop_only: false,
+            pending_export: None,
             backend_status: None,
             assets_dir: config.assets_dir,
             tx,
@@ -434,6 +437,17 @@ impl Studio {
     fn poll_background(&mut self, now: f64) {
         let notify = self.notify();
         self.generation.poll(&self.compiled, now, notify);
+        if self.pending_export.is_some() && !self.generation.is_running() {
+            let (format, path) = self.pending_export.take().expect("checked");
+            if self.generation.result.is_some() {
+                self.export(format, path);
+            } else {
+                self.status.error(format!(
+                    "Not exported to {}: the generation ended without a take.",
+                    path.display()
+                ));
+            }
+        }
         let status = self.generation.backend_status();
         if status.is_some() && status != self.backend_status {
             if let Some(line) = &status {

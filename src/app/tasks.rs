@@ -114,9 +114,17 @@ impl Studio {
 
     pub(super) fn export(&mut self, format: MotionFormat, path: PathBuf) {
         let Some(motion) = self.generation.result.clone() else {
-            self.status.error(
-                "Nothing to export yet: generate the motion first (Generate in the right panel).",
-            );
+            if self.generation.is_running() {
+                self.status.info(format!(
+                    "Exporting to {} when the generation in progress finishes.",
+                    path.display()
+                ));
+                self.pending_export = Some((format, path));
+            } else {
+                self.status.error(
+                    "Nothing to export yet: generate the motion first (Generate in the right panel).",
+                );
+            }
             return;
         };
         let region = self

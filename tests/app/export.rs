@@ -74,8 +74,17 @@ fn app_export_equals_cli_generate_byte_for_byte() {
     send(&h, AppCommand::Open(Some(project.clone())));
     wait(&mut h, "the project", |s| s.busy == 0 && s.path.is_some());
     send(&h, AppCommand::Ui(UICommand::Generate));
+    // Asked for while the first take is generating, an export waits for it.
+    let early = tmp.path().join("early.bvh");
+    send(
+        &h,
+        AppCommand::Export(MotionFormat::Bvh, Some(early.clone())),
+    );
     wait(&mut h, "the generation", |s| {
         s.generation.result.is_some() && !s.generation.is_running()
+    });
+    wait(&mut h, "the waiting export", |s| {
+        s.busy == 0 && early.exists()
     });
 
     for format in MotionFormat::ALL {
@@ -105,5 +114,11 @@ fn app_export_equals_cli_generate_byte_for_byte() {
         );
         assert!(a.len() > 1000, "{ext}: {} bytes", a.len());
         assert!(a == b, "{ext}: the app's export differs from the CLI's");
+        if format == MotionFormat::Bvh {
+            assert!(
+                std::fs::read(&early).unwrap() == a,
+                "the waiting export differs"
+            );
+        }
     }
 }
