@@ -13,6 +13,11 @@
 //! result is projected once more in feature space ([`MannerTargets::project`]): in the loop the
 //! term keeps the rest of the body and the contacts consistent with the new posture, the last
 //! projection closes what the decoder leaves.
+//!
+//! The statistics of a reference carry its action along with its manner (a raised arm's mean pose is
+//! the action's), so the term is for references of the prompted action and is off by default; the
+//! model card's "The manner term" has the measurements, including three ways of keeping another
+//! action out that did not pay.
 
 use super::diffusion::X0Predictor;
 use super::InferenceError;
