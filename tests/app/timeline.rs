@@ -581,3 +581,60 @@ fn the_project_length_is_typed_in_the_generation_panel_and_undone() {
     h.step();
     assert_eq!(*h.state().timeline(), before);
 }
+
+#[test]
+fn a_failed_import_by_path_keeps_the_typed_path_to_fix() {
+    use egui_kittest::kittest::NodeT;
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let typo = dir.path().join("elderlyy.bvh");
+    let field = |h: &Harness<'static, Studio>| {
+        h.get_by_role(egui::accesskit::Role::TextInput)
+            .accesskit_node()
+            .value()
+            .unwrap_or_default()
+            .to_string()
+    };
+    h.get_by_role(egui::accesskit::Role::TextInput).click();
+    h.step();
+    h.event(Event::Text(typo.display().to_string()));
+    h.step();
+    h.get_by_label("Import path").click();
+    h.step();
+    wait(&mut h, "the failed import", |s| {
+        s.status
+            .messages
+            .iter()
+            .any(|(_, m)| m.contains("elderlyy.bvh"))
+    });
+    h.step();
+    assert_eq!(
+        field(&h),
+        typo.display().to_string(),
+        "the typo was cleared"
+    );
+
+    // Fixed and imported, the clip joins the library and the field empties.
+    let real = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/bandai/dataset-2_walk_elderly_002.bvh");
+    h.get_by_role(egui::accesskit::Role::TextInput).click();
+    h.step();
+    h.event(Event::Key {
+        key: Key::A,
+        physical_key: None,
+        pressed: true,
+        repeat: false,
+        modifiers: Modifiers::COMMAND,
+    });
+    h.event(Event::Text(real.display().to_string()));
+    h.step();
+    h.get_by_label("Import path").click();
+    h.step();
+    wait(&mut h, "the import", |s| {
+        s.library.entries.iter().any(|e| e.path == real) && !s.library.is_checking()
+    });
+    h.step();
+    h.step();
+    assert_eq!(field(&h), "");
+}

@@ -36,7 +36,7 @@ impl Studio {
             self.library.selected = Some(i);
         }
         ui.add_space(8.0);
-        import_controls(ui, tx);
+        import_controls(ui, tx, &self.library.entries);
     }
 }
 
@@ -95,8 +95,10 @@ fn drag_preview(ui: &Ui, name: &str) {
     }
 }
 
-/// The path being typed lives in egui's temp data, so the panel keeps no state of its own for it.
-fn import_controls(ui: &mut Ui, tx: &Sender<AppCommand>) {
+/// The path being typed lives in egui's temp data, so the panel keeps no state of its own for it. It
+/// stays after "Import path" until the library holds that clip checked, so a failed import's typo
+/// can be fixed.
+fn import_controls(ui: &mut Ui, tx: &Sender<AppCommand>, entries: &[LibraryEntry]) {
     if ui
         .button("Import BVH…")
         .on_hover_text("Add a reference clip of any skeleton (retargeted onto the model's)")
@@ -106,6 +108,7 @@ fn import_controls(ui: &mut Ui, tx: &Sender<AppCommand>) {
     }
     ui.label(RichText::new("…or import by path:").weak().small());
     let id = egui::Id::unique("import path");
+    let sent_id = egui::Id::unique("import path sent");
     let mut path: String = ui.data_mut(|d| d.get_temp(id).unwrap_or_default());
     let r = ui.add(
         egui::TextEdit::singleline(&mut path)
@@ -115,7 +118,18 @@ fn import_controls(ui: &mut Ui, tx: &Sender<AppCommand>) {
     let enter = r.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter));
     if (ui.button("Import path").clicked() || enter) && !path.trim().is_empty() {
         send(tx, AppCommand::ImportStyle(Some(path.trim().into())));
+        ui.data_mut(|d| d.insert_temp(sent_id, true));
+    }
+    let sent = ui.data(|d| d.get_temp(sent_id).unwrap_or(false)) && !r.changed();
+    let typed = std::path::absolute(path.trim()).ok();
+    let imported = typed.is_some_and(|t| {
+        entries
+            .iter()
+            .any(|e| e.path == t && matches!(e.state, EntryState::Ready { .. }))
+    });
+    if sent && imported {
         path.clear();
     }
+    ui.data_mut(|d| d.insert_temp(sent_id, sent && !imported));
     ui.data_mut(|d| d.insert_temp(id, path));
 }
