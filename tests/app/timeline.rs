@@ -638,3 +638,41 @@ fn a_failed_import_by_path_keeps_the_typed_path_to_fix() {
     h.step();
     assert_eq!(field(&h), "");
 }
+
+#[test]
+fn a_long_library_name_stays_on_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let long = dir
+        .path()
+        .join("a_very_long_reference_clip_name_from_the_capture_session_of_2026_take_07.bvh");
+    std::fs::copy(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/bandai/dataset-2_walk_elderly_002.bvh"),
+        &long,
+    )
+    .unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    h.state()
+        .sender()
+        .send(AppCommand::ImportStyle(Some(long.clone())))
+        .unwrap();
+    wait(&mut h, "the import", |s| {
+        s.library.entries.iter().any(|e| e.path == long) && !s.library.is_checking()
+    });
+    h.step();
+    // The library row (and the status line naming the clip): one line each, as short names are.
+    let one_line = h
+        .query_all_by_label_contains("exhausted")
+        .map(|n| n.rect().height())
+        .fold(f32::INFINITY, f32::min);
+    let heights: Vec<f32> = h
+        .query_all_by_label_contains("a_very_long_reference")
+        .map(|n| n.rect().height())
+        .collect();
+    assert!(!heights.is_empty());
+    assert!(
+        heights.iter().all(|&r| r <= one_line + 1.0),
+        "{heights:?} vs one line {one_line}"
+    );
+}

@@ -60,6 +60,8 @@ fn style_entry(ui: &mut Ui, e: &LibraryEntry, selected: bool) -> bool {
     let r = ui.add(
         egui::Button::selectable(selected, name)
             .right_text(RichText::new(format!("{detail}{origin}")).weak())
+            // A long file name ends in "…" on one line (the tooltip has the whole path).
+            .truncate()
             .min_size(egui::vec2(ui.available_width(), 22.0))
             .sense(egui::Sense::click_and_drag()),
     );
