@@ -515,6 +515,8 @@ impl Studio {
             .as_ref()
             .map_or(1280.0, |c| c.content_rect().width());
         TimelineWidget::fit(&mut self.view, self.editor.timeline(), w);
+        // The new document's character is framed as soon as it has one.
+        self.viewport.frame_character += 1;
         self.document_changed(now);
     }
 

@@ -142,7 +142,8 @@ impl Viewport {
         let buffers = render::Buffers::new(&render_state.device, &gpu);
         Ok(Viewport {
             camera: OrbitCamera::default(),
-            follow: false,
+            // On: a walking or running character would otherwise leave the view.
+            follow: true,
             gpu,
             device: render_state.device.clone(),
             buffers,
@@ -166,12 +167,16 @@ impl Viewport {
         self.frame(scene);
     }
 
-    /// Fit the scene's character in view (F key).
+    /// Fit the scene's character in view (F key); with no character yet, on the first scene that has
+    /// one.
     pub fn frame(&mut self, scene: &Scene) {
-        if let Some(b) = scene.bounds() {
-            let aspect = self.aspect();
-            self.camera.frame(b, aspect);
-            self.needs_framing = false;
+        match scene.bounds() {
+            Some(b) => {
+                let aspect = self.aspect();
+                self.camera.frame(b, aspect);
+                self.needs_framing = false;
+            }
+            None => self.needs_framing = true,
         }
     }
 
