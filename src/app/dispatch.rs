@@ -20,6 +20,7 @@ impl Studio {
                 match self.editor.apply(e) {
                     Ok(a) => {
                         self.view.select_created(&a);
+                        self.status.acknowledge();
                         self.document_changed(now);
                     }
                     Err(err) => self.status.error(format!("Cannot {what}: {err}")),
@@ -33,6 +34,7 @@ impl Studio {
             }
             AppCommand::GestureEnd => {
                 self.editor.end_gesture();
+                self.status.acknowledge();
             }
             AppCommand::GestureCancel => {
                 self.editor.cancel_gesture();

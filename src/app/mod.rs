@@ -94,6 +94,9 @@ pub enum Severity {
 #[derive(Debug, Default)]
 pub struct StatusLog {
     pub messages: Vec<(Severity, String)>,
+    /// Messages before this index are from before the user's last successful edit: an old error is
+    /// then no longer shown in red, since the work went on.
+    acknowledged: usize,
 }
 
 impl StatusLog {
@@ -107,7 +110,18 @@ impl StatusLog {
         self.messages.push((s, m));
         if self.messages.len() > 50 {
             self.messages.remove(0);
+            self.acknowledged = self.acknowledged.saturating_sub(1);
         }
+    }
+
+    /// The user went on working: every message so far is acknowledged.
+    pub fn acknowledge(&mut self) {
+        self.acknowledged = self.messages.len();
+    }
+
+    /// The last message is from before the last successful edit.
+    pub fn last_is_acknowledged(&self) -> bool {
+        !self.messages.is_empty() && self.acknowledged >= self.messages.len()
     }
     pub fn last(&self) -> Option<&(Severity, String)> {
         self.messages.last()

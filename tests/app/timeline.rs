@@ -676,3 +676,29 @@ fn a_long_library_name_stays_on_one_line() {
         "{heights:?} vs one line {one_line}"
     );
 }
+
+#[test]
+fn an_old_error_is_acknowledged_by_the_next_successful_edit() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let send = |h: &Harness<'static, Studio>, e: flexmogen::timeline::Edit| {
+        h.state().sender().send(AppCommand::Edit(e)).unwrap()
+    };
+    send(&h, flexmogen::timeline::Edit::SetLength { frames: 1 });
+    h.step();
+    assert!(h.state().status.last().unwrap().1.contains("Cannot"));
+    assert!(
+        !h.state().status.last_is_acknowledged(),
+        "a fresh error shows"
+    );
+    send(&h, flexmogen::timeline::Edit::SetLength { frames: 500 });
+    h.step();
+    assert!(
+        h.state().status.last_is_acknowledged(),
+        "the old error still reads as current"
+    );
+    send(&h, flexmogen::timeline::Edit::SetLength { frames: 0 });
+    h.step();
+    assert!(!h.state().status.last_is_acknowledged());
+}

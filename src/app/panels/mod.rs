@@ -142,6 +142,7 @@ impl Studio {
             if let Some((sev, msg)) = self.status.last() {
                 let text = RichText::new(msg);
                 let text = match sev {
+                    _ if self.status.last_is_acknowledged() => text.weak(),
                     Severity::Error => text.color(ERROR_RED),
                     Severity::Info => text,
                 };
