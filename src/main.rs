@@ -197,6 +197,7 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
         }
     };
     config.recovery_path = Some(recovery);
+    config.state_path = Some(flexmogen::app::persist::default_path());
     config.open = cli.project.clone();
     config.profile_ui = cli.profile_ui;
     config.quit_after = cli.quit_after;

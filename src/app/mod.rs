@@ -18,6 +18,7 @@ mod dispatch;
 pub mod generation;
 pub mod library;
 mod panels;
+pub mod persist;
 pub mod profile;
 mod tasks;
 pub mod timeline_widget;
@@ -65,6 +66,9 @@ pub struct AppConfig {
     pub startup_notice: Option<String>,
     /// A project to open at start (`flexmogen PROJECT.json`) instead of the demo.
     pub open: Option<PathBuf>,
+    /// Where recent projects, imported styles and view settings persist (`persist`); `None`: not
+    /// kept.
+    pub state_path: Option<PathBuf>,
 }
 
 impl AppConfig {
@@ -80,6 +84,7 @@ impl AppConfig {
             play: false,
             startup_notice: None,
             open: None,
+            state_path: None,
         }
     }
 }
@@ -202,6 +207,9 @@ pub struct Studio {
     pub export_loop_only: bool,
     /// An export asked for while the first take was still generating: it runs when that finishes.
     pending_export: Option<(crate::io::MotionFormat, PathBuf)>,
+    state_path: Option<PathBuf>,
+    /// The state last written (or read), to write only on change.
+    saved_state: persist::AppState,
     /// The backend's state line last logged, to log each change once.
     backend_status: Option<String>,
     assets_dir: PathBuf,
@@ -264,6 +272,8 @@ impl Studio {
             player: crate::viewport::Playback::new(0, crate::motion::FPS as f32),
             export_loop_only: false,
             pending_export: None,
+            state_path: config.state_path.clone(),
+            saved_state: persist::AppState::default(),
             backend_status: None,
             assets_dir: config.assets_dir,
             tx,
@@ -289,6 +299,12 @@ impl Studio {
         );
         if let Some(notice) = config.startup_notice {
             s.status.error(notice);
+        }
+        if let Some(path) = &config.state_path {
+            match persist::load(path) {
+                Ok(state) => s.restore_state(state),
+                Err(e) => s.status.error(format!("App settings not restored: {e}")),
+            }
         }
         if let Some(p) = config.open {
             // Through the command queue, as File → Open does (a recovery offer still comes first).
@@ -449,6 +465,7 @@ impl Studio {
     }
 
     fn poll_background(&mut self, now: f64) {
+        self.persist_state();
         let notify = self.notify();
         self.generation.poll(&self.compiled, now, notify);
         if self.pending_export.is_some() && !self.generation.is_running() {
@@ -508,6 +525,55 @@ impl Studio {
             self.busy = self.busy.saturating_sub(1);
             self.task_done(t, now);
         }
+    }
+
+    /// Applies a persisted state at start: imported styles are checked again like new imports.
+    fn restore_state(&mut self, state: persist::AppState) {
+        self.recent = state.recent.clone();
+        self.recent.truncate(MAX_RECENT);
+        for p in &state.imported_styles {
+            let wake = self.wake();
+            self.library.import(p.clone(), wake);
+        }
+        if let Some(g) = state.ghosts {
+            self.view3d.options.ghosts.enabled = g;
+        }
+        if let Some(t) = state.show_trajectory {
+            self.view3d.options.show_trajectory = t;
+        }
+        self.saved_state = self.current_state();
+    }
+
+    fn current_state(&self) -> persist::AppState {
+        persist::AppState {
+            recent: self.recent.clone(),
+            imported_styles: self
+                .library
+                .entries
+                .iter()
+                .filter(|e| !e.shipped && !matches!(e.state, library::EntryState::Invalid(_)))
+                .map(|e| e.path.clone())
+                .collect(),
+            ghosts: Some(self.view3d.options.ghosts.enabled),
+            show_trajectory: Some(self.view3d.options.show_trajectory),
+        }
+    }
+
+    /// Once per frame: write the persisted state off the UI thread when it changed.
+    fn persist_state(&mut self) {
+        let Some(path) = self.state_path.clone() else {
+            return;
+        };
+        let now = self.current_state();
+        if now == self.saved_state {
+            return;
+        }
+        self.saved_state = now.clone();
+        std::thread::spawn(move || {
+            if let Err(e) = persist::save(&path, &now) {
+                eprintln!("warning: app settings not saved: {e}");
+            }
+        });
     }
 
     fn push_recent(&mut self, path: &Path) {

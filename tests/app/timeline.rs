@@ -702,3 +702,55 @@ fn an_old_error_is_acknowledged_by_the_next_successful_edit() {
     h.step();
     assert!(!h.state().status.last_is_acknowledged());
 }
+
+#[test]
+fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("state/app_state.json");
+    let start = |state: &std::path::Path| {
+        let mut c = AppConfig::new(Box::new(SimulatedBackend {
+            step_time: Duration::from_millis(1),
+        }));
+        c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+        c.state_path = Some(state.to_path_buf());
+        let mut s = Studio::new(c);
+        s.generation.auto = false;
+        Harness::builder()
+            .with_size([1280.0, 800.0])
+            .with_step_dt(1.0 / 60.0)
+            .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+    };
+    let clip = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/bandai/dataset-2_walk_elderly_002.bvh");
+    let project = dir.path().join("shot.json");
+    {
+        let mut h = start(&state);
+        wait(&mut h, "the style library", library_ready);
+        let send =
+            |h: &Harness<'static, Studio>, c: AppCommand| h.state().sender().send(c).unwrap();
+        send(&h, AppCommand::ImportStyle(Some(clip.clone())));
+        send(&h, AppCommand::SaveAs(Some(project.clone())));
+        wait(&mut h, "the import and the save", |s| {
+            s.busy == 0 && project.exists() && !s.library.is_checking()
+        });
+        h.state_mut().view3d.options.ghosts.enabled = false;
+        wait(&mut h, "the state file", |_| {
+            std::fs::read_to_string(&state).is_ok_and(|t| t.contains("\"ghosts\": false"))
+        });
+    }
+    let mut h = start(&state);
+    wait(&mut h, "the style library", |s| {
+        library_ready(s) && s.library.entries.iter().any(|e| e.path == clip)
+    });
+    assert_eq!(h.state().recent.first(), Some(&project));
+    assert!(!h.state().view3d.options.ghosts.enabled);
+    // A broken state file is reported, not fatal.
+    std::fs::write(&state, "{ not json").unwrap();
+    let h = start(&state);
+    assert!(h
+        .state()
+        .status
+        .messages
+        .iter()
+        .any(|(_, m)| m.contains("App settings not restored")));
+}

@@ -1,0 +1,41 @@
+//! What the app keeps between sessions, beside the documents: recent projects, the styles imported
+//! into the library, and the viewport's overlays. One small JSON file next to the recovery file
+//! (`$XDG_STATE_HOME/flexmogen/app_state.json`), written atomically off the UI thread when it changes.
+//! A file that cannot be read is reported and replaced by the next write; the documents never depend
+//! on it.
+
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct AppState {
+    /// Most recent first.
+    pub recent: Vec<PathBuf>,
+    /// Absolute paths of the clips the user imported (checked again at start).
+    pub imported_styles: Vec<PathBuf>,
+    pub ghosts: Option<bool>,
+    pub show_trajectory: Option<bool>,
+}
+
+/// The state file beside the recovery file.
+pub fn default_path() -> PathBuf {
+    crate::timeline::project::recovery_path().with_file_name("app_state.json")
+}
+
+/// Reads the state; a missing file is the default state.
+pub fn load(path: &Path) -> Result<AppState, String> {
+    match std::fs::read_to_string(path) {
+        Ok(t) => serde_json::from_str(&t).map_err(|e| format!("{}: {e}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(AppState::default()),
+        Err(e) => Err(format!("{}: {e}", path.display())),
+    }
+}
+
+/// Writes the state atomically, creating its folder.
+pub fn save(path: &Path, state: &AppState) -> Result<(), String> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    let text = serde_json::to_string_pretty(state).expect("state serializes");
+    crate::io::write_atomic(path, text.as_bytes()).map_err(|e| e.to_string())
+}
