@@ -138,4 +138,50 @@ fn bad_project_and_bad_arguments_fail_with_the_reason() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("x.txt"));
+
+    // Found before any model is loaded, each said once.
+    let fails = |args: &[&str], want: &str| {
+        let out = bin().args(args).output().unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(err.matches(want).count(), 1, "{args:?}: {err}");
+    };
+    let o = tmp.path().join("o.bvh");
+    let o = o.to_str().unwrap();
+    fails(
+        &[
+            "generate", "--text", "walk", "--frames", "10000000", "--out", o,
+        ],
+        "outside 1..=108000",
+    );
+    fails(
+        &[
+            "generate",
+            "--text",
+            "walk",
+            "--frames",
+            "8",
+            "--out",
+            "/nonexistent/dir/o.bvh",
+        ],
+        "does not exist",
+    );
+    fails(
+        &[
+            "generate",
+            "--text",
+            "walk",
+            "--frames",
+            "8",
+            "--model",
+            "/nonexistent/model",
+            "--out",
+            o,
+        ],
+        "no model there",
+    );
+    fails(
+        &["inspect", "/nonexistent/clip.bvh"],
+        "No such file or directory",
+    );
 }

@@ -246,3 +246,23 @@ fn config_mismatch() {
         Err(InferenceError::Weights(WeightsError::ConfigMismatch { .. }))
     ));
 }
+
+#[test]
+fn a_config_of_absurd_size_is_refused_before_allocating() {
+    let d = tempfile::tempdir().unwrap();
+    saved(d.path());
+    // 10^12 wide: 4 TB for one layer norm, refused at the first tensor that size.
+    let mut cfg = ModelConfig::tiny();
+    cfg.denoiser.width = 1_000_000_000_000;
+    cfg.denoiser.heads = 4;
+    std::fs::write(
+        d.path().join(CONFIG_FILE),
+        serde_json::to_string(&cfg).unwrap(),
+    )
+    .unwrap();
+    let e = match Model::load(d.path()) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("loaded"),
+    };
+    assert!(e.contains("more than 1073741824 parameters"), "{e}");
+}
