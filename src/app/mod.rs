@@ -210,6 +210,7 @@ pub struct Studio {
     state_path: Option<PathBuf>,
     /// The state last written (or read), to write only on change.
     saved_state: persist::AppState,
+    state_writes: persist::Writer,
     /// The backend's state line last logged, to log each change once.
     backend_status: Option<String>,
     assets_dir: PathBuf,
@@ -274,6 +275,7 @@ impl Studio {
             pending_export: None,
             state_path: config.state_path.clone(),
             saved_state: persist::AppState::default(),
+            state_writes: persist::Writer::default(),
             backend_status: None,
             assets_dir: config.assets_dir,
             tx,
@@ -569,11 +571,7 @@ impl Studio {
             return;
         }
         self.saved_state = now.clone();
-        std::thread::spawn(move || {
-            if let Err(e) = persist::save(&path, &now) {
-                eprintln!("warning: app settings not saved: {e}");
-            }
-        });
+        self.state_writes.save_later(path, now);
     }
 
     fn push_recent(&mut self, path: &Path) {

@@ -39,3 +39,28 @@ pub fn save(path: &Path, state: &AppState) -> Result<(), String> {
     let text = serde_json::to_string_pretty(state).expect("state serializes");
     crate::io::write_atomic(path, text.as_bytes()).map_err(|e| e.to_string())
 }
+
+/// Writes states off the UI thread in the order they were asked for: a thread that starts late
+/// never puts an older state over a newer one.
+#[derive(Default)]
+pub struct Writer {
+    asked: u64,
+    written: std::sync::Arc<std::sync::Mutex<u64>>,
+}
+
+impl Writer {
+    pub fn save_later(&mut self, path: PathBuf, state: AppState) {
+        self.asked += 1;
+        let (seq, written) = (self.asked, self.written.clone());
+        std::thread::spawn(move || {
+            let mut last = written.lock().expect("state writer");
+            if *last > seq {
+                return;
+            }
+            if let Err(e) = save(&path, &state) {
+                eprintln!("warning: app settings not saved: {e}");
+            }
+            *last = seq;
+        });
+    }
+}

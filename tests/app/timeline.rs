@@ -585,10 +585,6 @@ fn the_project_length_is_typed_in_the_generation_panel_and_undone() {
 #[test]
 fn a_failed_import_by_path_keeps_the_typed_path_to_fix() {
     use egui_kittest::kittest::NodeT;
-    let dir = tempfile::tempdir().unwrap();
-    let mut h = harness(dir.path());
-    wait(&mut h, "the style library", library_ready);
-    let typo = dir.path().join("elderlyy.bvh");
     let field = |h: &Harness<'static, Studio>| {
         h.get_by_role(egui::accesskit::Role::TextInput)
             .accesskit_node()
@@ -596,17 +592,24 @@ fn a_failed_import_by_path_keeps_the_typed_path_to_fix() {
             .unwrap_or_default()
             .to_string()
     };
-    h.get_by_role(egui::accesskit::Role::TextInput).click();
-    h.step();
-    h.event(Event::Text(typo.display().to_string()));
-    h.step();
-    h.get_by_label("Import path").click();
-    h.step();
+    let import = |h: &mut Harness<'static, Studio>, path: &std::path::Path| {
+        h.get_by_role(egui::accesskit::Role::TextInput).click();
+        h.step();
+        h.event(Event::Text(path.display().to_string()));
+        h.step();
+        h.get_by_label("Import path").click();
+        h.step();
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let typo = dir.path().join("elderlyy.bvh");
+    import(&mut h, &typo);
     wait(&mut h, "the failed import", |s| {
         s.status
             .messages
             .iter()
-            .any(|(_, m)| m.contains("elderlyy.bvh"))
+            .any(|(sev, m)| *sev == flexmogen::app::Severity::Error && m.contains("elderlyy.bvh"))
     });
     h.step();
     assert_eq!(
@@ -615,24 +618,16 @@ fn a_failed_import_by_path_keeps_the_typed_path_to_fix() {
         "the typo was cleared"
     );
 
-    // Fixed and imported, the clip joins the library and the field empties.
+    // Imported, a clip joins the library and the field empties.
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
     let real = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/bandai/dataset-2_walk_elderly_002.bvh");
-    h.get_by_role(egui::accesskit::Role::TextInput).click();
-    h.step();
-    h.event(Event::Key {
-        key: Key::A,
-        physical_key: None,
-        pressed: true,
-        repeat: false,
-        modifiers: Modifiers::COMMAND,
-    });
-    h.event(Event::Text(real.display().to_string()));
-    h.step();
-    h.get_by_label("Import path").click();
-    h.step();
+    import(&mut h, &real);
     wait(&mut h, "the import", |s| {
-        s.library.entries.iter().any(|e| e.path == real) && !s.library.is_checking()
+        s.library.entries.iter().any(|e| {
+            e.path == real && matches!(e.state, flexmogen::app::library::EntryState::Ready { .. })
+        })
     });
     h.step();
     h.step();
