@@ -60,15 +60,11 @@ pub struct MannerStats {
 impl MannerStats {
     /// The statistics of normalized features `x` (`frames × FEATURE_DIM`, row-major).
     pub fn of(x: &[f32], frames: usize) -> MannerStats {
-        Self::of_rows(x, &(0..frames).collect::<Vec<_>>())
-    }
-
-    /// The statistics of the frames `rows` of `x`.
-    pub fn of_rows(x: &[f32], rows: &[usize]) -> MannerStats {
+        let rows: Vec<usize> = (0..frames).collect();
         let mut mean = vec![Vec::new(); STYLE_SLOTS];
         let mut std = vec![Vec::new(); STYLE_SLOTS];
         for s in MANNER_SLOTS {
-            let (m, d) = column_stats(x, rows, &manner_columns(s));
+            let (m, d) = column_stats(x, &rows, &manner_columns(s));
             mean[s.index()] = m;
             std[s.index()] = d;
         }

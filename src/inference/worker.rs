@@ -429,18 +429,28 @@ fn set_manner_targets(
     clips: &ClipScoreInput,
     coder: &mut ModelStyleCoder,
 ) -> Result<(), WorkerError> {
-    for k in 0..score.tokens {
-        for slot in crate::inference::manner::MANNER_SLOTS {
-            let path = match score.style_source[k * NUM_STYLE_PARTS + slot.index()] {
-                Some(StyleSource::Track(i)) => &clips.style[i].code,
-                Some(StyleSource::Lane(part, i)) => &clips.parts[part][i].code,
-                None => continue,
+    let source = |k: usize, slot: StyleSlot| score.style_source[k * NUM_STYLE_PARTS + slot.index()];
+    for slot in crate::inference::manner::MANNER_SLOTS {
+        // One target per run of tokens under the same interval, not one per token.
+        let mut k = 0;
+        while k < score.tokens {
+            let run = source(k, slot);
+            let end = (k..score.tokens)
+                .find(|&e| source(e, slot) != run)
+                .unwrap_or(score.tokens);
+            let path = match run {
+                Some(StyleSource::Track(i)) => Some(&clips.style[i].code),
+                Some(StyleSource::Lane(part, i)) => Some(&clips.parts[part][i].code),
+                None => None,
             };
-            let stats = coder.manner(path).map_err(|source| ScoreError::Style {
-                clip: path.clone(),
-                source,
-            })?;
-            cond.manner.set(k..k + 1, &[slot], &stats);
+            if let Some(path) = path {
+                let stats = coder.manner(path).map_err(|source| ScoreError::Style {
+                    clip: path.clone(),
+                    source,
+                })?;
+                cond.manner.set(k..end, &[slot], &stats);
+            }
+            k = end;
         }
     }
     Ok(())

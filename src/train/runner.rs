@@ -8,6 +8,7 @@ use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -83,8 +84,22 @@ fn lr_at(o: &RunOptions, step: usize) -> f64 {
 /// Replace the variables selected by `pick` with the tensors of the same name in `path` (tensors that
 /// newer models added and whose zero is the identity may be missing: they keep their value).
 pub fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<()> {
-    let saved = candle_core::safetensors::load(path, &Device::Cpu)
-        .with_context(|| format!("{}: cannot load", path.display()))?;
+    overlay_from(varmap, &load_tensors(path)?, path, pick)
+}
+
+/// Every tensor of a safetensors file (CPU).
+pub fn load_tensors(path: &Path) -> anyhow::Result<HashMap<String, Tensor>> {
+    candle_core::safetensors::load(path, &Device::Cpu)
+        .with_context(|| format!("{}: cannot load", path.display()))
+}
+
+/// [`overlay`] from tensors already loaded from `path` (named in errors).
+pub fn overlay_from(
+    varmap: &VarMap,
+    saved: &HashMap<String, Tensor>,
+    path: &Path,
+    pick: impl Fn(&str) -> bool,
+) -> anyhow::Result<()> {
     let data = varmap.data().lock().expect("varmap lock");
     for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
         let Some(t) = saved.get(name) else {
@@ -99,11 +114,13 @@ pub fn overlay(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> any
     Ok(())
 }
 
-/// Whether every picked parameter of `varmap` equals the tensor of that name in the file at `path`
-/// (a parameter the file lacks counts as different).
-pub fn matches(varmap: &VarMap, path: &Path, pick: impl Fn(&str) -> bool) -> anyhow::Result<bool> {
-    let saved = candle_core::safetensors::load(path, &Device::Cpu)
-        .with_context(|| format!("{}: cannot load", path.display()))?;
+/// Whether every picked parameter of `varmap` equals the tensor of that name in `saved` (a
+/// parameter `saved` lacks counts as different).
+pub fn matches(
+    varmap: &VarMap,
+    saved: &HashMap<String, Tensor>,
+    pick: impl Fn(&str) -> bool,
+) -> anyhow::Result<bool> {
     let data = varmap.data().lock().expect("varmap lock");
     for (name, var) in data.iter().filter(|(n, _)| pick(n)) {
         let Some(t) = saved.get(name) else {

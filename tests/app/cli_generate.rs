@@ -148,36 +148,19 @@ fn bad_project_and_bad_arguments_fail_with_the_reason() {
     };
     let o = tmp.path().join("o.bvh");
     let o = o.to_str().unwrap();
+    fn gen<'a>(rest: &[&'a str]) -> Vec<&'a str> {
+        [&["generate", "--text", "walk"][..], rest].concat()
+    }
     fails(
-        &[
-            "generate", "--text", "walk", "--frames", "10000000", "--out", o,
-        ],
+        &gen(&["--frames", "10000000", "--out", o]),
         "outside 1..=108000",
     );
     fails(
-        &[
-            "generate",
-            "--text",
-            "walk",
-            "--frames",
-            "8",
-            "--out",
-            "/nonexistent/dir/o.bvh",
-        ],
+        &gen(&["--frames", "8", "--out", "/nonexistent/dir/o.bvh"]),
         "does not exist",
     );
     fails(
-        &[
-            "generate",
-            "--text",
-            "walk",
-            "--frames",
-            "8",
-            "--model",
-            "/nonexistent/model",
-            "--out",
-            o,
-        ],
+        &gen(&["--frames", "8", "--model", "/nonexistent/model", "--out", o]),
         "no model there",
     );
     fails(

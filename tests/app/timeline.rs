@@ -15,22 +15,34 @@ use flexmogen::app::generation::SimulatedBackend;
 use flexmogen::app::{AppConfig, Studio};
 use flexmogen::timeline::{BodyPart, ClipRef, LaneId, Timeline};
 
-fn studio(dir: &std::path::Path) -> Studio {
+/// The app with the stand-in generator and the shipped assets; nothing kept between starts.
+fn config() -> AppConfig {
     let mut c = AppConfig::new(Box::new(SimulatedBackend {
         step_time: Duration::from_millis(1),
     }));
     c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
-    c.recovery_path = Some(dir.join("recovery.json"));
-    let mut s = Studio::new(c);
-    s.generation.auto = false;
-    s
+    c
 }
 
-fn harness(dir: &std::path::Path) -> Harness<'static, Studio> {
+/// A window on the app of `c`, generating only when asked.
+fn start(c: AppConfig) -> Harness<'static, Studio> {
+    let mut s = Studio::new(c);
+    s.generation.auto = false;
     Harness::builder()
         .with_size([1280.0, 800.0])
         .with_step_dt(1.0 / 60.0)
-        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), studio(dir))
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+}
+
+fn harness(dir: &std::path::Path) -> Harness<'static, Studio> {
+    let mut c = config();
+    c.recovery_path = Some(dir.join("recovery.json"));
+    start(c)
+}
+
+/// Whether the status log has a message containing `text`.
+fn logged(s: &Studio, text: &str) -> bool {
+    s.status.messages.iter().any(|(_, m)| m.contains(text))
 }
 
 /// Step until `done` holds (background threads: library checks, saves, loads).
@@ -525,27 +537,15 @@ fn a_project_given_at_start_is_opened_and_an_unreadable_recovery_is_reported() {
         .unwrap();
     let p = dir.path().join("shot.json");
     flexmogen::timeline::project::save(&p, &tl).unwrap();
-    let mut c = AppConfig::new(Box::new(SimulatedBackend {
-        step_time: Duration::from_millis(1),
-    }));
-    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    let mut c = config();
     c.open = Some(p.clone());
     c.startup_notice = Some("The recovery file x: cannot be restored; kept as y".into());
-    let mut s = Studio::new(c);
-    s.generation.auto = false;
-    let mut h = Harness::builder()
-        .with_size([1280.0, 800.0])
-        .with_step_dt(1.0 / 60.0)
-        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s);
+    let mut h = start(c);
     wait(&mut h, "the project", |s| s.timeline().frames() == 450);
     assert_eq!(h.state().path.as_deref(), Some(p.as_path()));
     assert!(!h.state().is_dirty());
     assert!(
-        h.state()
-            .status
-            .messages
-            .iter()
-            .any(|(_, l)| l.contains("kept as y")),
+        logged(h.state(), "kept as y"),
         "the notice is not in the status log"
     );
 }
@@ -702,24 +702,16 @@ fn an_old_error_is_acknowledged_by_the_next_successful_edit() {
 fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("state/app_state.json");
-    let start = |state: &std::path::Path| {
-        let mut c = AppConfig::new(Box::new(SimulatedBackend {
-            step_time: Duration::from_millis(1),
-        }));
-        c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    let start_with = |state: &std::path::Path| {
+        let mut c = config();
         c.state_path = Some(state.to_path_buf());
-        let mut s = Studio::new(c);
-        s.generation.auto = false;
-        Harness::builder()
-            .with_size([1280.0, 800.0])
-            .with_step_dt(1.0 / 60.0)
-            .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+        start(c)
     };
     let clip = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/bandai/dataset-2_walk_elderly_002.bvh");
     let project = dir.path().join("shot.json");
     {
-        let mut h = start(&state);
+        let mut h = start_with(&state);
         wait(&mut h, "the style library", library_ready);
         let send =
             |h: &Harness<'static, Studio>, c: AppCommand| h.state().sender().send(c).unwrap();
@@ -733,7 +725,7 @@ fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
             std::fs::read_to_string(&state).is_ok_and(|t| t.contains("\"ghosts\": false"))
         });
     }
-    let mut h = start(&state);
+    let mut h = start_with(&state);
     wait(&mut h, "the style library", |s| {
         library_ready(s) && s.library.entries.iter().any(|e| e.path == clip)
     });
@@ -741,11 +733,6 @@ fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
     assert!(!h.state().view3d.options.ghosts.enabled);
     // A broken state file is reported, not fatal.
     std::fs::write(&state, "{ not json").unwrap();
-    let h = start(&state);
-    assert!(h
-        .state()
-        .status
-        .messages
-        .iter()
-        .any(|(_, m)| m.contains("App settings not restored")));
+    let h = start_with(&state);
+    assert!(logged(h.state(), "App settings not restored"));
 }

@@ -13,6 +13,10 @@ fn saved(dir: &Path) -> Model {
     m
 }
 
+fn write_config(dir: &Path, cfg: &ModelConfig) {
+    std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string(cfg).unwrap()).unwrap();
+}
+
 fn load_err(dir: &Path) -> WeightsError {
     match Model::load(dir) {
         Err(InferenceError::Weights(e)) => e,
@@ -218,21 +222,13 @@ fn config_mismatch() {
     // Weights of the tiny config under a config that says something else: caught tensor by tensor.
     let mut cfg = ModelConfig::tiny();
     cfg.denoiser.width = 24;
-    std::fs::write(
-        d.path().join(CONFIG_FILE),
-        serde_json::to_string(&cfg).unwrap(),
-    )
-    .unwrap();
+    write_config(d.path(), &cfg);
     let e = load_err(d.path());
     assert!(matches!(e, WeightsError::WrongShape { .. }), "{e}");
     // A config for another feature vector.
     let mut cfg = ModelConfig::tiny();
     cfg.feature_dim = 135;
-    std::fs::write(
-        d.path().join(CONFIG_FILE),
-        serde_json::to_string(&cfg).unwrap(),
-    )
-    .unwrap();
+    write_config(d.path(), &cfg);
     let e = load_err(d.path());
     assert!(
         matches!(e, WeightsError::ConfigMismatch { .. }) && e.to_string().contains("feature_dim"),
@@ -255,11 +251,7 @@ fn a_config_of_absurd_size_is_refused_before_allocating() {
     let mut cfg = ModelConfig::tiny();
     cfg.denoiser.width = 1_000_000_000_000;
     cfg.denoiser.heads = 4;
-    std::fs::write(
-        d.path().join(CONFIG_FILE),
-        serde_json::to_string(&cfg).unwrap(),
-    )
-    .unwrap();
+    write_config(d.path(), &cfg);
     let e = match Model::load(d.path()) {
         Err(e) => e.to_string(),
         Ok(_) => panic!("loaded"),

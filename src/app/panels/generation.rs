@@ -133,67 +133,29 @@ fn sampler_grid(ui: &mut Ui, s: SamplerSettings, tx: &Sender<AppCommand>) {
                 .labelled_by(l.id);
             gesture_or_edit(&r, Edit::SetSampler(SamplerSettings { steps, ..s }), tx);
             ui.end_row();
-            let l = ui.label("Text weight").on_hover_text(format!(
+            let hover = format!(
                 "w_content: classifier-free guidance on the prompt \
                      (recommended for the shipped model: {:.2})",
                 d.w_content
-            ));
-            let mut wc = s.w_content;
-            let r = ui
-                .add(
-                    egui::Slider::new(&mut wc, 0.0..=5.0)
-                        .show_value(false)
-                        .text(format!("{:.2}", s.w_content)),
-                )
-                .labelled_by(l.id);
-            gesture_or_edit(
-                &r,
-                Edit::SetSampler(SamplerSettings { w_content: wc, ..s }),
-                tx,
             );
-            ui.end_row();
-            let l = ui.label("Style weight").on_hover_text(format!(
+            weight_row(ui, "Text weight", &hover, s.w_content, 5.0, tx, |w_content| {
+                SamplerSettings { w_content, ..s }
+            });
+            let hover = format!(
                 "w_style: classifier-free guidance on the style \
                      (recommended for the shipped model: {:.2}; higher follows the references \
                      more closely and switches styles more sharply, at some cost to the prompt)",
                 d.w_style
-            ));
-            let mut ws = s.w_style;
-            let r = ui
-                .add(
-                    egui::Slider::new(&mut ws, 0.0..=5.0)
-                        .show_value(false)
-                        .text(format!("{:.2}", s.w_style)),
-                )
-                .labelled_by(l.id);
-            gesture_or_edit(
-                &r,
-                Edit::SetSampler(SamplerSettings { w_style: ws, ..s }),
-                tx,
             );
-            ui.end_row();
-            let l = ui.label("Posture match").on_hover_text(
-                "w_manner: how far each reference's posture (mean joint angles of every body part \
-                 it styles) and swing amplitude are imposed on the generated motion, beside the \
-                 learned style code: 0 = off, 1 = matched. Works for manners the model never saw.",
-            );
-            let mut wm = s.manner_weight;
-            let r = ui
-                .add(
-                    egui::Slider::new(&mut wm, 0.0..=1.0)
-                        .show_value(false)
-                        .text(format!("{:.2}", s.manner_weight)),
-                )
-                .labelled_by(l.id);
-            gesture_or_edit(
-                &r,
-                Edit::SetSampler(SamplerSettings {
-                    manner_weight: wm,
-                    ..s
-                }),
-                tx,
-            );
-            ui.end_row();
+            weight_row(ui, "Style weight", &hover, s.w_style, 5.0, tx, |w_style| {
+                SamplerSettings { w_style, ..s }
+            });
+            let hover = "w_manner: how far each reference's posture (mean joint angles of every body \
+                 part it styles) and swing amplitude are imposed on the generated motion, beside \
+                 the learned style code: 0 = off, 1 = matched. Works for manners the model never saw.";
+            weight_row(ui, "Posture match", hover, s.manner_weight, 1.0, tx, |manner_weight| {
+                SamplerSettings { manner_weight, ..s }
+            });
             let l = ui.label("Seed");
             ui.horizontal(|ui| {
                 let mut seed = s.seed;
@@ -205,6 +167,30 @@ fn sampler_grid(ui: &mut Ui, s: SamplerSettings, tx: &Sender<AppCommand>) {
             });
             ui.end_row();
         });
+}
+
+/// One grid row: a labelled slider over `0..=max` showing `value` with two decimals; moving it sends
+/// the sampler settings `with` makes of the new value (a drag is one undo step).
+fn weight_row(
+    ui: &mut Ui,
+    label: &str,
+    hover: &str,
+    value: f32,
+    max: f32,
+    tx: &Sender<AppCommand>,
+    with: impl Fn(f32) -> SamplerSettings,
+) {
+    let l = ui.label(label).on_hover_text(hover);
+    let mut v = value;
+    let r = ui
+        .add(
+            egui::Slider::new(&mut v, 0.0..=max)
+                .show_value(false)
+                .text(format!("{value:.2}")),
+        )
+        .labelled_by(l.id);
+    gesture_or_edit(&r, Edit::SetSampler(with(v)), tx);
+    ui.end_row();
 }
 
 fn progress_text(p: &Progress) -> String {

@@ -431,12 +431,14 @@ fn starting_networks(
     if let (Some(w), false) = (&o.warm_start, resuming) {
         // The warm start's eraser was fitted on its own style encoder's codes: it comes along only
         // when this run's encoder is that one; otherwise it is fitted again below.
-        let same_encoder = runner::matches(&b.varmap, w, |n| Stage::Style.trains(n))
-            .with_context(|| format!("{}: cannot warm-start from it", w.display()))?;
-        runner::overlay(&b.varmap, w, |n| {
+        let cannot = || format!("{}: cannot warm-start from it", w.display());
+        let saved = runner::load_tensors(w).with_context(cannot)?;
+        let same_encoder =
+            runner::matches(&b.varmap, &saved, |n| Stage::Style.trains(n)).with_context(cannot)?;
+        runner::overlay_from(&b.varmap, &saved, w, |n| {
             stage.trains(n) || (same_encoder && n.starts_with(ERASER_PREFIX))
         })
-        .with_context(|| format!("{}: cannot warm-start from it", w.display()))?;
+        .with_context(cannot)?;
         if !same_encoder && stage == Stage::Sam {
             eprintln!(
                 "{}: its style encoder is not this run's; the content eraser is fitted again",
