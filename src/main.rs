@@ -199,6 +199,8 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
     config.recovery_path = Some(recovery);
     config.state_path = Some(flexmogen::app::persist::default_path());
     config.open = cli.project.clone();
+    config.builtin_file_browser =
+        std::env::var("FLEXMOGEN_FILE_BROWSER").is_ok_and(|v| v == "builtin");
     config.profile_ui = cli.profile_ui;
     config.quit_after = cli.quit_after;
     config.play = cli.play;

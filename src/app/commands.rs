@@ -262,6 +262,11 @@ pub enum AppCommand {
     Quit,
     /// A file dialog came back without a path.
     DialogClosed,
+    /// The desktop's file dialog came back empty at once: there is none, so the app's own browser
+    /// opens (and serves every later dialog).
+    NoPortal(crate::app::file_browser::Dialog),
+    /// The app's browser chose a file for this purpose.
+    BrowserChose(crate::app::file_browser::Dialog, PathBuf),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,7 +1,7 @@
 //! The app's command dispatch: every [`AppCommand`] and [`UICommand`] lands here, once per frame,
 //! and becomes an edit, a file task, a generation request or a view change.
 
-use super::tasks::Dialog;
+use super::file_browser::Dialog;
 use super::*;
 
 impl Studio {
@@ -58,17 +58,11 @@ impl Studio {
                 }
             }
             AppCommand::Open(p) => self.guard(Guarded::Open(p)),
-            AppCommand::SaveAs(None) => {
-                self.dialog(Dialog::SaveProject, |p| AppCommand::SaveAs(Some(p)))
-            }
+            AppCommand::SaveAs(None) => self.dialog(Dialog::SaveProject),
             AppCommand::SaveAs(Some(p)) => self.save_to(p, true),
-            AppCommand::Export(f, None) => {
-                self.dialog(Dialog::Export(f), move |p| AppCommand::Export(f, Some(p)))
-            }
+            AppCommand::Export(f, None) => self.dialog(Dialog::Export(f)),
             AppCommand::Export(f, Some(p)) => self.export(f, p),
-            AppCommand::ImportStyle(None) => {
-                self.dialog(Dialog::ImportStyle, |p| AppCommand::ImportStyle(Some(p)))
-            }
+            AppCommand::ImportStyle(None) => self.dialog(Dialog::ImportStyle),
             AppCommand::ImportStyle(Some(p)) => {
                 self.import_style(p);
             }
@@ -107,7 +101,8 @@ impl Studio {
                         let Recovered { timeline, project } = *r;
                         self.replace_document(timeline, project, now);
                         self.force_dirty = true;
-                        self.status.info("Restored the autosaved work; save it to keep it.");
+                        self.status
+                            .info("Restored the autosaved work; save it to keep it.");
                     } else {
                         self.discard_recovery();
                         self.status.info("Discarded the autosaved work.");
@@ -127,10 +122,16 @@ impl Studio {
                 }
             }
             AppCommand::Quit => self.guard(Guarded::Quit),
-            AppCommand::DialogClosed => self.status.info(
-                "No file chosen. (No dialog appeared? This desktop may lack a file-chooser portal: \
-                 import styles by path in the library panel.)",
-            ),
+            AppCommand::DialogClosed => self.status.info("No file chosen."),
+            AppCommand::NoPortal(kind) => {
+                self.builtin_files = true;
+                self.status.info(
+                    "This desktop has no file-chooser portal: using FlexMoGen's own file browser.",
+                );
+                let start = self.dialog_start(kind);
+                self.open_browser(kind, start);
+            }
+            AppCommand::BrowserChose(kind, path) => self.browser_chose(kind, path),
         }
     }
 
@@ -224,7 +225,7 @@ impl Studio {
                 self.replace_document(tl, None, now);
                 self.status.info("New project.");
             }
-            Guarded::Open(None) => self.dialog(Dialog::OpenProject, |p| AppCommand::Open(Some(p))),
+            Guarded::Open(None) => self.dialog(Dialog::OpenProject),
             Guarded::Open(Some(path)) => {
                 // Opening counts as confirmed now; load off the UI thread.
                 self.force_dirty = false;

@@ -15,6 +15,7 @@
 
 pub mod commands;
 mod dispatch;
+pub mod file_browser;
 pub mod generation;
 pub mod library;
 mod panels;
@@ -69,6 +70,10 @@ pub struct AppConfig {
     /// Where recent projects, imported styles and view settings persist (`persist`); `None`: not
     /// kept.
     pub state_path: Option<PathBuf>,
+    /// Use the app's own file browser for every file dialog, never the desktop's
+    /// (`FLEXMOGEN_FILE_BROWSER=builtin`; tests). Without it, the app switches to its own browser the
+    /// first time the desktop's dialog is missing.
+    pub builtin_file_browser: bool,
 }
 
 impl AppConfig {
@@ -85,6 +90,7 @@ impl AppConfig {
             startup_notice: None,
             open: None,
             state_path: None,
+            builtin_file_browser: false,
         }
     }
 }
@@ -147,6 +153,8 @@ pub enum ModalState {
     Recovery(Box<Recovered>),
     Unsaved(Guarded),
     Shortcuts,
+    /// The app's own file browser (no desktop portal).
+    Files(Box<file_browser::FileBrowser>),
 }
 
 /// Requests from the menus and shortcuts to the viewport; it reads and clears them.
@@ -193,6 +201,10 @@ pub struct Studio {
     pub status: StatusLog,
     pub modal: Option<ModalState>,
     pub recent: Vec<PathBuf>,
+    /// Folders files were last chosen in by the app's browser, most recent first.
+    pub recent_folders: Vec<PathBuf>,
+    /// Every file dialog is the app's own browser (no desktop portal, or asked for).
+    pub builtin_files: bool,
     pub viewport: ViewportRequests,
     pub frame_times: FrameTimes,
     pub profile_ui: bool,
@@ -261,6 +273,8 @@ impl Studio {
             status: StatusLog::default(),
             modal: config.recovered.map(|r| ModalState::Recovery(Box::new(r))),
             recent: Vec::new(),
+            recent_folders: Vec::new(),
+            builtin_files: config.builtin_file_browser,
             viewport: ViewportRequests::default(),
             frame_times: FrameTimes {
                 ms: [0.0; 120],
@@ -533,6 +547,8 @@ impl Studio {
     fn restore_state(&mut self, state: persist::AppState) {
         self.recent = state.recent.clone();
         self.recent.truncate(MAX_RECENT);
+        self.recent_folders = state.recent_folders.clone();
+        self.recent_folders.truncate(MAX_RECENT);
         for p in &state.imported_styles {
             let wake = self.wake();
             self.library.import(p.clone(), wake);
@@ -549,6 +565,7 @@ impl Studio {
     fn current_state(&self) -> persist::AppState {
         persist::AppState {
             recent: self.recent.clone(),
+            recent_folders: self.recent_folders.clone(),
             imported_styles: self
                 .library
                 .entries

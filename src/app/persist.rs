@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 pub struct AppState {
     /// Most recent first.
     pub recent: Vec<PathBuf>,
+    /// Folders the app's file browser chose files in, most recent first.
+    pub recent_folders: Vec<PathBuf>,
     /// Absolute paths of the clips the user imported (checked again at start).
     pub imported_styles: Vec<PathBuf>,
     pub ghosts: Option<bool>,

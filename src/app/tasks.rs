@@ -1,7 +1,11 @@
 //! Work the app does off the UI thread (project load and save, export, autosave, file dialogs) and
 //! what it does with the results when they come back.
 
+use super::file_browser::{Dialog, FileBrowser};
 use super::*;
+
+/// A desktop dialog that returns nothing sooner than this was never shown.
+const NO_PORTAL_SECONDS: std::time::Duration = std::time::Duration::from_millis(700);
 
 /// Results of background work.
 pub(super) enum TaskDone {
@@ -20,14 +24,6 @@ pub(super) enum TaskDone {
         result: Result<usize, String>,
     },
     Autosaved(Result<PathBuf, String>),
-}
-
-#[derive(Clone, Copy, Debug)]
-pub(super) enum Dialog {
-    OpenProject,
-    SaveProject,
-    ImportStyle,
-    Export(MotionFormat),
 }
 
 impl Studio {
@@ -150,52 +146,80 @@ impl Studio {
         self.library.import(p, wake)
     }
 
-    /// A file dialog on a thread; the chosen path comes back as a command.
-    pub(super) fn dialog(
-        &mut self,
-        kind: Dialog,
-        then: impl FnOnce(PathBuf) -> AppCommand + Send + 'static,
-    ) {
-        let tx = self.tx.clone();
-        let wake = self.wake();
-        let start_dir = self
+    /// Where a file chooser for `kind` starts: imports in the folder a file was last chosen in,
+    /// else the shipped styles; the rest in the project's folder, else the last folder, else the
+    /// working folder.
+    pub(super) fn dialog_start(&self, kind: Dialog) -> PathBuf {
+        let project = self
             .path
             .as_ref()
             .and_then(|p| p.parent().map(Path::to_path_buf))
             .or_else(|| self.timeline().project_dir().map(Path::to_path_buf));
-        let styles = self.assets_dir.join("styles");
+        let recent = self.recent_folders.first().cloned();
+        let (first, fallback) = match kind {
+            Dialog::ImportStyle => (recent, self.assets_dir.join("styles")),
+            _ => (
+                project.or(recent),
+                std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/")),
+            ),
+        };
+        first.filter(|d| d.is_dir()).unwrap_or(fallback)
+    }
+
+    /// A file chooser for `kind`; the chosen path comes back as `kind`'s command. The desktop's
+    /// dialog runs on a thread; when it comes back empty at once (no portal), or after that once,
+    /// the app's own browser opens instead.
+    pub(super) fn dialog(&mut self, kind: Dialog) {
+        let start = self.dialog_start(kind);
+        if self.builtin_files {
+            self.open_browser(kind, start);
+            return;
+        }
+        let tx = self.tx.clone();
+        let wake = self.wake();
         self.status.info("Waiting for the file dialog…");
         std::thread::spawn(move || {
-            let d = rfd::FileDialog::new();
-            let d = match &start_dir {
-                Some(dir) => d.set_directory(dir),
-                None => d,
-            };
+            let asked = std::time::Instant::now();
+            let d = rfd::FileDialog::new().set_directory(&start);
             let chosen = match kind {
                 Dialog::OpenProject => d.add_filter("FlexMoGen project", &["json"]).pick_file(),
                 Dialog::SaveProject => d
                     .add_filter("FlexMoGen project", &["json"])
-                    .set_file_name("project.json")
+                    .set_file_name(kind.default_name())
                     .save_file(),
-                Dialog::ImportStyle => d
-                    .set_directory(&styles)
-                    .add_filter("BVH motion", &["bvh"])
-                    .pick_file(),
+                Dialog::ImportStyle => d.add_filter("BVH motion", &["bvh"]).pick_file(),
                 Dialog::Export(f) => d
                     .add_filter(f.extension(), &[f.extension()])
-                    .set_file_name(format!("motion.{}", f.extension()))
+                    .set_file_name(kind.default_name())
                     .save_file(),
             };
-            match chosen {
-                Some(p) => {
-                    let _ = tx.send(then(p));
-                }
-                None => {
-                    let _ = tx.send(AppCommand::DialogClosed);
-                }
-            }
+            let c = match chosen {
+                Some(p) => kind.command(p),
+                // No person closes a dialog this fast: there was none.
+                None if asked.elapsed() < NO_PORTAL_SECONDS => AppCommand::NoPortal(kind),
+                None => AppCommand::DialogClosed,
+            };
+            let _ = tx.send(c);
             wake();
         });
+    }
+
+    pub(super) fn open_browser(&mut self, kind: Dialog, start: PathBuf) {
+        let notify = self.notify();
+        self.modal = Some(ModalState::Files(Box::new(FileBrowser::new(
+            kind, start, &notify,
+        ))));
+    }
+
+    /// The app's browser chose `path`: its folder joins the recent folders, and `kind`'s command
+    /// runs.
+    pub(super) fn browser_chose(&mut self, kind: Dialog, path: PathBuf) {
+        if let Some(dir) = path.parent() {
+            self.recent_folders.retain(|d| d != dir);
+            self.recent_folders.insert(0, dir.to_path_buf());
+            self.recent_folders.truncate(MAX_RECENT);
+        }
+        let _ = self.tx.send(kind.command(path));
     }
 
     pub(super) fn discard_recovery(&mut self) {

@@ -8,6 +8,7 @@ mod common;
 mod cli_generate;
 mod cli_inspect;
 mod export;
+mod files;
 mod generation;
 mod timeline;
 mod worker_backend;

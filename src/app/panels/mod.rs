@@ -2,6 +2,7 @@
 //! generation controls (right), the viewport placeholder (centre) and the modals. They read state and
 //! send [`AppCommand`]s; nothing here edits the document directly.
 
+mod files;
 mod generation;
 mod inspector;
 mod library;

@@ -2,6 +2,7 @@
 
 use eframe::egui::{self, RichText, Ui};
 
+use super::files::{browser_modal, BrowserOutcome};
 use super::send;
 use crate::app::commands::{AppCommand, Confirmation, BINDINGS};
 use crate::app::{Guarded, ModalState, Studio};
@@ -10,6 +11,26 @@ impl Studio {
     pub(in crate::app) fn modals(&mut self, ui: &mut Ui) {
         let ctx = ui.ctx().clone();
         let tx = self.tx.clone();
+        if matches!(self.modal, Some(ModalState::Files(_))) {
+            let places = self.browser_places();
+            let notify = self.notify();
+            let Some(ModalState::Files(b)) = &mut self.modal else {
+                unreachable!("checked above")
+            };
+            match browser_modal(&ctx, b, &places, &notify) {
+                BrowserOutcome::Open => {}
+                BrowserOutcome::Cancelled => {
+                    self.modal = None;
+                    self.status.info("No file chosen.");
+                }
+                BrowserOutcome::Chose(p) => {
+                    let kind = b.purpose;
+                    self.modal = None;
+                    send(&tx, AppCommand::BrowserChose(kind, p));
+                }
+            }
+            return;
+        }
         match &self.modal {
             Some(ModalState::Recovery(r)) => {
                 let from = r
@@ -86,7 +107,36 @@ impl Studio {
                     self.modal = None;
                 }
             }
-            None => {}
+            Some(ModalState::Files(_)) | None => {}
         }
+    }
+
+    /// The browser's shortcuts: home, the project's folder, the shipped styles, the working folder
+    /// and the recent folders (each once, existing ones only).
+    fn browser_places(&self) -> Vec<(String, std::path::PathBuf)> {
+        let mut out: Vec<(String, std::path::PathBuf)> = Vec::new();
+        let mut add = |name: String, p: std::path::PathBuf| {
+            if p.is_dir() && !out.iter().any(|(_, q)| *q == p) {
+                out.push((name, p));
+            }
+        };
+        if let Some(h) = std::env::var_os("HOME") {
+            add("Home".into(), h.into());
+        }
+        if let Some(d) = self.timeline().project_dir() {
+            add("Project folder".into(), d.to_path_buf());
+        }
+        add("Shipped styles".into(), self.assets_dir.join("styles"));
+        if let Ok(d) = std::env::current_dir() {
+            add("Working folder".into(), d);
+        }
+        for d in &self.recent_folders {
+            let name = d.file_name().map_or_else(
+                || d.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            add(format!("Recent: {name}"), d.clone());
+        }
+        out
     }
 }

@@ -1,0 +1,186 @@
+//! The app's own file browser: with no desktop file-chooser portal (as on CI), Save As, Open and
+//! Export still reach a file, driven through the real widgets.
+
+use crate::common;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use eframe::egui::{Event, Key};
+use egui_kittest::kittest::Queryable;
+use egui_kittest::Harness;
+
+use flexmogen::app::commands::{AppCommand, UICommand};
+use flexmogen::app::file_browser::Dialog;
+use flexmogen::app::generation::SimulatedBackend;
+use flexmogen::app::{AppConfig, ModalState, Studio};
+use flexmogen::io::MotionFormat;
+
+fn start(dir: &Path, builtin: bool) -> Harness<'static, Studio> {
+    let mut c = AppConfig::new(Box::new(SimulatedBackend {
+        step_time: Duration::from_millis(1),
+    }));
+    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    c.recovery_path = Some(dir.join("recovery.json"));
+    c.builtin_file_browser = builtin;
+    let mut s = Studio::new(c);
+    s.generation.auto = false;
+    Harness::builder()
+        .with_size([1280.0, 800.0])
+        .with_step_dt(1.0 / 60.0)
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+}
+
+fn send(h: &mut Harness<'static, Studio>, c: AppCommand) {
+    h.state().sender().send(c).unwrap();
+    h.step();
+    h.step();
+}
+
+fn wait(h: &mut Harness<'static, Studio>, what: &str, done: impl Fn(&Studio) -> bool) {
+    common::wait_until(h, what, Duration::from_secs(30), done);
+}
+
+fn browsing(s: &Studio) -> Option<&flexmogen::app::file_browser::FileBrowser> {
+    match &s.modal {
+        Some(ModalState::Files(b)) => Some(b),
+        _ => None,
+    }
+}
+
+/// Waits for the browser's listing of its folder.
+fn listed(h: &mut Harness<'static, Studio>) {
+    wait(h, "the folder listing", |s| {
+        browsing(s).is_some_and(|b| !b.is_loading())
+    });
+}
+
+/// Replaces the file name field's text by `text`, as typed: click, backspace over it, type.
+fn type_name(h: &mut Harness<'static, Studio>, text: &str) {
+    let old = browsing(h.state()).unwrap().name.chars().count();
+    h.get_by_label("File name").click();
+    h.step();
+    h.key_press(Key::End);
+    for _ in 0..old {
+        h.key_press(Key::Backspace);
+    }
+    h.step();
+    h.event(Event::Text(text.into()));
+    h.step();
+}
+
+#[test]
+fn the_built_in_browser_saves_opens_and_exports_without_a_portal() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = start(dir.path(), true);
+    h.step();
+
+    // Save As: type a name without extension into the browser; it saves `shot.json`.
+    send(&mut h, AppCommand::Ui(UICommand::SaveAs));
+    listed(&mut h);
+    h.get_by_label("Save project as");
+    let shot = dir.path().join("shot.json");
+    type_name(&mut h, &dir.path().join("shot").display().to_string());
+    h.get_by_label("Save").click();
+    wait(&mut h, "the save", |s| {
+        s.path.as_deref() == Some(shot.as_path()) && s.busy == 0
+    });
+    assert!(shot.is_file());
+    assert!(browsing(h.state()).is_none(), "the browser closed");
+    let saved = h.state().timeline().clone();
+
+    // Saving onto it again asks first; the button then reads Replace.
+    send(&mut h, AppCommand::Ui(UICommand::SaveAs));
+    listed(&mut h);
+    assert_eq!(
+        browsing(h.state()).unwrap().dir,
+        dir.path(),
+        "starts in the project's folder"
+    );
+    type_name(&mut h, "shot.json");
+    h.get_by_label("Save").click();
+    h.step();
+    h.step();
+    let b = browsing(h.state()).expect("still open");
+    assert!(
+        b.message.as_deref().unwrap().contains("replace"),
+        "{:?}",
+        b.message
+    );
+    h.get_by_label("Replace").click();
+    wait(&mut h, "the replacing save", |s| {
+        browsing(s).is_none() && s.busy == 0
+    });
+
+    // A new document, then Open: the browser starts in the folder last used and lists the project;
+    // a click picks it and Open opens it.
+    send(&mut h, AppCommand::Ui(UICommand::New));
+    assert_ne!(*h.state().timeline(), saved);
+    send(&mut h, AppCommand::Ui(UICommand::Open));
+    listed(&mut h);
+    h.get_by_label("Open project");
+    h.get_by_label_contains("shot.json").click();
+    h.step();
+    assert_eq!(
+        browsing(h.state()).unwrap().name,
+        "shot.json",
+        "a click picks the file"
+    );
+    h.get_by_label("Open").click();
+    wait(&mut h, "the open", |s| {
+        s.path.as_deref() == Some(shot.as_path()) && s.busy == 0
+    });
+    assert_eq!(h.state().timeline().frames(), saved.frames());
+    assert_eq!(h.state().timeline().text_tracks(), saved.text_tracks());
+
+    // Export: generate, then Export BVH with the suggested name.
+    send(&mut h, AppCommand::Ui(UICommand::Generate));
+    wait(&mut h, "the take", |s| {
+        s.generation.result.is_some() && !s.generation.is_running()
+    });
+    send(&mut h, AppCommand::Ui(UICommand::Export(MotionFormat::Bvh)));
+    listed(&mut h);
+    assert_eq!(browsing(h.state()).unwrap().name, "motion.bvh");
+    h.get_by_label("Export").click();
+    let out = dir.path().join("motion.bvh");
+    wait(&mut h, "the export", |s| {
+        s.busy == 0 && browsing(s).is_none()
+    });
+    wait(&mut h, "the exported file", |_| out.is_file());
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        text.starts_with("HIERARCHY"),
+        "{}",
+        &text[..40.min(text.len())]
+    );
+}
+
+#[test]
+fn a_missing_portal_opens_the_built_in_browser_and_cancel_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = start(dir.path(), false);
+    h.step();
+    if std::env::var_os("DBUS_SESSION_BUS_ADDRESS").is_none() {
+        // As on CI: the desktop's dialog returns nothing at once.
+        send(&mut h, AppCommand::Ui(UICommand::ImportStyle));
+    } else {
+        // A desktop with a bus may show a real dialog; say what the dialog thread would.
+        send(&mut h, AppCommand::NoPortal(Dialog::ImportStyle));
+    }
+    listed(&mut h);
+    assert!(
+        h.state().builtin_files,
+        "later dialogs use the browser at once"
+    );
+    let b = browsing(h.state()).unwrap();
+    assert_eq!(b.purpose, Dialog::ImportStyle);
+    assert!(b.dir.ends_with("assets/styles"), "{}", b.dir.display());
+    let entries = b.visible().len();
+    assert!(entries >= 7, "the shipped styles are listed ({entries})");
+    let before = h.state().timeline().clone();
+    h.get_by_label("Cancel").click();
+    h.step();
+    h.step();
+    assert!(browsing(h.state()).is_none());
+    assert_eq!(*h.state().timeline(), before);
+}
