@@ -255,13 +255,17 @@ impl FileBrowser {
         self.confirm(notify)
     }
 
-    /// Enter in the folder field: a folder opens; a file path is taken as the name.
+    /// Enter in the folder field: a folder opens; a file's path (or a new one, to write) is taken as
+    /// the name.
     pub fn submit_folder(&mut self, notify: &Notify) -> Option<PathBuf> {
         let typed = expand_home(self.dir_text.trim());
         if typed.is_dir() {
             self.go_to(typed, notify);
             None
-        } else if typed.parent().is_some_and(Path::is_dir) && typed.file_name().is_some() {
+        } else if (typed.is_file() || self.purpose.writes())
+            && typed.parent().is_some_and(Path::is_dir)
+            && typed.file_name().is_some()
+        {
             self.name = typed.display().to_string();
             self.confirm(notify)
         } else {
