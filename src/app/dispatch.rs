@@ -233,7 +233,10 @@ impl Studio {
                     let result = project::load(&path)
                         .map(Box::new)
                         .map_err(|e| e.to_string());
-                    TaskDone::Loaded { path, result }
+                    let take = project::load_take(&project::take_path(&path))
+                        .map(|t| t.map(Box::new))
+                        .map_err(|e| e.to_string());
+                    TaskDone::Loaded { path, result, take }
                 });
             }
             Guarded::Quit => {

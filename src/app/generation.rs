@@ -212,6 +212,28 @@ impl GenerationController {
         }
     }
 
+    /// The finished result when it was generated from exactly `compiled` (what a save keeps).
+    pub fn current_take(&self, compiled: &CompiledTimeline) -> Option<Arc<Motion>> {
+        match (&self.finished, &self.result) {
+            (Some(c), Some(m)) if c == compiled => Some(m.clone()),
+            _ => None,
+        }
+    }
+
+    /// A take generated earlier from `compiled` (a project's saved take) becomes the result, as if
+    /// it had just finished: nothing pending or running regenerates it.
+    pub fn adopt(&mut self, compiled: &CompiledTimeline, motion: Arc<Motion>) {
+        if let Some(r) = self.running.take() {
+            r.handle.cancel();
+        }
+        self.deadline = None;
+        self.finished = Some(compiled.clone());
+        self.result = Some(motion.clone());
+        self.preview.motion = Some(motion);
+        self.preview.is_final = true;
+        self.preview.version += 1;
+    }
+
     /// Start now (the Generate button), cancelling a running job.
     pub fn start(&mut self, compiled: &CompiledTimeline, now: f64, notify: Notify) {
         if let Some(r) = self.running.take() {

@@ -12,11 +12,15 @@ pub(super) enum TaskDone {
     Loaded {
         path: PathBuf,
         result: Result<Box<Timeline>, String>,
+        /// The take saved beside it, if any.
+        take: Result<Option<Box<project::SavedTake>>, String>,
     },
     Saved {
         path: PathBuf,
         snapshot: Box<Timeline>,
         result: Result<(), String>,
+        /// Frames of the take written beside it (`None`: no current take to keep).
+        take: Option<Result<usize, String>>,
     },
     Exported {
         path: PathBuf,
@@ -29,11 +33,11 @@ pub(super) enum TaskDone {
 impl Studio {
     pub(super) fn task_done(&mut self, t: TaskDone, now: f64) {
         match t {
-            TaskDone::Loaded { path, result } => match result {
+            TaskDone::Loaded { path, result, take } => match result {
                 Ok(tl) => {
                     self.replace_document(*tl, Some(path.clone()), now);
                     self.push_recent(&path);
-                    self.status.info(format!("Opened {}", path.display()));
+                    self.adopt_saved_take(&path, take);
                 }
                 Err(e) => self.status.error(e),
             },
@@ -41,8 +45,13 @@ impl Studio {
                 path,
                 snapshot,
                 result,
+                take,
             } => match result {
                 Ok(()) => {
+                    if let Some(Err(e)) = take {
+                        self.status
+                            .error(format!("Saved the project, but not its take: {e}"));
+                    }
                     if *self.editor.timeline() == *snapshot {
                         self.editor.mark_saved();
                         self.force_dirty = false;
@@ -73,7 +82,8 @@ impl Studio {
         }
     }
 
-    /// Save (or Save As: relocate references to the new folder first) on a thread.
+    /// Save (or Save As: relocate references to the new folder first) on a thread. The finished
+    /// take of exactly this document is written beside it (`project::take_path`).
     pub(super) fn save_to(&mut self, path: PathBuf, save_as: bool) {
         let path = std::path::absolute(&path).unwrap_or(path);
         if save_as {
@@ -81,8 +91,21 @@ impl Studio {
         }
         let snapshot = Box::new(self.editor.timeline().clone());
         let recovery = self.recovery_path.clone();
+        let dir = project::project_dir_of(&path);
+        let take = self
+            .generation
+            .current_take(&self.compiled)
+            .map(|m| (m, project::fingerprint(&self.compiled, Some(&dir))));
         self.spawn_task(move || {
             let result = project::save(&path, &snapshot).map_err(|e| e.to_string());
+            let take = match (&result, take) {
+                (Ok(()), Some((m, conditions))) => Some(
+                    project::save_take(&project::take_path(&path), &m, &conditions)
+                        .map(|()| m.num_frames())
+                        .map_err(|e| e.to_string()),
+                ),
+                _ => None,
+            };
             if result.is_ok() {
                 if let Some(r) = recovery {
                     let _ = project::discard_recovery_at(&r);
@@ -92,8 +115,40 @@ impl Studio {
                 path,
                 snapshot,
                 result,
+                take,
             }
         });
+    }
+
+    /// A project just opened: its saved take becomes the result when it was generated from these
+    /// very conditions, so nothing regenerates; otherwise it is said why not.
+    fn adopt_saved_take(
+        &mut self,
+        path: &Path,
+        take: Result<Option<Box<project::SavedTake>>, String>,
+    ) {
+        let opened = format!("Opened {}", path.display());
+        match take {
+            Ok(Some(t)) => {
+                let dir = project::project_dir_of(path);
+                let now = project::fingerprint(&self.compiled, Some(&dir));
+                if t.conditions == now && t.motion.num_frames() == self.compiled.frames as usize {
+                    let frames = t.motion.num_frames();
+                    self.generation.adopt(&self.compiled, Arc::new(t.motion));
+                    self.status
+                        .info(format!("{opened} with its saved take ({frames} frames)."));
+                } else {
+                    self.status.info(format!(
+                        "{opened}. Its saved take is of an earlier version of the project, so it \
+                         is generated again."
+                    ));
+                }
+            }
+            Ok(None) => self.status.info(opened),
+            Err(e) => self
+                .status
+                .error(format!("{opened}, but not its saved take: {e}")),
+        }
     }
 
     /// Runs `work` off the UI thread: its result comes back as a [`TaskDone`] on the next frame, and

@@ -184,3 +184,76 @@ fn a_missing_portal_opens_the_built_in_browser_and_cancel_changes_nothing() {
     assert!(browsing(h.state()).is_none());
     assert_eq!(*h.state().timeline(), before);
 }
+
+#[test]
+fn a_saved_project_reopens_with_its_take_and_no_generation() {
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("shot.json");
+    let mut h = start(dir.path(), true);
+    h.step();
+    send(&mut h, AppCommand::Ui(UICommand::Generate));
+    wait(&mut h, "the take", |s| {
+        s.generation.result.is_some() && !s.generation.is_running()
+    });
+    let take = h.state().generation.result.clone().unwrap();
+    send(&mut h, AppCommand::SaveAs(Some(shot.clone())));
+    wait(&mut h, "the save", |s| s.path.is_some() && s.busy == 0);
+    let sidecar = dir.path().join("shot.take.safetensors");
+    assert!(sidecar.is_file());
+
+    // Reopened with automatic generation on: the take is shown at once and nothing regenerates.
+    let reopen = |dir: &Path| {
+        let mut c = AppConfig::new(Box::new(SimulatedBackend {
+            step_time: Duration::from_millis(1),
+        }));
+        c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+        c.recovery_path = Some(dir.join("recovery.json"));
+        c.open = Some(dir.join("shot.json"));
+        let s = Studio::new(c);
+        Harness::builder()
+            .with_size([1280.0, 800.0])
+            .with_step_dt(1.0 / 60.0)
+            .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+    };
+    let mut h2 = reopen(dir.path());
+    wait(&mut h2, "the open", |s| s.path.is_some() && s.busy == 0);
+    let started = h2.state().generation.jobs_started;
+    for _ in 0..60 {
+        h2.step();
+    }
+    let s = h2.state();
+    assert!(
+        s.status
+            .messages
+            .iter()
+            .any(|(_, m)| m.contains("with its saved take")),
+        "{:?}",
+        s.status.messages
+    );
+    assert_eq!(s.generation.jobs_started, started, "nothing regenerated");
+    assert!(!s.generation.is_running());
+    let shown = s.generation.result.as_ref().expect("the saved take");
+    assert_eq!(shown.rotations, take.rotations);
+    assert_eq!(shown.translations, take.translations);
+    assert!(s.preview().is_some());
+    drop(h2);
+
+    // Edited and saved without a new take: the old take is not passed off as this document's.
+    send(
+        &mut h,
+        AppCommand::Edit(flexmogen::timeline::Edit::SetLength { frames: 200 }),
+    );
+    send(&mut h, AppCommand::Ui(UICommand::Save));
+    wait(&mut h, "the second save", |s| !s.is_dirty() && s.busy == 0);
+    let mut h3 = reopen(dir.path());
+    wait(&mut h3, "the second open", |s| {
+        s.path.is_some() && s.busy == 0
+    });
+    assert!(h3
+        .state()
+        .status
+        .messages
+        .iter()
+        .any(|(_, m)| m.contains("earlier version")));
+    assert_eq!(h3.state().timeline().frames(), 200);
+}

@@ -7,9 +7,11 @@
 //! the problem (with line and column for JSON errors), never a panic.
 
 mod file;
+mod take;
 
 use file::{absolute, from_file, to_file, FileProject, FileRecovery, Refs};
 use std::path::{Path, PathBuf};
+pub use take::{fingerprint, load_take, save_take, take_path, SavedTake};
 
 use serde::{Deserialize, Serialize};
 
