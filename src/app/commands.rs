@@ -37,6 +37,8 @@ pub enum UICommand {
     ToggleSeconds,
     ToggleSnap,
     Generate,
+    /// Show the previous take in place of the current one (A/B), and back.
+    CompareTakes,
     ShowShortcuts,
 }
 
@@ -52,7 +54,7 @@ pub enum Menu {
 
 impl UICommand {
     /// Every command, in menu order.
-    pub const ALL: [UICommand; 26] = [
+    pub const ALL: [UICommand; 27] = [
         UICommand::New,
         UICommand::Open,
         UICommand::Save,
@@ -68,6 +70,7 @@ impl UICommand {
         UICommand::Delete,
         UICommand::SelectAll,
         UICommand::Generate,
+        UICommand::CompareTakes,
         UICommand::ToggleSeconds,
         UICommand::ToggleSnap,
         UICommand::FrameViewport,
@@ -111,6 +114,7 @@ impl UICommand {
             UICommand::ToggleSeconds => "Ruler in seconds",
             UICommand::ToggleSnap => "Snapping",
             UICommand::Generate => "Generate",
+            UICommand::CompareTakes => "Compare with the previous take (A/B)",
             UICommand::ShowShortcuts => "Keyboard shortcuts",
         }
     }
@@ -120,7 +124,7 @@ impl UICommand {
         match self {
             New | Open | Save | SaveAs | Export(_) | ImportStyle => Menu::File,
             Undo | Redo | Duplicate | SplitAtPlayhead | Delete | SelectAll | Generate => Menu::Edit,
-            ToggleSeconds | ToggleSnap | FrameViewport => Menu::View,
+            ToggleSeconds | ToggleSnap | FrameViewport | CompareTakes => Menu::View,
             PlayPause | StepBack | StepForward | StepBack10 | StepForward10 | GoToStart
             | GoToEnd => Menu::Playback,
             ShowShortcuts => Menu::Help,
@@ -189,6 +193,7 @@ pub const BINDINGS: &[Binding] = &[
     bind(UICommand::GoToEnd, NONE, Key::End),
     bind(UICommand::FrameViewport, NONE, Key::F),
     bind(UICommand::Generate, CMD, Key::G),
+    bind(UICommand::CompareTakes, NONE, Key::B),
     bind(UICommand::ShowShortcuts, NONE, Key::F1),
 ];
 

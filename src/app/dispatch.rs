@@ -195,6 +195,16 @@ impl Studio {
             UICommand::GoToStart => self.view.playhead = 0,
             UICommand::GoToEnd => self.view.playhead = frames.saturating_sub(1),
             UICommand::FrameViewport => self.viewport.frame_character += 1,
+            UICommand::CompareTakes => {
+                let msg = if self.generation.toggle_compare() {
+                    "Showing the previous take (B shows the current one again)."
+                } else if self.generation.previous_take().is_some() {
+                    "Showing the current take."
+                } else {
+                    "No previous take to compare with yet."
+                };
+                self.status.info(msg);
+            }
             UICommand::ToggleSeconds => {
                 self.timeline_ui.show_seconds = !self.timeline_ui.show_seconds
             }

@@ -158,7 +158,15 @@ pub struct GenerationController {
     /// Range asked of the last started job (`None`: whole timeline).
     pub last_range: Option<Range<u32>>,
     pub jobs_started: u32,
+    /// Finished takes with their conditions, newest first: an undo back to earlier conditions gets
+    /// its take back at once, and A/B compares with the one before.
+    takes: std::collections::VecDeque<(CompiledTimeline, Arc<Motion>)>,
+    /// The viewport shows the previous take instead of the current one.
+    pub comparing: bool,
 }
+
+/// Takes kept for undo and A/B (a 2,000-frame take is about 1.3 MB).
+const KEPT_TAKES: usize = 8;
 
 impl GenerationController {
     pub fn new(backend: Box<dyn GenerationBackend>) -> Self {
@@ -174,6 +182,8 @@ impl GenerationController {
             last_error: None,
             last_range: None,
             jobs_started: 0,
+            takes: Default::default(),
+            comparing: false,
         }
     }
 
@@ -227,11 +237,68 @@ impl GenerationController {
             r.handle.cancel();
         }
         self.deadline = None;
-        self.finished = Some(compiled.clone());
+        self.keep(compiled, &motion);
+        self.show_result(compiled.clone(), motion);
+    }
+
+    fn show_result(&mut self, compiled: CompiledTimeline, motion: Arc<Motion>) {
+        self.comparing = false;
+        self.finished = Some(compiled);
         self.result = Some(motion.clone());
         self.preview.motion = Some(motion);
         self.preview.is_final = true;
         self.preview.version += 1;
+    }
+
+    fn keep(&mut self, compiled: &CompiledTimeline, motion: &Arc<Motion>) {
+        self.takes.retain(|(c, _)| c != compiled);
+        self.takes.push_front((compiled.clone(), motion.clone()));
+        self.takes.truncate(KEPT_TAKES);
+    }
+
+    /// The document now has `compiled` conditions: when a kept take was generated from them (an
+    /// undo, a redo, a toggle back), it is the result again and nothing regenerates. Returns whether
+    /// one was.
+    pub fn recall(&mut self, compiled: &CompiledTimeline) -> bool {
+        let Some(i) = self.takes.iter().position(|(c, _)| c == compiled) else {
+            return false;
+        };
+        if let Some(r) = self.running.take() {
+            r.handle.cancel();
+        }
+        self.deadline = None;
+        let (c, m) = self.takes.remove(i).expect("found");
+        self.takes.push_front((c.clone(), m.clone()));
+        self.show_result(c, m);
+        true
+    }
+
+    /// The take before the current one, if any.
+    pub fn previous_take(&self) -> Option<&Arc<Motion>> {
+        let current = self.finished.as_ref();
+        self.takes
+            .iter()
+            .find(|(c, _)| Some(c) != current)
+            .map(|(_, m)| m)
+    }
+
+    /// A/B: show the previous take in the viewport, or the current one again. Returns whether the
+    /// previous one is now shown (false when there is none).
+    pub fn toggle_compare(&mut self) -> bool {
+        let shown = if self.comparing {
+            self.result.clone()
+        } else {
+            self.previous_take().cloned()
+        };
+        let Some(m) = shown else {
+            self.comparing = false;
+            return false;
+        };
+        self.comparing = !self.comparing;
+        self.preview.motion = Some(m);
+        self.preview.is_final = true;
+        self.preview.version += 1;
+        self.comparing
     }
 
     /// Start now (the Generate button), cancelling a running job.
@@ -298,6 +365,7 @@ impl GenerationController {
                         elapsed: now - r.started,
                     });
                     if let Some(m) = preview {
+                        self.comparing = false;
                         self.preview.motion = Some(m);
                         self.preview.is_final = false;
                         self.preview.version += 1;
@@ -305,11 +373,8 @@ impl GenerationController {
                 }
                 Ok(GenerationEvent::Finished(m)) => {
                     let r = self.running.take().expect("running");
-                    self.finished = Some(r.compiled);
-                    self.result = Some(m.clone());
-                    self.preview.motion = Some(m);
-                    self.preview.is_final = true;
-                    self.preview.version += 1;
+                    self.keep(&r.compiled, &m);
+                    self.show_result(r.compiled, m);
                     return true;
                 }
                 Ok(GenerationEvent::Failed(e)) => {

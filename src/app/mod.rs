@@ -620,7 +620,9 @@ impl Studio {
         let compiled = self.editor.timeline().compile();
         if compiled != self.compiled {
             self.compiled = compiled;
-            self.generation.on_edit(now);
+            if !self.generation.recall(&self.compiled) {
+                self.generation.on_edit(now);
+            }
         }
         self.view.sync(self.editor.timeline());
     }

@@ -4,6 +4,7 @@
 use crate::common;
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 use eframe::egui::{Event, Key};
@@ -256,4 +257,45 @@ fn a_saved_project_reopens_with_its_take_and_no_generation() {
         .iter()
         .any(|(_, m)| m.contains("earlier version")));
     assert_eq!(h3.state().timeline().frames(), 200);
+}
+
+#[test]
+fn undo_brings_the_earlier_take_back_at_once_and_b_compares_takes() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = start(dir.path(), true);
+    h.step();
+    let done = |s: &Studio| s.generation.result.is_some() && !s.generation.is_running();
+    send(&mut h, AppCommand::Ui(UICommand::Generate));
+    wait(&mut h, "take A", done);
+    let a = h.state().generation.result.clone().unwrap();
+    send(
+        &mut h,
+        AppCommand::Edit(flexmogen::timeline::Edit::SetLength { frames: 120 }),
+    );
+    send(&mut h, AppCommand::Ui(UICommand::Generate));
+    wait(&mut h, "take B", |s| {
+        done(s) && s.generation.result.as_ref().unwrap().num_frames() == 120
+    });
+    let b = h.state().generation.result.clone().unwrap();
+
+    // B shows the previous take, and B again the current one; the document does not change.
+    h.key_press(Key::B);
+    h.step();
+    assert!(h.state().generation.comparing);
+    assert!(Arc::ptr_eq(h.state().preview().unwrap(), &a));
+    h.key_press(Key::B);
+    h.step();
+    assert!(!h.state().generation.comparing);
+    assert!(Arc::ptr_eq(h.state().preview().unwrap(), &b));
+
+    // Undo the length: take A is the result again, with no generation.
+    let jobs = h.state().generation.jobs_started;
+    send(&mut h, AppCommand::Ui(UICommand::Undo));
+    assert_eq!(h.state().timeline().frames(), a.num_frames() as u32);
+    assert!(Arc::ptr_eq(
+        h.state().generation.result.as_ref().unwrap(),
+        &a
+    ));
+    assert!(!h.state().generation.is_running());
+    assert_eq!(h.state().generation.jobs_started, jobs);
 }

@@ -76,6 +76,9 @@ impl Studio {
             UICommand::Redo => self.editor.can_redo(),
             UICommand::Duplicate | UICommand::Delete => !self.view.selection.is_empty(),
             UICommand::Export(_) => self.generation.result.is_some(),
+            UICommand::CompareTakes => {
+                self.generation.comparing || self.generation.previous_take().is_some()
+            }
             _ => true,
         };
         let mut b = egui::Button::new(cmd.text());
@@ -85,6 +88,7 @@ impl Studio {
         let checked = match cmd {
             UICommand::ToggleSeconds => Some(self.timeline_ui.show_seconds),
             UICommand::ToggleSnap => Some(self.view.snap.enabled),
+            UICommand::CompareTakes => Some(self.generation.comparing),
             _ => None,
         };
         if let Some(c) = checked {
@@ -241,6 +245,9 @@ impl Studio {
     fn viewport_panel(&mut self, ui: &mut Ui) {
         let motion = self.generation.preview.motion.clone();
         let label = match (&motion, self.generation.preview.is_final) {
+            (Some(m), true) if self.generation.comparing => {
+                format!("PREVIOUS take · {} frames (B: current)", m.num_frames())
+            }
             (Some(m), true) => format!("result · {} frames", m.num_frames()),
             (Some(_), false) => "denoising preview".to_string(),
             (None, _) => "no motion generated yet".to_string(),
