@@ -4,6 +4,18 @@
 use super::file_browser::Dialog;
 use super::*;
 
+/// The style clips' files that are not there (resolved paths, each once).
+pub(super) fn missing_files(tl: &Timeline) -> Vec<PathBuf> {
+    let mut out: Vec<PathBuf> = Vec::new();
+    for c in tl.style_clips() {
+        let p = tl.resolve_reference(&c.reference);
+        if !p.is_file() && !out.contains(&p) {
+            out.push(p);
+        }
+    }
+    out
+}
+
 impl Studio {
     /// Drain the command channel: the one place that changes the document.
     pub fn handle_commands(&mut self, now: f64) {
@@ -210,6 +222,19 @@ impl Studio {
             }
             UICommand::ToggleSnap => self.view.snap.enabled = !self.view.snap.enabled,
             UICommand::Generate => {
+                if !self.missing_references.is_empty() {
+                    // Files put back since the open count again (a few stats, on request only).
+                    let before = self.missing_references.len();
+                    self.missing_references.retain(|p| !p.is_file());
+                    if self.missing_references.len() != before {
+                        self.status
+                            .info("A missing style file is back; it is used again.");
+                        self.compiled = self
+                            .timeline()
+                            .compile()
+                            .without_references(&self.missing_references);
+                    }
+                }
                 let notify = self.notify();
                 self.generation.start(&self.compiled, now, notify);
             }
@@ -246,7 +271,15 @@ impl Studio {
                     let take = project::load_take(&project::take_path(&path))
                         .map(|t| t.map(Box::new))
                         .map_err(|e| e.to_string());
-                    TaskDone::Loaded { path, result, take }
+                    let missing = result
+                        .as_ref()
+                        .map_or_else(|_| Vec::new(), |tl| missing_files(tl));
+                    TaskDone::Loaded {
+                        path,
+                        result,
+                        take,
+                        missing,
+                    }
                 });
             }
             Guarded::Quit => {

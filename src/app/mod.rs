@@ -205,6 +205,9 @@ pub struct Studio {
     pub recent_folders: Vec<PathBuf>,
     /// Every file dialog is the app's own browser (no desktop portal, or asked for).
     pub builtin_files: bool,
+    /// Style clips' files found missing when the project was opened: kept in the document, marked
+    /// on the timeline, left out of generation.
+    pub missing_references: std::collections::HashSet<PathBuf>,
     pub viewport: ViewportRequests,
     pub frame_times: FrameTimes,
     pub profile_ui: bool,
@@ -275,6 +278,7 @@ impl Studio {
             recent: Vec::new(),
             recent_folders: Vec::new(),
             builtin_files: config.builtin_file_browser,
+            missing_references: Default::default(),
             viewport: ViewportRequests::default(),
             frame_times: FrameTimes {
                 ms: [0.0; 120],
@@ -617,7 +621,11 @@ impl Studio {
 
     /// Recompile; a change of conditions restarts generation (debounced, when auto is on).
     fn document_changed(&mut self, now: f64) {
-        let compiled = self.editor.timeline().compile();
+        let compiled = self
+            .editor
+            .timeline()
+            .compile()
+            .without_references(&self.missing_references);
         if compiled != self.compiled {
             self.compiled = compiled;
             if !self.generation.recall(&self.compiled) {

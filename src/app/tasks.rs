@@ -14,6 +14,8 @@ pub(super) enum TaskDone {
         result: Result<Box<Timeline>, String>,
         /// The take saved beside it, if any.
         take: Result<Option<Box<project::SavedTake>>, String>,
+        /// Style clips' files that are not there.
+        missing: Vec<PathBuf>,
     },
     Saved {
         path: PathBuf,
@@ -33,11 +35,28 @@ pub(super) enum TaskDone {
 impl Studio {
     pub(super) fn task_done(&mut self, t: TaskDone, now: f64) {
         match t {
-            TaskDone::Loaded { path, result, take } => match result {
+            TaskDone::Loaded {
+                path,
+                result,
+                take,
+                missing,
+            } => match result {
                 Ok(tl) => {
+                    self.missing_references = missing.iter().cloned().collect();
                     self.replace_document(*tl, Some(path.clone()), now);
                     self.push_recent(&path);
                     self.adopt_saved_take(&path, take);
+                    if !missing.is_empty() {
+                        let names: Vec<String> =
+                            missing.iter().map(|p| p.display().to_string()).collect();
+                        self.status.error(format!(
+                            "{} style clip file(s) missing: {}. The clips are kept (marked on the \
+                             timeline) and generate as if absent until their files are back or \
+                             they get another reference.",
+                            missing.len(),
+                            names.join(", ")
+                        ));
+                    }
                 }
                 Err(e) => self.status.error(e),
             },

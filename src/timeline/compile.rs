@@ -48,6 +48,20 @@ fn at<T, F: Fn(&T) -> (u32, u32)>(v: &[T], frame: u32, span: F) -> Option<&T> {
 }
 
 impl CompiledTimeline {
+    /// The conditions without the style intervals whose file is in `missing`: those spans generate
+    /// as if the clip were not there (a part lane falls back to the whole-body style), so one lost
+    /// file does not stop the rest of the document.
+    pub fn without_references(mut self, missing: &std::collections::HashSet<PathBuf>) -> Self {
+        if missing.is_empty() {
+            return self;
+        }
+        self.style.retain(|s| !missing.contains(&s.reference));
+        for lane in self.parts.0.iter_mut() {
+            lane.retain(|s| !missing.contains(&s.reference));
+        }
+        self
+    }
+
     pub fn part(&self, p: BodyPart) -> &[StyleInterval] {
         &self.parts[p]
     }

@@ -299,3 +299,53 @@ fn undo_brings_the_earlier_take_back_at_once_and_b_compares_takes() {
     assert!(!h.state().generation.is_running());
     assert_eq!(h.state().generation.jobs_started, jobs);
 }
+
+#[test]
+fn a_missing_reference_is_reported_kept_and_left_out_of_generation() {
+    let dir = tempfile::tempdir().unwrap();
+    let real = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/styles/elderly.bvh");
+    let project = dir.path().join("p.json");
+    std::fs::write(
+        &project,
+        format!(
+            r#"{{"version": 1, "fps": 30, "frames": 200,
+            "text": [{{"start": 0, "end": 200, "prompt": "a person walks forward"}}],
+            "style": [{{"start": 0, "end": 100, "clip": "gone/angry.bvh"}},
+                      {{"start": 100, "end": 200, "clip": "{}"}}],
+            "parts": {{}}}}"#,
+            real.display()
+        ),
+    )
+    .unwrap();
+    let mut h = start(dir.path(), true);
+    h.step();
+    send(&mut h, AppCommand::Open(Some(project.clone())));
+    wait(&mut h, "the open", |s| s.path.is_some() && s.busy == 0);
+    let s = h.state();
+    let gone = dir.path().join("gone/angry.bvh");
+    assert!(
+        s.status
+            .messages
+            .iter()
+            .any(|(sev, m)| *sev == flexmogen::app::Severity::Error
+                && m.contains(&gone.display().to_string())),
+        "{:?}",
+        s.status.messages
+    );
+    assert_eq!(s.timeline().style_clips().count(), 2, "the clip is kept");
+    assert_eq!(s.compiled.style.len(), 1, "and left out of generation");
+    assert_eq!(s.compiled.style[0].reference, real);
+    h.get_by_label_contains("(file missing)");
+
+    // Saving keeps the clip and its reference as written.
+    send(&mut h, AppCommand::Ui(UICommand::Save));
+    wait(&mut h, "the save", |s| !s.is_dirty() && s.busy == 0);
+    let text = std::fs::read_to_string(&project).unwrap();
+    assert!(text.contains("gone/angry.bvh"), "{text}");
+
+    // The file comes back: the next Generate uses it.
+    std::fs::create_dir_all(dir.path().join("gone")).unwrap();
+    std::fs::copy(&real, &gone).unwrap();
+    send(&mut h, AppCommand::Ui(UICommand::Generate));
+    assert_eq!(h.state().compiled.style.len(), 2);
+}

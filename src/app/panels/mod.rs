@@ -238,8 +238,14 @@ impl Studio {
             );
         });
         let doc = self.editor.timeline();
-        self.timeline_ui
-            .show(ui, doc, &mut self.view, &self.library, tx);
+        self.timeline_ui.show(
+            ui,
+            doc,
+            &mut self.view,
+            &self.library,
+            &self.missing_references,
+            tx,
+        );
     }
 
     fn viewport_panel(&mut self, ui: &mut Ui) {

@@ -37,6 +37,18 @@ impl ClipItem<'_> {
     }
 }
 
+/// A clip whose file is missing: dark red, as Blender shows a missing texture in its own colour.
+const MISSING_FILL: Color32 = Color32::from_rgb(120, 30, 36);
+
+fn is_missing(cx: &Ctx, clip: &ClipRef<'_>) -> bool {
+    match clip {
+        ClipRef::Style(c) => {
+            !cx.missing.is_empty() && cx.missing.contains(&cx.doc.resolve_reference(&c.reference))
+        }
+        ClipRef::Text(_) => false,
+    }
+}
+
 impl TimelineWidget {
     /// One clip of `row`, unless it is scrolled out of view.
     pub(super) fn show_clip(
@@ -59,7 +71,12 @@ impl TimelineWidget {
         );
         let cid = cx.id.with(("clip", clip.id()));
         let resp = ui.interact(rect.intersect(lay.lanes_rect), cid, Sense::click_and_drag());
-        let access = clip_access_label(row.lane, &clip);
+        let missing = is_missing(cx, &clip);
+        let access = if missing {
+            format!("{} (file missing)", clip_access_label(row.lane, &clip))
+        } else {
+            clip_access_label(row.lane, &clip)
+        };
         resp.widget_info(|| WidgetInfo::labeled(Role::Button, true, &access));
         let item = ClipItem {
             lane: row.lane,
@@ -214,7 +231,10 @@ impl TimelineWidget {
     /// The clip's body, outline, edge grips and label, or the inline editor while it is edited.
     fn paint_clip(&mut self, ui: &mut Ui, cx: &Ctx, row: &Row, item: &ClipItem<'_>, hovered: bool) {
         let (crect, lanes_rect) = (item.rect, cx.lay.lanes_rect);
-        let mut fill = if row.muted {
+        let missing = is_missing(cx, &item.clip);
+        let mut fill = if missing {
+            MISSING_FILL
+        } else if row.muted {
             row.color.gamma_multiply(0.35)
         } else {
             row.color
@@ -249,7 +269,11 @@ impl TimelineWidget {
             painter.with_clip_rect(text_rect).text(
                 Pos2::new(text_rect.left().max(crect.left() + 7.0), crect.center().y),
                 Align2::LEFT_CENTER,
-                clip_label(&item.clip),
+                if missing {
+                    format!("missing: {}", clip_label(&item.clip))
+                } else {
+                    clip_label(&item.clip)
+                },
                 FontId::proportional(13.0),
                 Color32::WHITE,
             );

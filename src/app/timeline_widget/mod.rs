@@ -150,6 +150,8 @@ pub struct TimelineWidget {
 struct Ctx<'a> {
     doc: &'a Timeline,
     library: &'a StyleLibrary,
+    /// Style clips' files that are missing (resolved paths): such clips are marked.
+    missing: &'a std::collections::HashSet<std::path::PathBuf>,
     tx: &'a Sender<AppCommand>,
     /// Base of every egui id of the widget (`id.with(...)`).
     id: Id,
@@ -204,6 +206,7 @@ impl TimelineWidget {
         doc: &Timeline,
         view: &mut TimelineView,
         library: &StyleLibrary,
+        missing: &std::collections::HashSet<std::path::PathBuf>,
         tx: &Sender<AppCommand>,
     ) {
         let lanes = doc.lanes();
@@ -223,6 +226,7 @@ impl TimelineWidget {
         let cx = Ctx {
             doc,
             library,
+            missing,
             tx,
             id,
             fps,
