@@ -51,9 +51,8 @@ const MAX_RECENT: usize = 8;
 /// How the app is started (the binary fills it from the environment; tests with temp paths).
 pub struct AppConfig {
     pub assets_dir: PathBuf,
-    /// Where autosaves go; `None` disables autosave.
+    /// The recovery journal every unsaved change is appended to; `None`: none kept.
     pub recovery_path: Option<PathBuf>,
-    pub autosave_seconds: f64,
     pub backend: Box<dyn GenerationBackend>,
     /// A recovery file found at start: offered for restore in a modal.
     pub recovered: Option<Recovered>,
@@ -81,7 +80,6 @@ impl AppConfig {
         AppConfig {
             assets_dir: crate::model::assets_dir(),
             recovery_path: None,
-            autosave_seconds: 60.0,
             backend,
             recovered: None,
             profile_ui: false,
@@ -239,10 +237,9 @@ pub struct Studio {
     force_dirty: bool,
     /// Run after the save that the unsaved-changes modal asked for.
     after_save: Option<Guarded>,
-    recovery_path: Option<PathBuf>,
-    autosave_seconds: f64,
-    last_autosave: f64,
-    autosaved: Option<Timeline>,
+    journal: Option<project::Journal>,
+    /// The document last appended to the journal.
+    journaled: Option<Timeline>,
     /// Files dropped on a style lane, waiting for their library check: (file, lane, start frame).
     pending_drops: Vec<(PathBuf, crate::timeline::LaneId, i64)>,
     /// Inspector prompt buffer: edits commit on Enter / focus loss, as one undo step.
@@ -303,10 +300,8 @@ impl Studio {
             busy: 0,
             force_dirty: false,
             after_save: None,
-            recovery_path: config.recovery_path,
-            autosave_seconds: config.autosave_seconds,
-            last_autosave: 0.0,
-            autosaved: None,
+            journal: config.recovery_path.map(project::Journal::open),
+            journaled: None,
             inspector_prompt: None,
             pending_drops: Vec::new(),
             title: String::new(),
@@ -424,7 +419,7 @@ impl Studio {
         self.modals(ui);
         self.handle_commands(now);
         self.close_guard(&ctx);
-        self.autosave(now);
+        self.journal_changes();
 
         let title = self.window_title();
         if title != self.title {
@@ -660,9 +655,11 @@ impl eframe::App for StudioApp {
 
     fn on_exit(&mut self) {
         if !self.studio.is_dirty() {
-            if let Some(r) = &self.studio.recovery_path {
-                let _ = project::discard_recovery_at(r);
-            }
+            self.studio.discard_recovery();
+        }
+        // Whatever was asked of the journal is on disk before the process ends.
+        if let Some(j) = &self.studio.journal {
+            j.flush();
         }
     }
 }

@@ -29,7 +29,6 @@ pub(super) enum TaskDone {
         /// Frames written.
         result: Result<usize, String>,
     },
-    Autosaved(Result<PathBuf, String>),
 }
 
 impl Studio {
@@ -93,11 +92,6 @@ impl Studio {
                     .info(format!("Exported {} ({frames} frames)", path.display())),
                 Err(e) => self.status.error(e),
             },
-            TaskDone::Autosaved(r) => {
-                if let Err(e) = r {
-                    self.status.error(format!("Autosave failed: {e}"));
-                }
-            }
         }
     }
 
@@ -109,7 +103,6 @@ impl Studio {
             self.editor.relocate(Some(project::project_dir_of(&path)));
         }
         let snapshot = Box::new(self.editor.timeline().clone());
-        let recovery = self.recovery_path.clone();
         let dir = project::project_dir_of(&path);
         let take = self
             .generation
@@ -125,11 +118,6 @@ impl Studio {
                 ),
                 _ => None,
             };
-            if result.is_ok() {
-                if let Some(r) = recovery {
-                    let _ = project::discard_recovery_at(&r);
-                }
-            }
             TaskDone::Saved {
                 path,
                 snapshot,
@@ -296,34 +284,38 @@ impl Studio {
         let _ = self.tx.send(kind.command(path));
     }
 
+    /// The recovered or journaled work is no longer needed (saved, or discarded by the user).
     pub(super) fn discard_recovery(&mut self) {
-        if let Some(r) = self.recovery_path.clone() {
-            // Small and best effort; a failure only means the offer comes back next start.
-            std::thread::spawn(move || {
-                let _ = project::discard_recovery_at(&r);
-            });
+        if let Some(j) = &self.journal {
+            j.discard();
         }
+        self.journaled = None;
     }
 
-    pub(super) fn autosave(&mut self, now: f64) {
-        let Some(path) = self.recovery_path.clone() else {
+    /// Once per frame: a committed change (not a drag in progress) of unsaved work is appended to
+    /// the recovery journal at once, so a crash loses no edit; back at the saved state, the journal
+    /// goes.
+    pub(super) fn journal_changes(&mut self) {
+        let Some(j) = &self.journal else {
             return;
         };
-        if now - self.last_autosave < self.autosave_seconds || !self.is_dirty() {
+        if let Some(e) = j.take_error() {
+            self.status
+                .error(format!("Recovery journal not written: {e}"));
+        }
+        if self.editor.in_gesture() || matches!(self.modal, Some(ModalState::Recovery(_))) {
             return;
         }
-        self.last_autosave = now;
-        if self.autosaved.as_ref() == Some(self.editor.timeline()) {
+        if !self.is_dirty() {
+            if self.journaled.is_some() {
+                self.discard_recovery();
+            }
             return;
         }
-        let snapshot = self.editor.timeline().clone();
-        self.autosaved = Some(snapshot.clone());
-        let project = self.path.clone();
-        self.spawn_task(move || {
-            let r = project::save_recovery_to(&path, &snapshot, project.as_deref())
-                .map(|()| path)
-                .map_err(|e| e.to_string());
-            TaskDone::Autosaved(r)
-        });
+        if self.journaled.as_ref() == Some(self.editor.timeline()) {
+            return;
+        }
+        j.append(self.editor.timeline(), self.path.as_deref());
+        self.journaled = Some(self.editor.timeline().clone());
     }
 }

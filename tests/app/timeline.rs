@@ -373,7 +373,7 @@ fn ui_frames_are_fast() {
 }
 
 #[test]
-fn autosave_writes_recovery_and_the_next_start_offers_it() {
+fn every_edit_is_journaled_and_the_next_start_offers_it_back() {
     let dir = tempfile::tempdir().unwrap();
     let recovery = dir.path().join("recovery.json");
     let mut c = AppConfig::new(Box::new(SimulatedBackend {
@@ -381,7 +381,6 @@ fn autosave_writes_recovery_and_the_next_start_offers_it() {
     }));
     c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
     c.recovery_path = Some(recovery.clone());
-    c.autosave_seconds = 0.5;
     let mut s = Studio::new(c);
     s.generation.auto = false;
     let mut h = Harness::builder()
@@ -392,8 +391,18 @@ fn autosave_writes_recovery_and_the_next_start_offers_it() {
     h.get_by_label("text clip: a person walks forward").click();
     h.step();
     h.key_press(Key::Delete);
-    wait(&mut h, "the autosave", |_| recovery.exists());
+    h.step();
+    let tx = h.state().sender();
+    tx.send(AppCommand::Edit(flexmogen::timeline::Edit::SetLength {
+        frames: 321,
+    }))
+    .unwrap();
+    tx.send(AppCommand::NewSeed).unwrap();
+    h.step();
     let edited = h.state().timeline().clone();
+    assert_eq!(edited.frames(), 321);
+    // No clean exit: the window is dropped right after the last edit, as a crash would end it.
+    drop(h);
 
     // Next start: the modal offers the autosave; Restore brings it back, unsaved.
     let rec = flexmogen::timeline::project::load_recovery_from(&recovery)

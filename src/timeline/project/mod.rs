@@ -7,9 +7,11 @@
 //! the problem (with line and column for JSON errors), never a panic.
 
 mod file;
+mod journal;
 mod take;
 
 use file::{absolute, from_file, to_file, FileProject, FileRecovery, Refs};
+pub use journal::Journal;
 use std::path::{Path, PathBuf};
 pub use take::{fingerprint, load_take, save_take, take_path, SavedTake};
 
@@ -129,6 +131,21 @@ pub fn recovery_path() -> PathBuf {
     base.join("flexmogen").join("recovery.json")
 }
 
+fn recovery_file(tl: &Timeline, project: Option<&Path>) -> FileProject {
+    let mut f = to_file(tl, Refs::Verbatim);
+    f.recovery = Some(FileRecovery {
+        project: project.map(absolute),
+        project_dir: tl.project_dir.clone(),
+    });
+    f
+}
+
+/// One line of the recovery journal ([`Journal`]): the whole document as a recovery file holds it,
+/// on one line.
+pub fn recovery_line(tl: &Timeline, project: Option<&Path>) -> String {
+    serde_json::to_string(&recovery_file(tl, project)).expect("project serializes")
+}
+
 /// Autosave `tl` to `path` (creating its directory). References are written as in the document, with
 /// the project dir beside them, so the recovered document is the same document.
 pub fn save_recovery_to(
@@ -142,12 +159,7 @@ pub fn save_recovery_to(
             source,
         })?;
     }
-    let mut f = to_file(tl, Refs::Verbatim);
-    f.recovery = Some(FileRecovery {
-        project: project.map(absolute),
-        project_dir: tl.project_dir.clone(),
-    });
-    let s = serde_json::to_string_pretty(&f).expect("project serializes");
+    let s = serde_json::to_string_pretty(&recovery_file(tl, project)).expect("project serializes");
     crate::io::write_atomic(path, s.as_bytes())?;
     Ok(())
 }
@@ -171,7 +183,19 @@ pub fn load_recovery_from(path: &Path) -> Result<Option<Recovered>, ProjectError
             })
         }
     };
-    let read = parse(&text, path).and_then(|mut f| {
+    // One document (a recovery file), or a journal of them, one per line, the newest last: a line
+    // cut short by a crash mid-write falls back to the one before.
+    let whole = parse(&text, path);
+    let parsed = match whole {
+        Ok(f) => Ok(f),
+        Err(e) => text
+            .lines()
+            .rev()
+            .filter(|l| !l.trim().is_empty())
+            .find_map(|l| parse(l, path).ok())
+            .ok_or(e),
+    };
+    let read = parsed.and_then(|mut f| {
         let rec = f.recovery.take().unwrap_or(FileRecovery {
             project: None,
             project_dir: None,
