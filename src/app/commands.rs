@@ -34,7 +34,7 @@ pub enum UICommand {
     GoToStart,
     GoToEnd,
     FrameViewport,
-    ToggleSeconds,
+    CycleTimeUnit,
     ToggleSnap,
     Generate,
     /// Show the previous take in place of the current one (A/B), and back.
@@ -71,7 +71,7 @@ impl UICommand {
         UICommand::SelectAll,
         UICommand::Generate,
         UICommand::CompareTakes,
-        UICommand::ToggleSeconds,
+        UICommand::CycleTimeUnit,
         UICommand::ToggleSnap,
         UICommand::FrameViewport,
         UICommand::PlayPause,
@@ -111,7 +111,7 @@ impl UICommand {
             UICommand::GoToStart => "Go to start",
             UICommand::GoToEnd => "Go to end",
             UICommand::FrameViewport => "Frame character in viewport",
-            UICommand::ToggleSeconds => "Ruler in seconds",
+            UICommand::CycleTimeUnit => "Ruler: frames / seconds / timecode",
             UICommand::ToggleSnap => "Snapping",
             UICommand::Generate => "Generate",
             UICommand::CompareTakes => "Compare with the previous take (A/B)",
@@ -124,7 +124,7 @@ impl UICommand {
         match self {
             New | Open | Save | SaveAs | Export(_) | ImportStyle => Menu::File,
             Undo | Redo | Duplicate | SplitAtPlayhead | Delete | SelectAll | Generate => Menu::Edit,
-            ToggleSeconds | ToggleSnap | FrameViewport | CompareTakes => Menu::View,
+            CycleTimeUnit | ToggleSnap | FrameViewport | CompareTakes => Menu::View,
             PlayPause | StepBack | StepForward | StepBack10 | StepForward10 | GoToStart
             | GoToEnd => Menu::Playback,
             ShowShortcuts => Menu::Help,

@@ -217,9 +217,7 @@ impl Studio {
                 };
                 self.status.info(msg);
             }
-            UICommand::ToggleSeconds => {
-                self.timeline_ui.show_seconds = !self.timeline_ui.show_seconds
-            }
+            UICommand::CycleTimeUnit => self.timeline_ui.unit = self.timeline_ui.unit.next(),
             UICommand::ToggleSnap => self.view.snap.enabled = !self.view.snap.enabled,
             UICommand::Generate => {
                 if !self.missing_references.is_empty() {

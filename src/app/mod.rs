@@ -555,6 +555,9 @@ impl Studio {
         if let Some(g) = state.ghosts {
             self.view3d.options.ghosts.enabled = g;
         }
+        if let Some(u) = state.time_unit {
+            self.timeline_ui.unit = u;
+        }
         if let Some(t) = state.show_trajectory {
             self.view3d.options.show_trajectory = t;
         }
@@ -573,6 +576,7 @@ impl Studio {
                 .map(|e| e.path.clone())
                 .collect(),
             ghosts: Some(self.view3d.options.ghosts.enabled),
+            time_unit: Some(self.timeline_ui.unit),
             show_trajectory: Some(self.view3d.options.show_trajectory),
         }
     }

@@ -745,3 +745,40 @@ fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
     let h = start_with(&state);
     assert!(logged(h.state(), "App settings not restored"));
 }
+
+#[test]
+fn dragging_the_end_marker_sets_the_length_in_one_undo_step_and_the_ruler_counts_timecode() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let before = h.state().timeline().clone();
+    assert_eq!(before.frames(), 400);
+    let marker = h.get_by_label("project end marker").rect().center();
+    let left = lane_rect(&h, "timeline ruler").left();
+    let to = Pos2::new(x_of(&h, left, 250.0), marker.y);
+    drag(&mut h, marker, to);
+    let frames = h.state().timeline().frames();
+    assert!((248..=252).contains(&frames), "length {frames}");
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(
+        *h.state().timeline(),
+        before,
+        "one undo step restores length and clips"
+    );
+
+    use flexmogen::app::timeline_widget::{format_frame, TimeUnit};
+    assert_eq!(format_frame(130, 30, TimeUnit::Timecode), "00:04:10");
+    assert_eq!(
+        format_frame(30 * 3600 + 5, 30, TimeUnit::Timecode),
+        "1:00:00:05"
+    );
+    assert_eq!(format_frame(45, 30, TimeUnit::Seconds), "1.5 s");
+    for _ in 0..2 {
+        h.get_by_label_contains("Ruler:").click();
+        h.step();
+    }
+    assert_eq!(h.state().timeline_ui.unit, TimeUnit::Timecode);
+    h.step();
+    h.get_by_label("Ruler: timecode");
+}

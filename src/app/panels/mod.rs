@@ -86,7 +86,6 @@ impl Studio {
             b = b.shortcut_text(ui.ctx().format_shortcut(&sc));
         }
         let checked = match cmd {
-            UICommand::ToggleSeconds => Some(self.timeline_ui.show_seconds),
             UICommand::ToggleSnap => Some(self.view.snap.enabled),
             UICommand::CompareTakes => Some(self.generation.comparing),
             _ => None,
@@ -206,8 +205,8 @@ impl Studio {
             ui.label(
                 RichText::new(format!(
                     "{} / {}",
-                    format_frame(self.view.playhead, doc.fps(), self.timeline_ui.show_seconds),
-                    format_frame(doc.frames(), doc.fps(), self.timeline_ui.show_seconds)
+                    format_frame(self.view.playhead, doc.fps(), self.timeline_ui.unit),
+                    format_frame(doc.frames(), doc.fps(), self.timeline_ui.unit)
                 ))
                 .monospace(),
             );

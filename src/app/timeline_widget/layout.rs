@@ -7,10 +7,13 @@ use eframe::egui::{
 };
 
 use super::{
-    format_frame, menus, send, AppCommand, Ctx, DragKind, DragOp, Edit, TimelineView,
+    format_frame, menus, send, AppCommand, Ctx, DragKind, DragOp, Edit, TimeUnit, TimelineView,
     TimelineWidget, UICommand, HEADER_WIDTH, LANE_HEIGHT, MAX_PPF, MIN_PPF, RULER_HEIGHT,
     SCROLLBAR_HEIGHT,
 };
+
+/// Width of the project end's drag handle on the ruler.
+const END_HANDLE_WIDTH: f32 = 12.0;
 
 /// Pixel ↔ frame mapping of one frame of the widget.
 #[derive(Clone, Copy, Debug)]
@@ -76,10 +79,11 @@ impl Layout {
         zoom_and_pan(ui, view, time_area, lanes_left);
         let visible_frames = visible_frames.min(ruler.width() / view.pixels_per_frame);
         let margin = 20.0 / view.pixels_per_frame;
-        view.scroll_frame = view.scroll_frame.clamp(
-            -margin,
-            (frames as f32 - visible_frames + margin).max(-margin),
-        );
+        // A timeline shorter than the view may still sit at frame 0, so shortening it (the end
+        // marker's drag) does not scroll the view under the pointer.
+        view.scroll_frame = view
+            .scroll_frame
+            .clamp(-margin, (frames as f32 - visible_frames + margin).max(0.0));
         let map = Mapping {
             left: lanes_left,
             ppf: view.pixels_per_frame,
@@ -128,7 +132,13 @@ fn zoom_and_pan(ui: &Ui, view: &mut TimelineView, time_area: Rect, lanes_left: f
 }
 
 /// Ruler tick spacing in frames: the smallest "nice" step at least `min_px` apart.
-fn tick_step(ppf: f32, fps: u32, seconds: bool) -> u32 {
+fn tick_step(ppf: f32, fps: u32, unit: TimeUnit) -> u32 {
+    let seconds = unit != TimeUnit::Frames;
+    let min_px = if unit == TimeUnit::Timecode {
+        72.0
+    } else {
+        64.0
+    };
     let fps = fps.max(1);
     let nice: &[u32] = if seconds {
         &[1, 2, 5, 10, 30, 60]
@@ -148,7 +158,7 @@ fn tick_step(ppf: f32, fps: u32, seconds: bool) -> u32 {
     };
     steps
         .into_iter()
-        .find(|&s| s as f32 * ppf >= 64.0)
+        .find(|&s| s as f32 * ppf >= min_px)
         .unwrap_or(600 * unit)
 }
 
@@ -161,20 +171,16 @@ impl TimelineWidget {
             Pos2::new(lay.lanes_left - 1.0, lay.ruler.bottom()),
         );
         cx.painter.rect_filled(corner, 0.0, cx.visuals.panel_fill);
-        let unit = if self.show_seconds {
-            "seconds"
-        } else {
-            "frames"
-        };
+        let unit = self.unit.name();
         if ui
             .put(
                 corner.shrink(3.0),
                 egui::Button::new(format!("Ruler: {unit}")).small(),
             )
-            .on_hover_text("Show the ruler in frames or seconds")
+            .on_hover_text("Count time in frames, seconds or timecode")
             .clicked()
         {
-            send(cx.tx, AppCommand::Ui(UICommand::ToggleSeconds));
+            send(cx.tx, AppCommand::Ui(UICommand::CycleTimeUnit));
         }
     }
 
@@ -230,7 +236,66 @@ impl TimelineWidget {
                 view.playhead = (f.round().max(0.0) as u32).min(frames.saturating_sub(1));
             }
         }
-        rresp.context_menu(|ui| menus::ruler_menu(ui, cx));
+        let playhead = view.playhead;
+        rresp.context_menu(|ui| menus::ruler_menu(ui, cx, playhead));
+    }
+
+    /// The project's end on the ruler: a handle that sets the length by dragging (one undo step).
+    pub(super) fn end_marker(&mut self, ui: &mut Ui, cx: &Ctx) {
+        let lay = &cx.lay;
+        let x = lay.map.x(cx.frames as f32);
+        if x < lay.lanes_left - 6.0 || x > lay.rect.right() + 6.0 {
+            return;
+        }
+        let handle = Rect::from_center_size(
+            Pos2::new(x, lay.ruler.center().y),
+            Vec2::new(END_HANDLE_WIDTH, lay.ruler.height()),
+        );
+        let r = ui.interact(handle, cx.id.with("end marker"), Sense::drag());
+        r.widget_info(|| WidgetInfo::labeled(Role::Slider, true, "project end marker"));
+        let r = r.on_hover_text(format!(
+            "Project end: {}. Drag to change the length.",
+            format_frame(cx.frames, cx.fps, self.unit)
+        ));
+        if r.hovered() || r.dragged() {
+            ui.ctx().set_cursor_icon(egui::CursorIcon::ResizeHorizontal);
+        }
+        if r.dragged() {
+            if let Some(f) = lay.pointer_frame(ui) {
+                let frames = f.round().clamp(
+                    crate::timeline::MIN_CLIP_FRAMES as f32,
+                    crate::timeline::MAX_FRAMES as f32,
+                ) as u32;
+                if frames != cx.frames {
+                    send(cx.tx, AppCommand::GestureUpdate(Edit::SetLength { frames }));
+                }
+            }
+        }
+        if r.drag_stopped() {
+            send(cx.tx, AppCommand::GestureEnd);
+        }
+        let color = if r.hovered() || r.dragged() {
+            Color32::WHITE
+        } else {
+            Color32::from_rgb(200, 200, 210)
+        };
+        cx.painter.line_segment(
+            [
+                Pos2::new(x, lay.ruler.top()),
+                Pos2::new(x, lay.lanes_bottom),
+            ],
+            Stroke::new(1.5, color.gamma_multiply(0.6)),
+        );
+        cx.painter.add(egui::Shape::convex_polygon(
+            vec![
+                Pos2::new(x, lay.ruler.top() + 2.0),
+                Pos2::new(x, lay.ruler.bottom() - 2.0),
+                Pos2::new(x - 7.0, lay.ruler.bottom() - 2.0),
+                Pos2::new(x - 7.0, lay.ruler.top() + 8.0),
+            ],
+            color,
+            Stroke::NONE,
+        ));
     }
 
     /// The horizontal scrollbar: drag the thumb (or anywhere in the bar) to scroll.
@@ -283,11 +348,11 @@ impl TimelineWidget {
 }
 
 /// The ruler's background, ticks and labels, and the tick lines down through the lanes.
-pub(super) fn paint_ticks(cx: &Ctx, view: &TimelineView, seconds: bool) {
+pub(super) fn paint_ticks(cx: &Ctx, view: &TimelineView, unit: TimeUnit) {
     let (lay, painter, visuals) = (&cx.lay, &cx.painter, &cx.visuals);
     let (ruler, map) = (lay.ruler, lay.map);
     painter.rect_filled(ruler, 0.0, visuals.panel_fill);
-    let step = tick_step(view.pixels_per_frame, cx.fps, seconds);
+    let step = tick_step(view.pixels_per_frame, cx.fps, unit);
     let first = (map.frame(ruler.left()).max(0.0) as u32 / step) * step;
     let last = map.frame(ruler.right()).min(cx.frames as f32) as u32;
     let mut f = first;
@@ -307,7 +372,7 @@ pub(super) fn paint_ticks(cx: &Ctx, view: &TimelineView, seconds: bool) {
         painter.text(
             Pos2::new(x + 3.0, ruler.top() + 3.0),
             Align2::LEFT_TOP,
-            format_frame(f, cx.fps, seconds),
+            format_frame(f, cx.fps, unit),
             FontId::proportional(11.0),
             visuals.text_color(),
         );

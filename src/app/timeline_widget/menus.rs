@@ -189,7 +189,18 @@ impl TimelineWidget {
 }
 
 /// The ruler's right-click menu: clear the loop region.
-pub(super) fn ruler_menu(ui: &mut Ui, cx: &Ctx) {
+pub(super) fn ruler_menu(ui: &mut Ui, cx: &Ctx, playhead: u32) {
+    let end = (playhead + 1).max(crate::timeline::MIN_CLIP_FRAMES);
+    if ui
+        .add_enabled(
+            end != cx.frames,
+            egui::Button::new(format!("End the project after the playhead ({end} frames)")),
+        )
+        .clicked()
+    {
+        send(cx.tx, AppCommand::Edit(Edit::SetLength { frames: end }));
+        ui.close();
+    }
     if ui
         .add_enabled(
             cx.doc.loop_region().is_some(),
@@ -200,7 +211,10 @@ pub(super) fn ruler_menu(ui: &mut Ui, cx: &Ctx) {
         send(cx.tx, AppCommand::Edit(Edit::SetLoop { region: None }));
         ui.close();
     }
-    ui.label(egui::RichText::new("Shift+drag in the ruler sets a loop").weak());
+    ui.label(
+        egui::RichText::new("Shift+drag in the ruler sets a loop; drag the end marker to resize")
+            .weak(),
+    );
 }
 
 /// The "Mute lane" / "Unmute lane" entry of the lane and clip context menus.

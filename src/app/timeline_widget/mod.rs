@@ -135,8 +135,8 @@ impl InlineEdit {
 /// Interaction state of the widget that is neither document nor view (kept by the app).
 #[derive(Debug, Default)]
 pub struct TimelineWidget {
-    /// Ruler in seconds instead of frames.
-    pub show_seconds: bool,
+    /// How the ruler and the playhead readout count time.
+    pub unit: TimeUnit,
     pub editing: Option<InlineEdit>,
     drag: Option<DragOp>,
     /// Selection anchor for shift-click (the last clicked clip).
@@ -164,12 +164,49 @@ struct Ctx<'a> {
     painter: Painter,
 }
 
-/// A frame label: "120" or "4.0 s".
-pub fn format_frame(frame: u32, fps: u32, seconds: bool) -> String {
-    if seconds {
-        format!("{:.1} s", frame as f32 / fps.max(1) as f32)
-    } else {
-        format!("{frame}")
+/// How time is counted on the ruler: frames, seconds, or SMPTE-style timecode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeUnit {
+    #[default]
+    Frames,
+    Seconds,
+    Timecode,
+}
+
+impl TimeUnit {
+    pub fn next(self) -> Self {
+        match self {
+            TimeUnit::Frames => TimeUnit::Seconds,
+            TimeUnit::Seconds => TimeUnit::Timecode,
+            TimeUnit::Timecode => TimeUnit::Frames,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            TimeUnit::Frames => "frames",
+            TimeUnit::Seconds => "seconds",
+            TimeUnit::Timecode => "timecode",
+        }
+    }
+}
+
+/// A frame label: "120", "4.0 s", or timecode "00:04:00" (minutes:seconds:frames, hours in front
+/// from the first hour on).
+pub fn format_frame(frame: u32, fps: u32, unit: TimeUnit) -> String {
+    let fps = fps.max(1);
+    match unit {
+        TimeUnit::Frames => format!("{frame}"),
+        TimeUnit::Seconds => format!("{:.1} s", frame as f32 / fps as f32),
+        TimeUnit::Timecode => {
+            let (secs, ff) = (frame / fps, frame % fps);
+            let (h, m, s) = (secs / 3600, secs / 60 % 60, secs % 60);
+            if h > 0 {
+                format!("{h}:{m:02}:{s:02}:{ff:02}")
+            } else {
+                format!("{m:02}:{s:02}:{ff:02}")
+            }
+        }
     }
 }
 
@@ -240,7 +277,8 @@ impl TimelineWidget {
         self.show_lanes(ui, &cx, view, &lanes);
         self.ruler_unit_toggle(ui, &cx);
         self.ruler(ui, &cx, view);
-        layout::paint_ticks(&cx, view, self.show_seconds);
+        self.end_marker(ui, &cx);
+        layout::paint_ticks(&cx, view, self.unit);
         layout::paint_overlays(&cx, view);
         self.scrollbar(ui, &cx, view);
         self.cancel_drag_on_escape(ui, view, tx);
