@@ -68,7 +68,7 @@ enum Command {
         frames: Option<usize>,
         #[arg(long)]
         seed: Option<u64>,
-        /// DDIM sampling steps (default: the project's, else 100).
+        /// DDIM sampling steps (default: the project's, else 20).
         #[arg(long)]
         steps: Option<usize>,
         /// Content (text) guidance weight w_c.

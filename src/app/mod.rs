@@ -106,14 +106,35 @@ pub struct StatusLog {
     /// Messages before this index are from before the user's last successful edit: an old error is
     /// then no longer shown in red, since the work went on.
     acknowledged: usize,
+    /// Errors not yet shown as toasts.
+    unseen_errors: Vec<String>,
 }
+
+/// An error shown in a box over the viewport's corner until it expires or is dismissed, so it is
+/// seen even when later messages take the status line.
+#[derive(Clone, Debug)]
+pub struct Toast {
+    pub text: String,
+    /// UI time it appeared (it expires [`TOAST_SECONDS`] later, unless hovered).
+    pub since: f64,
+}
+
+pub const TOAST_SECONDS: f64 = 8.0;
+const MAX_TOASTS: usize = 3;
 
 impl StatusLog {
     pub fn info(&mut self, m: impl Into<String>) {
         self.push(Severity::Info, m.into());
     }
     pub fn error(&mut self, m: impl Into<String>) {
-        self.push(Severity::Error, m.into());
+        let m = m.into();
+        self.unseen_errors.push(m.clone());
+        self.push(Severity::Error, m);
+    }
+
+    /// Errors since the last call (each becomes a toast once).
+    pub fn take_unseen_errors(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.unseen_errors)
     }
     fn push(&mut self, s: Severity, m: String) {
         self.messages.push((s, m));
@@ -197,6 +218,8 @@ pub struct Studio {
     pub library: StyleLibrary,
     pub generation: GenerationController,
     pub status: StatusLog,
+    /// Errors on screen as toasts, oldest first.
+    pub toasts: Vec<Toast>,
     pub modal: Option<ModalState>,
     pub recent: Vec<PathBuf>,
     /// Folders files were last chosen in by the app's browser, most recent first.
@@ -271,6 +294,7 @@ impl Studio {
             library: StyleLibrary::new(),
             generation: GenerationController::new(config.backend),
             status: StatusLog::default(),
+            toasts: Vec::new(),
             modal: config.recovered.map(|r| ModalState::Recovery(Box::new(r))),
             recent: Vec::new(),
             recent_folders: Vec::new(),
@@ -416,6 +440,8 @@ impl Studio {
         self.playback(ui, now);
 
         self.panels(ui);
+        self.update_toasts(now);
+        self.toasts_ui(ui);
         self.modals(ui);
         self.handle_commands(now);
         self.close_guard(&ctx);
@@ -452,6 +478,25 @@ impl Studio {
                 self.allow_close = true;
                 ctx.send_viewport_cmd(egui::ViewportCommand::Close);
             }
+        }
+    }
+
+    /// New errors become toasts; expired ones go (a hovered toast stays: its time restarts).
+    fn update_toasts(&mut self, now: f64) {
+        for e in self.status.take_unseen_errors() {
+            self.toasts.push(Toast {
+                text: e,
+                since: now,
+            });
+        }
+        if self.toasts.len() > MAX_TOASTS {
+            self.toasts.drain(..self.toasts.len() - MAX_TOASTS);
+        }
+        self.toasts.retain(|t| now - t.since < TOAST_SECONDS);
+        if let (Some(first), Some(ctx)) = (self.toasts.first(), &self.ctx) {
+            ctx.request_repaint_after(std::time::Duration::from_secs_f64(
+                (first.since + TOAST_SECONDS - now).max(0.0) + 0.01,
+            ));
         }
     }
 

@@ -39,12 +39,14 @@ pub struct BenchReport {
     /// CPU times (all threads of this process) much less so.
     pub load_average: Option<f64>,
     pub cpu_secs_100_steps: f64,
-    pub cpu_secs_50_steps: f64,
+    pub cpu_secs_default_steps: f64,
     pub cpu_first_preview_secs: f64,
     pub frames: usize,
-    /// Generation (sampling with full 3-pass CFG + decode) at 100 and 50 steps, seconds.
+    /// Generation (sampling with full 3-pass CFG + decode) at 100 steps and at the default
+    /// ([`super::settings::DEFAULT_STEPS`]), seconds.
     pub secs_100_steps: f64,
-    pub secs_50_steps: f64,
+    pub secs_default_steps: f64,
+    pub default_steps: u32,
     /// Time to the first preview: conditioning, one guided step and decoding its x̂0, seconds.
     pub first_preview_secs: f64,
     /// time(long_frames) / time(frames) at `ratio_steps` steps.
@@ -72,8 +74,12 @@ impl std::fmt::Display for BenchReport {
         )?;
         writeln!(
             f,
-            "{} frames x 50 steps: {:.3} s wall, {:.3} s cpu",
-            self.frames, self.secs_50_steps, self.cpu_secs_50_steps
+            "{} frames x {} steps (the default): {:.3} s wall, {:.3} s cpu ({:.1}x faster than 100)",
+            self.frames,
+            self.default_steps,
+            self.secs_default_steps,
+            self.cpu_secs_default_steps,
+            self.secs_100_steps / self.secs_default_steps
         )?;
         writeln!(
             f,
@@ -169,7 +175,8 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
     };
     time_generate(model, opts.frames, 2)?; // warm-up
     let secs_100 = best(opts.frames, 100)?;
-    let secs_50 = best(opts.frames, 50)?;
+    let default_steps = super::settings::DEFAULT_STEPS;
+    let secs_default = best(opts.frames, default_steps as usize)?;
 
     let mut first = f64::INFINITY;
     // CPU time of the first preview is below the tick resolution: average over many.
@@ -209,11 +216,12 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
         threads: super::compute_threads(),
         load_average: load,
         cpu_secs_100_steps: secs_100.1,
-        cpu_secs_50_steps: secs_50.1,
+        cpu_secs_default_steps: secs_default.1,
         cpu_first_preview_secs: first_cpu / first_reps as f64,
         frames: opts.frames,
         secs_100_steps: secs_100.0,
-        secs_50_steps: secs_50.0,
+        secs_default_steps: secs_default.0,
+        default_steps,
         first_preview_secs: first,
         length_ratio: long.0 / short.0,
         cpu_length_ratio: long.1 / short.1,

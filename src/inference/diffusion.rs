@@ -158,7 +158,7 @@ pub struct DdimOptions {
 impl Default for DdimOptions {
     fn default() -> Self {
         DdimOptions {
-            steps: 100,
+            steps: super::settings::DEFAULT_STEPS as usize,
             eta: 0.0,
             seed: 0,
         }

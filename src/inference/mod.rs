@@ -17,7 +17,7 @@
 //! cond.set_text(0..cond.tokens, &prompt);
 //! // style: model.encode_style(&reference_features)? → 384-d code, then cond.set_style(..)
 //! // or per part: cond.set_style_slots(range, StyleSlot::for_part(part), &code)
-//! let opts = SampleOptions::default(); // 100 steps, Guidance::RECOMMENDED, seed 0
+//! let opts = SampleOptions::default(); // DEFAULT_STEPS (20), Guidance::RECOMMENDED, seed 0
 //! let motion = model.generate(&cond, frames, &opts,
 //!     &mut |s| { let _preview = model.decode_preview(s.x0); }, // x̂0 after each step
 //!     &|| false)?;                                            // cancel check, every step
@@ -58,7 +58,7 @@ pub use diffusion::{
     ddim_sample, ddim_sample_inpaint, ddim_timesteps, DdimOptions, Guidance, Inpaint,
     NoiseSchedule, StepPreview, X0Predictor,
 };
-pub use settings::{SamplerSettings, MAX_STEPS};
+pub use settings::{SamplerSettings, DEFAULT_STEPS, MAX_STEPS};
 
 use crate::model::weights::{self, WeightsError, WeightsSource};
 use crate::model::{vae, ModelConfig, Networks, StyleSlot, NORM_MEAN, NORM_STD, STYLE_SLOTS};

@@ -23,10 +23,15 @@ pub struct SamplerSettings {
     pub manner_weight: f32,
 }
 
+/// Sampling steps unless a project or `--steps` says otherwise: the fewest steps whose eval stays
+/// within the confidence intervals of 100 on every measure (docs/EVAL.md "Sampling steps"; 10 steps
+/// loses manner retrieval).
+pub const DEFAULT_STEPS: u32 = 20;
+
 impl Default for SamplerSettings {
     fn default() -> Self {
         SamplerSettings {
-            steps: 100,
+            steps: DEFAULT_STEPS,
             w_content: Guidance::RECOMMENDED.w_content,
             w_style: Guidance::RECOMMENDED.w_style,
             seed: 0,

@@ -337,6 +337,20 @@ fn a_missing_reference_is_reported_kept_and_left_out_of_generation() {
     assert_eq!(s.compiled.style[0].reference, real);
     h.get_by_label_contains("(file missing)");
 
+    // The error is also a toast, which stays after later messages take the status line.
+    h.step();
+    assert!(h
+        .state()
+        .toasts
+        .iter()
+        .any(|t| t.text.contains("angry.bvh")));
+    h.state_mut().status.info("a later message");
+    h.step();
+    assert_eq!(h.state().toasts.len(), 1);
+    h.get_by_label("Dismiss").click();
+    h.step();
+    assert!(h.state().toasts.is_empty());
+
     // Saving keeps the clip and its reference as written.
     send(&mut h, AppCommand::Ui(UICommand::Save));
     wait(&mut h, "the save", |s| !s.is_dirty() && s.busy == 0);

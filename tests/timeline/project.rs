@@ -56,7 +56,7 @@ fn saved_file_follows_the_contract() {
     assert_eq!(v["version"], 1);
     assert_eq!(v["frames"], 400);
     assert_eq!(v["seed"], 7);
-    assert_eq!(v["sampler"]["steps"], 100);
+    assert_eq!(v["sampler"]["steps"], flexmogen::inference::DEFAULT_STEPS);
     assert_eq!(v["text"][1]["prompt"], "a person waves with the right hand");
     assert_eq!(v["style"][0]["clip"], "assets/styles/elderly.bvh");
     assert_eq!(v["parts"]["left_arm"][0]["start"], 100);

@@ -138,6 +138,42 @@ impl Studio {
         ui.menu_button("Help", |ui| self.menu_items(ui, Menu::Help, tx));
     }
 
+    /// The error toasts, bottom right above the status bar; a click on one dismisses it.
+    pub(in crate::app) fn toasts_ui(&mut self, ui: &mut Ui) {
+        if self.toasts.is_empty() {
+            return;
+        }
+        let now = ui.input(|i| i.time);
+        let mut dismissed = None;
+        egui::Area::new(egui::Id::unique("error toasts"))
+            .order(egui::Order::Foreground)
+            .anchor(egui::Align2::RIGHT_BOTTOM, egui::vec2(-12.0, -34.0))
+            .interactable(true)
+            .show(ui.ctx(), |ui| {
+                ui.set_max_width(420.0);
+                for (i, t) in self.toasts.iter_mut().enumerate() {
+                    let r = egui::Frame::popup(ui.style())
+                        .stroke(egui::Stroke::new(1.0, ERROR_RED))
+                        .show(ui, |ui| {
+                            ui.horizontal_top(|ui| {
+                                ui.label(RichText::new(&t.text).color(ERROR_RED));
+                                ui.small_button("Dismiss").clicked()
+                            })
+                            .inner
+                        });
+                    if r.inner {
+                        dismissed = Some(i);
+                    }
+                    if r.response.hovered() {
+                        t.since = now;
+                    }
+                }
+            });
+        if let Some(i) = dismissed {
+            self.toasts.remove(i);
+        }
+    }
+
     fn status_bar(&mut self, ui: &mut Ui) {
         ui.horizontal_centered(|ui| {
             if self.busy > 0 {
