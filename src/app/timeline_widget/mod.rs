@@ -191,8 +191,8 @@ impl TimeUnit {
     }
 }
 
-/// A frame label: "120", "4.0 s", or timecode "00:04:00" (minutes:seconds:frames, hours in front
-/// from the first hour on).
+/// A frame label: "120", "4.0 s", or SMPTE-style timecode "00:00:04:00" (hours, minutes, seconds,
+/// frames).
 pub fn format_frame(frame: u32, fps: u32, unit: TimeUnit) -> String {
     let fps = fps.max(1);
     match unit {
@@ -201,11 +201,7 @@ pub fn format_frame(frame: u32, fps: u32, unit: TimeUnit) -> String {
         TimeUnit::Timecode => {
             let (secs, ff) = (frame / fps, frame % fps);
             let (h, m, s) = (secs / 3600, secs / 60 % 60, secs % 60);
-            if h > 0 {
-                format!("{h}:{m:02}:{s:02}:{ff:02}")
-            } else {
-                format!("{m:02}:{s:02}:{ff:02}")
-            }
+            format!("{h:02}:{m:02}:{s:02}:{ff:02}")
         }
     }
 }
