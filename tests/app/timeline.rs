@@ -768,10 +768,10 @@ fn dragging_the_end_marker_sets_the_length_in_one_undo_step_and_the_ruler_counts
     );
 
     use flexmogen::app::timeline_widget::{format_frame, TimeUnit};
-    assert_eq!(format_frame(130, 30, TimeUnit::Timecode), "00:04:10");
+    assert_eq!(format_frame(130, 30, TimeUnit::Timecode), "00:00:04:10");
     assert_eq!(
         format_frame(30 * 3600 + 5, 30, TimeUnit::Timecode),
-        "1:00:00:05"
+        "01:00:00:05"
     );
     assert_eq!(format_frame(45, 30, TimeUnit::Seconds), "1.5 s");
     for _ in 0..2 {
