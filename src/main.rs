@@ -161,6 +161,18 @@ enum DataCommand {
         #[arg(long, value_delimiter = ',')]
         withhold_styles: Vec<String>,
     },
+    /// Write what a model was trained on (`vocabulary.json`: actions with their captions, manners,
+    /// and the similarity below which a prompt is outside them) into its folder.
+    Vocabulary {
+        /// The built data the model was trained on.
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long)]
+        model: PathBuf,
+        /// Only clips of these Bandai datasets (1, 2) count; default all in the build.
+        #[arg(long, value_delimiter = ',')]
+        datasets: Vec<u8>,
+    },
 }
 
 /// The authoring app on the demo project, offering to restore an autosave if the last session did
@@ -199,6 +211,8 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
     config.recovery_path = Some(recovery);
     config.state_path = Some(flexmogen::app::persist::default_path());
     config.open = cli.project.clone();
+    let paths = ModelPaths::under(&config.assets_dir);
+    config.vocabulary = Some((paths.model_dir, paths.text_dir));
     config.builtin_file_browser =
         std::env::var("FLEXMOGEN_FILE_BROWSER").is_ok_and(|v| v == "builtin");
     config.profile_ui = cli.profile_ui;
@@ -309,6 +323,11 @@ fn main() -> ExitCode {
                 out,
                 withhold_styles,
             } => cli::data_build(&src, &out, &withhold_styles),
+            DataCommand::Vocabulary {
+                data,
+                model,
+                datasets,
+            } => cli::data_vocabulary(&data, &model, &datasets),
         },
     };
     match result {

@@ -40,6 +40,7 @@ pub enum UICommand {
     /// Show the previous take in place of the current one (A/B), and back.
     CompareTakes,
     ShowShortcuts,
+    AboutModel,
 }
 
 /// Which top-level menu a command is listed in.
@@ -54,7 +55,7 @@ pub enum Menu {
 
 impl UICommand {
     /// Every command, in menu order.
-    pub const ALL: [UICommand; 27] = [
+    pub const ALL: [UICommand; 28] = [
         UICommand::New,
         UICommand::Open,
         UICommand::Save,
@@ -82,6 +83,7 @@ impl UICommand {
         UICommand::GoToStart,
         UICommand::GoToEnd,
         UICommand::ShowShortcuts,
+        UICommand::AboutModel,
     ];
 
     /// Menu text.
@@ -116,6 +118,7 @@ impl UICommand {
             UICommand::Generate => "Generate",
             UICommand::CompareTakes => "Compare with the previous take (A/B)",
             UICommand::ShowShortcuts => "Keyboard shortcuts",
+            UICommand::AboutModel => "About this model…",
         }
     }
 
@@ -127,7 +130,7 @@ impl UICommand {
             CycleTimeUnit | ToggleSnap | FrameViewport | CompareTakes => Menu::View,
             PlayPause | StepBack | StepForward | StepBack10 | StepForward10 | GoToStart
             | GoToEnd => Menu::Playback,
-            ShowShortcuts => Menu::Help,
+            ShowShortcuts | AboutModel => Menu::Help,
         }
     }
 

@@ -237,6 +237,7 @@ impl Studio {
                 self.generation.start(&self.compiled, now, notify);
             }
             UICommand::ShowShortcuts => self.modal = Some(ModalState::Shortcuts),
+            UICommand::AboutModel => self.modal = Some(ModalState::AboutModel),
         }
     }
 

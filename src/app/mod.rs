@@ -21,6 +21,7 @@ pub mod library;
 mod panels;
 pub mod persist;
 pub mod profile;
+pub mod prompt_check;
 mod tasks;
 pub mod timeline_widget;
 pub mod view3d;
@@ -69,6 +70,9 @@ pub struct AppConfig {
     /// Where recent projects, imported styles and view settings persist (`persist`); `None`: not
     /// kept.
     pub state_path: Option<PathBuf>,
+    /// Where the About box and the inspector's prompt check read what the model was trained on
+    /// (`vocabulary.json` beside the weights, and the text encoder); `None`: no check.
+    pub vocabulary: Option<(PathBuf, PathBuf)>,
     /// Use the app's own file browser for every file dialog, never the desktop's
     /// (`FLEXMOGEN_FILE_BROWSER=builtin`; tests). Without it, the app switches to its own browser the
     /// first time the desktop's dialog is missing.
@@ -89,6 +93,7 @@ impl AppConfig {
             open: None,
             state_path: None,
             builtin_file_browser: false,
+            vocabulary: None,
         }
     }
 }
@@ -172,6 +177,7 @@ pub enum ModalState {
     Recovery(Box<Recovered>),
     Unsaved(Guarded),
     Shortcuts,
+    AboutModel,
     /// The app's own file browser (no desktop portal).
     Files(Box<file_browser::FileBrowser>),
 }
@@ -218,6 +224,10 @@ pub struct Studio {
     pub library: StyleLibrary,
     pub generation: GenerationController,
     pub status: StatusLog,
+    /// Each prompt's nearest trained action (`prompt_check`).
+    pub prompts: prompt_check::PromptCheck,
+    /// The model and text encoder folders it starts on, once the window exists to be woken.
+    vocabulary_paths: Option<(PathBuf, PathBuf)>,
     /// Errors on screen as toasts, oldest first.
     pub toasts: Vec<Toast>,
     pub modal: Option<ModalState>,
@@ -295,6 +305,8 @@ impl Studio {
             generation: GenerationController::new(config.backend),
             status: StatusLog::default(),
             toasts: Vec::new(),
+            prompts: prompt_check::PromptCheck::none(),
+            vocabulary_paths: config.vocabulary,
             modal: config.recovered.map(|r| ModalState::Recovery(Box::new(r))),
             recent: Vec::new(),
             recent_folders: Vec::new(),
@@ -352,6 +364,11 @@ impl Studio {
         s
     }
 
+    /// Where `prompt` falls among the trained actions, if the check has placed it.
+    pub fn prompts_placed(&self, prompt: &str) -> Option<&crate::model::vocabulary::Nearest> {
+        self.prompts.placed(prompt)
+    }
+
     pub fn timeline(&self) -> &Timeline {
         self.editor.timeline()
     }
@@ -405,6 +422,9 @@ impl Studio {
             let dir = self.assets_dir.join("styles");
             let wake = self.wake();
             self.library.scan_shipped(dir, wake);
+            if let Some((model, text)) = self.vocabulary_paths.take() {
+                self.prompts = prompt_check::PromptCheck::start(model, text, self.notify());
+            }
             let w = ui.available_width();
             TimelineWidget::fit(&mut self.view, self.editor.timeline(), w);
             // With auto-regenerate on, the opened document is generated right away.
@@ -526,6 +546,7 @@ impl Studio {
 
     fn poll_background(&mut self, now: f64) {
         self.persist_state();
+        self.prompts.poll();
         let notify = self.notify();
         self.generation.poll(&self.compiled, now, notify);
         if self.pending_export.is_some() && !self.generation.is_running() {

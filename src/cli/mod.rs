@@ -183,6 +183,21 @@ pub fn data_check(src: &Path, json: bool) -> anyhow::Result<()> {
 }
 
 /// `flexmogen data build`: the training feature store.
+pub fn data_vocabulary(data: &Path, model: &Path, datasets: &[u8]) -> anyhow::Result<()> {
+    let text = flexmogen::model::assets_dir().join("text_encoder");
+    let v = flexmogen::train::vocabulary::write(data, datasets, &text, model)?;
+    println!(
+        "{}: {} actions, {} manners; outside below {}",
+        model
+            .join(flexmogen::model::vocabulary::VOCABULARY_FILE)
+            .display(),
+        v.actions.len(),
+        v.manners.len(),
+        v.calibration
+    );
+    Ok(())
+}
+
 pub fn data_build(src: &Path, out: &Path, withhold_styles: &[String]) -> anyhow::Result<()> {
     let r = flexmogen::train::data_build::build_withholding(src, out, withhold_styles)?;
     println!("{}", serde_json::to_string_pretty(&r)?);

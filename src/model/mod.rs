@@ -10,6 +10,7 @@ pub mod rng;
 pub mod style;
 pub mod text;
 pub mod vae;
+pub mod vocabulary;
 pub mod weights;
 
 pub use config::{ModelConfig, Schedule, STYLE_SLOTS, TEXT_DIM};

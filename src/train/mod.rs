@@ -14,3 +14,4 @@ pub mod manner;
 pub mod metrics;
 pub mod runner;
 pub mod stages;
+pub mod vocabulary;

@@ -10,5 +10,6 @@ mod cli_inspect;
 mod export;
 mod files;
 mod generation;
+mod model_info;
 mod timeline;
 mod worker_backend;

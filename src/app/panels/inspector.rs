@@ -36,6 +36,7 @@ impl Studio {
                 clip_grid(ui, doc, &self.library, lane, clip, tx);
                 if let ClipRef::Text(t) = clip {
                     prompt_editor(ui, &mut self.inspector_prompt, t, tx);
+                    prompt_place(ui, self.prompts.place(&t.prompt));
                 }
                 if let LaneId::Part(p) = lane {
                     ui.label(
@@ -227,6 +228,30 @@ fn style_rows(
         tx,
     );
     ui.end_row();
+}
+
+/// Where the prompt falls among the trained actions: the nearest and its similarity, in red when it
+/// is outside them (the model will perform the nearest action it knows, or something between).
+fn prompt_place(ui: &mut Ui, place: Option<&crate::model::vocabulary::Nearest>) {
+    let Some(n) = place else {
+        return;
+    };
+    let line = format!(
+        "Nearest trained action: {} ({:.2}, like \"{}\")",
+        n.action, n.similarity, n.caption
+    );
+    if n.outside {
+        ui.label(
+            RichText::new(format!(
+                "Outside what this model was trained on. {line}. Help > About this model lists \
+                 what it knows."
+            ))
+            .color(super::ERROR_RED)
+            .small(),
+        );
+    } else {
+        ui.label(RichText::new(line).weak().small());
+    }
 }
 
 /// The prompt is edited in a draft (`slot`, keyed by clip) and sent as one edit on Enter or when

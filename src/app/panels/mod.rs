@@ -272,15 +272,24 @@ impl Studio {
                 .small(),
             );
         });
+        let mut marks = crate::app::timeline_widget::ClipMarks {
+            missing_files: &self.missing_references,
+            unknown_prompts: Default::default(),
+        };
+        for c in self
+            .editor
+            .timeline()
+            .text_tracks()
+            .iter()
+            .flat_map(|t| &t.clips)
+        {
+            if self.prompts.place(&c.prompt).is_some_and(|n| n.outside) {
+                marks.unknown_prompts.insert(c.id);
+            }
+        }
         let doc = self.editor.timeline();
-        self.timeline_ui.show(
-            ui,
-            doc,
-            &mut self.view,
-            &self.library,
-            &self.missing_references,
-            tx,
-        );
+        self.timeline_ui
+            .show(ui, doc, &mut self.view, &self.library, &marks, tx);
     }
 
     fn viewport_panel(&mut self, ui: &mut Ui) {

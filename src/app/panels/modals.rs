@@ -107,6 +107,51 @@ impl Studio {
                     self.modal = None;
                 }
             }
+            Some(ModalState::AboutModel) => {
+                let r = egui::Modal::new(egui::Id::unique("about model modal")).show(&ctx, |ui| {
+                    ui.set_width(520.0);
+                    ui.heading("About this model");
+                    ui.label(RichText::new(self.generation.backend_name()).weak());
+                    if let Some(s) = self.generation.backend_status() {
+                        ui.label(RichText::new(s).weak().small());
+                    }
+                    ui.add_space(6.0);
+                    match &self.prompts.vocabulary {
+                        Some(v) => {
+                            ui.label(RichText::new("Trained actions").strong());
+                            for a in &v.actions {
+                                ui.label(format!("{}  ·  e.g. \"{}\"", a.name, a.captions[0]));
+                            }
+                            ui.add_space(6.0);
+                            ui.label(RichText::new("Trained manners").strong());
+                            ui.label(v.manners.join(", "));
+                            ui.add_space(6.0);
+                            ui.label(
+                                RichText::new(format!(
+                                    "A prompt counts as outside these actions below a {}.",
+                                    v.calibration
+                                ))
+                                .small(),
+                            );
+                        }
+                        None => {
+                            let why = self
+                                .prompts
+                                .unavailable
+                                .clone()
+                                .unwrap_or_else(|| "loading…".into());
+                            ui.label(format!(
+                                "What the model was trained on is not known: {why}."
+                            ));
+                        }
+                    }
+                    ui.add_space(8.0);
+                    ui.button("Close").clicked()
+                });
+                if r.should_close() || r.inner {
+                    self.modal = None;
+                }
+            }
             Some(ModalState::Files(_)) | None => {}
         }
     }

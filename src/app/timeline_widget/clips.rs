@@ -41,12 +41,17 @@ impl ClipItem<'_> {
 const MISSING_FILL: Color32 = Color32::from_rgb(120, 30, 36);
 
 fn is_missing(cx: &Ctx, clip: &ClipRef<'_>) -> bool {
+    let missing = cx.marks.missing_files;
     match clip {
         ClipRef::Style(c) => {
-            !cx.missing.is_empty() && cx.missing.contains(&cx.doc.resolve_reference(&c.reference))
+            !missing.is_empty() && missing.contains(&cx.doc.resolve_reference(&c.reference))
         }
         ClipRef::Text(_) => false,
     }
+}
+
+fn is_unknown(cx: &Ctx, clip: &ClipRef<'_>) -> bool {
+    matches!(clip, ClipRef::Text(t) if cx.marks.unknown_prompts.contains(&t.id))
 }
 
 impl TimelineWidget {
@@ -71,9 +76,13 @@ impl TimelineWidget {
         );
         let cid = cx.id.with(("clip", clip.id()));
         let resp = ui.interact(rect.intersect(lay.lanes_rect), cid, Sense::click_and_drag());
-        let missing = is_missing(cx, &clip);
-        let access = if missing {
+        let access = if is_missing(cx, &clip) {
             format!("{} (file missing)", clip_access_label(row.lane, &clip))
+        } else if is_unknown(cx, &clip) {
+            format!(
+                "{} (outside the trained actions)",
+                clip_access_label(row.lane, &clip)
+            )
         } else {
             clip_access_label(row.lane, &clip)
         };
@@ -244,8 +253,11 @@ impl TimelineWidget {
         }
         let painter = ui.painter_at(lanes_rect);
         painter.rect_filled(crect, CornerRadius::same(5), fill);
+        let unknown = is_unknown(cx, &item.clip);
         let stroke = if item.selected {
             Stroke::new(2.0, Color32::WHITE)
+        } else if unknown {
+            Stroke::new(2.0, Color32::from_rgb(255, 110, 100))
         } else {
             Stroke::new(1.0, Color32::from_black_alpha(120))
         };
@@ -271,6 +283,8 @@ impl TimelineWidget {
                 Align2::LEFT_CENTER,
                 if missing {
                     format!("missing: {}", clip_label(&item.clip))
+                } else if unknown {
+                    format!("{} (not a trained action)", clip_label(&item.clip))
                 } else {
                     clip_label(&item.clip)
                 },

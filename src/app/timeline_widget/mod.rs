@@ -145,13 +145,21 @@ pub struct TimelineWidget {
     file_targets: Vec<(Rect, LaneId, Mapping)>,
 }
 
+/// Clips that need the user's attention, as the app found them.
+pub struct ClipMarks<'a> {
+    /// Style clips' files that are missing (resolved paths).
+    pub missing_files: &'a std::collections::HashSet<std::path::PathBuf>,
+    /// Text clips whose prompt is outside what the model was trained on.
+    pub unknown_prompts: std::collections::HashSet<ClipId>,
+}
+
 /// What the parts of one frame of the widget share: the document and where commands go, the
 /// layout, and the painter.
 struct Ctx<'a> {
     doc: &'a Timeline,
     library: &'a StyleLibrary,
-    /// Style clips' files that are missing (resolved paths): such clips are marked.
-    missing: &'a std::collections::HashSet<std::path::PathBuf>,
+    /// Clips drawn as needing attention.
+    marks: &'a ClipMarks<'a>,
     tx: &'a Sender<AppCommand>,
     /// Base of every egui id of the widget (`id.with(...)`).
     id: Id,
@@ -239,7 +247,7 @@ impl TimelineWidget {
         doc: &Timeline,
         view: &mut TimelineView,
         library: &StyleLibrary,
-        missing: &std::collections::HashSet<std::path::PathBuf>,
+        marks: &ClipMarks<'_>,
         tx: &Sender<AppCommand>,
     ) {
         let lanes = doc.lanes();
@@ -259,7 +267,7 @@ impl TimelineWidget {
         let cx = Ctx {
             doc,
             library,
-            missing,
+            marks,
             tx,
             id,
             fps,

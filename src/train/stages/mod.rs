@@ -365,7 +365,10 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         },
     )?;
     if stage == Stage::Sam {
-        export_model(&b.varmap, &o.config, &o.run.join("model"), &summary)?;
+        let dir = o.run.join("model");
+        export_model(&b.varmap, &o.config, &dir, &summary)?;
+        // What it was trained on, for the app's About box and its unknown-prompt marks.
+        super::vocabulary::write(&o.data, &[], &o.text_dir, &dir)?;
     }
     Ok(summary)
 }
