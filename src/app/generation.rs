@@ -137,6 +137,9 @@ impl Progress {
 struct Running {
     handle: JobHandle<GenerationEvent>,
     started: f64,
+    /// Wall clock at the start, for the job timings of `--profile-ui`.
+    wall: std::time::Instant,
+    range: Option<Range<u32>>,
     compiled: CompiledTimeline,
     progress: Option<Progress>,
 }
@@ -163,6 +166,9 @@ pub struct GenerationController {
     takes: std::collections::VecDeque<(CompiledTimeline, Arc<Motion>)>,
     /// The viewport shows the previous take instead of the current one.
     pub comparing: bool,
+    /// Every finished job: wall seconds from start to result, frames, and the range it regenerated
+    /// (`None`: all of it). Read by `--profile-ui`.
+    pub job_times: Vec<(f64, u32, Option<Range<u32>>)>,
 }
 
 /// Takes kept for undo and A/B (a 2,000-frame take is about 1.3 MB).
@@ -184,6 +190,7 @@ impl GenerationController {
             jobs_started: 0,
             takes: Default::default(),
             comparing: false,
+            job_times: Vec::new(),
         }
     }
 
@@ -328,6 +335,8 @@ impl GenerationController {
         self.running = Some(Running {
             handle,
             started: now,
+            wall: std::time::Instant::now(),
+            range: self.last_range.clone(),
             compiled: compiled.clone(),
             progress: None,
         });
@@ -373,6 +382,11 @@ impl GenerationController {
                 }
                 Ok(GenerationEvent::Finished(m)) => {
                     let r = self.running.take().expect("running");
+                    self.job_times.push((
+                        r.wall.elapsed().as_secs_f64(),
+                        r.compiled.frames,
+                        r.range.clone(),
+                    ));
                     self.keep(&r.compiled, &m);
                     self.show_result(r.compiled, m);
                     return true;

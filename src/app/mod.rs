@@ -422,9 +422,7 @@ impl Studio {
             let dir = self.assets_dir.join("styles");
             let wake = self.wake();
             self.library.scan_shipped(dir, wake);
-            if let Some((model, text)) = self.vocabulary_paths.take() {
-                self.prompts = prompt_check::PromptCheck::start(model, text, self.notify());
-            }
+
             let w = ui.available_width();
             TimelineWidget::fit(&mut self.view, self.editor.timeline(), w);
             // With auto-regenerate on, the opened document is generated right away.
@@ -493,6 +491,12 @@ impl Studio {
             if now >= q {
                 if self.profile_ui {
                     eprintln!("{}", self.profile.report());
+                    for (secs, frames, range) in &self.generation.job_times {
+                        let what = range
+                            .as_ref()
+                            .map_or("all".to_string(), |r| format!("{}..{}", r.start, r.end));
+                        eprintln!("generation job: {secs:.3} s wall, {frames} frames, {what}");
+                    }
                 }
                 self.quit_after = None;
                 self.allow_close = true;
@@ -546,6 +550,16 @@ impl Studio {
 
     fn poll_background(&mut self, now: f64) {
         self.persist_state();
+        // The prompt check loads its own text encoder and embeds every training caption (about a
+        // second of both cores): it starts once no generation is running or due, so it does not
+        // slow the first take.
+        if self.vocabulary_paths.is_some()
+            && !self.generation.is_running()
+            && self.generation.pending_in(now).is_none()
+        {
+            let (model, text) = self.vocabulary_paths.take().expect("checked");
+            self.prompts = prompt_check::PromptCheck::start(model, text, self.notify());
+        }
         self.prompts.poll();
         let notify = self.notify();
         self.generation.poll(&self.compiled, now, notify);

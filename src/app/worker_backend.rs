@@ -1,8 +1,9 @@
 //! The real generation backend: the inference [`Worker`] behind the app's [`GenerationBackend`].
 //! Loading the model and the text encoder takes seconds, so it happens on a thread at startup; jobs
 //! started meanwhile wait for it on their forwarding thread, never on the UI thread. Each job gets a
-//! small forwarding thread that turns worker events into the app's and keeps the last result's
-//! latent, so a later partial regeneration can inpaint around the edited range.
+//! small forwarding thread that turns worker events into the app's and keeps the latents of the last
+//! few results, so a later partial regeneration can inpaint around the edited range, also after an
+//! undo brought an earlier take back.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,6 +19,9 @@ use crate::inference::worker::{JobEvent, PreviewEvery, Regenerate, Worker};
 use crate::model::text::TextEncoder;
 use crate::motion::Motion;
 
+/// Latents kept for inpainting (a 2,000-frame take's is 500 × 32 floats).
+const KEPT_LATENTS: usize = 8;
+
 enum Load {
     Loading,
     Ready(Arc<Worker>),
@@ -29,8 +33,9 @@ struct Shared {
     ready: Condvar,
     /// One-line state for the UI ("loading model…", the weights in use, or why it failed).
     status: Mutex<String>,
-    /// The last finished result and its latent, for inpainting.
-    last: Mutex<Option<(Arc<Motion>, Tensor)>>,
+    /// Recent finished results and their latents, newest first, for inpainting (as many as the app
+    /// keeps takes).
+    last: Mutex<std::collections::VecDeque<(Arc<Motion>, Tensor)>>,
 }
 
 /// Where the model and the text encoder are loaded from.
@@ -61,7 +66,7 @@ impl WorkerBackend {
             load: Mutex::new(Load::Loading),
             ready: Condvar::new(),
             status: Mutex::new("loading model…".into()),
-            last: Mutex::new(None),
+            last: Mutex::new(Default::default()),
         });
         let s = shared.clone();
         std::thread::spawn(move || {
@@ -91,7 +96,7 @@ impl WorkerBackend {
                 load: Mutex::new(Load::Ready(Arc::new(worker))),
                 ready: Condvar::new(),
                 status: Mutex::new(status.into()),
-                last: Mutex::new(None),
+                last: Mutex::new(Default::default()),
             }),
         }
     }
@@ -162,7 +167,7 @@ impl GenerationBackend for WorkerBackend {
             job.preview_every = PreviewEvery::Interval(Duration::from_millis(ms));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
-                if let Some((m, latent)) = last.as_ref().filter(|(m, _)| Arc::ptr_eq(m, prev)) {
+                if let Some((m, latent)) = last.iter().find(|(m, _)| Arc::ptr_eq(m, prev)) {
                     if m.num_frames() == request.compiled.frames as usize {
                         job.regenerate = Some(Regenerate {
                             frames: range.start as usize..range.end as usize,
@@ -186,7 +191,9 @@ impl GenerationBackend for WorkerBackend {
                     }),
                     JobEvent::Done { motion, latent } => {
                         let m = Arc::new(motion);
-                        *shared.last.lock().expect("last lock") = Some((m.clone(), latent));
+                        let mut last = shared.last.lock().expect("last lock");
+                        last.push_front((m.clone(), latent));
+                        last.truncate(KEPT_LATENTS);
                         return send(GenerationEvent::Finished(m));
                     }
                     JobEvent::Failed(e) => return send(GenerationEvent::Failed(e.to_string())),
