@@ -408,6 +408,10 @@ pub struct GuidedDenoiser<'a> {
     chunk: Option<usize>,
     plans: PlanCache,
     threads: usize,
+    /// Inpainting: the tokens being regenerated and the latent pinned everywhere else. Only they
+    /// and a halo of `layers × window` tokens each side are evaluated, since nothing farther reaches
+    /// them and every other token's x̂0 is the pinned latent anyway.
+    active: Option<(std::ops::Range<usize>, Tensor)>,
 }
 
 impl<'a> GuidedDenoiser<'a> {
@@ -434,7 +438,14 @@ impl<'a> GuidedDenoiser<'a> {
             chunk,
             plans: PlanCache::default(),
             threads: super::compute_threads(),
+            active: None,
         })
+    }
+
+    /// Evaluate only around `tokens` (inpainting: the rest is pinned to `pinned`, `(1, N, C)`).
+    pub fn with_active(mut self, tokens: std::ops::Range<usize>, pinned: Tensor) -> Self {
+        self.active = Some((tokens, pinned));
+        self
     }
 
     /// Spread each step over `threads` threads (default [`super::compute_threads`]; 1 = one pass
@@ -452,6 +463,27 @@ impl<'a> GuidedDenoiser<'a> {
 
 impl X0Predictor for GuidedDenoiser<'_> {
     fn predict_x0(&self, z_t: &Tensor, t: usize) -> std::result::Result<Tensor, InferenceError> {
+        let n = z_t.dim(1)?;
+        if let Some((r, pinned)) = &self.active {
+            let halo = self.den.layers.len() * self.den.window;
+            let (a, b) = (r.start.saturating_sub(halo), (r.end + halo).min(n));
+            if b > a && b - a < n {
+                let rows = forward_chunked(
+                    self.den,
+                    &z_t.narrow(1, a, b - a)?,
+                    t,
+                    &self.prep.narrow(a, b - a)?,
+                    self.chunk,
+                    &self.plans,
+                    self.threads,
+                )?;
+                let x = self
+                    .guidance
+                    .combine(&rows, self.has_content, self.has_style)?;
+                let parts = [pinned.narrow(1, 0, a)?, x, pinned.narrow(1, b, n - b)?];
+                return Ok(Tensor::cat(&parts, 1)?);
+            }
+        }
         let rows = forward_chunked(
             self.den,
             z_t,

@@ -204,6 +204,9 @@ pub struct SampleOptions {
     /// Weight of the training-free manner term ([`manner`]): 0 = off, 1 = the predicted motion's
     /// posture statistics moved all the way to the reference's after every step.
     pub manner_weight: f32,
+    /// Inpainting evaluates the denoiser only over the regenerated tokens and their halo (the
+    /// result is the same up to float rounding); `false` runs every token (the reference path).
+    pub inpaint_window: bool,
 }
 
 impl Default for SampleOptions {
@@ -214,6 +217,7 @@ impl Default for SampleOptions {
             chunk_tokens: Some(1024),
             decode_chunk_tokens: 512,
             manner_weight: 0.0,
+            inpaint_window: true,
         }
     }
 }
@@ -468,13 +472,20 @@ impl Model {
         cancel: &dyn Fn() -> bool,
     ) -> Result<Tensor, InferenceError> {
         cond.check(&self.config)?;
-        let g = GuidedDenoiser::new(
+        let mut g = GuidedDenoiser::new(
             &self.nets.denoiser,
             cond,
             opts.guidance,
             opts.chunk_tokens,
             &self.device,
         )?;
+        if let Some(ip) = inpaint.filter(|_| opts.inpaint_window) {
+            let first = ip.keep.iter().position(|&k| !k);
+            let last = ip.keep.iter().rposition(|&k| !k);
+            if let (Some(f), Some(l)) = (first, last) {
+                g = g.with_active(f..l + 1, ip.latent.clone());
+            }
+        }
         let m = manner::MannerGuided {
             inner: &g,
             vae: &self.nets.vae,

@@ -338,3 +338,52 @@ fn keep_mask_widens_to_whole_tokens() {
     );
     assert_eq!(keep_mask(3, &(0..12), 4), vec![false; 3]);
 }
+
+#[test]
+fn windowed_inpainting_matches_the_full_pass() {
+    // A sequence much longer than the regenerated range plus its halo (layers × window tokens).
+    let model = Model::random(&ModelConfig::tiny(), 5, &Device::Cpu).unwrap();
+    let frames = 800;
+    let mut cond = model.conditions(frames);
+    let tokens = cond.tokens;
+    let text: Vec<f32> = (0..model.config.text_dim)
+        .map(|i| (i as f32 * 0.1).sin())
+        .collect();
+    cond.set_text(0..tokens, &text);
+    let mut opts = flexmogen::inference::SampleOptions::default();
+    opts.ddim.steps = 4;
+    let prev = model
+        .sample_inpaint(&cond, &opts, None, &mut |_| {}, &|| false)
+        .unwrap();
+    let keep: Vec<bool> = (0..tokens).map(|k| !(90..100).contains(&k)).collect();
+    let ip = flexmogen::inference::Inpaint {
+        latent: &prev,
+        keep: &keep,
+    };
+    opts.ddim.seed = 9;
+    let windowed = model
+        .sample_inpaint(&cond, &opts, Some(&ip), &mut |_| {}, &|| false)
+        .unwrap();
+    opts.inpaint_window = false;
+    let full = model
+        .sample_inpaint(&cond, &opts, Some(&ip), &mut |_| {}, &|| false)
+        .unwrap();
+    let d = (windowed - &full)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(d < 1e-4, "windowed and full inpainting differ by {d}");
+    let changed = (full - &prev)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(changed > 1e-3, "the range was regenerated");
+}
