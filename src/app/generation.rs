@@ -50,7 +50,18 @@ pub trait GenerationBackend: Send {
         None
     }
     fn start(&mut self, request: GenerationRequest, notify: Notify) -> JobHandle<GenerationEvent>;
+    /// The latent of a take this backend finished (shape, values), saved beside the take so that a
+    /// partial regeneration after reopening inpaints around it.
+    fn latent_of(&self, _take: &Arc<Motion>) -> Option<TakeLatent> {
+        None
+    }
+    /// A take generated earlier (reopened) and its latent: later partial regenerations inpaint
+    /// around it, so the rest of the take stays as it was.
+    fn adopt(&mut self, _take: &Arc<Motion>, _latent: TakeLatent) {}
 }
+
+/// A take's latent outside any tensor library: `(1, tokens, channels)` and its values.
+pub type TakeLatent = (Vec<usize>, Vec<f32>);
 
 /// Pretends to denoise: `steps` ticks of `step_time` on a thread, rest poses of the model skeleton as
 /// "previews" and result. For exercising the UI (`--simulate-generation`) and in tests; labelled as
@@ -229,6 +240,11 @@ impl GenerationController {
         }
     }
 
+    /// The backend's latent of `take`, if it has it.
+    pub fn latent_of(&self, take: &Arc<Motion>) -> Option<TakeLatent> {
+        self.backend.latent_of(take)
+    }
+
     /// The finished result when it was generated from exactly `compiled` (what a save keeps).
     pub fn current_take(&self, compiled: &CompiledTimeline) -> Option<Arc<Motion>> {
         match (&self.finished, &self.result) {
@@ -239,7 +255,15 @@ impl GenerationController {
 
     /// A take generated earlier from `compiled` (a project's saved take) becomes the result, as if
     /// it had just finished: nothing pending or running regenerates it.
-    pub fn adopt(&mut self, compiled: &CompiledTimeline, motion: Arc<Motion>) {
+    pub fn adopt(
+        &mut self,
+        compiled: &CompiledTimeline,
+        motion: Arc<Motion>,
+        latent: Option<TakeLatent>,
+    ) {
+        if let Some(l) = latent {
+            self.backend.adopt(&motion, l);
+        }
         if let Some(r) = self.running.take() {
             r.handle.cancel();
         }

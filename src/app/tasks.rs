@@ -104,17 +104,22 @@ impl Studio {
         }
         let snapshot = Box::new(self.editor.timeline().clone());
         let dir = project::project_dir_of(&path);
-        let take = self
-            .generation
-            .current_take(&self.compiled)
-            .map(|m| (m, project::fingerprint(&self.compiled, Some(&dir))));
+        let take = self.generation.current_take(&self.compiled).map(|m| {
+            let latent = self.generation.latent_of(&m);
+            (m, project::fingerprint(&self.compiled, Some(&dir)), latent)
+        });
         self.spawn_task(move || {
             let result = project::save(&path, &snapshot).map_err(|e| e.to_string());
             let take = match (&result, take) {
-                (Ok(()), Some((m, conditions))) => Some(
-                    project::save_take(&project::take_path(&path), &m, &conditions)
-                        .map(|()| m.num_frames())
-                        .map_err(|e| e.to_string()),
+                (Ok(()), Some((m, conditions, latent))) => Some(
+                    project::save_take(
+                        &project::take_path(&path),
+                        &m,
+                        &conditions,
+                        latent.as_ref(),
+                    )
+                    .map(|()| m.num_frames())
+                    .map_err(|e| e.to_string()),
                 ),
                 _ => None,
             };
@@ -141,7 +146,9 @@ impl Studio {
                 let now = project::fingerprint(&self.compiled, Some(&dir));
                 if t.conditions == now && t.motion.num_frames() == self.compiled.frames as usize {
                     let frames = t.motion.num_frames();
-                    self.generation.adopt(&self.compiled, Arc::new(t.motion));
+                    let t = *t;
+                    self.generation
+                        .adopt(&self.compiled, Arc::new(t.motion), t.latent);
                     self.status
                         .info(format!("{opened} with its saved take ({frames} frames)."));
                 } else {

@@ -126,6 +126,22 @@ impl GenerationBackend for WorkerBackend {
         "FlexMoGen model (inference worker)"
     }
 
+    fn latent_of(&self, take: &Arc<Motion>) -> Option<super::generation::TakeLatent> {
+        let last = self.shared.last.lock().expect("last lock");
+        let (_, z) = last.iter().find(|(m, _)| Arc::ptr_eq(m, take))?;
+        let values = z.flatten_all().ok()?.to_vec1::<f32>().ok()?;
+        Some((z.dims().to_vec(), values))
+    }
+
+    fn adopt(&mut self, take: &Arc<Motion>, (shape, values): super::generation::TakeLatent) {
+        let Ok(z) = Tensor::from_vec(values, shape.as_slice(), &candle_core::Device::Cpu) else {
+            return;
+        };
+        let mut last = self.shared.last.lock().expect("last lock");
+        last.push_front((take.clone(), z));
+        last.truncate(KEPT_LATENTS);
+    }
+
     fn status(&self) -> Option<String> {
         Some(self.shared.status.lock().expect("status lock").clone())
     }
@@ -167,8 +183,13 @@ impl GenerationBackend for WorkerBackend {
             job.preview_every = PreviewEvery::Interval(Duration::from_millis(ms));
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
+                let cfg = &worker.model().config;
+                let tokens = (request.compiled.frames as usize).div_ceil(cfg.frames_per_token);
+                let shape = [1, tokens, cfg.latent_dim()];
                 if let Some((m, latent)) = last.iter().find(|(m, _)| Arc::ptr_eq(m, prev)) {
-                    if m.num_frames() == request.compiled.frames as usize {
+                    // A latent read back from a take file must fit this model before it is used.
+                    if m.num_frames() == request.compiled.frames as usize && latent.dims() == shape
+                    {
                         job.regenerate = Some(Regenerate {
                             frames: range.start as usize..range.end as usize,
                             latent: latent.clone(),

@@ -75,3 +75,55 @@ fn demo_timeline_generates_and_regenerates_a_range() {
         }
     }
 }
+
+/// A take saved with its latent and adopted by a fresh backend (a reopened project) is inpainted
+/// around an edit, not generated again from scratch.
+#[test]
+fn a_reopened_take_keeps_its_frames_outside_an_edit() {
+    let spawn = || {
+        let model = Model::random(&ModelConfig::tiny(), 1, &Device::Cpu).unwrap();
+        WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText::default()), "tiny")
+    };
+    let mut backend = spawn();
+    let mut tl = Timeline::demo();
+    tl.set_project_dir(Some(PathBuf::from(env!("CARGO_MANIFEST_DIR"))));
+    let mut compiled = tl.compile();
+    compiled.sampler.steps = 4;
+    let request = |range, previous, seed| {
+        let mut compiled = compiled.clone();
+        compiled.sampler.seed = seed;
+        GenerationRequest {
+            compiled,
+            range,
+            previous,
+        }
+    };
+    let (_, _, first) = run(&mut backend, request(None, None, 1));
+    let latent = backend
+        .latent_of(&first)
+        .expect("the backend has the take's latent");
+
+    // Saved and read back, as a project's take file does.
+    let dir = tempfile::tempdir().unwrap();
+    let path = flexmogen::timeline::project::take_path(&dir.path().join("p.json"));
+    flexmogen::timeline::project::save_take(&path, &first, "c", Some(&latent)).unwrap();
+    let saved = flexmogen::timeline::project::load_take(&path)
+        .unwrap()
+        .unwrap();
+    let reopened = Arc::new(saved.motion);
+    let mut fresh = spawn();
+    fresh.adopt(&reopened, saved.latent.unwrap());
+    // Another seed: only the inpainting can keep frames far from the edit as they were.
+    let (_, _, second) = run(
+        &mut fresh,
+        request(Some(200..240), Some(reopened.clone()), 2),
+    );
+    for f in 0..150 {
+        for (a, b) in first.rotations(f).iter().zip(second.rotations(f)) {
+            assert!(
+                a.abs_diff_eq(*b, 1e-4) || a.abs_diff_eq(-*b, 1e-4),
+                "frame {f}"
+            );
+        }
+    }
+}

@@ -67,6 +67,9 @@ pub struct SavedTake {
     pub motion: Motion,
     /// [`fingerprint`] of the conditions it was generated from.
     pub conditions: String,
+    /// The model's latent of it (shape, values), when the generator gave one: inpainting after an
+    /// edit keeps the rest of the take.
+    pub latent: Option<(Vec<usize>, Vec<f32>)>,
 }
 
 fn bytes_of(v: impl Iterator<Item = f32>) -> Vec<u8> {
@@ -74,7 +77,12 @@ fn bytes_of(v: impl Iterator<Item = f32>) -> Vec<u8> {
 }
 
 /// Writes the take atomically.
-pub fn save_take(path: &Path, motion: &Motion, conditions: &str) -> Result<(), ProjectError> {
+pub fn save_take(
+    path: &Path,
+    motion: &Motion,
+    conditions: &str,
+    latent: Option<&(Vec<usize>, Vec<f32>)>,
+) -> Result<(), ProjectError> {
     let invalid = |message: String| ProjectError::Invalid {
         path: path.to_path_buf(),
         message,
@@ -93,8 +101,14 @@ pub fn save_take(path: &Path, motion: &Motion, conditions: &str) -> Result<(), P
         (META_FPS.to_string(), motion.fps.to_string()),
         (META_JOINTS.to_string(), names.join(",")),
     ]);
-    let bytes = safetensors::serialize([("rotations", rv), ("translations", tv)], Some(meta))
-        .map_err(|e| invalid(e.to_string()))?;
+    let lat = latent.map(|(shape, v)| (shape.clone(), bytes_of(v.iter().copied())));
+    let mut views = vec![("rotations", rv), ("translations", tv)];
+    if let Some((shape, bytes)) = &lat {
+        let v = TensorView::new(Dtype::F32, shape.clone(), bytes)
+            .map_err(|e| invalid(e.to_string()))?;
+        views.push(("latent", v));
+    }
+    let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| invalid(e.to_string()))?;
     crate::io::write_atomic(path, &bytes)?;
     Ok(())
 }
@@ -181,9 +195,22 @@ pub fn load_take(path: &Path) -> Result<Option<SavedTake>, ProjectError> {
             .map(|t| Vec3::new(t[0], t[1], t[2]))
             .collect(),
     };
+    // A latent that is not a finite (1, tokens, channels) f32 tensor is left out: the take still
+    // shows, and the next edit regenerates it all.
+    let latent = st.tensor("latent").ok().and_then(|v| {
+        let shape = v.shape().to_vec();
+        let ok = v.dtype() == Dtype::F32 && shape.len() == 3 && shape[0] == 1;
+        let vals: Vec<f32> = v
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        (ok && vals.iter().all(|x| x.is_finite())).then_some((shape, vals))
+    });
     Ok(Some(SavedTake {
         motion,
         conditions: meta.get(META_CONDITIONS).cloned().unwrap_or_default(),
+        latent,
     }))
 }
 
@@ -209,8 +236,10 @@ mod tests {
         let mut m = Motion::rest(rig::skeleton(), 30.0, 5);
         m.rotations[7] = Quat::from_rotation_y(0.3);
         m.translations[0] = Vec3::new(0.1, 0.9, -2.0);
-        save_take(&p, &m, "conditions A").unwrap();
+        let latent = (vec![1, 2, 3], vec![0.5f32, -1.0, 2.0, 0.0, 1.5, 3.0]);
+        save_take(&p, &m, "conditions A", Some(&latent)).unwrap();
         let t = load_take(&p).unwrap().unwrap();
+        assert_eq!(t.latent.as_ref(), Some(&latent));
         assert_eq!(t.conditions, "conditions A");
         assert_eq!(t.motion.rotations, m.rotations);
         assert_eq!(t.motion.translations, m.translations);
