@@ -162,8 +162,16 @@ fn apply(bytes: &mut Vec<u8>, e: &Edit) {
     }
 }
 
+/// Cases per property: 5,000 in the suite; `PROPTEST_CASES=N` for a longer fuzzing run.
+fn cases() -> u32 {
+    std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(5000)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 5000, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: cases(), ..ProptestConfig::default() })]
 
     #[test]
     fn mangled_text_never_panics(edits in prop::collection::vec(edit(), 1..6)) {
@@ -182,6 +190,10 @@ proptest! {
                 let text = bvh::to_string(m, &clip.channels);
                 let again = bvh::parse(Path::new("again.bvh"), text.as_bytes());
                 prop_assert!(again.is_ok(), "{:?}", again.err());
+                // And onto the model skeleton: retargeted, or an error naming the file.
+                if let Err(e) = flexmogen::io::retarget::retarget(Path::new("mangled.bvh"), m) {
+                    prop_assert!(e.to_string().starts_with("mangled.bvh"), "{}", e);
+                }
             }
             Err(e) => {
                 let msg = e.to_string();
