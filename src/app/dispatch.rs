@@ -311,6 +311,7 @@ fn edit_name(e: &Edit) -> &'static str {
             "change the text tracks"
         }
         Edit::SetLoop { .. } => "set the loop",
+        Edit::SetLock { .. } => "change the locked frames",
         Edit::SetLength { .. } => "change the length",
         Edit::SetSampler(_) => "change the sampler",
     }

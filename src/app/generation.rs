@@ -22,6 +22,8 @@ pub struct GenerationRequest {
     pub range: Option<Range<u32>>,
     /// The last finished result, the context for a partial regeneration.
     pub previous: Option<Arc<Motion>>,
+    /// Frames of `previous` to keep exactly (the document's locks).
+    pub locked: Vec<Range<u32>>,
 }
 
 /// Reports of a job, in order; the last is `Finished`, `Failed` or `Cancelled`.
@@ -177,6 +179,8 @@ pub struct GenerationController {
     takes: std::collections::VecDeque<(CompiledTimeline, Arc<Motion>)>,
     /// The viewport shows the previous take instead of the current one.
     pub comparing: bool,
+    /// The document's locked frames: kept from the current take by every regeneration.
+    pub locks: Vec<Range<u32>>,
     /// Every finished job: wall seconds from start to result, frames, and the range it regenerated
     /// (`None`: all of it). Read by `--profile-ui`.
     pub job_times: Vec<(f64, u32, Option<Range<u32>>)>,
@@ -201,6 +205,7 @@ impl GenerationController {
             jobs_started: 0,
             takes: Default::default(),
             comparing: false,
+            locks: Vec::new(),
             job_times: Vec::new(),
         }
     }
@@ -347,10 +352,26 @@ impl GenerationController {
             }
             _ => None,
         };
+        // With locks, everything else regenerates around the current take (inpainting), also when
+        // the sampler changed.
+        let locking = !self.locks.is_empty()
+            && self
+                .result
+                .as_ref()
+                .is_some_and(|m| m.num_frames() == compiled.frames as usize);
+        let range = match range {
+            None if locking => Some(0..compiled.frames),
+            r => r,
+        };
         let request = GenerationRequest {
             compiled: compiled.clone(),
             range: range.clone(),
             previous: self.result.clone(),
+            locked: if locking {
+                self.locks.clone()
+            } else {
+                Vec::new()
+            },
         };
         self.last_range = range;
         self.last_error = None;

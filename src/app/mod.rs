@@ -700,6 +700,13 @@ impl Studio {
 
     /// Recompile; a change of conditions restarts generation (debounced, when auto is on).
     fn document_changed(&mut self, now: f64) {
+        self.generation.locks = self
+            .editor
+            .timeline()
+            .locks()
+            .iter()
+            .map(|&(a, b)| a..b)
+            .collect();
         let compiled = self
             .editor
             .timeline()

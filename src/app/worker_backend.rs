@@ -191,6 +191,11 @@ impl GenerationBackend for WorkerBackend {
                     if m.num_frames() == request.compiled.frames as usize && latent.dims() == shape
                     {
                         job.regenerate = Some(Regenerate {
+                            locked: request
+                                .locked
+                                .iter()
+                                .map(|r| r.start as usize..r.end as usize)
+                                .collect(),
                             frames: range.start as usize..range.end as usize,
                             latent: latent.clone(),
                         });
@@ -210,7 +215,19 @@ impl GenerationBackend for WorkerBackend {
                         steps: request.compiled.sampler.steps.max(1),
                         preview: Some(Arc::new(motion)),
                     }),
-                    JobEvent::Done { motion, latent } => {
+                    JobEvent::Done { mut motion, latent } => {
+                        if let Some(prev) = request
+                            .previous
+                            .as_ref()
+                            .filter(|_| !request.locked.is_empty())
+                        {
+                            let locks: Vec<_> = request
+                                .locked
+                                .iter()
+                                .map(|r| r.start as usize..r.end as usize)
+                                .collect();
+                            crate::motion::splice::keep_locked(&mut motion, prev, &locks);
+                        }
                         let m = Arc::new(motion);
                         let mut last = shared.last.lock().expect("last lock");
                         last.push_front((m.clone(), latent));

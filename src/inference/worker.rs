@@ -70,6 +70,8 @@ pub struct Regenerate {
     pub frames: Range<usize>,
     /// The previous result's clean latent `(1, N, C)` ([`JobEvent::Done`]'s).
     pub latent: Tensor,
+    /// Locked frames: their whole tokens keep the latent even inside `frames`.
+    pub locked: Vec<Range<usize>>,
 }
 
 #[derive(Clone, Debug)]
@@ -362,10 +364,16 @@ fn generate(
         manner_weight: req.sampler.manner_weight,
         ..SampleOptions::default()
     };
-    let keep = req
-        .regenerate
-        .as_ref()
-        .map(|r| keep_mask(cond.tokens, &r.frames, model.config.frames_per_token));
+    let keep = req.regenerate.as_ref().map(|r| {
+        let fpt = model.config.frames_per_token;
+        let mut keep = keep_mask(cond.tokens, &r.frames, fpt);
+        for l in &r.locked {
+            for (k, kept) in keep.iter_mut().enumerate() {
+                *kept |= k * fpt >= l.start && (k + 1) * fpt <= l.end;
+            }
+        }
+        keep
+    });
     let inpaint = match (&req.regenerate, &keep) {
         (Some(r), Some(k)) => Some(Inpaint {
             latent: &r.latent,

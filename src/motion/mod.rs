@@ -9,6 +9,7 @@ pub mod foot_lock;
 pub mod mirror;
 pub mod rig;
 pub mod skeleton;
+pub mod splice;
 
 /// Frames per second of every motion the model reads and writes: the data set's rate, the
 /// timeline's, the retargeter's output and the generator's.

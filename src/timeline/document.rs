@@ -195,6 +195,9 @@ pub struct Timeline {
     pub(crate) style: StyleTrack,
     pub(crate) parts: PartLanes,
     pub(crate) loop_region: Option<(u32, u32)>,
+    /// Frame ranges `[start, end)` of the take kept exactly when the rest regenerates, sorted and
+    /// disjoint. Not a condition of generation: changing them regenerates nothing.
+    pub(crate) locks: Vec<(u32, u32)>,
     pub(crate) sampler: SamplerSettings,
     /// Next id to hand out; only ever grows (also across undo) so an id is never reused for another clip.
     pub(crate) next_id: u64,
@@ -213,6 +216,7 @@ impl PartialEq for Timeline {
             && self.style == o.style
             && self.parts == o.parts
             && self.loop_region == o.loop_region
+            && self.locks == o.locks
             && self.sampler == o.sampler
     }
 }
@@ -227,6 +231,7 @@ impl Timeline {
             style: StyleTrack::default(),
             parts: PartLanes::default(),
             loop_region: None,
+            locks: Vec::new(),
             sampler: SamplerSettings::default(),
             next_id: 1,
             project_dir: None,
@@ -303,6 +308,11 @@ impl Timeline {
     }
     pub fn loop_region(&self) -> Option<(u32, u32)> {
         self.loop_region
+    }
+
+    /// The locked frame ranges of the take (sorted, disjoint).
+    pub fn locks(&self) -> &[(u32, u32)] {
+        &self.locks
     }
     pub fn sampler(&self) -> &SamplerSettings {
         &self.sampler
@@ -510,6 +520,16 @@ impl Timeline {
                     self.frames
                 ));
             }
+        }
+        let mut last_end = 0;
+        for &(s, e) in &self.locks {
+            if s >= e || e > self.frames || s < last_end {
+                return Err(format!(
+                    "locked range [{s}, {e}) invalid for {} frames (ranges sorted, disjoint)",
+                    self.frames
+                ));
+            }
+            last_end = e;
         }
         self.sampler.validate().map_err(|e| format!("sampler {e}"))
     }

@@ -363,3 +363,34 @@ fn a_missing_reference_is_reported_kept_and_left_out_of_generation() {
     send(&mut h, AppCommand::Ui(UICommand::Generate));
     assert_eq!(h.state().compiled.style.len(), 2);
 }
+
+#[test]
+fn a_lock_regenerates_nothing_and_later_takes_inpaint_around_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = start(dir.path(), true);
+    h.step();
+    let done = |s: &Studio| s.generation.result.is_some() && !s.generation.is_running();
+    send(&mut h, AppCommand::Ui(UICommand::Generate));
+    wait(&mut h, "the first take", done);
+    let jobs = h.state().generation.jobs_started;
+    let lock = flexmogen::timeline::Edit::SetLock {
+        start: 100,
+        end: 200,
+        locked: true,
+    };
+    send(&mut h, AppCommand::Edit(lock));
+    assert_eq!(h.state().timeline().locks(), &[(100, 200)]);
+    assert!(!h.state().generation.is_running());
+    assert_eq!(
+        h.state().generation.jobs_started,
+        jobs,
+        "a lock is no condition"
+    );
+    // A new seed regenerates everything else, around the locked frames.
+    send(&mut h, AppCommand::NewSeed);
+    send(&mut h, AppCommand::Ui(UICommand::Generate));
+    wait(&mut h, "the second take", done);
+    let frames = h.state().timeline().frames();
+    assert_eq!(h.state().generation.last_range, Some(0..frames));
+    assert_eq!(h.state().generation.locks, vec![100..200]);
+}

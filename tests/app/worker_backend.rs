@@ -49,6 +49,7 @@ fn demo_timeline_generates_and_regenerates_a_range() {
             compiled: compiled.clone(),
             range: None,
             previous: None,
+            locked: vec![],
         },
     );
     assert!(progress >= 4, "{progress} progress events");
@@ -62,6 +63,7 @@ fn demo_timeline_generates_and_regenerates_a_range() {
             compiled,
             range: Some(200..240),
             previous: Some(first.clone()),
+            locked: vec![],
         },
     );
     assert_eq!(second.num_frames(), frames);
@@ -96,6 +98,7 @@ fn a_reopened_take_keeps_its_frames_outside_an_edit() {
             compiled,
             range,
             previous,
+            locked: vec![],
         }
     };
     let (_, _, first) = run(&mut backend, request(None, None, 1));
@@ -126,4 +129,48 @@ fn a_reopened_take_keeps_its_frames_outside_an_edit() {
             );
         }
     }
+}
+
+/// Locked frames come back exactly when everything else regenerates with another seed.
+#[test]
+fn locked_frames_survive_a_regeneration_with_another_seed() {
+    let model = Model::random(&ModelConfig::tiny(), 1, &Device::Cpu).unwrap();
+    let mut backend =
+        WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText::default()), "tiny");
+    let mut tl = Timeline::demo();
+    tl.set_project_dir(Some(PathBuf::from(env!("CARGO_MANIFEST_DIR"))));
+    let mut compiled = tl.compile();
+    compiled.sampler.steps = 4;
+    let frames = compiled.frames;
+    let (_, _, first) = run(
+        &mut backend,
+        GenerationRequest {
+            compiled: compiled.clone(),
+            range: None,
+            previous: None,
+            locked: vec![],
+        },
+    );
+    compiled.sampler.seed += 1;
+    let (_, _, second) = run(
+        &mut backend,
+        GenerationRequest {
+            compiled,
+            range: Some(0..frames),
+            previous: Some(first.clone()),
+            locked: vec![100..200],
+        },
+    );
+    for f in 100..200 {
+        assert_eq!(first.rotations(f), second.rotations(f), "frame {f}");
+        assert_eq!(first.translations(f), second.translations(f), "frame {f}");
+    }
+    let moved = (300..400).any(|f| {
+        first
+            .rotations(f)
+            .iter()
+            .zip(second.rotations(f))
+            .any(|(a, b)| !a.abs_diff_eq(*b, 1e-3))
+    });
+    assert!(moved, "the unlocked frames regenerated");
 }

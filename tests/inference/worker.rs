@@ -301,6 +301,7 @@ fn regenerating_a_range_keeps_the_latent_outside_it() {
         ];
     }
     req.regenerate = Some(Regenerate {
+        locked: vec![],
         frames: 100..140,
         latent: prev.clone(),
     });

@@ -596,3 +596,38 @@ fn demo_has_two_prompts_two_styles_one_arm_lane() {
         );
     }
 }
+
+#[test]
+fn locks_merge_split_survive_saving_and_follow_the_length() {
+    let mut tl = Timeline::new(300);
+    let lock = |tl: &mut Timeline, start, end, locked| {
+        tl.apply(Edit::SetLock { start, end, locked }).unwrap();
+    };
+    lock(&mut tl, 50, 100, true);
+    lock(&mut tl, 90, 150, true);
+    assert_eq!(tl.locks(), &[(50, 150)], "overlapping locks merge");
+    lock(&mut tl, 100, 110, false);
+    assert_eq!(tl.locks(), &[(50, 100), (110, 150)], "an unlock cuts");
+    assert!(tl
+        .apply(Edit::SetLock {
+            start: 20,
+            end: 20,
+            locked: true
+        })
+        .is_err());
+
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("locks.json");
+    flexmogen::timeline::project::save(&p, &tl).unwrap();
+    let back = flexmogen::timeline::project::load(&p).unwrap();
+    assert_eq!(back.locks(), tl.locks());
+
+    tl.apply(Edit::SetLength { frames: 120 }).unwrap();
+    assert_eq!(tl.locks(), &[(50, 100), (110, 120)]);
+    // A broken lock in a file is an error naming it.
+    let bad = r#"{"version": 1, "frames": 100, "locks": [[80, 120]]}"#;
+    let e = flexmogen::timeline::project::from_json(bad, &p)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("locked range [80, 120)"), "{e}");
+}

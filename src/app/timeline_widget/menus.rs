@@ -211,9 +211,43 @@ pub(super) fn ruler_menu(ui: &mut Ui, cx: &Ctx, playhead: u32) {
         send(cx.tx, AppCommand::Edit(Edit::SetLoop { region: None }));
         ui.close();
     }
+    if let Some((a, b)) = cx.doc.loop_region() {
+        for (locked, text) in [(true, "Lock"), (false, "Unlock")] {
+            if ui
+                .button(format!(
+                    "{text} frames {a}–{b} of the take (the loop region)"
+                ))
+                .clicked()
+            {
+                send(
+                    cx.tx,
+                    AppCommand::Edit(Edit::SetLock {
+                        start: a,
+                        end: b,
+                        locked,
+                    }),
+                );
+                ui.close();
+            }
+        }
+    }
+    if !cx.doc.locks().is_empty() && ui.button("Unlock the whole take").clicked() {
+        send(
+            cx.tx,
+            AppCommand::Edit(Edit::SetLock {
+                start: 0,
+                end: cx.frames,
+                locked: false,
+            }),
+        );
+        ui.close();
+    }
     ui.label(
-        egui::RichText::new("Shift+drag in the ruler sets a loop; drag the end marker to resize")
-            .weak(),
+        egui::RichText::new(
+            "Shift+drag in the ruler sets a loop; drag the end marker to resize. Locked frames \
+             stay exactly as they are when the rest regenerates.",
+        )
+        .weak(),
     );
 }
 

@@ -102,6 +102,13 @@ pub enum Edit {
     SetLoop {
         region: Option<(u32, u32)>,
     },
+    /// Lock `[start, end)` of the take (merged with overlapping locks), or unlock it (`locked`
+    /// false: the range is cut out of every lock).
+    SetLock {
+        start: u32,
+        end: u32,
+        locked: bool,
+    },
     /// Change the length; shrinking trims clips at the new end and drops those left too short.
     SetLength {
         frames: u32,
@@ -189,6 +196,7 @@ impl Timeline {
             Edit::RemoveTextTrack { index } => self.edit_remove_text_track(index, &mut out)?,
             Edit::RenameTextTrack { index, name } => self.edit_rename_text_track(index, name)?,
             Edit::SetLoop { region } => self.edit_set_loop(region)?,
+            Edit::SetLock { start, end, locked } => self.edit_set_lock(start, end, locked)?,
             Edit::SetLength { frames } => self.edit_set_length(frames, &mut out)?,
             Edit::SetSampler(s) => {
                 s.validate().map_err(EditError::Invalid)?;

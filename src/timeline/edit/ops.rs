@@ -369,6 +369,36 @@ impl Timeline {
         Ok(())
     }
 
+    /// [`Edit::SetLock`]: per frame locked or not, then back to sorted disjoint ranges.
+    pub(super) fn edit_set_lock(&mut self, start: u32, end: u32, locked: bool) -> Result<()> {
+        let (s, e) = (start.min(end), start.max(end).min(self.frames));
+        if s >= e {
+            return Err(EditError::Invalid(format!(
+                "locked range [{s}, {e}) is empty within {} frames",
+                self.frames
+            )));
+        }
+        let mut on = vec![false; self.frames as usize];
+        for &(a, b) in &self.locks {
+            on[a as usize..b as usize].fill(true);
+        }
+        on[s as usize..e as usize].fill(locked);
+        self.locks.clear();
+        let mut f = 0;
+        while f < on.len() {
+            if on[f] {
+                let a = f;
+                while f < on.len() && on[f] {
+                    f += 1;
+                }
+                self.locks.push((a as u32, f as u32));
+            } else {
+                f += 1;
+            }
+        }
+        Ok(())
+    }
+
     /// [`Edit::SetLength`].
     pub(super) fn edit_set_length(&mut self, frames: u32, out: &mut Applied) -> Result<()> {
         if !(MIN_CLIP_FRAMES..=MAX_FRAMES).contains(&frames) {
@@ -398,6 +428,14 @@ impl Timeline {
             let e = e.min(frames);
             (s < e).then_some((s, e))
         });
+        self.locks = self
+            .locks
+            .iter()
+            .filter_map(|&(s, e)| {
+                let e = e.min(frames);
+                (s < e).then_some((s, e))
+            })
+            .collect();
         Ok(())
     }
 }

@@ -196,6 +196,9 @@ pub(super) struct FileProject {
     fps: Option<i64>,
     #[serde(default, rename = "loop", skip_serializing_if = "Option::is_none")]
     loop_region: Option<[i64; 2]>,
+    /// Locked frame ranges of the take, `[start, end)` each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    locks: Vec<[i64; 2]>,
     /// Text tracks after the first (which is `text`), top to bottom.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     extra_text_tracks: Vec<FileTextTrack>,
@@ -292,6 +295,11 @@ pub(super) fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
         parts,
         fps: Some(tl.fps.into()),
         loop_region: tl.loop_region.map(|(s, e)| [s.into(), e.into()]),
+        locks: tl
+            .locks
+            .iter()
+            .map(|&(s, e)| [s.into(), e.into()])
+            .collect(),
         extra_text_tracks: tl.text_tracks[1..]
             .iter()
             .map(|t| FileTextTrack {
@@ -506,6 +514,14 @@ pub(super) fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<
             return Err(format!("loop [{s}, {e}) is not inside [0, {frames})"));
         }
         tl.loop_region = Some((s as u32, e as u32));
+    }
+    for &[s, e] in &f.locks {
+        if s < 0 || e <= s || e > i64::from(frames) {
+            return Err(format!(
+                "locked range [{s}, {e}) is not inside [0, {frames})"
+            ));
+        }
+        tl.locks.push((s as u32, e as u32));
     }
     tl.check()?;
     Ok(tl)
