@@ -80,7 +80,8 @@ mod tests {
             new.translations_mut(f)[0] = Vec3::new(f as f32 * 0.02, 0.9, 0.5);
         }
         let before = new.clone();
-        keep_locked(&mut new, &old, &[40..60]);
+        let locks = vec![40..60];
+        keep_locked(&mut new, &old, &locks);
         for f in 40..60 {
             assert_eq!(new.rotations(f), old.rotations(f));
             assert_eq!(new.translations(f), old.translations(f));
