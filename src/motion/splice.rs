@@ -80,7 +80,7 @@ mod tests {
             new.translations_mut(f)[0] = Vec3::new(f as f32 * 0.02, 0.9, 0.5);
         }
         let before = new.clone();
-        let locks = vec![40..60];
+        let locks: Vec<Range<usize>> = std::iter::once(40..60).collect();
         keep_locked(&mut new, &old, &locks);
         for f in 40..60 {
             assert_eq!(new.rotations(f), old.rotations(f));

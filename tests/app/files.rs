@@ -392,5 +392,8 @@ fn a_lock_regenerates_nothing_and_later_takes_inpaint_around_it() {
     wait(&mut h, "the second take", done);
     let frames = h.state().timeline().frames();
     assert_eq!(h.state().generation.last_range, Some(0..frames));
-    assert_eq!(h.state().generation.locks, vec![100..200]);
+    assert_eq!(
+        h.state().generation.locks,
+        std::iter::once(100..200).collect::<Vec<_>>()
+    );
 }

@@ -158,7 +158,7 @@ fn locked_frames_survive_a_regeneration_with_another_seed() {
             compiled,
             range: Some(0..frames),
             previous: Some(first.clone()),
-            locked: vec![100..200],
+            locked: std::iter::once(100..200).collect(),
         },
     );
     for f in 100..200 {
