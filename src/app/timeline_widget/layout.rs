@@ -396,7 +396,7 @@ pub(super) fn paint_overlays(cx: &Ctx, view: &TimelineView) {
             Color32::from_black_alpha(90),
         );
     }
-    // Locked frames: a grey bar in the ruler and a veil over the lanes.
+    // Locked frames: a grey bar at the ruler's foot and a veil over the lanes.
     for &(s, e) in cx.doc.locks() {
         let r = Rect::from_min_max(
             Pos2::new(map.x(s as f32).max(lay.lanes_left), ruler.top()),
@@ -408,14 +408,8 @@ pub(super) fn paint_overlays(cx: &Ctx, view: &TimelineView) {
                 Pos2::new(r.left(), ruler.bottom() - 6.0),
                 Pos2::new(r.right(), ruler.bottom()),
             );
+            // Grey, where the loop region is blue; the ruler's menu names it.
             painter.rect_filled(bar, 0.0, Color32::from_rgb(150, 150, 165));
-            painter.text(
-                Pos2::new(r.left() + 3.0, ruler.bottom() - 7.0),
-                Align2::LEFT_BOTTOM,
-                "locked",
-                FontId::proportional(10.0),
-                Color32::from_rgb(190, 190, 205),
-            );
         }
     }
     // Loop region, shaded over ruler and lanes.
