@@ -57,7 +57,9 @@ pub fn style_name(path: &Path) -> String {
 
 /// Read and retarget one clip (runs on a worker thread).
 pub fn validate(path: &Path) -> Result<usize, String> {
-    let clip = crate::io::bvh::read_file(path).map_err(|e| e.to_string())?;
+    // The window generation will read (a long capture's whole file is not needed to check it).
+    let seconds = crate::inference::worker::REFERENCE_WINDOW_SECONDS;
+    let clip = crate::io::bvh::read_file_window(path, seconds).map_err(|e| e.to_string())?;
     let r = crate::io::retarget::retarget(path, &clip.motion).map_err(|e| e.to_string())?;
     Ok(r.motion.num_frames())
 }

@@ -492,7 +492,9 @@ impl ModelStyleCoder {
     }
 
     fn encode(&self, path: &Path) -> anyhow::Result<(StyleCode, Arc<MannerStats>)> {
-        let clip = crate::io::bvh::read_file(path)?;
+        // Only the window's frame lines are read from the file; `reference_window` then leaves a
+        // clip already that short as it is.
+        let clip = crate::io::bvh::read_file_window(path, REFERENCE_WINDOW_SECONDS)?;
         let source = reference_window(&clip.motion);
         let r = crate::io::retarget::retarget(path, &source)?;
         let f = features::encode(&r.motion)

@@ -301,3 +301,46 @@ proptest! {
         prop_assert!(raw.is_ok(), "{:?}", raw.err());
     }
 }
+
+/// A long capture read by its middle window equals the window cut from the whole file.
+#[test]
+fn a_long_file_is_read_by_its_middle_window() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/bandai/dataset-2_walk_elderly_002.bvh");
+    let text = std::fs::read_to_string(&src).unwrap();
+    let (head, frames) = text.split_at(text.find("Frame Time:").unwrap());
+    let (ft_line, body) = frames.split_at(frames.find('\n').unwrap() + 1);
+    let lines: Vec<&str> = body.lines().filter(|l| !l.trim().is_empty()).collect();
+    // Six copies: about 83 s at 30 fps, longer than the 68 s window.
+    let mut long: String = head
+        .lines()
+        .map(|l| {
+            if l.trim_start().starts_with("Frames:") {
+                format!("Frames: {}\n", lines.len() * 6)
+            } else {
+                format!("{l}\n")
+            }
+        })
+        .collect();
+    long.push_str(ft_line);
+    for _ in 0..6 {
+        for l in &lines {
+            long.push_str(l);
+            long.push('\n');
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("long.bvh");
+    std::fs::write(&p, &long).unwrap();
+    let whole = bvh::read_file(&p).unwrap().motion;
+    let seconds = flexmogen::inference::worker::REFERENCE_WINDOW_SECONDS;
+    let window = bvh::read_file_window(&p, seconds).unwrap().motion;
+    let cut = flexmogen::inference::worker::reference_window(&whole);
+    assert!(window.num_frames() < whole.num_frames());
+    assert_eq!(window.num_frames(), cut.num_frames());
+    assert_eq!(window.rotations, cut.rotations);
+    assert_eq!(window.translations, cut.translations);
+    // A short file is read whole.
+    let short = bvh::read_file_window(&src, seconds).unwrap().motion;
+    assert_eq!(short.num_frames(), lines.len());
+}

@@ -197,14 +197,17 @@ fn frame_rate(path: &Path, bvh: &bvh_anim::Bvh) -> Result<f32, IoError> {
             format!("frame time {frame_time} s is not a positive number"),
         ));
     }
-    // "Frame Time: 0.0333333" means 30 fps: snap to a whole rate when it is that close.
+    Ok(snap_fps(frame_time))
+}
+
+/// "Frame Time: 0.0333333" means 30 fps: the rate, snapped to a whole one when it is that close.
+pub(super) fn snap_fps(frame_time: f64) -> f32 {
     let raw_fps = 1.0 / frame_time;
-    let fps = if (raw_fps - raw_fps.round()).abs() < 1e-3 * raw_fps {
+    (if (raw_fps - raw_fps.round()).abs() < 1e-3 * raw_fps {
         raw_fps.round()
     } else {
         raw_fps
-    } as f32;
-    Ok(fps)
+    }) as f32
 }
 
 /// Set frame `f` of `motion` from one frame line's values (joints without rotation or position

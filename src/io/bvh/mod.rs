@@ -67,6 +67,67 @@ pub fn read_file(path: &Path) -> Result<BvhClip, IoError> {
     parse(path, &bytes)
 }
 
+/// The middle `seconds` of a BVH file (all of a shorter one), reading only those frame lines: a
+/// style reference needs a window of its motion, and an hour-long capture then costs the window's
+/// memory, not the file's. Anything unusual (no `Frames:` before `Frame Time:`, fewer lines than
+/// claimed, a window that does not parse) is read whole by [`read_file`], whose errors name the
+/// real line.
+pub fn read_file_window(path: &Path, seconds: f32) -> Result<BvhClip, IoError> {
+    use std::io::BufRead;
+    const HEADER_LIMIT: usize = 4 << 20;
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut r = std::io::BufReader::new(file);
+    let (mut header, mut line) = (String::new(), String::new());
+    let (mut claim, mut frame_time) = (None::<usize>, None::<f64>);
+    loop {
+        line.clear();
+        if r.read_line(&mut line).map_err(|e| IoError::io(path, e))? == 0 {
+            break;
+        }
+        let t = line.trim();
+        if let Some(v) = t.strip_prefix("Frames:") {
+            claim = v.trim().parse().ok();
+            header.push_str("Frames: {FRAMES}\n");
+            continue;
+        }
+        header.push_str(&line);
+        if let Some(v) = t.strip_prefix("Frame Time:") {
+            frame_time = v.trim().parse().ok();
+            break;
+        }
+        if header.len() > HEADER_LIMIT {
+            return read_file(path);
+        }
+    }
+    let (Some(n), Some(ft)) = (claim, frame_time) else {
+        return read_file(path);
+    };
+    // The clip's own rate, as the full read gives it, so the window is the one cut from that.
+    let keep = (seconds * frames::snap_fps(ft)).ceil();
+    if !(ft > 0.0 && keep.is_finite() && keep >= 1.0) || n as f32 <= keep {
+        return read_file(path);
+    }
+    let keep = keep as usize;
+    let start = (n - keep) / 2;
+    let mut body = String::new();
+    let mut i = 0;
+    while i < start + keep {
+        line.clear();
+        if r.read_line(&mut line).map_err(|e| IoError::io(path, e))? == 0 {
+            return read_file(path);
+        }
+        if line.trim().is_empty() {
+            continue;
+        }
+        if i >= start {
+            body.push_str(&line);
+        }
+        i += 1;
+    }
+    let text = header.replace("{FRAMES}", &keep.to_string()) + &body;
+    parse(path, text.as_bytes()).or_else(|_| read_file(path))
+}
+
 fn too_big(path: &Path, len: u64) -> IoError {
     IoError::invalid(
         path,
