@@ -150,7 +150,7 @@ pub enum ScoreError {
     Text(anyhow::Error),
     #[error("text encoder returned {got} embeddings for {expected} prompts")]
     TextCount { expected: usize, got: usize },
-    #[error("style code of {clip}: {source:#}")]
+    #[error("style code of {}: {}", .clip.display(), said_once(.source))]
     Style {
         clip: PathBuf,
         source: anyhow::Error,
@@ -161,6 +161,22 @@ pub enum ScoreError {
         end: usize,
         tokens: usize,
     },
+}
+
+/// An error and its causes joined by ": ", each said once (an I/O error that names its file also
+/// prints its cause itself).
+fn said_once(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if !msg.contains(&s) {
+            if !msg.is_empty() {
+                msg.push_str(": ");
+            }
+            msg.push_str(&s);
+        }
+    }
+    msg
 }
 
 /// Per-latent-token conditions for the denoiser.
