@@ -635,6 +635,9 @@ impl Studio {
         if let Some(g) = state.ghosts {
             self.view3d.options.ghosts.enabled = g;
         }
+        if let Some(f) = state.follow {
+            self.view3d.follow = f;
+        }
         if let Some(u) = state.time_unit {
             self.timeline_ui.unit = u;
         }
@@ -656,6 +659,7 @@ impl Studio {
                 .map(|e| e.path.clone())
                 .collect(),
             ghosts: Some(self.view3d.options.ghosts.enabled),
+            follow: Some(self.view3d.follow),
             time_unit: Some(self.timeline_ui.unit),
             show_trajectory: Some(self.view3d.options.show_trajectory),
         }

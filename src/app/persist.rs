@@ -16,6 +16,7 @@ pub struct AppState {
     /// Absolute paths of the clips the user imported (checked again at start).
     pub imported_styles: Vec<PathBuf>,
     pub ghosts: Option<bool>,
+    pub follow: Option<bool>,
     pub time_unit: Option<super::timeline_widget::TimeUnit>,
     pub show_trajectory: Option<bool>,
 }

@@ -13,6 +13,9 @@ pub struct View3d {
     /// Why there is no renderer, for the placeholder.
     unavailable: String,
     pub options: SceneOptions,
+    /// Keep the camera over the character while playing (the viewport's, kept here so it persists
+    /// and holds before the renderer exists).
+    pub follow: bool,
     /// `ViewportRequests::frame_character` already handled.
     framed: u64,
 }
@@ -23,6 +26,7 @@ impl Default for View3d {
             viewport: None,
             unavailable: "no GPU renderer in this session".into(),
             options: SceneOptions::default(),
+            follow: true,
             framed: 0,
         }
     }
@@ -69,7 +73,8 @@ impl View3d {
             ui.checkbox(&mut self.options.ghosts.enabled, "ghosts");
             ui.checkbox(&mut self.options.show_trajectory, "path");
             if let Some(v) = &mut self.viewport {
-                ui.checkbox(&mut v.follow, "follow");
+                ui.checkbox(&mut self.follow, "follow");
+                v.follow = self.follow;
             }
             if ui
                 .small_button("frame (F)")

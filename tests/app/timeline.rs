@@ -730,8 +730,10 @@ fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
             s.busy == 0 && project.exists() && !s.library.is_checking()
         });
         h.state_mut().view3d.options.ghosts.enabled = false;
+        h.state_mut().view3d.follow = false;
         wait(&mut h, "the state file", |_| {
-            std::fs::read_to_string(&state).is_ok_and(|t| t.contains("\"ghosts\": false"))
+            std::fs::read_to_string(&state)
+                .is_ok_and(|t| t.contains("\"ghosts\": false") && t.contains("\"follow\": false"))
         });
     }
     let mut h = start_with(&state);
@@ -740,6 +742,7 @@ fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
     });
     assert_eq!(h.state().recent.first(), Some(&project));
     assert!(!h.state().view3d.options.ghosts.enabled);
+    assert!(!h.state().view3d.follow);
     // A broken state file is reported, not fatal.
     std::fs::write(&state, "{ not json").unwrap();
     let h = start_with(&state);
