@@ -45,6 +45,7 @@
 
 pub mod bench;
 pub mod chunked;
+pub mod code_cache;
 pub mod diffusion;
 pub mod manner;
 pub mod reference;

@@ -470,11 +470,14 @@ fn set_manner_targets(
 pub struct ModelStyleCoder {
     model: Arc<Model>,
     cache: HashMap<PathBuf, (Option<SystemTime>, StyleCode, Arc<MannerStats>)>,
+    /// Codes on disk, shared with other runs (`code_cache`).
+    disk: Option<super::code_cache::CodeCache>,
 }
 
 impl ModelStyleCoder {
     pub fn new(model: Arc<Model>) -> Self {
         ModelStyleCoder {
+            disk: super::code_cache::CodeCache::for_model(&model),
             model,
             cache: HashMap::new(),
         }
@@ -553,7 +556,17 @@ impl StyleCoder for ModelStyleCoder {
                 return Ok(*c);
             }
         }
-        let (c, m) = self.encode(clip)?;
+        let cached = self.disk.as_ref().and_then(|d| d.get(clip));
+        let (c, m) = match cached {
+            Some((c, m)) => (c, Arc::new(m)),
+            None => {
+                let (c, m) = self.encode(clip)?;
+                if let Some(d) = &self.disk {
+                    d.put(clip, &c, &m);
+                }
+                (c, m)
+            }
+        };
         self.cache.insert(clip.to_path_buf(), (mtime, c, m));
         Ok(c)
     }
