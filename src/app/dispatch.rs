@@ -312,6 +312,7 @@ fn edit_name(e: &Edit) -> &'static str {
         }
         Edit::SetLoop { .. } => "set the loop",
         Edit::SetLock { .. } => "change the locked frames",
+        Edit::SetBlend { .. } => "set the blend",
         Edit::SetLength { .. } => "change the length",
         Edit::SetSampler(_) => "change the sampler",
     }

@@ -349,6 +349,7 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
                     start: 0,
                     end,
                     prompt: prompt.clone(),
+                    blend_in: 0,
                 }],
                 style: a
                     .style
@@ -358,6 +359,7 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
                         end,
                         code: s.clone(),
                         strength: 1.0,
+                        blend_in: 0,
                     })
                     .collect(),
                 ..Default::default()

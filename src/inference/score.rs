@@ -81,6 +81,9 @@ pub struct TextInterval {
     pub start: i64,
     pub end: i64,
     pub prompt: String,
+    /// Frames over which the prompt before cross-fades into this one, centred on `start` (0: a
+    /// hard switch).
+    pub blend_in: i64,
 }
 
 /// A style reference in force over frames `[start, end)`, scaled by `strength` (1 = as is, 0 = none).
@@ -91,6 +94,9 @@ pub struct StyleInterval<C = StyleCode> {
     pub end: i64,
     pub code: C,
     pub strength: f32,
+    /// Frames over which the style before cross-fades into this one, centred on `start` (0: a hard
+    /// switch).
+    pub blend_in: i64,
 }
 
 /// One style lane per body part.
@@ -161,6 +167,103 @@ pub enum ScoreError {
         end: usize,
         tokens: usize,
     },
+}
+
+/// Across a boundary into an interval with `blend_in` L starting at `start`, the weight of that
+/// interval at token `k`: rising linearly over `[start − L/2, start + L/2)`, `None` outside it.
+fn blend_weight(k: usize, frames: usize, start: i64, len: i64) -> Option<f32> {
+    if len <= 0 {
+        return None;
+    }
+    let f = sample_frame(k, frames) as f32 + 0.5;
+    let w = (f - (start as f32 - len as f32 / 2.0)) / len as f32;
+    (w > 0.0 && w < 1.0).then_some(w)
+}
+
+/// The tokens a blend of `len` frames around `start` can touch.
+fn blend_tokens(start: i64, len: i64, tokens: usize) -> std::ops::Range<usize> {
+    let a = (start - len / 2 - 1).max(0) as usize / FRAMES_PER_TOKEN;
+    let b = ((start + len / 2 + 1).max(0) as usize).div_ceil(FRAMES_PER_TOKEN) + 1;
+    a.min(tokens)..b.min(tokens)
+}
+
+/// Prompt cross-fades: each token in a blend takes the embeddings of the prompts on both sides of
+/// the boundary mixed by [`blend_weight`], renormalized (the text encoder's embeddings are unit
+/// vectors).
+fn blend_text(input: &ScoreInput, text_of: &[Option<usize>], rows: &mut [f32], frames: usize) {
+    let hard = rows.to_vec();
+    let tokens = text_of.len();
+    let row = |k: usize| &hard[k * TEXT_DIM..(k + 1) * TEXT_DIM];
+    for k in 1..tokens {
+        let (Some(i), Some(j)) = (text_of[k - 1], text_of[k]) else {
+            continue;
+        };
+        let iv = &input.text[j];
+        if i == j || iv.blend_in <= 0 {
+            continue;
+        }
+        for t in blend_tokens(iv.start, iv.blend_in, tokens) {
+            if text_of[t] != Some(i) && text_of[t] != Some(j) {
+                continue;
+            }
+            if let Some(w) = blend_weight(t, frames, iv.start, iv.blend_in) {
+                let mixed: Vec<f32> = row(k - 1)
+                    .iter()
+                    .zip(row(k))
+                    .map(|(a, b)| a + w * (b - a))
+                    .collect();
+                let norm = mixed.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-6);
+                for (o, m) in rows[t * TEXT_DIM..(t + 1) * TEXT_DIM]
+                    .iter_mut()
+                    .zip(&mixed)
+                {
+                    *o = m / norm;
+                }
+            }
+        }
+    }
+}
+
+/// Style cross-fades, slot by slot: where the interval a slot takes its style from changes and the
+/// later one has a blend, the tokens around the boundary mix the two (strength-scaled) codes.
+fn blend_style(
+    input: &ScoreInput,
+    source: &[Option<StyleSource>],
+    style: &mut [f32],
+    frames: usize,
+) {
+    let hard = style.to_vec();
+    let tokens = source.len() / NUM_STYLE_PARTS;
+    let interval = |s: StyleSource| match s {
+        StyleSource::Track(i) => &input.style[i],
+        StyleSource::Lane(p, i) => &input.parts[p][i],
+    };
+    for slot in StyleSlot::ALL {
+        let si = slot.index();
+        let r = slot_range(slot);
+        let src = |k: usize| source[k * NUM_STYLE_PARTS + si];
+        let vals = |k: usize| &hard[k * STYLE_DIM + r.start..k * STYLE_DIM + r.end];
+        for k in 1..tokens {
+            let (Some(a), Some(b)) = (src(k - 1), src(k)) else {
+                continue;
+            };
+            let iv = interval(b);
+            if a == b || iv.blend_in <= 0 {
+                continue;
+            }
+            for t in blend_tokens(iv.start, iv.blend_in, tokens) {
+                if src(t) != Some(a) && src(t) != Some(b) {
+                    continue;
+                }
+                if let Some(w) = blend_weight(t, frames, iv.start, iv.blend_in) {
+                    let out = &mut style[t * STYLE_DIM + r.start..t * STYLE_DIM + r.end];
+                    for ((o, x), y) in out.iter_mut().zip(vals(k - 1)).zip(vals(k)) {
+                        *o = x + w * (y - x);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// An error and its causes joined by ": ", each said once (an I/O error that names its file also
@@ -373,6 +476,8 @@ impl Score {
             }
         }
 
+        blend_text(input, &text_of, &mut text_rows, frames);
+        blend_style(input, &style_source, &mut style, frames);
         Ok(Score {
             tokens,
             text: text_rows,
@@ -484,6 +589,7 @@ impl ClipScoreInput {
                             end: iv.end,
                             code: code_of(&iv.code)?,
                             strength: iv.strength,
+                            blend_in: iv.blend_in,
                         })
                     })
                     .collect()

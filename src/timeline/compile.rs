@@ -18,6 +18,8 @@ pub struct TextInterval {
     pub start: u32,
     pub end: u32,
     pub prompt: String,
+    /// Cross-fade from the prompt before, centred on `start` (frames; 0 = hard switch).
+    pub blend_in: u32,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -27,6 +29,8 @@ pub struct StyleInterval {
     /// The file to load: the clip's reference resolved against the project directory.
     pub reference: PathBuf,
     pub strength: f32,
+    /// Cross-fade from the style before, centred on `start` (frames; 0 = hard switch).
+    pub blend_in: u32,
 }
 
 /// Everything generation needs from the document. Intervals are sorted and never overlap.
@@ -132,10 +136,17 @@ impl Timeline {
                 g += 1;
             }
             if let Some((ti, ci)) = o {
+                let clip = &self.text_tracks[ti].clips[ci];
                 text.push(TextInterval {
                     start: f as u32,
                     end: g as u32,
-                    prompt: self.text_tracks[ti].clips[ci].prompt.clone(),
+                    prompt: clip.prompt.clone(),
+                    // A clip's blend belongs to its own start, not to a run another track cut.
+                    blend_in: if clip.start == f as u32 {
+                        clip.blend_in
+                    } else {
+                        0
+                    },
                 });
             }
             f = g;
@@ -152,6 +163,7 @@ impl Timeline {
                     end: c.end,
                     reference: self.resolve_reference(&c.reference),
                     strength: c.strength,
+                    blend_in: c.blend_in,
                 })
                 .collect()
         };

@@ -52,6 +52,8 @@ pub struct TextClip {
     pub start: u32,
     pub end: u32,
     pub prompt: String,
+    /// Frames over which the prompt before cross-fades into this one, centred on `start`.
+    pub blend_in: u32,
 }
 
 /// A style reference clip in force over `[start, end)`. `reference` is kept relative to the project
@@ -64,6 +66,9 @@ pub struct StyleClip {
     pub reference: PathBuf,
     /// Scale of the style code, 0..=[`super::MAX_STRENGTH`]; 1 is the code as encoded.
     pub strength: f32,
+    /// Frames over which the style before on the lane cross-fades into this one, centred on
+    /// `start`.
+    pub blend_in: u32,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -105,6 +110,14 @@ pub enum ClipRef<'a> {
 }
 
 impl ClipRef<'_> {
+    /// Frames of cross-fade from the clip before (see [`TextClip::blend_in`]).
+    pub fn blend_in(&self) -> u32 {
+        match self {
+            ClipRef::Text(c) => c.blend_in,
+            ClipRef::Style(c) => c.blend_in,
+        }
+    }
+
     pub fn id(&self) -> ClipId {
         match self {
             ClipRef::Text(c) => c.id,

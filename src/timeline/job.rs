@@ -30,6 +30,7 @@ impl CompiledTimeline {
                     end: i64::from(s.end),
                     code: s.reference.clone(),
                     strength: s.strength,
+                    blend_in: i64::from(s.blend_in),
                 })
                 .collect()
         };
@@ -46,6 +47,7 @@ impl CompiledTimeline {
                     start: i64::from(t.start),
                     end: i64::from(t.end),
                     prompt: t.prompt.clone(),
+                    blend_in: i64::from(t.blend_in),
                 })
                 .collect(),
             style: style(&self.style),

@@ -34,5 +34,8 @@ pub const MIN_CLIP_FRAMES: u32 = 4;
 /// Longest timeline: the crate-wide limit of one hour.
 pub use crate::motion::MAX_FRAMES;
 
+/// Longest cross-fade between two clips, in frames (10 s).
+pub const MAX_BLEND: u32 = 300;
+
 /// Style strength range (0 = no style, 1 = the code as encoded, above exaggerates).
 pub const MAX_STRENGTH: f32 = 2.0;

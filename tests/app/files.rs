@@ -397,3 +397,23 @@ fn a_lock_regenerates_nothing_and_later_takes_inpaint_around_it() {
         std::iter::once(100..200).collect::<Vec<_>>()
     );
 }
+
+#[test]
+fn a_blend_is_set_in_the_inspector_and_reaches_the_conditions() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = start(dir.path(), true);
+    h.step();
+    h.get_by_label("text clip: a person waves with the right hand")
+        .click();
+    h.step();
+    h.step();
+    h.get_by_label("Blend in");
+    let id = h.state().timeline().text_tracks()[0].clips[1].id;
+    send(
+        &mut h,
+        AppCommand::Edit(flexmogen::timeline::Edit::SetBlend { id, frames: 30 }),
+    );
+    assert_eq!(h.state().compiled.text[1].blend_in, 30);
+    send(&mut h, AppCommand::Ui(UICommand::Undo));
+    assert_eq!(h.state().compiled.text[1].blend_in, 0, "one undo step");
+}

@@ -17,6 +17,7 @@ fn code(v: f32) -> StyleCode {
 
 fn text(start: i64, end: i64, prompt: &str) -> TextInterval {
     TextInterval {
+        blend_in: 0,
         start,
         end,
         prompt: prompt.into(),
@@ -25,6 +26,7 @@ fn text(start: i64, end: i64, prompt: &str) -> TextInterval {
 
 fn style(start: i64, end: i64, code: StyleCode, strength: f32) -> StyleInterval {
     StyleInterval {
+        blend_in: 0,
         start,
         end,
         code,
@@ -421,6 +423,7 @@ impl StyleCoder for FakeCoder {
 #[test]
 fn clip_paths_resolve_once_per_clip() {
     let iv = |start, end, clip: &str| StyleInterval {
+        blend_in: 0,
         start,
         end,
         code: PathBuf::from(clip),
@@ -469,4 +472,46 @@ fn text_encoder_errors_are_reported() {
             got: 2
         })
     ));
+}
+
+#[test]
+fn a_blend_cross_fades_around_the_boundary_and_a_zero_blend_is_the_hard_switch() {
+    let input = |blend: i64| {
+        let mut second_text = text(100, 200, "wave");
+        second_text.blend_in = blend;
+        let mut second_style = style(100, 200, code(1.0), 1.0);
+        second_style.blend_in = blend;
+        ScoreInput {
+            frames: 200,
+            text: vec![text(0, 100, "walk"), second_text],
+            style: vec![style(0, 100, code(-1.0), 1.0), second_style],
+            ..Default::default()
+        }
+    };
+    let hard = compile(&input(0));
+    // Zero: every token is its own interval's, exactly.
+    let (walk, wave) = (fake_embedding("walk"), fake_embedding("wave"));
+    for k in 0..hard.tokens {
+        let want = if k < 25 { walk } else { wave };
+        assert_eq!(prompt_at(&hard, k), Some(want), "token {k}");
+    }
+    let blended = compile(&input(40));
+    // 40 frames around frame 100: tokens 20..30 mix, the rest are untouched.
+    for k in (0..20).chain(30..50) {
+        assert_eq!(blended.text_at(k), hard.text_at(k), "token {k}");
+        assert_eq!(blended.style_at(k), hard.style_at(k), "token {k}");
+    }
+    let first = |s: &Score, k: usize| s.style_at(k)[0];
+    let mut last = first(&blended, 19);
+    for k in 20..30 {
+        let v = first(&blended, k);
+        assert!(
+            v > last && v < first(&hard, 30),
+            "token {k}: {v} after {last}"
+        );
+        last = v;
+        let n: f32 = blended.text_at(k).iter().map(|x| x * x).sum();
+        assert!((n - 1.0).abs() < 1e-4, "unit embedding at token {k}");
+    }
+    assert!(blended.text_mask.iter().all(|&m| m));
 }

@@ -29,6 +29,7 @@ fn request(frames: usize, steps: u32, seed: u64) -> JobRequest {
         input: JobInput::Clips(ClipScoreInput {
             frames,
             text: vec![TextInterval {
+                blend_in: 0,
                 start: 0,
                 end: frames as i64,
                 prompt: "a person walks forward".into(),
@@ -151,6 +152,7 @@ fn missing_reference_fails_naming_the_file() {
     let missing = PathBuf::from("/nonexistent/styles/elderly_missing.bvh");
     if let JobInput::Clips(c) = &mut req.input {
         c.style = vec![StyleInterval {
+            blend_in: 0,
             start: 0,
             end: 24,
             code: missing.clone(),
@@ -187,6 +189,7 @@ fn style_codes_from_bvh_are_cached_and_usable() {
     let mut req = request(24, 3, 0);
     if let JobInput::Clips(c) = &mut req.input {
         c.parts[BodyPart::Legs] = vec![StyleInterval {
+            blend_in: 0,
             start: 0,
             end: 24,
             code: path,
@@ -219,6 +222,7 @@ fn the_manner_term_gives_a_lane_its_references_posture_and_only_that_lane() {
         req.sampler.foot_lock = false;
         if let JobInput::Clips(c) = &mut req.input {
             c.parts[BodyPart::Legs] = vec![StyleInterval {
+                blend_in: 0,
                 start: 0,
                 end: 48,
                 code: path.clone(),
@@ -284,16 +288,19 @@ fn regenerating_a_range_keeps_the_latent_outside_it() {
     if let JobInput::Clips(c) = &mut req.input {
         c.text = vec![
             TextInterval {
+                blend_in: 0,
                 start: 0,
                 end: 100,
                 prompt: "a person walks forward".into(),
             },
             TextInterval {
+                blend_in: 0,
                 start: 100,
                 end: 140,
                 prompt: "a person waves with the right hand".into(),
             },
             TextInterval {
+                blend_in: 0,
                 start: 140,
                 end: frames as i64,
                 prompt: "a person walks forward".into(),

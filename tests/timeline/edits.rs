@@ -350,7 +350,8 @@ fn mute_and_solo_in_compile() {
         vec![TextInterval {
             start: 40,
             end: 60,
-            prompt: "wave".into()
+            prompt: "wave".into(),
+            blend_in: 0,
         }]
     );
     // Solo the left arm lane: whole-body style is silenced; text is another group and stays.
@@ -630,4 +631,30 @@ fn locks_merge_split_survive_saving_and_follow_the_length() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("locked range [80, 120)"), "{e}");
+}
+
+#[test]
+fn a_blend_is_an_edit_that_compiles_and_saves() {
+    let mut tl = Timeline::demo();
+    let id = tl.text_tracks()[0].clips[1].id;
+    tl.apply(Edit::SetBlend { id, frames: 40 }).unwrap();
+    let c = tl.compile();
+    assert_eq!(c.text[1].blend_in, 40);
+    assert_eq!(c.text[0].blend_in, 0);
+    tl.apply(Edit::SetBlend {
+        id,
+        frames: 100_000,
+    })
+    .unwrap();
+    assert_eq!(tl.compile().text[1].blend_in, MAX_BLEND, "clamped");
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("blend.json");
+    tl.set_project_dir(Some(dir.path().into()));
+    flexmogen::timeline::project::save(&p, &tl).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap();
+    assert!(text.contains("\"blend\": 300"), "{text}");
+    let back = flexmogen::timeline::project::load(&p).unwrap();
+    assert_eq!(back.compile().text[1].blend_in, MAX_BLEND);
+    // The job's Score input carries it.
+    assert_eq!(back.compile().score_input().text[1].blend_in, 300);
 }

@@ -91,6 +91,7 @@ fn clip_grid(
         .show(ui, |ui| {
             lane_row(ui, doc, lane, clip, tx);
             range_rows(ui, doc, clip, tx);
+            blend_row(ui, doc, clip, tx);
             if let ClipRef::Style(s) = clip {
                 style_rows(ui, doc, library, s, tx);
             }
@@ -129,6 +130,36 @@ fn lane_picker(ui: &mut Ui, doc: &Timeline, lane: LaneId, id: ClipId, tx: &Sende
                 }
             }
         });
+}
+
+/// The cross-fade from the clip before into this one, centred on its start (0 = hard switch).
+fn blend_row(ui: &mut Ui, doc: &Timeline, clip: ClipRef<'_>, tx: &Sender<AppCommand>) {
+    let l = ui.label("Blend in");
+    ui.horizontal(|ui| {
+        let mut b = clip.blend_in();
+        let r = ui
+            .add(
+                egui::DragValue::new(&mut b)
+                    .range(0..=crate::timeline::MAX_BLEND)
+                    .suffix(" f"),
+            )
+            .labelled_by(l.id)
+            .on_hover_text(
+                "Frames over which the clip before on this lane cross-fades into this one, \
+                 centred on its start (0: a hard switch)",
+            );
+        gesture_or_edit(
+            &r,
+            Edit::SetBlend {
+                id: clip.id(),
+                frames: b,
+            },
+            tx,
+        );
+        let fps = doc.fps() as f32;
+        ui.label(RichText::new(format!("{:.2} s", b as f32 / fps)).weak());
+    });
+    ui.end_row();
 }
 
 /// Start, end and length in frames, each with its time in seconds beside it.

@@ -262,6 +262,23 @@ impl TimelineWidget {
             Stroke::new(1.0, Color32::from_black_alpha(120))
         };
         painter.rect_stroke(crect, CornerRadius::same(5), stroke, StrokeKind::Inside);
+        // A blend: a diagonal across the frames where the clip before fades into this one.
+        let blend = item.clip.blend_in();
+        if blend > 0 {
+            let map = &cx.lay.map;
+            let start = item.clip.start() as f32;
+            let (x0, x1) = (
+                map.x(start - blend as f32 / 2.0),
+                map.x(start + blend as f32 / 2.0),
+            );
+            painter.line_segment(
+                [
+                    Pos2::new(x0, crect.bottom() - 2.0),
+                    Pos2::new(x1, crect.top() + 2.0),
+                ],
+                Stroke::new(2.0, Color32::from_white_alpha(170)),
+            );
+        }
         // Edge grips.
         for gx in [crect.left() + 3.0, crect.right() - 3.0] {
             painter.line_segment(

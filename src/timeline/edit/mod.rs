@@ -109,6 +109,12 @@ pub enum Edit {
         end: u32,
         locked: bool,
     },
+    /// The cross-fade into clip `id` from the clip before it, in frames (clamped to
+    /// [`super::MAX_BLEND`]; 0 = a hard switch).
+    SetBlend {
+        id: ClipId,
+        frames: u32,
+    },
     /// Change the length; shrinking trims clips at the new end and drops those left too short.
     SetLength {
         frames: u32,
@@ -197,6 +203,7 @@ impl Timeline {
             Edit::RenameTextTrack { index, name } => self.edit_rename_text_track(index, name)?,
             Edit::SetLoop { region } => self.edit_set_loop(region)?,
             Edit::SetLock { start, end, locked } => self.edit_set_lock(start, end, locked)?,
+            Edit::SetBlend { id, frames } => self.edit_set_blend(id, frames)?,
             Edit::SetLength { frames } => self.edit_set_length(frames, &mut out)?,
             Edit::SetSampler(s) => {
                 s.validate().map_err(EditError::Invalid)?;

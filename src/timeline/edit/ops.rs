@@ -27,6 +27,7 @@ impl Timeline {
                 start: s,
                 end: e,
                 prompt,
+                blend_in: 0,
             },
         );
         out.created.push(id);
@@ -60,6 +61,7 @@ impl Timeline {
                 end: e,
                 reference,
                 strength,
+                blend_in: 0,
             },
         );
         out.created.push(id);
@@ -367,6 +369,24 @@ impl Timeline {
             }
         };
         Ok(())
+    }
+
+    /// [`Edit::SetBlend`].
+    pub(super) fn edit_set_blend(&mut self, id: ClipId, frames: u32) -> Result<()> {
+        let frames = frames.min(super::super::MAX_BLEND);
+        for t in &mut self.text_tracks {
+            if let Some(c) = t.clips.iter_mut().find(|c| c.id == id) {
+                c.blend_in = frames;
+                return Ok(());
+            }
+        }
+        for c in self.style_clips_mut() {
+            if c.id == id {
+                c.blend_in = frames;
+                return Ok(());
+            }
+        }
+        Err(EditError::UnknownClip(id))
     }
 
     /// [`Edit::SetLock`]: per frame locked or not, then back to sorted disjoint ranges.

@@ -2,6 +2,7 @@
 //! document, with every check a hand-edited or hostile file needs.
 
 use super::*;
+use crate::timeline::MAX_BLEND;
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -46,6 +47,13 @@ pub(super) struct FileText {
     prompt: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     id: Option<u64>,
+    /// Cross-fade from the clip before, in frames (0 = a hard switch).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    blend: u32,
+}
+
+pub(super) fn is_zero(v: &u32) -> bool {
+    *v == 0
 }
 
 pub(super) fn is_one(s: &f32) -> bool {
@@ -65,6 +73,8 @@ pub(super) struct FileStyle {
     strength: f32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     id: Option<u64>,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    blend: u32,
 }
 
 /// Part lanes by name; unknown names are rejected by serde with the expected ones listed.
@@ -246,6 +256,7 @@ pub(super) fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
         end: c.end.into(),
         prompt: c.prompt.clone(),
         id: Some(c.id.0),
+        blend: c.blend_in,
     };
     let style = |t: &StyleTrack| -> Vec<FileStyle> {
         t.clips
@@ -256,6 +267,7 @@ pub(super) fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
                 clip: write_ref(&c.reference),
                 strength: c.strength,
                 id: Some(c.id.0),
+                blend: c.blend_in,
             })
             .collect()
     };
@@ -419,6 +431,7 @@ pub(super) fn read_text_clips(
                 start: s,
                 end: e,
                 prompt: c.prompt,
+                blend_in: c.blend.min(MAX_BLEND),
             },
         ));
     }
@@ -452,6 +465,7 @@ pub(super) fn read_style_clips(
                 end: e,
                 reference: PathBuf::from(c.clip),
                 strength: c.strength,
+                blend_in: c.blend.min(MAX_BLEND),
             },
         ));
     }
