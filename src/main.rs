@@ -333,24 +333,8 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", error_chain(&e));
+            eprintln!("error: {}", flexmogen::io::said_once(&e));
             ExitCode::FAILURE
         }
     }
-}
-
-/// The error and its causes joined by ": ", each said once: errors that name the file often print
-/// their cause in their own message too, and `{:#}` would repeat it.
-fn error_chain(e: &anyhow::Error) -> String {
-    let mut msg = String::new();
-    for cause in e.chain() {
-        let s = cause.to_string();
-        if !msg.contains(&s) {
-            if !msg.is_empty() {
-                msg.push_str(": ");
-            }
-            msg.push_str(&s);
-        }
-    }
-    msg
 }

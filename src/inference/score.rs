@@ -156,7 +156,7 @@ pub enum ScoreError {
     Text(anyhow::Error),
     #[error("text encoder returned {got} embeddings for {expected} prompts")]
     TextCount { expected: usize, got: usize },
-    #[error("style code of {}: {}", .clip.display(), said_once(.source))]
+    #[error("style code of {}: {}", .clip.display(), crate::io::said_once(.source))]
     Style {
         clip: PathBuf,
         source: anyhow::Error,
@@ -264,22 +264,6 @@ fn blend_style(
             }
         }
     }
-}
-
-/// An error and its causes joined by ": ", each said once (an I/O error that names its file also
-/// prints its cause itself).
-fn said_once(e: &anyhow::Error) -> String {
-    let mut msg = String::new();
-    for cause in e.chain() {
-        let s = cause.to_string();
-        if !msg.contains(&s) {
-            if !msg.is_empty() {
-                msg.push_str(": ");
-            }
-            msg.push_str(&s);
-        }
-    }
-    msg
 }
 
 /// Per-latent-token conditions for the denoiser.

@@ -64,3 +64,32 @@ impl IoError {
         }
     }
 }
+
+/// An error and its causes joined by ": ", each said once: errors that name the file often print
+/// their cause in their own message too, and `{:#}` would repeat it.
+pub fn said_once(e: &anyhow::Error) -> String {
+    let mut msg = String::new();
+    for cause in e.chain() {
+        let s = cause.to_string();
+        if !msg.contains(&s) {
+            if !msg.is_empty() {
+                msg.push_str(": ");
+            }
+            msg.push_str(&s);
+        }
+    }
+    msg
+}
+
+/// Little-endian f32 values of a tensor's bytes (safetensors' layout).
+pub fn f32s_from_le(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+/// The little-endian bytes of f32 values (safetensors' layout).
+pub fn f32s_to_le(values: impl IntoIterator<Item = f32>) -> Vec<u8> {
+    values.into_iter().flat_map(f32::to_le_bytes).collect()
+}

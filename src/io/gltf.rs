@@ -186,10 +186,6 @@ impl Builder {
     }
 }
 
-fn f32_bytes(values: impl IntoIterator<Item = f32>) -> Vec<u8> {
-    values.into_iter().flat_map(f32::to_le_bytes).collect()
-}
-
 fn min_max<const N: usize>(items: &[[f32; N]]) -> (Vec<f32>, Vec<f32>) {
     let mut lo = [f32::INFINITY; N];
     let mut hi = [f32::NEG_INFINITY; N];
@@ -361,7 +357,7 @@ fn push_bone_mesh(b: &mut Builder, motion: &Motion, rest: &[Vec3]) -> Index<json
     let g = bone_geometry(motion, rest);
     let nv = g.positions.len();
     let pos_acc = b.accessor(
-        &f32_bytes(g.positions.iter().flatten().copied()),
+        &super::f32s_to_le(g.positions.iter().flatten().copied()),
         Some(Target::ArrayBuffer),
         nv,
         C::F32,
@@ -370,7 +366,7 @@ fn push_bone_mesh(b: &mut Builder, motion: &Motion, rest: &[Vec3]) -> Index<json
         None,
     );
     let nrm_acc = b.accessor(
-        &f32_bytes(g.normals.iter().flatten().copied()),
+        &super::f32s_to_le(g.normals.iter().flatten().copied()),
         Some(Target::ArrayBuffer),
         nv,
         C::F32,
@@ -389,7 +385,7 @@ fn push_bone_mesh(b: &mut Builder, motion: &Motion, rest: &[Vec3]) -> Index<json
         None,
     );
     let weights_acc = b.accessor(
-        &f32_bytes((0..nv).flat_map(|_| [1.0, 0.0, 0.0, 0.0])),
+        &super::f32s_to_le((0..nv).flat_map(|_| [1.0, 0.0, 0.0, 0.0])),
         Some(Target::ArrayBuffer),
         nv,
         C::F32,
@@ -439,7 +435,15 @@ fn push_skin_and_scene(b: &mut Builder, rest: &[Vec3], mesh: Index<json::Mesh>) 
         .iter()
         .flat_map(|p| Mat4::from_translation(-*p * CM_TO_M).to_cols_array())
         .collect();
-    let ibm_acc = b.accessor(&f32_bytes(ibm), None, n, C::F32, T::Mat4, None, None);
+    let ibm_acc = b.accessor(
+        &super::f32s_to_le(ibm),
+        None,
+        n,
+        C::F32,
+        T::Mat4,
+        None,
+        None,
+    );
     let skin = b.root.push(json::Skin {
         extensions: None,
         extras: Default::default(),
@@ -548,7 +552,7 @@ fn push_animation(b: &mut Builder, motion: &Motion) -> Result<(), ExportError> {
         return Err(ExportError("too many frames for f32 key times".into()));
     }
     let time_acc = b.accessor(
-        &f32_bytes(times.iter().copied()),
+        &super::f32s_to_le(times.iter().copied()),
         None,
         frames,
         ComponentType::F32,
@@ -567,7 +571,7 @@ fn push_animation(b: &mut Builder, motion: &Motion) -> Result<(), ExportError> {
         anim.channel(
             b,
             j,
-            f32_bytes(rot),
+            super::f32s_to_le(rot),
             T::Vec4,
             json::animation::Property::Rotation,
         );
@@ -576,7 +580,7 @@ fn push_animation(b: &mut Builder, motion: &Motion) -> Result<(), ExportError> {
             anim.channel(
                 b,
                 j,
-                f32_bytes(tr),
+                super::f32s_to_le(tr),
                 T::Vec3,
                 json::animation::Property::Translation,
             );

@@ -8,7 +8,7 @@ pub mod gltf;
 pub mod retarget;
 
 pub use atomic::{check_writable, write_atomic};
-pub use error::IoError;
+pub use error::{f32s_from_le, f32s_to_le, said_once, IoError};
 
 /// The formats motion is exported in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -301,10 +301,7 @@ fn to_f32(
     use safetensors::Dtype;
     let b = v.data();
     let vals: Vec<f32> = match v.dtype() {
-        Dtype::F32 => b
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect(),
+        Dtype::F32 => crate::io::f32s_from_le(b),
         Dtype::F16 => b
             .chunks_exact(2)
             .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
@@ -463,7 +460,7 @@ pub fn save_dir(
     for name in names {
         let t = &tensors[name];
         let vals = t.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
-        let bytes = vals.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let bytes = crate::io::f32s_to_le(vals);
         views.push((
             name.clone(),
             F32View {

@@ -213,13 +213,10 @@ pub fn build_withholding(
     })
 }
 
-fn f32_bytes(v: &[f32]) -> Vec<u8> {
-    v.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
 fn write_features(path: &Path, data: &[f32], mean: &[f32], std: &[f32]) -> anyhow::Result<()> {
     use safetensors::tensor::TensorView;
     use safetensors::Dtype;
+    let f32_bytes = |v: &[f32]| crate::io::f32s_to_le(v.iter().copied());
     let (d, m, s) = (f32_bytes(data), f32_bytes(mean), f32_bytes(std));
     let rows = data.len() / FEATURE_DIM;
     let views = vec![
@@ -273,11 +270,7 @@ impl FeatureStore {
                 "{}: {name} is not f32",
                 fpath.display()
             );
-            let v: Vec<f32> = t
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
+            let v = crate::io::f32s_from_le(t.data());
             if let Some(len) = len {
                 anyhow::ensure!(
                     v.len() == len,

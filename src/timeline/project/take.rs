@@ -12,6 +12,7 @@ use safetensors::tensor::TensorView;
 use safetensors::Dtype;
 
 use super::ProjectError;
+use crate::io::{f32s_from_le, f32s_to_le};
 use crate::motion::{rig, Motion, MAX_FRAMES};
 use crate::timeline::CompiledTimeline;
 
@@ -72,10 +73,6 @@ pub struct SavedTake {
     pub latent: Option<(Vec<usize>, Vec<f32>)>,
 }
 
-fn bytes_of(v: impl Iterator<Item = f32>) -> Vec<u8> {
-    v.flat_map(f32::to_le_bytes).collect()
-}
-
 /// Writes the take atomically.
 pub fn save_take(
     path: &Path,
@@ -88,8 +85,8 @@ pub fn save_take(
         message,
     };
     let (f, j) = (motion.num_frames(), motion.skeleton.len());
-    let rot = bytes_of(motion.rotations.iter().flat_map(|q| q.to_array()));
-    let tra = bytes_of(motion.translations.iter().flat_map(|t| t.to_array()));
+    let rot = f32s_to_le(motion.rotations.iter().flat_map(|q| q.to_array()));
+    let tra = f32s_to_le(motion.translations.iter().flat_map(|t| t.to_array()));
     let rv =
         TensorView::new(Dtype::F32, vec![f, j, 4], &rot).map_err(|e| invalid(e.to_string()))?;
     let tv =
@@ -101,7 +98,7 @@ pub fn save_take(
         (META_FPS.to_string(), motion.fps.to_string()),
         (META_JOINTS.to_string(), names.join(",")),
     ]);
-    let lat = latent.map(|(shape, v)| (shape.clone(), bytes_of(v.iter().copied())));
+    let lat = latent.map(|(shape, v)| (shape.clone(), f32s_to_le(v.iter().copied())));
     let mut views = vec![("rotations", rv), ("translations", tv)];
     if let Some((shape, bytes)) = &lat {
         let v = TensorView::new(Dtype::F32, shape.clone(), bytes)
@@ -166,11 +163,7 @@ pub fn load_take(path: &Path) -> Result<Option<SavedTake>, ProjectError> {
                 v.dtype()
             )));
         }
-        let vals: Vec<f32> = v
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let vals = f32s_from_le(v.data());
         if let Some(i) = vals.iter().position(|x| !x.is_finite()) {
             return Err(invalid(format!("{name}: value {i} is not a finite number")));
         }
@@ -200,11 +193,7 @@ pub fn load_take(path: &Path) -> Result<Option<SavedTake>, ProjectError> {
     let latent = st.tensor("latent").ok().and_then(|v| {
         let shape = v.shape().to_vec();
         let ok = v.dtype() == Dtype::F32 && shape.len() == 3 && shape[0] == 1;
-        let vals: Vec<f32> = v
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let vals = f32s_from_le(v.data());
         (ok && vals.iter().all(|x| x.is_finite())).then_some((shape, vals))
     });
     Ok(Some(SavedTake {
