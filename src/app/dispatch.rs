@@ -227,10 +227,7 @@ impl Studio {
                     if self.missing_references.len() != before {
                         self.status
                             .info("A missing style file is back; it is used again.");
-                        self.compiled = self
-                            .timeline()
-                            .compile()
-                            .without_references(&self.missing_references);
+                        self.compiled = self.compile_document();
                     }
                 }
                 let notify = self.notify();

@@ -269,12 +269,17 @@ impl GenerationController {
         if let Some(l) = latent {
             self.backend.adopt(&motion, l);
         }
+        self.stop_quietly();
+        self.keep(compiled, &motion);
+        self.show_result(compiled.clone(), motion);
+    }
+
+    /// Nothing runs or is due any more (a take is there already, so it is no cancellation).
+    fn stop_quietly(&mut self) {
         if let Some(r) = self.running.take() {
             r.handle.cancel();
         }
         self.deadline = None;
-        self.keep(compiled, &motion);
-        self.show_result(compiled.clone(), motion);
     }
 
     fn show_result(&mut self, compiled: CompiledTimeline, motion: Arc<Motion>) {
@@ -296,15 +301,11 @@ impl GenerationController {
     /// undo, a redo, a toggle back), it is the result again and nothing regenerates. Returns whether
     /// one was.
     pub fn recall(&mut self, compiled: &CompiledTimeline) -> bool {
-        let Some(i) = self.takes.iter().position(|(c, _)| c == compiled) else {
+        let Some((c, m)) = self.takes.iter().find(|(c, _)| c == compiled).cloned() else {
             return false;
         };
-        if let Some(r) = self.running.take() {
-            r.handle.cancel();
-        }
-        self.deadline = None;
-        let (c, m) = self.takes.remove(i).expect("found");
-        self.takes.push_front((c.clone(), m.clone()));
+        self.stop_quietly();
+        self.keep(&c, &m);
         self.show_result(c, m);
         true
     }

@@ -364,11 +364,6 @@ impl Studio {
         s
     }
 
-    /// Where `prompt` falls among the trained actions, if the check has placed it.
-    pub fn prompts_placed(&self, prompt: &str) -> Option<&crate::model::vocabulary::Nearest> {
-        self.prompts.placed(prompt)
-    }
-
     pub fn timeline(&self) -> &Timeline {
         self.editor.timeline()
     }
@@ -679,9 +674,15 @@ impl Studio {
     }
 
     fn push_recent(&mut self, path: &Path) {
-        self.recent.retain(|p| p != path);
-        self.recent.insert(0, path.to_path_buf());
-        self.recent.truncate(MAX_RECENT);
+        push_front_unique(&mut self.recent, path);
+    }
+
+    /// What generation gets from the document: its conditions without the missing files.
+    fn compile_document(&self) -> CompiledTimeline {
+        self.editor
+            .timeline()
+            .compile()
+            .without_references(&self.missing_references)
     }
 
     fn replace_document(&mut self, tl: Timeline, path: Option<PathBuf>, now: f64) {
@@ -711,11 +712,7 @@ impl Studio {
             .iter()
             .map(|&(a, b)| a..b)
             .collect();
-        let compiled = self
-            .editor
-            .timeline()
-            .compile()
-            .without_references(&self.missing_references);
+        let compiled = self.compile_document();
         if compiled != self.compiled {
             self.compiled = compiled;
             if !self.generation.recall(&self.compiled) {
@@ -736,6 +733,13 @@ impl Studio {
             }
         }
     }
+}
+
+/// Moves `item` to the front of a most-recent-first list of at most [`MAX_RECENT`].
+fn push_front_unique(list: &mut Vec<PathBuf>, item: &Path) {
+    list.retain(|p| p != item);
+    list.insert(0, item.to_path_buf());
+    list.truncate(MAX_RECENT);
 }
 
 /// The eframe wrapper.

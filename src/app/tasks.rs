@@ -284,9 +284,7 @@ impl Studio {
     /// runs.
     pub(super) fn browser_chose(&mut self, kind: Dialog, path: PathBuf) {
         if let Some(dir) = path.parent() {
-            self.recent_folders.retain(|d| d != dir);
-            self.recent_folders.insert(0, dir.to_path_buf());
-            self.recent_folders.truncate(MAX_RECENT);
+            push_front_unique(&mut self.recent_folders, dir);
         }
         let _ = self.tx.send(kind.command(path));
     }

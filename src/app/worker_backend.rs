@@ -38,6 +38,15 @@ struct Shared {
     last: Mutex<std::collections::VecDeque<(Arc<Motion>, Tensor)>>,
 }
 
+impl Shared {
+    /// Keeps `take`'s latent for later inpainting, newest first.
+    fn remember(&self, take: Arc<Motion>, latent: Tensor) {
+        let mut last = self.last.lock().expect("last lock");
+        last.push_front((take, latent));
+        last.truncate(KEPT_LATENTS);
+    }
+}
+
 /// Where the model and the text encoder are loaded from.
 #[derive(Clone, Debug)]
 pub struct ModelPaths {
@@ -137,9 +146,7 @@ impl GenerationBackend for WorkerBackend {
         let Ok(z) = Tensor::from_vec(values, shape.as_slice(), &candle_core::Device::Cpu) else {
             return;
         };
-        let mut last = self.shared.last.lock().expect("last lock");
-        last.push_front((take.clone(), z));
-        last.truncate(KEPT_LATENTS);
+        self.shared.remember(take.clone(), z);
     }
 
     fn status(&self) -> Option<String> {
@@ -181,6 +188,11 @@ impl GenerationBackend for WorkerBackend {
                 .and_then(|v| v.parse::<u64>().ok())
                 .unwrap_or(120);
             job.preview_every = PreviewEvery::Interval(Duration::from_millis(ms));
+            let locked: Vec<std::ops::Range<usize>> = request
+                .locked
+                .iter()
+                .map(|r| r.start as usize..r.end as usize)
+                .collect();
             if let (Some(range), Some(prev)) = (&request.range, &request.previous) {
                 let last = shared.last.lock().expect("last lock");
                 let cfg = &worker.model().config;
@@ -191,11 +203,7 @@ impl GenerationBackend for WorkerBackend {
                     if m.num_frames() == request.compiled.frames as usize && latent.dims() == shape
                     {
                         job.regenerate = Some(Regenerate {
-                            locked: request
-                                .locked
-                                .iter()
-                                .map(|r| r.start as usize..r.end as usize)
-                                .collect(),
+                            locked: locked.clone(),
                             frames: range.start as usize..range.end as usize,
                             latent: latent.clone(),
                         });
@@ -216,22 +224,12 @@ impl GenerationBackend for WorkerBackend {
                         preview: Some(Arc::new(motion)),
                     }),
                     JobEvent::Done { mut motion, latent } => {
-                        if let Some(prev) = request
-                            .previous
-                            .as_ref()
-                            .filter(|_| !request.locked.is_empty())
+                        if let Some(prev) = request.previous.as_ref().filter(|_| !locked.is_empty())
                         {
-                            let locks: Vec<_> = request
-                                .locked
-                                .iter()
-                                .map(|r| r.start as usize..r.end as usize)
-                                .collect();
-                            crate::motion::splice::keep_locked(&mut motion, prev, &locks);
+                            crate::motion::splice::keep_locked(&mut motion, prev, &locked);
                         }
                         let m = Arc::new(motion);
-                        let mut last = shared.last.lock().expect("last lock");
-                        last.push_front((m.clone(), latent));
-                        last.truncate(KEPT_LATENTS);
+                        shared.remember(m.clone(), latent);
                         return send(GenerationEvent::Finished(m));
                     }
                     JobEvent::Failed(e) => return send(GenerationEvent::Failed(e.to_string())),

@@ -81,7 +81,7 @@ fn about_lists_the_trained_actions_and_an_unknown_prompt_is_marked() {
         }))
         .unwrap();
     common::wait_until(&mut h, "the marked clip", Duration::from_secs(30), |s| {
-        s.prompts_placed(prompt).is_some_and(|n| n.outside)
+        s.prompts.placed(prompt).is_some_and(|n| n.outside)
     });
     h.step();
     h.get_by_label_contains("(outside the trained actions)");
