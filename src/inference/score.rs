@@ -187,41 +187,63 @@ fn blend_tokens(start: i64, len: i64, tokens: usize) -> std::ops::Range<usize> {
     a.min(tokens)..b.min(tokens)
 }
 
+/// Walks every blended boundary of one track: where the interval a token takes its value from
+/// (`source`) changes between tokens `k − 1` and `k`, and the later one has a blend
+/// (`blend_of` gives its start and length), `mix(t, k, w)` is called for each token `t` of either
+/// interval inside the blend, `w` being the later interval's weight there.
+fn for_each_blend<S: Copy + PartialEq>(
+    tokens: usize,
+    frames: usize,
+    source: impl Fn(usize) -> Option<S>,
+    blend_of: impl Fn(S) -> (i64, i64),
+    mut mix: impl FnMut(usize, usize, f32),
+) {
+    for k in 1..tokens {
+        let (Some(a), Some(b)) = (source(k - 1), source(k)) else {
+            continue;
+        };
+        let (start, len) = blend_of(b);
+        if a == b || len <= 0 {
+            continue;
+        }
+        for t in blend_tokens(start, len, tokens) {
+            let s = source(t);
+            if s != Some(a) && s != Some(b) {
+                continue;
+            }
+            if let Some(w) = blend_weight(t, frames, start, len) {
+                mix(t, k, w);
+            }
+        }
+    }
+}
+
 /// Prompt cross-fades: each token in a blend takes the embeddings of the prompts on both sides of
 /// the boundary mixed by [`blend_weight`], renormalized (the text encoder's embeddings are unit
 /// vectors).
 fn blend_text(input: &ScoreInput, text_of: &[Option<usize>], rows: &mut [f32], frames: usize) {
     let hard = rows.to_vec();
-    let tokens = text_of.len();
     let row = |k: usize| &hard[k * TEXT_DIM..(k + 1) * TEXT_DIM];
-    for k in 1..tokens {
-        let (Some(i), Some(j)) = (text_of[k - 1], text_of[k]) else {
-            continue;
-        };
-        let iv = &input.text[j];
-        if i == j || iv.blend_in <= 0 {
-            continue;
-        }
-        for t in blend_tokens(iv.start, iv.blend_in, tokens) {
-            if text_of[t] != Some(i) && text_of[t] != Some(j) {
-                continue;
+    for_each_blend(
+        text_of.len(),
+        frames,
+        |k| text_of[k],
+        |j| (input.text[j].start, input.text[j].blend_in),
+        |t, k, w| {
+            let mixed: Vec<f32> = row(k - 1)
+                .iter()
+                .zip(row(k))
+                .map(|(a, b)| a + w * (b - a))
+                .collect();
+            let norm = mixed.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-6);
+            for (o, m) in rows[t * TEXT_DIM..(t + 1) * TEXT_DIM]
+                .iter_mut()
+                .zip(&mixed)
+            {
+                *o = m / norm;
             }
-            if let Some(w) = blend_weight(t, frames, iv.start, iv.blend_in) {
-                let mixed: Vec<f32> = row(k - 1)
-                    .iter()
-                    .zip(row(k))
-                    .map(|(a, b)| a + w * (b - a))
-                    .collect();
-                let norm = mixed.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-6);
-                for (o, m) in rows[t * TEXT_DIM..(t + 1) * TEXT_DIM]
-                    .iter_mut()
-                    .zip(&mixed)
-                {
-                    *o = m / norm;
-                }
-            }
-        }
-    }
+        },
+    );
 }
 
 /// Style cross-fades, slot by slot: where the interval a slot takes its style from changes and the
@@ -239,30 +261,20 @@ fn blend_style(
         StyleSource::Lane(p, i) => &input.parts[p][i],
     };
     for slot in StyleSlot::ALL {
-        let si = slot.index();
-        let r = slot_range(slot);
-        let src = |k: usize| source[k * NUM_STYLE_PARTS + si];
+        let (si, r) = (slot.index(), slot_range(slot));
         let vals = |k: usize| &hard[k * STYLE_DIM + r.start..k * STYLE_DIM + r.end];
-        for k in 1..tokens {
-            let (Some(a), Some(b)) = (src(k - 1), src(k)) else {
-                continue;
-            };
-            let iv = interval(b);
-            if a == b || iv.blend_in <= 0 {
-                continue;
-            }
-            for t in blend_tokens(iv.start, iv.blend_in, tokens) {
-                if src(t) != Some(a) && src(t) != Some(b) {
-                    continue;
+        for_each_blend(
+            tokens,
+            frames,
+            |k| source[k * NUM_STYLE_PARTS + si],
+            |b| (interval(b).start, interval(b).blend_in),
+            |t, k, w| {
+                let out = &mut style[t * STYLE_DIM + r.start..t * STYLE_DIM + r.end];
+                for ((o, x), y) in out.iter_mut().zip(vals(k - 1)).zip(vals(k)) {
+                    *o = x + w * (y - x);
                 }
-                if let Some(w) = blend_weight(t, frames, iv.start, iv.blend_in) {
-                    let out = &mut style[t * STYLE_DIM + r.start..t * STYLE_DIM + r.end];
-                    for ((o, x), y) in out.iter_mut().zip(vals(k - 1)).zip(vals(k)) {
-                        *o = x + w * (y - x);
-                    }
-                }
-            }
-        }
+            },
+        );
     }
 }
 
