@@ -3,7 +3,7 @@
 
 use crate::common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -13,23 +13,14 @@ use egui_kittest::Harness;
 
 use flexmogen::app::commands::{AppCommand, UICommand};
 use flexmogen::app::file_browser::Dialog;
-use flexmogen::app::generation::SimulatedBackend;
-use flexmogen::app::{AppConfig, ModalState, Studio};
+use flexmogen::app::{ModalState, Studio};
 use flexmogen::io::MotionFormat;
 
 fn start(dir: &Path, builtin: bool) -> Harness<'static, Studio> {
-    let mut c = AppConfig::new(Box::new(SimulatedBackend {
-        step_time: Duration::from_millis(1),
-    }));
-    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    let mut c = common::app_config();
     c.recovery_path = Some(dir.join("recovery.json"));
     c.builtin_file_browser = builtin;
-    let mut s = Studio::new(c);
-    s.generation.auto = false;
-    Harness::builder()
-        .with_size([1280.0, 800.0])
-        .with_step_dt(1.0 / 60.0)
-        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+    common::app_window(c)
 }
 
 fn send(h: &mut Harness<'static, Studio>, c: AppCommand) {
@@ -204,17 +195,11 @@ fn a_saved_project_reopens_with_its_take_and_no_generation() {
 
     // Reopened with automatic generation on: the take is shown at once and nothing regenerates.
     let reopen = |dir: &Path| {
-        let mut c = AppConfig::new(Box::new(SimulatedBackend {
-            step_time: Duration::from_millis(1),
-        }));
-        c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+        let mut c = common::app_config();
         c.recovery_path = Some(dir.join("recovery.json"));
         c.open = Some(dir.join("shot.json"));
-        let s = Studio::new(c);
-        Harness::builder()
-            .with_size([1280.0, 800.0])
-            .with_step_dt(1.0 / 60.0)
-            .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+        // Automatic generation stays on: nothing must regenerate the saved take.
+        common::window(Studio::new(c))
     };
     let mut h2 = reopen(dir.path());
     wait(&mut h2, "the open", |s| s.path.is_some() && s.busy == 0);

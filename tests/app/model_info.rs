@@ -3,31 +3,19 @@
 
 use crate::common;
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use egui_kittest::kittest::Queryable;
-use egui_kittest::Harness;
 
 use flexmogen::app::commands::{AppCommand, UICommand};
-use flexmogen::app::generation::SimulatedBackend;
-use flexmogen::app::{AppConfig, Studio};
 use flexmogen::timeline::Edit;
 
 #[test]
 fn about_lists_the_trained_actions_and_an_unknown_prompt_is_marked() {
-    let assets = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
-    let mut c = AppConfig::new(Box::new(SimulatedBackend {
-        step_time: Duration::from_millis(1),
-    }));
-    c.assets_dir = assets.clone();
+    let mut c = common::app_config();
+    let assets = c.assets_dir.clone();
     c.vocabulary = Some((assets.join("models/default"), assets.join("text_encoder")));
-    let mut s = Studio::new(c);
-    s.generation.auto = false;
-    let mut h = Harness::builder()
-        .with_size([1280.0, 800.0])
-        .with_step_dt(1.0 / 60.0)
-        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s);
+    let mut h = common::app_window(c);
     common::wait_until(&mut h, "the vocabulary", Duration::from_secs(60), |s| {
         s.prompts.vocabulary.is_some()
     });

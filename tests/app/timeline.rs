@@ -15,24 +15,7 @@ use flexmogen::app::generation::SimulatedBackend;
 use flexmogen::app::{AppConfig, Studio};
 use flexmogen::timeline::{BodyPart, ClipRef, LaneId, Timeline};
 
-/// The app with the stand-in generator and the shipped assets; nothing kept between starts.
-fn config() -> AppConfig {
-    let mut c = AppConfig::new(Box::new(SimulatedBackend {
-        step_time: Duration::from_millis(1),
-    }));
-    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
-    c
-}
-
-/// A window on the app of `c`, generating only when asked.
-fn start(c: AppConfig) -> Harness<'static, Studio> {
-    let mut s = Studio::new(c);
-    s.generation.auto = false;
-    Harness::builder()
-        .with_size([1280.0, 800.0])
-        .with_step_dt(1.0 / 60.0)
-        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
-}
+use common::{app_config as config, app_window as start};
 
 fn harness(dir: &std::path::Path) -> Harness<'static, Studio> {
     let mut c = config();
@@ -376,17 +359,9 @@ fn ui_frames_are_fast() {
 fn every_edit_is_journaled_and_the_next_start_offers_it_back() {
     let dir = tempfile::tempdir().unwrap();
     let recovery = dir.path().join("recovery.json");
-    let mut c = AppConfig::new(Box::new(SimulatedBackend {
-        step_time: Duration::from_millis(1),
-    }));
-    c.assets_dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    let mut c = config();
     c.recovery_path = Some(recovery.clone());
-    let mut s = Studio::new(c);
-    s.generation.auto = false;
-    let mut h = Harness::builder()
-        .with_size([1280.0, 800.0])
-        .with_step_dt(1.0 / 60.0)
-        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s);
+    let mut h = start(c);
     wait(&mut h, "the style library", library_ready);
     h.get_by_label("text clip: a person walks forward").click();
     h.step();

@@ -31,16 +31,26 @@ fn run(backend: &mut WorkerBackend, request: GenerationRequest) -> (usize, usize
     panic!("no result");
 }
 
-#[test]
-fn demo_timeline_generates_and_regenerates_a_range() {
+/// The real backend on a tiny random model.
+fn tiny_backend() -> WorkerBackend {
     let model = Model::random(&ModelConfig::tiny(), 1, &Device::Cpu).unwrap();
-    let mut backend =
-        WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText::default()), "tiny");
-    assert_eq!(backend.status().as_deref(), Some("tiny"));
+    WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText::default()), "tiny")
+}
+
+/// The demo timeline's conditions at 4 steps.
+fn demo_conditions() -> flexmogen::timeline::CompiledTimeline {
     let mut tl = Timeline::demo();
     tl.set_project_dir(Some(PathBuf::from(env!("CARGO_MANIFEST_DIR"))));
     let mut compiled = tl.compile();
     compiled.sampler.steps = 4;
+    compiled
+}
+
+#[test]
+fn demo_timeline_generates_and_regenerates_a_range() {
+    let mut backend = tiny_backend();
+    assert_eq!(backend.status().as_deref(), Some("tiny"));
+    let compiled = demo_conditions();
     let frames = compiled.frames as usize;
 
     let (progress, previews, first) = run(
@@ -82,15 +92,8 @@ fn demo_timeline_generates_and_regenerates_a_range() {
 /// around an edit, not generated again from scratch.
 #[test]
 fn a_reopened_take_keeps_its_frames_outside_an_edit() {
-    let spawn = || {
-        let model = Model::random(&ModelConfig::tiny(), 1, &Device::Cpu).unwrap();
-        WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText::default()), "tiny")
-    };
-    let mut backend = spawn();
-    let mut tl = Timeline::demo();
-    tl.set_project_dir(Some(PathBuf::from(env!("CARGO_MANIFEST_DIR"))));
-    let mut compiled = tl.compile();
-    compiled.sampler.steps = 4;
+    let mut backend = tiny_backend();
+    let compiled = demo_conditions();
     let request = |range, previous, seed| {
         let mut compiled = compiled.clone();
         compiled.sampler.seed = seed;
@@ -114,7 +117,7 @@ fn a_reopened_take_keeps_its_frames_outside_an_edit() {
         .unwrap()
         .unwrap();
     let reopened = Arc::new(saved.motion);
-    let mut fresh = spawn();
+    let mut fresh = tiny_backend();
     fresh.adopt(&reopened, saved.latent.unwrap());
     // Another seed: only the inpainting can keep frames far from the edit as they were.
     let (_, _, second) = run(
@@ -134,13 +137,8 @@ fn a_reopened_take_keeps_its_frames_outside_an_edit() {
 /// Locked frames come back exactly when everything else regenerates with another seed.
 #[test]
 fn locked_frames_survive_a_regeneration_with_another_seed() {
-    let model = Model::random(&ModelConfig::tiny(), 1, &Device::Cpu).unwrap();
-    let mut backend =
-        WorkerBackend::with_worker(Worker::spawn(Arc::new(model), FakeText::default()), "tiny");
-    let mut tl = Timeline::demo();
-    tl.set_project_dir(Some(PathBuf::from(env!("CARGO_MANIFEST_DIR"))));
-    let mut compiled = tl.compile();
-    compiled.sampler.steps = 4;
+    let mut backend = tiny_backend();
+    let mut compiled = demo_conditions();
     let frames = compiled.frames;
     let (_, _, first) = run(
         &mut backend,

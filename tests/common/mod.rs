@@ -1,7 +1,8 @@
 //! Helpers shared by the integration tests: a deterministic text embedder, and stepping the app's UI.
 
 use egui_kittest::Harness;
-use flexmogen::app::Studio;
+use flexmogen::app::generation::SimulatedBackend;
+use flexmogen::app::{AppConfig, Studio};
 use flexmogen::inference::score::TextEmbedder;
 use flexmogen::model::text::{TextEmbedding, TEXT_DIM};
 use std::time::{Duration, Instant};
@@ -49,4 +50,28 @@ impl TextEmbedder for FakeText {
             .push(prompts.iter().map(|p| p.to_string()).collect());
         Ok(prompts.iter().map(|p| fake_embedding(p)).collect())
     }
+}
+
+/// The app with the stand-in generator and the shipped assets; nothing kept between starts.
+pub fn app_config() -> AppConfig {
+    let mut c = AppConfig::new(Box::new(SimulatedBackend {
+        step_time: Duration::from_millis(1),
+    }));
+    c.assets_dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    c
+}
+
+/// A 1280 × 800 window on `s`.
+pub fn window(s: Studio) -> Harness<'static, Studio> {
+    Harness::builder()
+        .with_size([1280.0, 800.0])
+        .with_step_dt(1.0 / 60.0)
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), s)
+}
+
+/// A window on the app of `c`, generating only when asked.
+pub fn app_window(c: AppConfig) -> Harness<'static, Studio> {
+    let mut s = Studio::new(c);
+    s.generation.auto = false;
+    window(s)
 }

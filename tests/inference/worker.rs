@@ -376,22 +376,17 @@ fn windowed_inpainting_matches_the_full_pass() {
     let full = model
         .sample_inpaint(&cond, &opts, Some(&ip), &mut |_| {}, &|| false)
         .unwrap();
-    let d = (windowed - &full)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let max_diff = |a: &candle_core::Tensor, b: &candle_core::Tensor| {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    let d = max_diff(&windowed, &full);
     assert!(d < 1e-4, "windowed and full inpainting differ by {d}");
-    let changed = (full - &prev)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
-    assert!(changed > 1e-3, "the range was regenerated");
+    assert!(max_diff(&full, &prev) > 1e-3, "the range was regenerated");
 }
