@@ -31,6 +31,18 @@ fn run(backend: &mut WorkerBackend, request: GenerationRequest) -> (usize, usize
     panic!("no result");
 }
 
+/// Poses of `frames` agree (a rotation and its negation are the same).
+fn same_poses(a: &Motion, b: &Motion, frames: std::ops::Range<usize>) {
+    for f in frames {
+        for (x, y) in a.rotations(f).iter().zip(b.rotations(f)) {
+            assert!(
+                x.abs_diff_eq(*y, 1e-4) || x.abs_diff_eq(-*y, 1e-4),
+                "frame {f}"
+            );
+        }
+    }
+}
+
 /// The real backend on a tiny random model.
 fn tiny_backend() -> WorkerBackend {
     let model = Model::random(&ModelConfig::tiny(), 1, &Device::Cpu).unwrap();
@@ -78,14 +90,7 @@ fn demo_timeline_generates_and_regenerates_a_range() {
     );
     assert_eq!(second.num_frames(), frames);
     // Far before the range, poses match the previous result (features equal there).
-    for f in 0..150 {
-        for (a, b) in first.rotations(f).iter().zip(second.rotations(f)) {
-            assert!(
-                a.abs_diff_eq(*b, 1e-4) || a.abs_diff_eq(-*b, 1e-4),
-                "frame {f}"
-            );
-        }
-    }
+    same_poses(&first, &second, 0..150);
 }
 
 /// A take saved with its latent and adopted by a fresh backend (a reopened project) is inpainted
@@ -124,14 +129,7 @@ fn a_reopened_take_keeps_its_frames_outside_an_edit() {
         &mut fresh,
         request(Some(200..240), Some(reopened.clone()), 2),
     );
-    for f in 0..150 {
-        for (a, b) in first.rotations(f).iter().zip(second.rotations(f)) {
-            assert!(
-                a.abs_diff_eq(*b, 1e-4) || a.abs_diff_eq(-*b, 1e-4),
-                "frame {f}"
-            );
-        }
-    }
+    same_poses(&first, &second, 0..150);
 }
 
 /// Locked frames come back exactly when everything else regenerates with another seed.
