@@ -164,7 +164,7 @@ class Denoiser:
         rel = torch.gather(torch.einsum("bhnd,hwd->bhnw", qh, bk), 3, oi)
         logits = (content + rel).masked_fill(~band, float("-inf"))
         att = torch.softmax(logits, dim=-1)
-        att_rel = torch.zeros(b, self.heads, n, w).scatter_add_(3, oi, att)  # exact: 0 off-band
+        att_rel = torch.zeros(b, self.heads, n, w, dtype=att.dtype).scatter_add_(3, oi, att)  # 0 off-band
         out = att @ vh + torch.einsum("bhnw,hwd->bhnd", att_rel, bv)
         return self.lin(out.transpose(1, 2).reshape(b, n, d), a + ".o")
 
@@ -231,9 +231,11 @@ def torch_worker(args):
               if k.startswith("denoiser.")}
     net = Denoiser(params, cfg)
     timed_variants = VARIANTS if args.time_literal else VARIANTS[1:]
-    candle = json.loads((args.dump / "candle_timing.json").read_text())
-    inp = load_file(args.dump / "inputs.safetensors")
-    out = load_file(args.dump / "output.safetensors")
+    precisions = args.matmul.split(",")
+    candle = {p: json.loads((args.dump / p / "candle_timing.json").read_text()) for p in precisions}
+    inp = load_file(args.dump / precisions[0] / "inputs.safetensors")
+    outs = {p: load_file(args.dump / p / "output.safetensors") for p in precisions}
+    out = outs[precisions[0]]
     res = {"timed_variants": timed_variants}
     with torch.inference_mode():
         if args.check:
@@ -265,17 +267,34 @@ def torch_worker(args):
                 diffs[v] = (y - ref).abs().max().item()
                 log.append(f"x0 [{v:>7}] vs candle: max-abs {diffs[v]:.3g} "
                            f"(|x0| max {ref.abs().max().item():.3g}, shape {tuple(y.shape)})")
+            # candle's reduced-precision products against torch's fp32 (dense) output.
+            y = net.forward(inp, "dense")
+            reduced = {p: (outs[p]["x0"] - y).abs().max().item() for p in precisions}
+            for p in precisions:
+                log.append(f"x0 candle [{p:>6}] vs torch dense fp32: max-abs {reduced[p]:.3g}")
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                yb = net.forward(inp, "dense").float()
+            reduced["torch_bf16_autocast"] = (yb - y).abs().max().item()
+            log.append(f"x0 torch dense bf16 autocast vs torch dense fp32: max-abs "
+                       f"{reduced['torch_bf16_autocast']:.3g}")
             res["check"] = {"log": log, "diffs": diffs, "gpe_diff": gpe_diff,
-                            "cond_diff": cond_diff}
+                            "cond_diff": cond_diff, "reduced": reduced}
         g = inp["gpe"]
         cond, sam = net.prepare(inp["text"], inp["text_mask"], inp["style"], inp["style_mask"], g)
-        res.update({"candle_step": candle["step_ms_median"], "candle_full": candle["full_ms_median"],
-                    "candle_step_cpu": candle["step_cpu_ms_mean"],
-                    "load_candle": candle["load_average"], "load_torch": load_avg()})
+        for p in precisions:
+            c = candle[p]
+            res.update({f"candle {p}_step": c["step_ms_median"], f"candle {p}_full": c["full_ms_median"],
+                        f"candle {p}_step_cpu": c["step_cpu_ms_mean"]})
+        res.update({"load_candle": candle[precisions[0]]["load_average"], "load_torch": load_avg()})
         for v in timed_variants:
             res[v + "_step"], res[v + "_step_cpu"] = timed(
                 lambda: net.step(inp["z_t"], inp["t"], cond, sam, v), args.warmup, args.repeats)
             res[v + "_full"], _ = timed(lambda: net.forward(inp, v), args.warmup, args.repeats)
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                res[v + " bf16_step"], res[v + " bf16_step_cpu"] = timed(
+                    lambda: net.step(inp["z_t"], inp["t"], cond, sam, v), args.warmup, args.repeats)
+                res[v + " bf16_full"], _ = timed(lambda: net.forward(inp, v), args.warmup,
+                                                 args.repeats)
     print(json.dumps(res))
     return 0
 
@@ -293,6 +312,9 @@ def main():
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--tol", type=float, default=1e-4)
+    ap.add_argument("--matmul", default="f32,bf16x3,bf16",
+                    help="candle's linear-layer precisions to time (FLEXMOGEN_MATMUL), the first "
+                         "checked against --tol; on a CPU without AMX the others run as f32")
     ap.add_argument("--time-literal", action="store_true",
                     help="also time the literal variant (checked always; ~50x slower than banded)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -308,17 +330,19 @@ def main():
     rounds = []
     first = None
     for r in range(max(1, args.rounds)):
-        if not args.no_run:
-            cmd = [str(args.bin), "bench", "--reference-dump", str(args.dump),
+        for p in ([] if args.no_run else args.matmul.split(",")):
+            cmd = [str(args.bin), "bench", "--reference-dump", str(args.dump / p),
                    "--model", str(args.model), "--repeats", str(args.repeats)]
-            env = dict(os.environ, FLEXMOGEN_THREADS=str(args.threads), RAYON_NUM_THREADS="1")
+            env = dict(os.environ, FLEXMOGEN_THREADS=str(args.threads), RAYON_NUM_THREADS="1",
+                       FLEXMOGEN_MATMUL=p)
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
         # torch runs in a child process of its own: with OMP_WAIT_POLICY=ACTIVE its thread pool
         # spins on the cores after its work is done, and in this process it would still be spinning
         # while the next round's candle binary runs, slowing candle (it needs both cores).
         cmd = [sys.executable, __file__, "--worker", "--model", str(args.model), "--dump",
                str(args.dump), "--repeats", str(args.repeats), "--warmup", str(args.warmup),
-               "--threads", str(args.threads)] + (["--check"] if r == 0 else []) \
+               "--threads", str(args.threads), "--matmul", args.matmul] \
+            + (["--check"] if r == 0 else []) \
             + (["--time-literal"] if args.time_literal else [])
         res = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
         if r == 0:
@@ -327,28 +351,39 @@ def main():
                 print(line)
         rounds.append(res)
         timed_variants = res.pop("timed_variants")
-        print(f"round {r + 1}: candle step {res['candle_step']:.2f} ms (load {res['load_candle']:.2f}); "
-              + ", ".join(f"torch {v} {res[v + '_step']:.2f}" for v in timed_variants)
+        print(f"round {r + 1}: "
+              + ", ".join(f"candle {p} {res['candle ' + p + '_step']:.2f}"
+                          for p in args.matmul.split(","))
+              + f" ms (load {res['load_candle']:.2f}); "
+              + ", ".join(f"torch {v} {res[v + '_step']:.2f}, {v} bf16 {res[v + ' bf16_step']:.2f}"
+                          for v in timed_variants)
               + f" ms (load {res['load_torch']:.2f})")
     diffs, gpe_diff, cond_diff = first["diffs"], first["gpe_diff"], first["cond_diff"]
-    inp = load_file(args.dump / "inputs.safetensors")
+    precisions = args.matmul.split(",")
+    inp = load_file(args.dump / precisions[0] / "inputs.safetensors")
 
     med = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
     print(f"\nper forward, 3 rows x {inp['z_t'].shape[1]} tokens, median over {args.repeats} "
           f"after {args.warmup} warm-up, median of {len(rounds)} round(s), {args.threads} threads:")
-    print(f"  {'':>16} {'step ms':>9} {'step cpu ms':>12} {'full ms':>9} {'candle/torch (step)':>20}")
-    print(f"  {'candle':>16} {med['candle_step']:9.2f} {med['candle_step_cpu']:12.2f} "
-          f"{med['candle_full']:9.2f}")
-    for v in timed_variants:
-        print(f"  {'torch ' + v:>16} {med[v + '_step']:9.2f} {med[v + '_step_cpu']:12.2f} "
-              f"{med[v + '_full']:9.2f} {med['candle_step'] / med[v + '_step']:20.2f}")
+    base = "dense" if "dense" in timed_variants else timed_variants[0]
+    print(f"  {'':>20} {'step ms':>9} {'step cpu ms':>12} {'full ms':>9} "
+          f"{'torch ' + base + ' fp32 / this':>24}")
+    names = [f"candle {p}" for p in precisions] \
+        + [n for v in timed_variants for n in (v, v + " bf16")]
+    for n in names:
+        label = n if n.startswith("candle") else "torch " + n + (" autocast" if "bf16" in n else "")
+        print(f"  {label:>20} {med[n + '_step']:9.2f} {med[n + '_step_cpu']:12.2f} "
+              f"{med[n + '_full']:9.2f} {med[base + '_step'] / med[n + '_step']:24.2f}")
     print("  (step = one evaluation with conditions and SAM biases prepared once, as every sampling "
           "step; full = from the raw inputs)")
     worst = max(diffs.values())
     ok = worst <= args.tol and gpe_diff <= 1e-6
-    print(f"\nmax-abs difference to candle: {worst:.3g} (tolerance {args.tol:g}): "
+    print(f"\nmax-abs difference to candle {precisions[0]}: {worst:.3g} (tolerance {args.tol:g}): "
           f"{'PASS' if ok else 'FAIL'}")
+    for p, d in first["reduced"].items():
+        print(f"  {p:>20} vs torch dense fp32: max-abs {d:.3g}")
     summary = {"max_abs_diff": diffs, "gpe_diff": gpe_diff, "cond_diff": cond_diff,
+               "reduced_precision_diff": first["reduced"],
                "medians": med, "rounds": rounds, "torch": torch.__version__,
                "omp_wait_policy": omp,
                "threads": args.threads, "repeats": args.repeats}

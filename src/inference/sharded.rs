@@ -12,8 +12,8 @@
 
 use crate::model::attention::{banded_heads, BandPlan, Block, SamBias};
 use crate::model::denoiser::{Denoiser, Prepared};
+use crate::model::dense::Dense;
 use candle_core::{Module, Result, Tensor};
-use candle_nn::Linear;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Condvar, Mutex};
@@ -31,27 +31,27 @@ fn cols_of(w: &Tensor, c0: usize, len: usize) -> Result<Tensor> {
     w.narrow(1, c0, len)?.t()?.contiguous()?.t()
 }
 
-fn slice_linear(l: &Linear, r0: usize, len: usize) -> Result<Linear> {
+fn slice_linear(l: &Dense, r0: usize, len: usize) -> Result<Dense> {
     let b = match l.bias() {
         Some(b) => Some(b.narrow(0, r0, len)?.contiguous()?),
         None => None,
     };
-    Ok(Linear::new(rows_of(l.weight(), r0, len)?, b))
+    Ok(Dense::new(rows_of(l.weight(), r0, len)?, b))
 }
 
 /// One thread's share of one layer.
 #[derive(Clone, Debug)]
 struct LayerShard {
-    q: Linear,
-    k: Linear,
-    v: Linear,
+    q: Dense,
+    k: Dense,
+    v: Dense,
     k_pos: Tensor,
     v_pos: Tensor,
     /// Output projection columns of this shard's channels, no bias.
-    o: Linear,
-    fc1: Linear,
+    o: Dense,
+    fc1: Dense,
     /// Second MLP projection columns of this shard's hidden units, no bias.
-    fc2: Linear,
+    fc2: Dense,
 }
 
 /// One thread's share of every layer: heads `heads` wide starting at channel `c0`.
@@ -114,9 +114,9 @@ impl Shards {
                             v: slice_linear(&a.v, c0, cw)?,
                             k_pos: a.k_pos.narrow(0, c0, cw)?.contiguous()?,
                             v_pos: a.v_pos.narrow(0, c0, cw)?.contiguous()?,
-                            o: Linear::new(cols_of(a.o.weight(), c0, cw)?, None),
+                            o: Dense::new(cols_of(a.o.weight(), c0, cw)?, None),
                             fc1: slice_linear(&b.mlp.fc1, m0, mn)?,
-                            fc2: Linear::new(cols_of(b.mlp.fc2.weight(), m0, mn)?, None),
+                            fc2: Dense::new(cols_of(b.mlp.fc2.weight(), m0, mn)?, None),
                         })
                     })
                     .collect::<Result<Vec<_>>>()?;
@@ -273,7 +273,7 @@ fn attention_part(
 
 /// One shard's share of the layer's MLP output (its hidden columns); shard 0 adds the bias.
 fn mlp_part(layer: &Block, ls: &LayerShard, w: usize, x: &Tensor) -> Result<Tensor> {
-    let m = ls.fc1.forward(&layer.ln2.forward(x)?)?.silu()?;
+    let m = ls.fc1.forward_silu(&layer.ln2.forward(x)?)?;
     let p = ls.fc2.forward(&m)?;
     match (w, layer.mlp.fc2.bias()) {
         (0, Some(b)) => p.broadcast_add(b),

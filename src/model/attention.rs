@@ -13,8 +13,9 @@
 //! matrix products rather than many element-wise passes. Keys outside the sequence (or outside an
 //! optional key mask) are masked.
 
+use super::dense::{dense, Dense};
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{Init, Linear, VarBuilder};
+use candle_nn::{Init, VarBuilder};
 
 /// Additive logit for masked keys. Finite so that a fully masked row softmaxes to uniform, not NaN.
 const MASKED: f64 = -1e30;
@@ -135,13 +136,13 @@ pub struct SamBias<'a> {
 #[derive(Clone, Debug)]
 pub struct BandedAttention {
     /// Query projection `W^q`.
-    pub q: Linear,
+    pub q: Dense,
     /// Content part `W^k_x` of the key projection (with the key bias).
-    pub k: Linear,
+    pub k: Dense,
     /// Content part `W^v_x` of the value projection (with the value bias).
-    pub v: Linear,
+    pub v: Dense,
     /// Output projection.
-    pub o: Linear,
+    pub o: Dense,
     /// Relative position vectors `p_o`, `o = −K..K`, as rows `(2K+1, pos_dim)`.
     pub rel_pos: Tensor,
     /// Position part `W^k_p` of the key projection, `(d, pos_dim)`.
@@ -163,10 +164,10 @@ impl BandedAttention {
         let w = 2 * window + 1;
         let pstd = 1.0 / (pos_dim as f64).sqrt();
         Ok(Self {
-            q: candle_nn::linear(d, d, vb.pp("q"))?,
-            k: candle_nn::linear(d, d, vb.pp("k"))?,
-            v: candle_nn::linear(d, d, vb.pp("v"))?,
-            o: candle_nn::linear(d, d, vb.pp("o"))?,
+            q: dense(d, d, vb.pp("q"))?,
+            k: dense(d, d, vb.pp("k"))?,
+            v: dense(d, d, vb.pp("v"))?,
+            o: dense(d, d, vb.pp("o"))?,
             rel_pos: vb.get_with_hints(
                 (w, pos_dim),
                 "rel_pos",
@@ -220,9 +221,9 @@ impl BandedAttention {
 /// over threads; the head width, and so the logit scale, is the same either way.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn banded_heads(
-    q: &Linear,
-    k: &Linear,
-    v: &Linear,
+    q: &Dense,
+    k: &Dense,
+    v: &Dense,
     rel_pos: &Tensor,
     k_pos: &Tensor,
     v_pos: &Tensor,
@@ -293,22 +294,22 @@ pub(crate) fn banded_heads(
 /// `silu` (measured: 4.0 vs 0.4 ms on a 150 × 1024 activation) and was the largest cost of a step.
 #[derive(Clone, Debug)]
 pub struct Mlp {
-    pub fc1: Linear,
-    pub fc2: Linear,
+    pub fc1: Dense,
+    pub fc2: Dense,
 }
 
 impl Mlp {
     pub fn new(d: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
-            fc1: candle_nn::linear(d, hidden, vb.pp("fc1"))?,
-            fc2: candle_nn::linear(hidden, d, vb.pp("fc2"))?,
+            fc1: dense(d, hidden, vb.pp("fc1"))?,
+            fc2: dense(hidden, d, vb.pp("fc2"))?,
         })
     }
 }
 
 impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.fc2.forward(&self.fc1.forward(x)?.silu()?)
+        self.fc2.forward(&self.fc1.forward_silu(x)?)
     }
 }
 

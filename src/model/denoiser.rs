@@ -17,31 +17,32 @@
 
 use super::attention::{gpe, layer_norm, BandPlan, Block, LayerNorm, SamBias};
 use super::config::ModelConfig;
+use super::dense::{dense, Dense};
 use candle_core::{DType, Device, Module, Result, Tensor, D};
-use candle_nn::{Init, Linear, VarBuilder};
+use candle_nn::{Init, VarBuilder};
 
 /// Linear layer with zero-initialized weight and bias (SAM's gate).
-fn zero_linear(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Linear> {
+fn zero_linear(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Dense> {
     let w = vb.get_with_hints((d_out, d_in), "weight", Init::Const(0.0))?;
     let b = vb.get_with_hints(d_out, "bias", Init::Const(0.0))?;
-    Ok(Linear::new(w, Some(b)))
+    Ok(Dense::new(w, Some(b)))
 }
 
 /// Style Adaptation Module of one layer.
 #[derive(Clone, Debug)]
 pub struct Sam {
-    pub k_proj: Linear,
-    pub k_gate: Linear,
-    pub v_proj: Linear,
-    pub v_gate: Linear,
+    pub k_proj: Dense,
+    pub k_gate: Dense,
+    pub v_proj: Dense,
+    pub v_gate: Dense,
 }
 
 impl Sam {
     fn new(style_dim: usize, d: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
-            k_proj: candle_nn::linear(style_dim, d, vb.pp("k_proj"))?,
+            k_proj: dense(style_dim, d, vb.pp("k_proj"))?,
             k_gate: zero_linear(d, d, vb.pp("k_gate"))?,
-            v_proj: candle_nn::linear(style_dim, d, vb.pp("v_proj"))?,
+            v_proj: dense(style_dim, d, vb.pp("v_proj"))?,
             v_gate: zero_linear(d, d, vb.pp("v_gate"))?,
         })
     }
@@ -109,17 +110,17 @@ impl Prepared {
 
 #[derive(Clone, Debug)]
 pub struct Denoiser {
-    pub in_proj: Linear,
-    pub time1: Linear,
-    pub time2: Linear,
-    pub text_proj: Linear,
+    pub in_proj: Dense,
+    pub time1: Dense,
+    pub time2: Dense,
+    pub text_proj: Dense,
     /// Learned "no text" embedding in text-embedding space, `(384,)`.
     pub null_text: Tensor,
-    pub gpe_proj: Linear,
+    pub gpe_proj: Dense,
     pub layers: Vec<Block>,
     pub sam: Vec<Sam>,
     pub ln_out: LayerNorm,
-    pub out_proj: Linear,
+    pub out_proj: Dense,
     pub width: usize,
     pub window: usize,
     pub gpe_length: f32,
@@ -148,16 +149,16 @@ impl Denoiser {
             .map(|i| (-(10000f64.ln()) * i as f64 / half as f64).exp() as f32)
             .collect();
         Ok(Self {
-            in_proj: candle_nn::linear(cfg.latent_dim(), d, vb.pp("in_proj"))?,
-            time1: candle_nn::linear(2 * half, d, vb.pp("time.fc1"))?,
-            time2: candle_nn::linear(d, d, vb.pp("time.fc2"))?,
-            text_proj: candle_nn::linear(cfg.text_dim, d, vb.pp("text_proj"))?,
+            in_proj: dense(cfg.latent_dim(), d, vb.pp("in_proj"))?,
+            time1: dense(2 * half, d, vb.pp("time.fc1"))?,
+            time2: dense(d, d, vb.pp("time.fc2"))?,
+            text_proj: dense(cfg.text_dim, d, vb.pp("text_proj"))?,
             null_text: vb.get_with_hints(cfg.text_dim, "null_text", Init::Const(0.0))?,
-            gpe_proj: candle_nn::linear(1, d, vb.pp("gpe_proj"))?,
+            gpe_proj: dense(1, d, vb.pp("gpe_proj"))?,
             layers,
             sam,
             ln_out: layer_norm(d, vb.pp("ln_out"))?,
-            out_proj: candle_nn::linear(d, cfg.latent_dim(), vb.pp("out_proj"))?,
+            out_proj: dense(d, cfg.latent_dim(), vb.pp("out_proj"))?,
             width: d,
             window: c.window,
             gpe_length: c.gpe_length,

@@ -352,3 +352,47 @@ pub fn fused_training() -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *ON.get_or_init(|| std::env::var("FLEXMOGEN_FUSED").map_or(true, |v| v != "0"))
 }
+
+/// `v ← v·σ(v)` (SiLU) in place, sixteen values at a time where the CPU has AVX-512: sampling's
+/// tile products apply it to the MLP's hidden layer as they write it, where candle's `silu` was a
+/// tenth of a step in libm's scalar `expf`. Within ~1e-6 of `x / (1 + e^-x)` (tests/model/amx.rs).
+pub fn silu_in_place(v: &mut [f32]) {
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the feature was just detected.
+        unsafe { silu_avx512(v) }
+    } else {
+        silu_scalar(v)
+    }
+}
+
+/// Sixteen lanes at a time: `e^-x` as `2^n · p(r)` (`vscalefps`), and the division as a
+/// reciprocal estimate plus one Newton step (a `vdivps` per vector was most of the cost).
+#[target_feature(enable = "avx512f")]
+unsafe fn silu_avx512(v: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let c = |x: f32| _mm512_set1_ps(x);
+    let mut chunks = v.chunks_exact_mut(16);
+    for ch in &mut chunks {
+        let x = _mm512_loadu_ps(ch.as_ptr());
+        let t = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(c(0.0), x), c(-87.0)), c(88.0));
+        // Round to nearest (imm 8: nearest, exceptions suppressed).
+        let n = _mm512_roundscale_ps::<0x08>(_mm512_mul_ps(t, c(std::f32::consts::LOG2_E)));
+        let r = _mm512_fnmadd_ps(n, c(0.693_145_75), t);
+        let r = _mm512_fnmadd_ps(n, c(1.428_606_8e-6), r);
+        let mut p = c(1.0 / 720.0);
+        for k in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+            p = _mm512_fmadd_ps(p, r, c(k));
+        }
+        let d = _mm512_add_ps(c(1.0), _mm512_scalef_ps(p, n));
+        let rc = _mm512_rcp14_ps(d);
+        let rc = _mm512_mul_ps(rc, _mm512_fnmadd_ps(d, rc, c(2.0)));
+        _mm512_storeu_ps(ch.as_mut_ptr(), _mm512_mul_ps(x, rc));
+    }
+    silu_scalar(chunks.into_remainder())
+}
+
+fn silu_scalar(v: &mut [f32]) {
+    for x in v {
+        *x /= 1.0 + (-*x).exp();
+    }
+}

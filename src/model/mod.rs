@@ -2,9 +2,11 @@
 //! sizes (`config.json`), weights (`model.safetensors`), the text encoder, and where the shipped assets
 //! are. No sampling here (the inference floor above samples with these), and no training.
 
+pub mod amx;
 pub mod attention;
 pub mod config;
 pub mod denoiser;
+pub mod dense;
 pub mod kernels;
 pub mod rng;
 pub mod style;

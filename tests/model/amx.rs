@@ -1,0 +1,84 @@
+//! AMX tile products against the plain f32 product, at the denoiser's sizes and at ragged ones.
+//! On a CPU without AMX the tests say so and check nothing else.
+
+use flexmogen::model::amx::{self, Packed};
+use flexmogen::model::SeededRng;
+
+fn values(rng: &mut SeededRng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.normal() as f32).collect()
+}
+
+/// Largest error relative to the scale `Σ|x||w|` of each output.
+fn worst(m: usize, k: usize, n: usize, three: bool) -> f32 {
+    let mut rng = SeededRng::new(7 + (m * k * n) as u64);
+    let x = values(&mut rng, m * k);
+    let wt = values(&mut rng, k * n);
+    let bias = values(&mut rng, n);
+    let p = Packed::new(&wt, k, n, Some(bias.clone()), true);
+    let mut out = vec![0f32; m * n];
+    amx::matmul(&x, m, &p, three, &mut out);
+    let mut worst = 0f32;
+    for i in 0..m {
+        for j in 0..n {
+            let (mut exact, mut scale) = (bias[j] as f64, bias[j].abs() as f64);
+            for t in 0..k {
+                let prod = x[i * k + t] as f64 * wt[t * n + j] as f64;
+                exact += prod;
+                scale += prod.abs();
+            }
+            worst = worst.max(((out[i * n + j] as f64 - exact).abs() / scale) as f32);
+        }
+    }
+    worst
+}
+
+const SIZES: [(usize, usize, usize); 5] = [
+    (192, 256, 1024), // a step's MLP input projection, 3 rows × 64 tokens
+    (150, 1024, 256), // its output projection at 200 frames
+    (50, 32, 256),    // the latent input projection
+    (33, 48, 40),     // nothing a multiple of the tile sizes
+    (1, 256, 32),     // one token
+];
+
+#[test]
+fn three_products_match_f32_to_about_sixteen_bits() {
+    if !amx::available() {
+        eprintln!("no AMX on this CPU: tile products not tested");
+        return;
+    }
+    for (m, k, n) in SIZES {
+        let e = worst(m, k, n, true);
+        assert!(e < 3e-5, "bf16x3 {m}×{k}×{n}: relative error {e}");
+    }
+}
+
+#[test]
+fn one_product_is_within_bf16_rounding() {
+    if !amx::available() {
+        eprintln!("no AMX on this CPU: tile products not tested");
+        return;
+    }
+    for (m, k, n) in SIZES {
+        let e = worst(m, k, n, false);
+        // Each input rounded to 8 mantissa bits: ≤ 2 · 2^-9 of the scale, and well above bf16x3's.
+        assert!(e < 4e-3 && e > 1e-4, "bf16 {m}×{k}×{n}: relative error {e}");
+    }
+}
+
+#[test]
+fn fused_silu_matches_the_formula() {
+    let xs: Vec<f32> = (-2000..=2000)
+        .map(|i| i as f32 * 0.05)
+        .chain([-1e4, 1e4, 0.0])
+        .collect();
+    let mut ys = xs.clone();
+    flexmogen::model::kernels::silu_in_place(&mut ys);
+    for (x, y) in xs.iter().zip(&ys) {
+        let exact = *x as f64 / (1.0 + (-*x as f64).exp());
+        let err = (*y as f64 - exact).abs() / exact.abs().max(1e-30);
+        assert!(
+            err < 1e-6 || (*y as f64 - exact).abs() < 1e-30,
+            "silu({x}) = {y}, exact {exact}"
+        );
+    }
+}
