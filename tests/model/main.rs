@@ -2,6 +2,7 @@
 //! shipped model.
 //! One binary per floor (each links candle and wgpu once); one module per topic.
 
+mod amx;
 mod attention;
 mod candle_conv_grad;
 mod denoiser;
