@@ -2,6 +2,7 @@
 //! the cost does not depend on the values). Run it in `--release`.
 
 use super::{Conditions, InferenceError, Model, SampleOptions};
+use crate::model::amx::{self, Precision};
 use std::time::Instant;
 
 #[derive(Clone, Debug)]
@@ -61,6 +62,11 @@ pub struct BenchReport {
     /// VmHWM after generating `memory_frames` frames (bytes; None where /proc is missing).
     pub peak_rss_bytes: Option<u64>,
     pub memory_frames: usize,
+    /// The linear layers' precision everything above ran at ([`crate::model::amx::precision`]).
+    pub precision: &'static str,
+    /// `frames` at the default steps under each precision this CPU runs, one after the other (wall
+    /// seconds, minimum of the repeats): f32 alone without AMX.
+    pub secs_default_by_precision: Vec<(&'static str, f64)>,
 }
 
 impl std::fmt::Display for BenchReport {
@@ -103,6 +109,19 @@ impl std::fmt::Display for BenchReport {
             self.secs_generate_2000,
             100.0 * self.secs_regenerate_60_of_2000 / self.secs_generate_2000
         )?;
+        writeln!(f, "linear layers: {}", self.precision)?;
+        if let Some(&(_, f32_secs)) = self.secs_default_by_precision.first() {
+            for (p, secs) in &self.secs_default_by_precision {
+                writeln!(
+                    f,
+                    "  {} frames x {} steps with {p} products: {:.3} s wall ({:.2}x f32)",
+                    self.frames,
+                    self.default_steps,
+                    secs,
+                    f32_secs / secs
+                )?;
+            }
+        }
         match self.peak_rss_bytes {
             Some(b) => writeln!(
                 f,
@@ -249,6 +268,19 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
     let long = best(opts.long_frames, opts.ratio_steps)?;
     let (secs_regen, secs_2000) = regenerate_times(model)?;
     time_generate(model, opts.memory_frames, opts.memory_steps)?;
+    let precision = amx::precision();
+    let mut by_precision = Vec::new();
+    let all = [Precision::F32, Precision::Bf16x3, Precision::Bf16];
+    for p in if amx::available() {
+        &all[..]
+    } else {
+        &all[..1]
+    } {
+        amx::set_precision(*p);
+        time_generate(model, opts.frames, 2)?; // packs the weights at this precision
+        by_precision.push((p.name(), best(opts.frames, default_steps as usize)?.0));
+    }
+    amx::set_precision(precision);
     Ok(BenchReport {
         secs_regenerate_60_of_2000: secs_regen,
         secs_generate_2000: secs_2000,
@@ -267,5 +299,7 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
         long_frames: opts.long_frames,
         peak_rss_bytes: peak_rss_bytes(),
         memory_frames: opts.memory_frames,
+        precision: precision.name(),
+        secs_default_by_precision: by_precision,
     })
 }

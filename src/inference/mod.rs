@@ -297,7 +297,8 @@ impl Model {
             candle_core::DType::F32,
             device,
         );
-        let nets = Networks::new(&config, vb)?;
+        let mut nets = Networks::new(&config, vb)?;
+        nets.denoiser.use_tile_products();
         Ok(Model {
             schedule: NoiseSchedule::new(&config.diffusion),
             config,

@@ -36,7 +36,15 @@ fn slice_linear(l: &Dense, r0: usize, len: usize) -> Result<Dense> {
         Some(b) => Some(b.narrow(0, r0, len)?.contiguous()?),
         None => None,
     };
-    Ok(Dense::new(rows_of(l.weight(), r0, len)?, b))
+    Ok(tiled_like(l, Dense::new(rows_of(l.weight(), r0, len)?, b)))
+}
+
+/// `d`, multiplying through tile products where `like` does.
+fn tiled_like(like: &Dense, mut d: Dense) -> Dense {
+    if like.uses_tiles() {
+        d.use_tiles();
+    }
+    d
 }
 
 /// One thread's share of one layer.
@@ -114,9 +122,12 @@ impl Shards {
                             v: slice_linear(&a.v, c0, cw)?,
                             k_pos: a.k_pos.narrow(0, c0, cw)?.contiguous()?,
                             v_pos: a.v_pos.narrow(0, c0, cw)?.contiguous()?,
-                            o: Dense::new(cols_of(a.o.weight(), c0, cw)?, None),
+                            o: tiled_like(&a.o, Dense::new(cols_of(a.o.weight(), c0, cw)?, None)),
                             fc1: slice_linear(&b.mlp.fc1, m0, mn)?,
-                            fc2: Dense::new(cols_of(b.mlp.fc2.weight(), m0, mn)?, None),
+                            fc2: tiled_like(
+                                &b.mlp.fc2,
+                                Dense::new(cols_of(b.mlp.fc2.weight(), m0, mn)?, None),
+                            ),
                         })
                     })
                     .collect::<Result<Vec<_>>>()?;

@@ -166,6 +166,36 @@ impl Denoiser {
         })
     }
 
+    /// Sampling: every linear layer multiplies through tile products where the CPU has them
+    /// ([`super::dense`]). Training networks never call this, so they stay f32 throughout.
+    pub fn use_tile_products(&mut self) {
+        let mut all: Vec<&mut Dense> = vec![
+            &mut self.in_proj,
+            &mut self.time1,
+            &mut self.time2,
+            &mut self.text_proj,
+            &mut self.gpe_proj,
+            &mut self.out_proj,
+        ];
+        for b in &mut self.layers {
+            let a = &mut b.attn;
+            all.extend([
+                &mut a.q,
+                &mut a.k,
+                &mut a.v,
+                &mut a.o,
+                &mut b.mlp.fc1,
+                &mut b.mlp.fc2,
+            ]);
+        }
+        for s in &mut self.sam {
+            all.extend([&mut s.k_proj, &mut s.k_gate, &mut s.v_proj, &mut s.v_gate]);
+        }
+        for d in all {
+            d.use_tiles();
+        }
+    }
+
     /// GPE of tokens `start..start + len` of a `total`-token sequence as a `(1, len)` tensor.
     pub fn gpe_tensor(
         &self,

@@ -1,6 +1,7 @@
-//! Linear layer for the denoiser: candle's `Linear`, except that sampling multiplies through AMX
-//! tile products ([`super::amx`]) where the CPU has them. Training (gradients tracked), other
-//! devices and [`Precision::F32`] take candle's product, so this changes nothing but sampling speed.
+//! Linear layer for the denoiser: candle's `Linear`, except that a layer switched to tile products
+//! ([`Dense::use_tiles`]; the inference floor's model does, training never does) multiplies through
+//! AMX ([`super::amx`]) where the CPU has them. Tracked gradients, other devices and
+//! [`Precision::F32`] take candle's product.
 
 use super::amx::{self, Packed, Precision};
 use candle_core::{CpuStorage, CustomOp1, Layout, Module, Result, Shape, Tensor};
@@ -10,6 +11,7 @@ use std::sync::{Arc, OnceLock};
 #[derive(Clone, Debug)]
 pub struct Dense {
     linear: Linear,
+    tiles: bool,
     /// The weight packed into tiles on first use (`None`: it cannot be, so candle's product serves).
     /// Shared by clones, so a model cloned for a worker packs once.
     packed: Arc<OnceLock<Option<Packed>>>,
@@ -19,6 +21,7 @@ impl From<Linear> for Dense {
     fn from(linear: Linear) -> Self {
         Dense {
             linear,
+            tiles: false,
             packed: Arc::default(),
         }
     }
@@ -32,6 +35,15 @@ pub fn dense(d_in: usize, d_out: usize, vb: VarBuilder) -> Result<Dense> {
 impl Dense {
     pub fn new(weight: Tensor, bias: Option<Tensor>) -> Dense {
         Linear::new(weight, bias).into()
+    }
+
+    /// Let sampling multiply through tile products (see the module doc).
+    pub fn use_tiles(&mut self) {
+        self.tiles = true;
+    }
+
+    pub fn uses_tiles(&self) -> bool {
+        self.tiles
     }
 
     pub fn weight(&self) -> &Tensor {
@@ -115,6 +127,9 @@ impl Dense {
 
     /// The product on AMX tiles, or `None` where candle's product serves (see the module doc).
     fn tile_product(&self, x: &Tensor, silu: bool) -> Option<Result<Tensor>> {
+        if !self.tiles {
+            return None;
+        }
         let p = amx::precision();
         let w = self.linear.weight();
         let tile = p != Precision::F32
