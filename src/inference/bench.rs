@@ -62,7 +62,7 @@ pub struct BenchReport {
     /// VmHWM after generating `memory_frames` frames (bytes; None where /proc is missing).
     pub peak_rss_bytes: Option<u64>,
     pub memory_frames: usize,
-    /// The linear layers' precision everything above ran at ([`crate::model::amx::precision`]).
+    /// The linear layers' precision everything above ran at ([`Model::precision`]).
     pub precision: &'static str,
     /// `frames` at the default steps under each precision this CPU runs, one after the other (wall
     /// seconds, minimum of the repeats): f32 alone without AMX.
@@ -268,19 +268,23 @@ pub fn run(model: &Model, opts: &BenchOptions) -> Result<BenchReport, InferenceE
     let long = best(opts.long_frames, opts.ratio_steps)?;
     let (secs_regen, secs_2000) = regenerate_times(model)?;
     time_generate(model, opts.memory_frames, opts.memory_steps)?;
-    let precision = amx::precision();
+    let precision = model.precision();
     let mut by_precision = Vec::new();
     let all = [Precision::F32, Precision::Bf16x3, Precision::Bf16];
+    let mut m = model.clone();
     for p in if amx::available() {
         &all[..]
     } else {
         &all[..1]
     } {
-        amx::set_precision(*p);
-        time_generate(model, opts.frames, 2)?; // packs the weights at this precision
-        by_precision.push((p.name(), best(opts.frames, default_steps as usize)?.0));
+        m.set_precision(*p);
+        time_generate(&m, opts.frames, 2)?; // builds the shards, packs the tiles
+        let mut b = f64::INFINITY;
+        for _ in 0..reps {
+            b = b.min(time_generate(&m, opts.frames, default_steps as usize)?.0);
+        }
+        by_precision.push((p.name(), b));
     }
-    amx::set_precision(precision);
     Ok(BenchReport {
         secs_regenerate_60_of_2000: secs_regen,
         secs_generate_2000: secs_2000,

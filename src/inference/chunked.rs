@@ -24,12 +24,17 @@ pub struct Row {
     pub style: bool,
 }
 
+/// The layers cut into per-thread shards with their thread count, built on first use and shared by
+/// every generation of one model ([`super::Model`] keeps one): a shard's layers are copies of the
+/// weights, and on AMX CPUs they pack their tiles on first use, which should happen once.
+pub type ShardCache = std::sync::Arc<OnceLock<Option<(usize, Shards)>>>;
+
 /// Band plans by sequence length, reused across steps (and shared by the worker threads of a step),
-/// and the layers cut into per-thread shards, built on first use.
+/// and the layers' shards.
 #[derive(Default)]
 pub struct PlanCache {
     plans: Mutex<HashMap<usize, BandPlan>>,
-    shards: OnceLock<Option<(usize, Shards)>>,
+    shards: ShardCache,
 }
 
 impl PlanCache {
@@ -445,6 +450,12 @@ impl<'a> GuidedDenoiser<'a> {
     /// Evaluate only around `tokens` (inpainting: the rest is pinned to `pinned`, `(1, N, C)`).
     pub fn with_active(mut self, tokens: std::ops::Range<usize>, pinned: Tensor) -> Self {
         self.active = Some((tokens, pinned));
+        self
+    }
+
+    /// Take the layers' shards from (and build them into) `cache`, shared across generations.
+    pub fn with_shard_cache(mut self, cache: ShardCache) -> Self {
+        self.plans.shards = cache;
         self
     }
 

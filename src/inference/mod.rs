@@ -274,6 +274,7 @@ pub fn load_model(dir: &Path) -> Result<(Model, String), String> {
 }
 
 /// A loaded (or randomly initialized) model: config, networks, schedule and where the weights came from.
+#[derive(Clone)]
 pub struct Model {
     pub config: ModelConfig,
     pub nets: Networks,
@@ -281,6 +282,8 @@ pub struct Model {
     pub source: WeightsSource,
     pub device: Device,
     tensors: HashMap<String, Tensor>,
+    /// The denoiser's per-thread shards, kept across generations.
+    shards: chunked::ShardCache,
 }
 
 impl Model {
@@ -298,7 +301,8 @@ impl Model {
             device,
         );
         let mut nets = Networks::new(&config, vb)?;
-        nets.denoiser.use_tile_products();
+        nets.denoiser
+            .prepare_for_sampling(crate::model::amx::default_precision())?;
         Ok(Model {
             schedule: NoiseSchedule::new(&config.diffusion),
             config,
@@ -306,6 +310,7 @@ impl Model {
             source,
             device: device.clone(),
             tensors,
+            shards: Default::default(),
         })
     }
 
@@ -355,6 +360,17 @@ impl Model {
             WeightsSource::Files { random_seed, .. } => *random_seed,
         };
         Ok(weights::save_dir(dir, &self.config, &self.tensors, seed)?)
+    }
+
+    /// The denoiser's linear-layer precision ([`crate::model::amx`]; f32 on CPUs without AMX).
+    pub fn set_precision(&mut self, p: crate::model::amx::Precision) {
+        self.nets.denoiser.set_precision(p);
+        // Shards are copies of the layers, made at the old precision.
+        self.shards = Default::default();
+    }
+
+    pub fn precision(&self) -> crate::model::amx::Precision {
+        self.nets.denoiser.precision()
     }
 
     pub fn is_random_init(&self) -> bool {
@@ -480,7 +496,8 @@ impl Model {
             opts.guidance,
             opts.chunk_tokens,
             &self.device,
-        )?;
+        )?
+        .with_shard_cache(self.shards.clone());
         if let Some(ip) = inpaint.filter(|_| opts.inpaint_window) {
             let first = ip.keep.iter().position(|&k| !k);
             let last = ip.keep.iter().rposition(|&k| !k);

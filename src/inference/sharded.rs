@@ -10,7 +10,7 @@
 //! badly: 3 CFG rows on 2 threads, a single row, or short sequences whose halos would cost more
 //! than they save.
 
-use crate::model::attention::{banded_heads, BandPlan, Block, SamBias};
+use crate::model::attention::{banded_heads, stack_qkv, BandPlan, Block, SamBias};
 use crate::model::denoiser::{Denoiser, Prepared};
 use crate::model::dense::Dense;
 use candle_core::{Module, Result, Tensor};
@@ -39,11 +39,9 @@ fn slice_linear(l: &Dense, r0: usize, len: usize) -> Result<Dense> {
     Ok(tiled_like(l, Dense::new(rows_of(l.weight(), r0, len)?, b)))
 }
 
-/// `d`, multiplying through tile products where `like` does.
+/// `d`, multiplying at `like`'s precision.
 fn tiled_like(like: &Dense, mut d: Dense) -> Dense {
-    if like.uses_tiles() {
-        d.use_tiles();
-    }
+    d.set_precision(like.precision());
     d
 }
 
@@ -53,6 +51,8 @@ struct LayerShard {
     q: Dense,
     k: Dense,
     v: Dense,
+    /// This shard's `q | k | v` stacked, where the layer has them stacked (sampling).
+    qkv: Option<Dense>,
     k_pos: Tensor,
     v_pos: Tensor,
     /// Output projection columns of this shard's channels, no bias.
@@ -116,10 +116,20 @@ impl Shards {
                     .iter()
                     .map(|b: &Block| {
                         let a = &b.attn;
+                        let (q, k, v) = (
+                            slice_linear(&a.q, c0, cw)?,
+                            slice_linear(&a.k, c0, cw)?,
+                            slice_linear(&a.v, c0, cw)?,
+                        );
+                        let qkv = match a.qkv {
+                            Some(_) => Some(stack_qkv(&q, &k, &v)?),
+                            None => None,
+                        };
                         Ok(LayerShard {
-                            q: slice_linear(&a.q, c0, cw)?,
-                            k: slice_linear(&a.k, c0, cw)?,
-                            v: slice_linear(&a.v, c0, cw)?,
+                            q,
+                            k,
+                            v,
+                            qkv,
                             k_pos: a.k_pos.narrow(0, c0, cw)?.contiguous()?,
                             v_pos: a.v_pos.narrow(0, c0, cw)?.contiguous()?,
                             o: tiled_like(&a.o, Dense::new(cols_of(a.o.weight(), c0, cw)?, None)),
@@ -264,9 +274,8 @@ fn attention_part(
     };
     let sam = biases.as_ref().map(|(dk, dv)| SamBias { dk, dv });
     let a = banded_heads(
-        &ls.q,
-        &ls.k,
-        &ls.v,
+        [&ls.q, &ls.k, &ls.v],
+        ls.qkv.as_ref(),
         &layer.attn.rel_pos,
         &ls.k_pos,
         &ls.v_pos,

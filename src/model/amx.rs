@@ -4,9 +4,11 @@
 //! f32 on AVX-512 they are half of a step and a core's floor is ~7 ms; an AMX tile product
 //! (`tdpbf16ps`, 16×16×32 per instruction) does the same work several times faster.
 //!
-//! Precision: plain bf16 keeps 8 mantissa bits, so each product is off by ~0.4 % of its terms.
-//! [`Precision::Bf16x3`] splits every f32 into `hi + lo` (two bf16) and sums `hi·hi + hi·lo + lo·hi`:
-//! three tile products, ~16 mantissa bits, within ~1e-5 of the f32 product (tests/model/amx.rs).
+//! Precision: plain bf16 keeps 8 mantissa bits, so each product is off by up to ~0.4 % of its
+//! terms' scale; one step's x̂0 moves by ~0.015 (|x̂0| ≤ 1.7; PyTorch's bf16 autocast: 0.024), and
+//! `flexmogen eval` at 20 steps stays inside every 95 % interval of the f32 run (docs/EVAL.md), so
+//! it is the default. [`Precision::Bf16x3`] splits every f32 into `hi + lo` (two bf16) and sums
+//! `hi·hi + hi·lo + lo·hi`: three tile products, ~16 mantissa bits, x̂0 within 3e-5 of f32.
 //!
 //! The tile instructions are written with `asm!` (Rust's AMX intrinsics are unstable); the kernel
 //! needs Linux's per-process permission for the tile state (`arch_prctl(ARCH_REQ_XCOMP_PERM)`),
@@ -47,30 +49,27 @@ impl Precision {
     }
 }
 
-static PRECISION: std::sync::Mutex<Option<Precision>> = std::sync::Mutex::new(None);
-
-/// The precision sampling's linear layers use: [`set_precision`]'s, else `FLEXMOGEN_MATMUL`
-/// (`f32`, `bf16x3`, `bf16`), else `bf16x3` where AMX is [`available`] and `f32` elsewhere. A
-/// request for AMX on a CPU without it gives `f32`.
-pub fn precision() -> Precision {
-    let mut p = PRECISION.lock().unwrap_or_else(|e| e.into_inner());
-    let want = *p.get_or_insert_with(|| {
-        std::env::var("FLEXMOGEN_MATMUL")
+/// The precision a sampling model starts with: `FLEXMOGEN_MATMUL` (`f32`, `bf16x3`, `bf16`; read
+/// once), else `bf16` where AMX is [`available`] and `f32` elsewhere. A request for AMX on a CPU
+/// without it gives `f32`.
+pub fn default_precision() -> Precision {
+    static P: OnceLock<Precision> = OnceLock::new();
+    *P.get_or_init(|| {
+        let want = std::env::var("FLEXMOGEN_MATMUL")
             .ok()
             .and_then(|v| Precision::parse(&v))
-            .unwrap_or(Precision::Bf16x3)
-    });
-    if want != Precision::F32 && !available() {
-        Precision::F32
-    } else {
-        want
-    }
+            .unwrap_or(Precision::Bf16);
+        runnable(want)
+    })
 }
 
-/// Overrides `FLEXMOGEN_MATMUL` for this process (benchmarks and parity tests). Layers already
-/// packed keep their packing; a layer packs each precision it is asked for once.
-pub fn set_precision(p: Precision) {
-    *PRECISION.lock().unwrap_or_else(|e| e.into_inner()) = Some(p);
+/// `p`, or `f32` where it needs AMX and this CPU has none.
+pub fn runnable(p: Precision) -> Precision {
+    if p != Precision::F32 && !available() {
+        Precision::F32
+    } else {
+        p
+    }
 }
 
 /// Whether this CPU and OS run AMX bf16 tile products (cpuid, AVX-512 for the conversions, and

@@ -39,6 +39,8 @@ pub struct BandPlan {
     idx: Tensor,
     /// Additive mask `(1, Bm, nb, B, L)`; `Bm` is 1 without a key mask, else the batch.
     mask: Tensor,
+    /// Whether a key mask was given (else only the sequence ends mask keys).
+    key_masked: bool,
 }
 
 impl BandPlan {
@@ -86,6 +88,7 @@ impl BandPlan {
             nb,
             idx,
             mask,
+            key_masked: key_mask.is_some(),
         })
     }
 
@@ -151,9 +154,32 @@ pub struct BandedAttention {
     pub v_pos: Tensor,
     pub heads: usize,
     pub window: usize,
+    /// `q | k | v` stacked into one `(3d, d)` layer for sampling ([`Self::fuse_qkv`]): one product
+    /// instead of three, and the fused band kernel reads it as it is.
+    pub qkv: Option<Dense>,
+}
+
+/// `q | k | v` as one layer (weights stacked along the output), tile products as `q` has them.
+pub(crate) fn stack_qkv(q: &Dense, k: &Dense, v: &Dense) -> Result<Dense> {
+    let w = Tensor::cat(&[q.weight(), k.weight(), v.weight()], 0)?;
+    // Row-major (in, out) storage seen as (out, in), as every sampling weight (inference floor).
+    let w = w.t()?.contiguous()?.t()?;
+    let b = match (q.bias(), k.bias(), v.bias()) {
+        (Some(a), Some(b), Some(c)) => Some(Tensor::cat(&[a, b, c], 0)?),
+        _ => None,
+    };
+    let mut d = Dense::new(w, b);
+    d.set_precision(q.precision());
+    Ok(d)
 }
 
 impl BandedAttention {
+    /// Sampling: build [`Self::qkv`] (a copy of `q`, `k`, `v`; training never calls this).
+    pub fn fuse_qkv(&mut self) -> Result<()> {
+        self.qkv = Some(stack_qkv(&self.q, &self.k, &self.v)?);
+        Ok(())
+    }
+
     pub fn new(
         d: usize,
         heads: usize,
@@ -194,15 +220,15 @@ impl BandedAttention {
             )?,
             heads,
             window,
+            qkv: None,
         })
     }
 
     /// `x`: `(B, N, d)`; `sam`: SAM's style biases, if any.
     pub fn forward(&self, x: &Tensor, plan: &BandPlan, sam: Option<SamBias>) -> Result<Tensor> {
         let out = banded_heads(
-            &self.q,
-            &self.k,
-            &self.v,
+            [&self.q, &self.k, &self.v],
+            self.qkv.as_ref(),
             &self.rel_pos,
             &self.k_pos,
             &self.v_pos,
@@ -218,12 +244,12 @@ impl BandedAttention {
 /// Banded attention of `heads` heads before the output projection: `x` `(B, N, d_in)` → `(B, N, c)`,
 /// `c` the projections' output width (`heads × head width`). The weights may be a slice of a layer's
 /// heads (rows of `q`, `k`, `v`, `k_pos`, `v_pos`), which is how the inference floor's sharded pass splits a layer
-/// over threads; the head width, and so the logit scale, is the same either way.
+/// over threads; the head width, and so the logit scale, is the same either way. With `qkv` (the
+/// three stacked) and no key mask, one product and the fused band kernel do it all.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn banded_heads(
-    q: &Dense,
-    k: &Dense,
-    v: &Dense,
+    [q, k, v]: [&Dense; 3],
+    qkv: Option<&Dense>,
     rel_pos: &Tensor,
     k_pos: &Tensor,
     v_pos: &Tensor,
@@ -238,6 +264,20 @@ pub(crate) fn banded_heads(
     let w = 2 * kw + 1;
     let (blk, nb, l, np) = (plan.blk, plan.nb, plan.l(), plan.np());
 
+    // Per-offset position biases, (2K+1, d).
+    let bk = rel_pos.matmul(&k_pos.t()?)?;
+    let bv = rel_pos.matmul(&v_pos.t()?)?;
+    if let (Some(qkv), false) = (qkv, plan.key_masked) {
+        let y = qkv.forward(x)?;
+        let sam = match sam {
+            Some(s) => Some((s.dk.contiguous()?, s.dv.contiguous()?)),
+            None => None,
+        };
+        let sam = sam.as_ref().map(|(a, b)| (a, b));
+        if let Some(out) = super::kernels::banded_attention(&y, sam, &bk, &bv, h, kw) {
+            return out;
+        }
+    }
     let mut k = k.forward(x)?;
     let d = k.dim(2)?;
     let dh = d / h;
@@ -265,9 +305,7 @@ pub(crate) fn banded_heads(
     let k_win = kh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
     let v_win = vh.index_select(&plan.idx, 2)?.reshape((hb, l, dh))?;
 
-    // Per-offset position biases, (2K+1, d) → per head.
-    let bk = rel_pos.matmul(&k_pos.t()?)?; // (W, d)
-    let bv = rel_pos.matmul(&v_pos.t()?)?;
+    // Position biases per head.
     let bk = bk.reshape((w, h, dh))?.permute((1, 2, 0))?.contiguous()?; // (H, dh, W)
     let bv = bv.reshape((w, h, dh))?.permute((1, 0, 2))?.contiguous()?; // (H, W, dh)
 

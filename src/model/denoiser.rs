@@ -15,6 +15,7 @@
 //! Conditions do not change during sampling, so [`Denoiser::prepare`] computes the per-token condition
 //! and every layer's SAM biases once per generation; each step only runs [`Denoiser::forward_prepared`].
 
+use super::amx::Precision;
 use super::attention::{gpe, layer_norm, BandPlan, Block, LayerNorm, SamBias};
 use super::config::ModelConfig;
 use super::dense::{dense, Dense};
@@ -166,9 +167,19 @@ impl Denoiser {
         })
     }
 
-    /// Sampling: every linear layer multiplies through tile products where the CPU has them
-    /// ([`super::dense`]). Training networks never call this, so they stay f32 throughout.
-    pub fn use_tile_products(&mut self) {
+    /// Sampling's layout: each layer's `q`, `k`, `v` run as one product into the fused band
+    /// kernel, and every linear layer multiplies at `precision` ([`super::dense`]). Training
+    /// networks never call this, so they keep candle's f32 ops throughout.
+    pub fn prepare_for_sampling(&mut self, precision: Precision) -> Result<()> {
+        for b in &mut self.layers {
+            b.attn.fuse_qkv()?;
+        }
+        self.set_precision(precision);
+        Ok(())
+    }
+
+    /// The linear layers' precision in sampling (see [`Self::prepare_for_sampling`]).
+    pub fn set_precision(&mut self, p: Precision) {
         let mut all: Vec<&mut Dense> = vec![
             &mut self.in_proj,
             &mut self.time1,
@@ -187,13 +198,19 @@ impl Denoiser {
                 &mut b.mlp.fc1,
                 &mut b.mlp.fc2,
             ]);
+            all.extend(a.qkv.as_mut());
         }
         for s in &mut self.sam {
             all.extend([&mut s.k_proj, &mut s.k_gate, &mut s.v_proj, &mut s.v_gate]);
         }
         for d in all {
-            d.use_tiles();
+            d.set_precision(p);
         }
+    }
+
+    /// The precision of the linear layers (that of the output projection; all are set together).
+    pub fn precision(&self) -> Precision {
+        self.out_proj.precision()
     }
 
     /// GPE of tokens `start..start + len` of a `total`-token sequence as a `(1, len)` tensor.

@@ -1,7 +1,7 @@
-//! Linear layer for the denoiser: candle's `Linear`, except that a layer switched to tile products
-//! ([`Dense::use_tiles`]; the inference floor's model does, training never does) multiplies through
-//! AMX ([`super::amx`]) where the CPU has them. Tracked gradients, other devices and
-//! [`Precision::F32`] take candle's product.
+//! Linear layer for the denoiser: candle's `Linear`, except that a layer given a tile precision
+//! ([`Dense::set_precision`]; the inference floor's model does, training never does) multiplies
+//! through AMX ([`super::amx`]). Tracked gradients, other devices and [`Precision::F32`] take
+//! candle's product.
 
 use super::amx::{self, Packed, Precision};
 use candle_core::{CpuStorage, CustomOp1, Layout, Module, Result, Shape, Tensor};
@@ -11,7 +11,8 @@ use std::sync::{Arc, OnceLock};
 #[derive(Clone, Debug)]
 pub struct Dense {
     linear: Linear,
-    tiles: bool,
+    /// How sampling multiplies ([`Precision::F32`]: candle's product, the default).
+    precision: Precision,
     /// The weight packed into tiles on first use (`None`: it cannot be, so candle's product serves).
     /// Shared by clones, so a model cloned for a worker packs once.
     packed: Arc<OnceLock<Option<Packed>>>,
@@ -21,7 +22,7 @@ impl From<Linear> for Dense {
     fn from(linear: Linear) -> Self {
         Dense {
             linear,
-            tiles: false,
+            precision: Precision::F32,
             packed: Arc::default(),
         }
     }
@@ -37,13 +38,14 @@ impl Dense {
         Linear::new(weight, bias).into()
     }
 
-    /// Let sampling multiply through tile products (see the module doc).
-    pub fn use_tiles(&mut self) {
-        self.tiles = true;
+    /// Multiply at `p` ([`amx::runnable`] of it: f32 on CPUs without AMX). The packed tiles
+    /// serve both tile precisions.
+    pub fn set_precision(&mut self, p: Precision) {
+        self.precision = amx::runnable(p);
     }
 
-    pub fn uses_tiles(&self) -> bool {
-        self.tiles
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     pub fn weight(&self) -> &Tensor {
@@ -127,10 +129,7 @@ impl Dense {
 
     /// The product on AMX tiles, or `None` where candle's product serves (see the module doc).
     fn tile_product(&self, x: &Tensor, silu: bool) -> Option<Result<Tensor>> {
-        if !self.tiles {
-            return None;
-        }
-        let p = amx::precision();
+        let p = self.precision;
         let w = self.linear.weight();
         let tile = p != Precision::F32
             && x.device().is_cpu()

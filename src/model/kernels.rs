@@ -396,3 +396,229 @@ fn silu_scalar(v: &mut [f32]) {
         *x /= 1.0 + (-*x).exp();
     }
 }
+
+/// Sliding-window attention of one pass, fused: `qkv` `(B, N, 3c)` (the stacked projections
+/// `q | k | v`, `c` = heads × head width), SAM's per-token biases `dk`, `dv` `(B, N, c)` if any,
+/// per-offset position parts `bk`, `bv` `(2K+1, c)` → `(B, N, c)`, with
+/// `out_i = Σ_j a_ij (v_j + dv_j + bv_{j−i})`, `a_i = softmax_j(q_i·(k_j + dk_j + bk_{j−i}) / √dh)`
+/// over `|j − i| ≤ K` inside the sequence.
+///
+/// The same arithmetic as the blocked, skewed composition of `attention::banded_heads` (the
+/// reference, and what training and key-masked batches run), without its copies into head-major
+/// and padded layouts, its gathers, bias adds and small matrix products: a fifth of a sampling
+/// step once the linear layers ran on tiles. `None` where the inputs are not f32 CPU tensors.
+pub(crate) fn banded_attention(
+    qkv: &Tensor,
+    sam: Option<(&Tensor, &Tensor)>,
+    bk: &Tensor,
+    bv: &Tensor,
+    heads: usize,
+    window: usize,
+) -> Option<Result<Tensor>> {
+    let mut all = vec![qkv, bk, bv];
+    if let Some((dk, dv)) = sam {
+        all.extend([dk, dv]);
+    }
+    if !all.iter().all(|t| fits(t)) {
+        return None;
+    }
+    Some(banded_attention_cpu(qkv, sam, bk, bv, heads, window))
+}
+
+fn banded_attention_cpu(
+    qkv: &Tensor,
+    sam: Option<(&Tensor, &Tensor)>,
+    bk: &Tensor,
+    bv: &Tensor,
+    heads: usize,
+    window: usize,
+) -> Result<Tensor> {
+    let (b, n, c3) = qkv.dims3()?;
+    let c = c3 / 3;
+    let w = 2 * window + 1;
+    let sam_ok = sam.is_none_or(|(dk, dv)| dk.dims() == [b, n, c] && dv.dims() == [b, n, c]);
+    if c3 % 3 != 0 || c % heads.max(1) != 0 || bk.dims() != [w, c] || bv.dims() != [w, c] || !sam_ok
+    {
+        candle_core::bail!(
+            "banded attention: qkv {:?}, position parts {:?} {:?}, window {window}, {heads} heads",
+            qkv.dims(),
+            bk.dims(),
+            bv.dims()
+        )
+    }
+    // Read guards on each input's storage for the duration of the pass.
+    let guards: Vec<_> = [
+        Some(qkv),
+        Some(bk),
+        Some(bv),
+        sam.map(|s| s.0),
+        sam.map(|s| s.1),
+    ]
+    .into_iter()
+    .flatten()
+    .map(|t| t.storage_and_layout())
+    .collect();
+    let slices: Vec<&[f32]> = guards
+        .iter()
+        .map(|(st, l)| match (&**st, l.contiguous_offsets()) {
+            (candle_core::Storage::Cpu(CpuStorage::F32(v)), Some((a, z))) => Ok(&v[a..z]),
+            _ => Err(candle_core::Error::Msg(
+                "banded attention: f32 contiguous CPU inputs expected".into(),
+            )),
+        })
+        .collect::<Result<_>>()?;
+    let band = Band {
+        n,
+        c,
+        dh: c / heads.max(1),
+        window,
+        qkv: slices[0],
+        bk: slices[1],
+        bv: slices[2],
+        dk: slices.get(3).copied(),
+        dv: slices.get(4).copied(),
+    };
+    let mut out = vec![0f32; b * n * c];
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the feature was just detected.
+        unsafe { band_rows_avx512(&band, &mut out) }
+    } else {
+        band_rows(&band, &mut out)
+    }
+    drop(slices);
+    drop(guards);
+    Tensor::from_vec(out, (b, n, c), qkv.device())
+}
+
+struct Band<'a> {
+    n: usize,
+    c: usize,
+    dh: usize,
+    window: usize,
+    /// `(rows, n, 3c)`.
+    qkv: &'a [f32],
+    bk: &'a [f32],
+    bv: &'a [f32],
+    /// `(rows, n, c)` each, or none.
+    dk: Option<&'a [f32]>,
+    dv: Option<&'a [f32]>,
+}
+
+/// [`band_rows`] with AVX-512 intrinsics where the head width is a multiple of 16: each logit is
+/// one fused pass over `q_i · (k_j + dk_j + bk_o)` and one reduction, each value row one pass.
+#[target_feature(enable = "avx512f")]
+unsafe fn band_rows_avx512(s: &Band, out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let (n, c, dh) = (s.n, s.c, s.dh);
+    if dh % 16 != 0 || n == 0 {
+        return band_rows(s, out);
+    }
+    let scale = 1.0 / (dh as f32).sqrt();
+    let mut logit = vec![0f32; 2 * s.window + 1];
+    let rows = s.qkv.len() / (n * 3 * c);
+    let lanes = dh / 16;
+    let zeros = vec![0f32; c];
+    for r in 0..rows {
+        for i in 0..n {
+            let lo = i.saturating_sub(s.window);
+            let hi = (i + s.window).min(n - 1);
+            let o0 = lo + s.window - i; // offset index of key `lo`
+            let tok = |j: usize| (r * n + j) * 3 * c;
+            // SAM biases of token j (zeros without style).
+            let sam = |d: Option<&[f32]>, j: usize| match d {
+                Some(d) => d[(r * n + j) * c..(r * n + j + 1) * c].as_ptr(),
+                None => zeros.as_ptr(),
+            };
+            for h0 in (0..c).step_by(dh) {
+                let qi = s.qkv[tok(i) + h0..tok(i) + h0 + dh].as_ptr();
+                let mut max = f32::NEG_INFINITY;
+                for (t, j) in (lo..=hi).enumerate() {
+                    let kj = s.qkv[tok(j) + c + h0..tok(j) + c + h0 + dh].as_ptr();
+                    let dk = sam(s.dk, j).add(h0);
+                    let bo = s.bk[(o0 + t) * c + h0..(o0 + t) * c + h0 + dh].as_ptr();
+                    let mut acc = _mm512_setzero_ps();
+                    for l in 0..lanes {
+                        let kb = _mm512_add_ps(
+                            _mm512_add_ps(
+                                _mm512_loadu_ps(kj.add(16 * l)),
+                                _mm512_loadu_ps(dk.add(16 * l)),
+                            ),
+                            _mm512_loadu_ps(bo.add(16 * l)),
+                        );
+                        acc = _mm512_fmadd_ps(_mm512_loadu_ps(qi.add(16 * l)), kb, acc);
+                    }
+                    let l = _mm512_reduce_add_ps(acc) * scale;
+                    logit[t] = l;
+                    max = max.max(l);
+                }
+                let cnt = hi + 1 - lo;
+                let mut sum = 0f32;
+                for l in &mut logit[..cnt] {
+                    *l = (*l - max).exp();
+                    sum += *l;
+                }
+                let inv = 1.0 / sum;
+                let dst = out[(r * n + i) * c + h0..(r * n + i) * c + h0 + dh].as_mut_ptr();
+                for l in 0..lanes {
+                    let mut acc = _mm512_setzero_ps();
+                    for (t, j) in (lo..=hi).enumerate() {
+                        let vj = s.qkv[tok(j) + 2 * c + h0 + 16 * l..].as_ptr();
+                        let dv = sam(s.dv, j).add(h0 + 16 * l);
+                        let bo = s.bv[(o0 + t) * c + h0 + 16 * l..].as_ptr();
+                        let vb = _mm512_add_ps(
+                            _mm512_add_ps(_mm512_loadu_ps(vj), _mm512_loadu_ps(dv)),
+                            _mm512_loadu_ps(bo),
+                        );
+                        acc = _mm512_fmadd_ps(_mm512_set1_ps(logit[t] * inv), vb, acc);
+                    }
+                    _mm512_storeu_ps(dst.add(16 * l), acc);
+                }
+            }
+        }
+    }
+}
+
+/// The band pass in plain Rust (any head width, any CPU).
+fn band_rows(s: &Band, out: &mut [f32]) {
+    let (n, c, dh) = (s.n, s.c, s.dh);
+    if n == 0 {
+        return;
+    }
+    let scale = 1.0 / (dh as f32).sqrt();
+    let mut logit = vec![0f32; 2 * s.window + 1];
+    let rows = s.qkv.len() / (n * 3 * c);
+    let bias = |d: Option<&[f32]>, idx: usize| d.map_or(0.0, |d| d[idx]);
+    for r in 0..rows {
+        for i in 0..n {
+            let lo = i.saturating_sub(s.window);
+            let hi = (i + s.window).min(n - 1);
+            let o0 = lo + s.window - i;
+            let tok = |j: usize| (r * n + j) * 3 * c;
+            for h0 in (0..c).step_by(dh) {
+                let mut max = f32::NEG_INFINITY;
+                for (t, j) in (lo..=hi).enumerate() {
+                    let mut l = 0f32;
+                    for e in h0..h0 + dh {
+                        let key = s.qkv[tok(j) + c + e] + bias(s.dk, (r * n + j) * c + e);
+                        l += s.qkv[tok(i) + e] * (key + s.bk[(o0 + t) * c + e]);
+                    }
+                    logit[t] = l * scale;
+                    max = max.max(logit[t]);
+                }
+                let cnt = hi + 1 - lo;
+                let mut sum = 0f32;
+                for l in &mut logit[..cnt] {
+                    *l = (*l - max).exp();
+                    sum += *l;
+                }
+                for (t, j) in (lo..=hi).enumerate() {
+                    let a = logit[t] / sum;
+                    for e in h0..h0 + dh {
+                        let val = s.qkv[tok(j) + 2 * c + e] + bias(s.dv, (r * n + j) * c + e);
+                        out[(r * n + i) * c + e] += a * (val + s.bv[(o0 + t) * c + e]);
+                    }
+                }
+            }
+        }
+    }
+}

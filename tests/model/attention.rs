@@ -153,14 +153,32 @@ fn check(n: usize, k: usize, d: usize, heads: usize, with_dk: bool, with_mask: b
         .collect();
     let km: Vec<f32> = valid.iter().flatten().map(|&v| v as u8 as f32).collect();
     let km = Tensor::from_vec(km, (b, n), &Device::Cpu).unwrap();
-    let plan = BandPlan::new(n, k, with_mask.then_some(&km), &Device::Cpu).unwrap();
     let zero = dk.zeros_like().unwrap();
     let sam = SamBias { dk: &dk, dv: &zero };
-    let y = a
-        .forward(&x, &plan, with_dk.then_some(sam))
-        .unwrap()
-        .to_vec3::<f32>()
-        .unwrap();
+    let run = |a: &BandedAttention, plan: &BandPlan| {
+        a.forward(&x, plan, with_dk.then_some(sam))
+            .unwrap()
+            .to_vec3::<f32>()
+            .unwrap()
+    };
+    let plan = BandPlan::new(n, k, with_mask.then_some(&km), &Device::Cpu).unwrap();
+    // The blocked composition (training's path, and any batch with a key mask).
+    let y = run(&a, &plan);
+    if !with_mask {
+        // Sampling's path: q | k | v stacked and the fused band kernel, against the composition
+        // here and (through it) the reference below.
+        let mut fused = a.clone();
+        fused.fuse_qkv().unwrap();
+        let yf = run(&fused, &plan);
+        let diff = y
+            .iter()
+            .flatten()
+            .flatten()
+            .zip(yf.iter().flatten().flatten())
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        assert!(diff <= 1e-5, "n={n} k={k}: fused vs composed {diff}");
+    }
     let xs = x.to_vec3::<f32>().unwrap();
     let dks = dk.to_vec3::<f32>().unwrap();
     let mut worst = 0f64;
@@ -211,6 +229,8 @@ fn banded_equals_dense_concatenation_reference() {
 fn banded_equals_dense_with_key_bias_and_key_mask() {
     check(29, 3, 12, 3, true, false, 11);
     check(29, 3, 12, 3, true, true, 12);
+    // Head width 32: the fused kernel's vector path (widths that are multiples of 16).
+    check(21, 4, 64, 2, true, false, 13);
 }
 
 #[test]

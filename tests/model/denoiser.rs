@@ -7,6 +7,7 @@ use flexmogen::inference::chunked::{
 use flexmogen::inference::{
     Conditions, Guidance, GuidedDenoiser, Model, SampleOptions, X0Predictor,
 };
+use flexmogen::model::amx::Precision;
 use flexmogen::model::{weights, ModelConfig, SeededRng, WeightsSource};
 
 fn max_abs(a: &Tensor, b: &Tensor) -> f32 {
@@ -299,11 +300,19 @@ fn callback_sees_every_step_and_cancel_stops() {
 #[test]
 fn a_step_split_over_threads_equals_one_pass() {
     let cfg = ModelConfig::default_cpu();
-    let model = model_with_live_sam(&cfg, 5);
-    let den = &model.nets.denoiser;
+    let mut model = model_with_live_sam(&cfg, 5);
     let dev = Device::Cpu;
+    // The splits change only the order of additions: equal to rounding in f32 and in bf16x3 tile
+    // products (f32 without AMX). One bf16 rounding can flip where another did not, so the
+    // default bf16 products agree only to bf16's precision.
     // 50 tokens (200 frames: the rows are split) and 300 tokens (the tokens are split).
-    for n in [50, 300] {
+    for (p, n) in [
+        (Precision::F32, 50),
+        (Precision::F32, 300),
+        (Precision::Bf16x3, 50),
+    ] {
+        model.set_precision(p);
+        let den = &model.nets.denoiser;
         let cond = conditions(&model, n, 9);
         let z = SeededRng::new(4)
             .randn(&[1, n, cfg.latent_dim()], &dev)
@@ -318,7 +327,7 @@ fn a_step_split_over_threads_equals_one_pass() {
         let one = g(1);
         for threads in [2, 3, 5] {
             let d = max_abs(&one, &g(threads));
-            assert!(d <= 1e-4, "{n} tokens, {threads} threads vs 1: {d}");
+            assert!(d <= 1e-4, "{p:?}, {n} tokens, {threads} threads vs 1: {d}");
         }
     }
 }
@@ -364,7 +373,8 @@ fn work_split_balances_rows_for_short_and_tokens_for_long_sequences() {
 fn layers_split_over_threads_equal_one_pass() {
     use flexmogen::inference::sharded::{forward_sharded, Shards};
     let cfg = ModelConfig::default_cpu();
-    let model = model_with_live_sam(&cfg, 6);
+    let mut model = model_with_live_sam(&cfg, 6);
+    model.set_precision(Precision::Bf16x3); // see a_step_split_over_threads_equals_one_pass
     let den = &model.nets.denoiser;
     let dev = Device::Cpu;
     let n = 37;
