@@ -38,6 +38,14 @@ pub struct PlanCache {
 }
 
 impl PlanCache {
+    /// No plans yet; the shards from (and built into) `shards`.
+    pub fn with_shards(shards: ShardCache) -> PlanCache {
+        PlanCache {
+            plans: Mutex::default(),
+            shards,
+        }
+    }
+
     fn get(&self, den: &Denoiser, n: usize, dev: &Device) -> Result<BandPlan> {
         let mut plans = self.plans.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(p) = plans.get(&n) {
@@ -455,7 +463,7 @@ impl<'a> GuidedDenoiser<'a> {
 
     /// Take the layers' shards from (and build them into) `cache`, shared across generations.
     pub fn with_shard_cache(mut self, cache: ShardCache) -> Self {
-        self.plans.shards = cache;
+        self.plans = PlanCache::with_shards(cache);
         self
     }
 

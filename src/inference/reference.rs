@@ -15,7 +15,7 @@
 //! * `candle_timing.json`: medians of `repeats` timed forwards after warm-up, see [`Timing`].
 
 use super::bench::cpu_secs;
-use super::chunked::{cfg_rows, forward_chunked, PlanCache, RowInputs};
+use super::chunked::{cfg_rows, forward_chunked, PlanCache, RowInputs, ShardCache};
 use super::{Conditions, Model};
 use crate::model::denoiser::Prepared;
 use crate::model::text::TextEncoder;
@@ -167,7 +167,8 @@ pub fn dump(
     // The sampler's step: the CFG rows spread over the cores (`forward_chunked`).
     let prep = inputs.prepare(den)?;
     let threads = super::compute_threads();
-    let plans = PlanCache::default();
+    let shards = ShardCache::default();
+    let plans = PlanCache::with_shards(shards.clone());
     let step = |prep: &Prepared| forward_chunked(den, &z, opts.t, prep, None, &plans, threads);
     for _ in 0..opts.warmup {
         step(&prep)?;
@@ -188,7 +189,9 @@ pub fn dump(
     for _ in 0..reps {
         let s = Instant::now();
         let prep = inputs.prepare(den)?;
-        forward_chunked(den, &z, opts.t, &prep, None, &PlanCache::default(), threads)?;
+        // A new generation's work: conditions and band plans, with the model's layer shards.
+        let plans = PlanCache::with_shards(shards.clone());
+        forward_chunked(den, &z, opts.t, &prep, None, &plans, threads)?;
         full_ms.push(s.elapsed().as_secs_f64() * 1e3);
     }
     let timing = Timing {
