@@ -214,6 +214,11 @@ impl FrameTimes {
 }
 
 /// The whole app state. Public fields so tests (and the viewport) can read it.
+/// Playback's frame rate while a take generates on a software renderer. Under lavapipe a frame
+/// costs ~80 ms of the same two cores the denoiser runs on; at full rate the app's job took 1.7–1.9×
+/// `flexmogen generate`'s time (scripts/profile_ui.sh --play).
+pub const GENERATING_PLAYBACK_FPS: f64 = 8.0;
+
 pub struct Studio {
     pub editor: Editor,
     /// The project file, `None` until saved (the demo too).
@@ -246,6 +251,9 @@ pub struct Studio {
     pub profile: profile::UiProfile,
     /// Close the window after this many seconds (`--quit-after`, for scripted profiling).
     pub quit_after: Option<f64>,
+    /// The window draws with a software renderer (lavapipe, llvmpipe): its frames take the cores
+    /// generation runs on, so playback slows while a take generates ([`GENERATING_PLAYBACK_FPS`]).
+    pub software_renderer: bool,
     pub view3d: view3d::View3d,
     /// Real-time playback clock of the playhead (30 fps, loop region aware).
     pub player: crate::viewport::Playback,
@@ -320,6 +328,7 @@ impl Studio {
             profile_ui: config.profile_ui,
             profile: profile::UiProfile::default(),
             quit_after: config.quit_after,
+            software_renderer: false,
             view3d: view3d::View3d::default(),
             player: crate::viewport::Playback::new(0, crate::motion::FPS as f32),
             export_loop_only: false,
@@ -538,9 +547,17 @@ impl Studio {
         } else if p.frame() != (ph - s) as usize {
             p.seek((ph - s) as usize); // the user moved the playhead
         }
-        let dt = ui.input(|i| i.stable_dt).min(0.1) as f64;
+        let dt = ui.input(|i| i.stable_dt).min(0.25) as f64;
         self.view.playhead = s + p.advance(dt) as u32;
-        ui.ctx().request_repaint();
+        if self.software_renderer && self.generation.is_running() {
+            // Playback keeps real time and skips frames; previews still wake the window.
+            ui.ctx()
+                .request_repaint_after(std::time::Duration::from_secs_f64(
+                    1.0 / GENERATING_PLAYBACK_FPS,
+                ));
+        } else {
+            ui.ctx().request_repaint();
+        }
     }
 
     fn poll_background(&mut self, now: f64) {
@@ -765,6 +782,15 @@ impl eframe::App for StudioApp {
 
 /// Open the app window (the binary's no-argument path).
 pub fn run(config: AppConfig) -> anyhow::Result<()> {
+    // The viewport draws in egui's own pass: its pipelines must match the pass's MSAA and depth.
+    let mut pass_config = crate::viewport::PassConfig::for_default_adapter();
+    if crate::viewport::default_adapter_is_software() {
+        // A software renderer's threads take the cores at normal priority: generation below them
+        // got a sliver while the viewport played (the app's job took 2–5× `flexmogen generate`'s
+        // generation, scripts/profile_ui.sh --play). There generation keeps the normal priority
+        // and playback slows instead (GENERATING_PLAYBACK_FPS).
+        crate::inference::worker::keep_normal_priority();
+    }
     // The compute pool (candle's matmuls) runs below the UI thread's priority, so a generation
     // cannot starve the window; built before anything else touches rayon.
     let _ = rayon::ThreadPoolBuilder::new()
@@ -779,8 +805,6 @@ pub fn run(config: AppConfig) -> anyhow::Result<()> {
         renderer: eframe::Renderer::Wgpu,
         ..Default::default()
     };
-    // The viewport draws in egui's own pass: its pipelines must match the pass's MSAA and depth.
-    let mut pass_config = crate::viewport::PassConfig::for_default_adapter();
     // Overrides: FLEXMOGEN_MSAA=1|4 (samples), FLEXMOGEN_VSYNC=0 (no vsync, for frame timing).
     if let Some(n) = std::env::var("FLEXMOGEN_MSAA")
         .ok()
@@ -799,6 +823,9 @@ pub fn run(config: AppConfig) -> anyhow::Result<()> {
         Box::new(move |cc| {
             cc.egui_ctx.set_theme(egui::Theme::Dark);
             let mut studio = Studio::new(config);
+            studio.software_renderer = cc.wgpu_render_state.as_ref().is_some_and(|rs| {
+                rs.adapter.get_info().device_type == eframe::wgpu::DeviceType::Cpu
+            });
             studio.view3d.attach(cc.wgpu_render_state.as_ref(), pass);
             Ok(Box::new(StudioApp { studio }))
         }),

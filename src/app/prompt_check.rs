@@ -35,6 +35,7 @@ impl PromptCheck {
         std::thread::Builder::new()
             .name("flexmogen-prompt-check".into())
             .spawn(move || {
+                crate::inference::worker::lowest_thread_priority();
                 let send = |r: Reply| {
                     let _ = replies.send(r);
                     notify();

@@ -168,13 +168,34 @@ pub struct Worker {
     model: Arc<Model>,
 }
 
-/// Lower the calling thread's scheduling priority (nice 10; Linux: per thread). Generation is
-/// background work: where it shares the cores with the UI (and a software renderer), the UI wins.
+static NORMAL_PRIORITY: AtomicBool = AtomicBool::new(false);
+
+/// From now on [`lower_thread_priority`] leaves generation threads at the normal priority (the app
+/// on a software renderer, whose drawing threads would otherwise take the cores from them).
+pub fn keep_normal_priority() {
+    NORMAL_PRIORITY.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Lower the calling thread's scheduling priority (nice 10; Linux: per thread), unless
+/// [`keep_normal_priority`] was called. Generation is background work: where it shares the cores
+/// with the UI, the UI wins.
 pub fn lower_thread_priority() {
+    if !NORMAL_PRIORITY.load(std::sync::atomic::Ordering::Relaxed) {
+        set_nice(10);
+    }
+}
+
+/// The lowest priority (nice 19), for one-off background work that must not slow a generation
+/// (the app's prompt check).
+pub fn lowest_thread_priority() {
+    set_nice(19);
+}
+
+fn set_nice(n: i32) {
     #[cfg(target_os = "linux")]
     // SAFETY: setpriority has no memory effects; `who = 0` is the calling thread on Linux.
     unsafe {
-        libc::setpriority(libc::PRIO_PROCESS, 0, 10);
+        libc::setpriority(libc::PRIO_PROCESS, 0, n);
     }
 }
 

@@ -48,6 +48,25 @@ pub struct PassConfig {
     pub depth_bits: u8,
 }
 
+/// The default adapter's description (probed once, tens of ms), or `None` without one.
+fn default_adapter() -> &'static Option<wgpu::AdapterInfo> {
+    static INFO: std::sync::OnceLock<Option<wgpu::AdapterInfo>> = std::sync::OnceLock::new();
+    INFO.get_or_init(|| {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .map(|a| a.get_info())
+            .ok()
+    })
+}
+
+/// Whether the default adapter is a software renderer (lavapipe, llvmpipe, SwiftShader): its
+/// drawing runs on the CPU cores.
+pub fn default_adapter_is_software() -> bool {
+    default_adapter()
+        .as_ref()
+        .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu)
+}
+
 impl PassConfig {
     /// 4× MSAA and a 24-bit depth buffer.
     pub const RECOMMENDED: PassConfig = PassConfig {
@@ -59,14 +78,8 @@ impl PassConfig {
     /// (lavapipe, llvmpipe, SwiftShader): there 4× MSAA doubles the viewport's frame time
     /// (`flexmogen bench --viewport`). Probes the adapter once (tens of ms).
     pub fn for_default_adapter() -> PassConfig {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
-        let info =
-            pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-                .map(|a| a.get_info())
-                .ok();
-        let software = info
-            .as_ref()
-            .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu);
+        let info = default_adapter();
+        let software = default_adapter_is_software();
         if let Some(i) = info.as_ref().filter(|_| software) {
             eprintln!(
                 "viewport: software renderer ({}): MSAA off (FLEXMOGEN_MSAA=4 turns it on)",

@@ -760,3 +760,34 @@ fn dragging_the_end_marker_sets_the_length_in_one_undo_step_and_the_ruler_counts
     h.step();
     h.get_by_label("Ruler: timecode");
 }
+
+#[test]
+fn a_blend_is_dragged_from_its_grip_in_one_undo_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let before = h.state().timeline().clone();
+    let (start, _, _) = text_clips(&before)[1].clone();
+    assert_eq!(before.text_tracks()[0].clips[1].blend_in, 0);
+    let grip = h
+        .get_by_label(&format!(
+            "blend in at frame {start} on text track 0: 0 frames"
+        ))
+        .rect()
+        .center();
+    let left = lane_rect(&h, "timeline ruler").left();
+    // The grip sits at the blend's far end (start + blend / 2): 15 frames right is 30 frames.
+    let to = Pos2::new(x_of(&h, left, start as f32 + 15.0), grip.y);
+    drag(&mut h, grip, to);
+    let blend = h.state().timeline().text_tracks()[0].clips[1].blend_in;
+    assert!((28..=32).contains(&blend), "blend {blend}");
+    h.step();
+    h.get_by_label(&format!(
+        "blend in at frame {start} on text track 0: {blend} frames"
+    ));
+    // The clip itself did not move or resize.
+    assert_eq!(text_clips(h.state().timeline()), text_clips(&before));
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(*h.state().timeline(), before, "one undo step");
+}

@@ -37,6 +37,9 @@ impl ClipItem<'_> {
     }
 }
 
+/// Side of the blend grip's square, points.
+const BLEND_GRIP: f32 = 8.0;
+
 /// A clip whose file is missing: dark red, as Blender shows a missing texture in its own colour.
 const MISSING_FILL: Color32 = Color32::from_rgb(120, 30, 36);
 
@@ -128,6 +131,78 @@ impl TimelineWidget {
         }
         resp.context_menu(|ui| self.clip_menu(ui, cx, view, row.lane, &clip));
         self.paint_clip(ui, cx, row, &item, resp.hovered());
+        if clip.start() > 0 {
+            self.blend_grip(ui, cx, &item);
+        }
+    }
+
+    /// The blend handle: a grip on the clip's top edge where its cross-fade from the clip before
+    /// ends (the blend is centred on the boundary, so at `start + blend / 2`). Dragging it right
+    /// lengthens the blend, as one undo step; at the boundary it is a hard switch.
+    fn blend_grip(&mut self, ui: &mut Ui, cx: &Ctx, item: &ClipItem<'_>) {
+        let (start, blend) = (item.clip.start(), item.clip.blend_in());
+        let map = &cx.lay.map;
+        let x = map
+            .x(start as f32 + blend as f32 / 2.0)
+            .max(item.rect.left() + BLEND_GRIP / 2.0);
+        let grip = Rect::from_center_size(
+            Pos2::new(x, item.rect.top() + BLEND_GRIP / 2.0),
+            Vec2::splat(BLEND_GRIP),
+        );
+        let id = cx.id.with(("blend", item.clip.id()));
+        let resp = ui.interact(grip.intersect(cx.lay.lanes_rect), id, Sense::drag());
+        let label = format!("blend in at frame {start} on {}: {blend} frames", item.lane);
+        resp.widget_info(|| WidgetInfo::labeled(Role::Slider, true, &label));
+        if resp.hovered() || resp.dragged() {
+            ui.ctx().set_cursor_icon(CursorIcon::ResizeHorizontal);
+        }
+        if resp.drag_started_by(egui::PointerButton::Primary) {
+            self.drag = Some(DragOp {
+                kind: DragKind::Blend,
+                ids: vec![item.clip.id()],
+                origin: map.frame(x),
+                edges: Vec::new(),
+                targets: Vec::new(),
+                edge: start,
+                scroll_at_start: 0.0,
+            });
+        }
+        let dragging = self
+            .drag
+            .as_ref()
+            .is_some_and(|d| d.kind == DragKind::Blend && d.ids == [item.clip.id()]);
+        if dragging && (resp.dragged() || resp.drag_stopped()) {
+            if let Some(f) = cx.lay.pointer_frame(ui) {
+                let frames = (2.0 * (f - start as f32)).round().max(0.0) as u32;
+                send(
+                    cx.tx,
+                    AppCommand::GestureUpdate(Edit::SetBlend {
+                        id: item.clip.id(),
+                        frames,
+                    }),
+                );
+            }
+            if resp.drag_stopped() {
+                self.drag = None;
+                send(cx.tx, AppCommand::GestureEnd);
+            }
+        }
+        let painter = ui.painter_at(cx.lay.lanes_rect);
+        let strong = resp.hovered() || dragging;
+        painter.circle_filled(
+            grip.center(),
+            if strong { 4.0 } else { 3.0 },
+            Color32::from_white_alpha(if strong { 230 } else { 150 }),
+        );
+        if dragging {
+            painter.text(
+                grip.center_top() - Vec2::new(0.0, 2.0),
+                Align2::CENTER_BOTTOM,
+                format!("blend {blend}"),
+                FontId::proportional(12.0),
+                Color32::WHITE,
+            );
+        }
     }
 
     /// Selection on a press: a right-click or drag keeps a selection that has the clip (adding it

@@ -94,7 +94,11 @@ enum DragKind {
     Move,
     ResizeStart,
     ResizeEnd,
-    Loop { anchor: u32 },
+    Loop {
+        anchor: u32,
+    },
+    /// A clip's blend length, from its grip.
+    Blend,
     Pan,
     Scrollbar,
 }
@@ -298,6 +302,7 @@ impl TimelineWidget {
                         | DragKind::ResizeStart
                         | DragKind::ResizeEnd
                         | DragKind::Loop { .. }
+                        | DragKind::Blend
                 ) {
                     send(tx, AppCommand::GestureCancel);
                 }
