@@ -220,22 +220,12 @@ thread_local! {
 }
 
 /// Activations `(m, k)` → bf16 rows of `kp` (zero-padded), `mp` rows (zero rows below `m`).
-fn convert_rows(
-    x: &[f32],
-    m: usize,
-    k: usize,
-    kp: usize,
-    mp: usize,
-    hi: &mut Vec<u16>,
-    lo: Option<&mut Vec<u16>>,
-) {
-    // SAFETY: `available()` (checked by the only caller) implies AVX-512 F and BW.
-    unsafe { convert_rows_avx512(x, m, k, kp, mp, hi, lo) }
-}
-
-/// [`convert_rows`] compiled for AVX-512, so its loops run 16 values at a time.
+/// Compiled for AVX-512, so its loops run 16 values at a time.
+///
+/// # Safety
+/// The CPU has AVX-512 F and BW ([`available`] implies both).
 #[target_feature(enable = "avx512f,avx512bw")]
-unsafe fn convert_rows_avx512(
+unsafe fn convert_rows(
     x: &[f32],
     m: usize,
     k: usize,
@@ -334,7 +324,8 @@ pub fn matmul(x: &[f32], m: usize, p: &Packed, three: bool, out: &mut [f32]) {
     SCRATCH.with(|s| {
         let mut s = s.borrow_mut();
         let (ahi, alo) = &mut *s;
-        convert_rows(x, m, p.k, kp, mp, ahi, three.then_some(&mut *alo));
+        // SAFETY: `available()` was asserted above.
+        unsafe { convert_rows(x, m, p.k, kp, mp, ahi, three.then_some(&mut *alo)) };
         let sa = kp * 2;
         let mut c = [[0f32; 256]; 4];
         let out_ptr = out.as_mut_ptr();

@@ -422,72 +422,67 @@ pub(crate) fn banded_attention(
     if !all.iter().all(|t| fits(t)) {
         return None;
     }
-    Some(banded_attention_cpu(qkv, sam, bk, bv, heads, window))
-}
-
-fn banded_attention_cpu(
-    qkv: &Tensor,
-    sam: Option<(&Tensor, &Tensor)>,
-    bk: &Tensor,
-    bv: &Tensor,
-    heads: usize,
-    window: usize,
-) -> Result<Tensor> {
-    let (b, n, c3) = qkv.dims3()?;
-    let c = c3 / 3;
-    let w = 2 * window + 1;
-    let sam_ok = sam.is_none_or(|(dk, dv)| dk.dims() == [b, n, c] && dv.dims() == [b, n, c]);
-    if c3 % 3 != 0 || c % heads.max(1) != 0 || bk.dims() != [w, c] || bv.dims() != [w, c] || !sam_ok
-    {
-        candle_core::bail!(
+    Some((|| {
+        let (b, n, c3) = qkv.dims3()?;
+        let c = c3 / 3;
+        let w = 2 * window + 1;
+        let sam_ok = sam.is_none_or(|(dk, dv)| dk.dims() == [b, n, c] && dv.dims() == [b, n, c]);
+        if c3 % 3 != 0
+            || c % heads.max(1) != 0
+            || bk.dims() != [w, c]
+            || bv.dims() != [w, c]
+            || !sam_ok
+        {
+            candle_core::bail!(
             "banded attention: qkv {:?}, position parts {:?} {:?}, window {window}, {heads} heads",
             qkv.dims(),
             bk.dims(),
             bv.dims()
         )
-    }
-    // Read guards on each input's storage for the duration of the pass.
-    let guards: Vec<_> = [
-        Some(qkv),
-        Some(bk),
-        Some(bv),
-        sam.map(|s| s.0),
-        sam.map(|s| s.1),
-    ]
-    .into_iter()
-    .flatten()
-    .map(|t| t.storage_and_layout())
-    .collect();
-    let slices: Vec<&[f32]> = guards
-        .iter()
-        .map(|(st, l)| match (&**st, l.contiguous_offsets()) {
-            (candle_core::Storage::Cpu(CpuStorage::F32(v)), Some((a, z))) => Ok(&v[a..z]),
-            _ => Err(candle_core::Error::Msg(
-                "banded attention: f32 contiguous CPU inputs expected".into(),
-            )),
-        })
-        .collect::<Result<_>>()?;
-    let band = Band {
-        n,
-        c,
-        dh: c / heads.max(1),
-        window,
-        qkv: slices[0],
-        bk: slices[1],
-        bv: slices[2],
-        dk: slices.get(3).copied(),
-        dv: slices.get(4).copied(),
-    };
-    let mut out = vec![0f32; b * n * c];
-    if std::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the feature was just detected.
-        unsafe { band_rows_avx512(&band, &mut out) }
-    } else {
-        band_rows(&band, &mut out)
-    }
-    drop(slices);
-    drop(guards);
-    Tensor::from_vec(out, (b, n, c), qkv.device())
+        }
+        // Read guards on each input's storage for the duration of the pass.
+        let guards: Vec<_> = [
+            Some(qkv),
+            Some(bk),
+            Some(bv),
+            sam.map(|s| s.0),
+            sam.map(|s| s.1),
+        ]
+        .into_iter()
+        .flatten()
+        .map(|t| t.storage_and_layout())
+        .collect();
+        let slices: Vec<&[f32]> = guards
+            .iter()
+            .map(|(st, l)| match (&**st, l.contiguous_offsets()) {
+                (candle_core::Storage::Cpu(CpuStorage::F32(v)), Some((a, z))) => Ok(&v[a..z]),
+                _ => Err(candle_core::Error::Msg(
+                    "banded attention: f32 contiguous CPU inputs expected".into(),
+                )),
+            })
+            .collect::<Result<_>>()?;
+        let band = Band {
+            n,
+            c,
+            dh: c / heads.max(1),
+            window,
+            qkv: slices[0],
+            bk: slices[1],
+            bv: slices[2],
+            dk: slices.get(3).copied(),
+            dv: slices.get(4).copied(),
+        };
+        let mut out = vec![0f32; b * n * c];
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the feature was just detected.
+            unsafe { band_rows_avx512(&band, &mut out) }
+        } else {
+            band_rows(&band, &mut out)
+        }
+        drop(slices);
+        drop(guards);
+        Tensor::from_vec(out, (b, n, c), qkv.device())
+    })())
 }
 
 struct Band<'a> {
