@@ -2,7 +2,8 @@
 # Frame timings of the app under a private Xvfb with Mesa's software Vulkan (lavapipe): the demo
 # project (400 frames, 100 steps) generates on start (add --play to play it meanwhile, ghosts on); after
 # SECONDS the app prints its --profile-ui report (frame build and interval, while generating and
-# idle, and the gaps between previews) and closes.
+# idle, the gaps between previews, and each generation job's time) and closes. Regenerations to time
+# against `flexmogen generate PROJECT`: --generate-at 11,15 presses Generate at those seconds.
 # Usage: scripts/profile_ui.sh [SECONDS] [APP ARGS...]   (needs xvfb, mesa-vulkan-drivers, libvulkan1)
 set -u
 secs=${1:-40}; shift || true

@@ -28,6 +28,9 @@ struct Cli {
     /// App only: start playing (looping) at once.
     #[arg(long)]
     play: bool,
+    /// App only (profiling): press Generate at these seconds after start, e.g. 11,15.
+    #[arg(long, value_name = "SECONDS,...", value_delimiter = ',')]
+    generate_at: Vec<f64>,
     /// App only: a stand-in generator (rest poses, no model) to try the generation controls.
     #[arg(long)]
     simulate_generation: bool,
@@ -218,6 +221,7 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
     config.profile_ui = cli.profile_ui;
     config.quit_after = cli.quit_after;
     config.play = cli.play;
+    config.generate_at = cli.generate_at.clone();
     flexmogen::app::run(config)
 }
 

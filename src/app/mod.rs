@@ -60,6 +60,8 @@ pub struct AppConfig {
     /// Show UI frame times in the status bar and report them on stderr.
     pub profile_ui: bool,
     pub quit_after: Option<f64>,
+    /// Press Generate at these seconds after start (profiling regenerations, scripts/profile_ui.sh).
+    pub generate_at: Vec<f64>,
     /// Start playing at once.
     pub play: bool,
     /// A problem found before the window opened (an unreadable recovery file), shown in the status
@@ -88,6 +90,7 @@ impl AppConfig {
             recovered: None,
             profile_ui: false,
             quit_after: None,
+            generate_at: Vec::new(),
             play: false,
             startup_notice: None,
             open: None,
@@ -251,6 +254,8 @@ pub struct Studio {
     pub profile: profile::UiProfile,
     /// Close the window after this many seconds (`--quit-after`, for scripted profiling).
     pub quit_after: Option<f64>,
+    /// Seconds at which to press Generate, latest first ([`AppConfig::generate_at`]).
+    generate_at: Vec<f64>,
     /// The window draws with a software renderer (lavapipe, llvmpipe): its frames take the cores
     /// generation runs on, so playback slows while a take generates ([`GENERATING_PLAYBACK_FPS`]).
     pub software_renderer: bool,
@@ -328,6 +333,11 @@ impl Studio {
             profile_ui: config.profile_ui,
             profile: profile::UiProfile::default(),
             quit_after: config.quit_after,
+            generate_at: {
+                let mut g = config.generate_at.clone();
+                g.sort_by(|a, b| b.total_cmp(a));
+                g
+            },
             software_renderer: false,
             view3d: view3d::View3d::default(),
             player: crate::viewport::Playback::new(0, crate::motion::FPS as f32),
@@ -487,6 +497,14 @@ impl Studio {
             self.profile
                 .preview(self.generation.preview.version, generating, t0);
             self.profile.frame(t0, build_ms, generating);
+        }
+        if let Some(&at) = self.generate_at.last() {
+            if now >= at {
+                self.generate_at.pop();
+                self.ui_command(UICommand::Generate, now);
+            } else {
+                ctx.request_repaint_after(std::time::Duration::from_secs_f64(at - now + 0.01));
+            }
         }
         if let Some(q) = self.quit_after {
             ctx.request_repaint_after(std::time::Duration::from_secs_f64(
