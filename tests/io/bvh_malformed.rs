@@ -283,6 +283,13 @@ const CASES: &[(&str, Option<usize>, &str)] = &[
         "frame time 0 is not a positive number",
     ),
     ("zero_frames.bvh", Some(17), "the clip has no frames"),
+    // Found by `scripts/fuzz.sh retarget`: a 30-digit value before a bad one; the long value made
+    // bvh_anim's float parser overflow (a panic with overflow checks) before it reached the bad one.
+    (
+        "long_mantissa_then_not_a_number.bvh",
+        Some(37),
+        "motion value 4 ('abc') is not a number",
+    ),
 ];
 
 fn dir() -> std::path::PathBuf {

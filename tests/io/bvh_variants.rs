@@ -119,6 +119,10 @@ fn number_format_variants() {
             }
         });
         assert_same_world("plus_sign", &base, &read("plus_sign", plus), 1e-6);
+        // Fixed point with 40 decimals: bvh_anim's float parser overflowed on such mantissas (found
+        // by fuzzing), so they reach it respelled.
+        let long = reformat(&|v| format!("{v:.40}"));
+        assert_same_world("forty_decimals", &base, &read("forty_decimals", long), 1e-6);
     }
 }
 

@@ -74,6 +74,46 @@ pub(super) fn scan_frames(path: &Path, text: &str, h: &Header) -> Result<(), IoE
     Ok(())
 }
 
+/// Longest motion value handed to bvh_anim as written. Its float parser (lexical-core 0.4) overflows
+/// an integer on mantissas of more than ~19 digits: a panic with overflow checks (found by fuzzing,
+/// `scripts/fuzz.sh retarget`), a wrong value without them.
+const MAX_VALUE_CHARS: usize = 20;
+
+/// The text with every longer motion value respelled as the shortest decimal of its f32 (the
+/// value Rust's correctly rounded parse gives), or `None` when no value is that long. Whitespace and
+/// lines stay as they are, so line numbers in errors do not move; a long token that is not a number
+/// is left for bvh_anim to report.
+pub(super) fn respell_long_values(text: &str, h: &Header) -> Option<String> {
+    let data = &text[h.data_start..];
+    let long = |t: &str| t.len() > MAX_VALUE_CHARS;
+    if !data
+        .split(|c: char| c.is_ascii() && is_ws(c as u8))
+        .any(long)
+    {
+        return None;
+    }
+    let mut out = String::with_capacity(text.len());
+    out.push_str(&text[..h.data_start]);
+    let mut rest = data;
+    while !rest.is_empty() {
+        let ws = rest
+            .find(|c: char| !(c.is_ascii() && is_ws(c as u8)))
+            .unwrap_or(rest.len());
+        out.push_str(&rest[..ws]);
+        rest = &rest[ws..];
+        let end = rest
+            .find(|c: char| c.is_ascii() && is_ws(c as u8))
+            .unwrap_or(rest.len());
+        let tok = &rest[..end];
+        match tok.parse::<f32>() {
+            Ok(v) if long(tok) => out.push_str(&format!("{v:?}")),
+            _ => out.push_str(tok),
+        }
+        rest = &rest[end..];
+    }
+    Some(out)
+}
+
 /// Line number and text of the `index`-th value of frame `f` (for error messages only).
 fn locate_value(text: &str, h: &Header, f: usize, index: usize) -> (Option<usize>, String) {
     let lines = Lines {
