@@ -123,6 +123,28 @@ fn number_format_variants() {
         // by fuzzing), so they reach it respelled.
         let long = reformat(&|v| format!("{v:.40}"));
         assert_same_world("forty_decimals", &base, &read("forty_decimals", long), 1e-6);
+        // The header's numbers too: every OFFSET value and the frame time.
+        let header: String = head
+            .lines()
+            .map(|l| {
+                let t = l.trim_start();
+                let indent = &l[..l.len() - t.len()];
+                let (key, nums) = if let Some(r) = t.strip_prefix("OFFSET") {
+                    ("OFFSET", r)
+                } else if let Some(r) = t.strip_prefix("Frame Time:") {
+                    ("Frame Time:", r)
+                } else {
+                    return format!("{l}\n");
+                };
+                let nums: Vec<String> = nums
+                    .split_whitespace()
+                    .map(|v| format!("{:.40}", v.parse::<f32>().unwrap()))
+                    .collect();
+                format!("{indent}{key} {}\n", nums.join(" "))
+            })
+            .collect();
+        let text = header + &frames.join("\n") + "\n";
+        assert_same_world("long_header", &base, &read("long_header", text), 1e-4);
     }
 }
 

@@ -74,42 +74,75 @@ pub(super) fn scan_frames(path: &Path, text: &str, h: &Header) -> Result<(), IoE
     Ok(())
 }
 
-/// Longest motion value handed to bvh_anim as written. Its float parser (lexical-core 0.4) overflows
+/// Longest number handed to bvh_anim as written. Its float parser (lexical-core 0.4) overflows
 /// an integer on mantissas of more than ~19 digits: a panic with overflow checks (found by fuzzing,
 /// `scripts/fuzz.sh retarget`), a wrong value without them.
 const MAX_VALUE_CHARS: usize = 20;
 
-/// The text with every longer motion value respelled as the shortest decimal of its f32 (the
-/// value Rust's correctly rounded parse gives), or `None` when no value is that long. Whitespace and
-/// lines stay as they are, so line numbers in errors do not move; a long token that is not a number
-/// is left for bvh_anim to report.
+/// The text with every longer number respelled as the shortest decimal of its f32 (the value Rust's
+/// correctly rounded parse gives), or `None` when no number is that long: the motion values, the
+/// `OFFSET` values and the frame time (the numbers bvh_anim parses). Whitespace and lines stay as
+/// they are, so line numbers in errors do not move; a long token that is not a number is left for
+/// bvh_anim to report.
 pub(super) fn respell_long_values(text: &str, h: &Header) -> Option<String> {
-    let data = &text[h.data_start..];
-    let long = |t: &str| t.len() > MAX_VALUE_CHARS;
-    if !data
-        .split(|c: char| c.is_ascii() && is_ws(c as u8))
-        .any(long)
-    {
+    let is_sep = |c: char| c.is_ascii() && is_ws(c as u8);
+    let long = |t: &&str| t.len() > MAX_VALUE_CHARS && t.parse::<f32>().is_ok();
+    // How many leading words of a line are not numbers (None: the line holds none bvh_anim parses).
+    let skip = |line: &str, at: usize| -> Option<usize> {
+        let mut w = line.split(is_sep).filter(|t| !t.is_empty());
+        if at >= h.data_start {
+            return Some(0);
+        }
+        match (w.next(), w.next()) {
+            (Some("OFFSET"), _) => Some(1),
+            (Some("Frame"), Some(t)) if t.starts_with("Time") => Some(2),
+            _ => None,
+        }
+    };
+    let mut at = 0;
+    let mut any = false;
+    for line in text.split('\n') {
+        if let Some(k) = skip(line, at) {
+            any |= line
+                .split(is_sep)
+                .filter(|t| !t.is_empty())
+                .skip(k)
+                .any(|t| long(&t));
+        }
+        at += line.len() + 1;
+    }
+    if !any {
         return None;
     }
     let mut out = String::with_capacity(text.len());
-    out.push_str(&text[..h.data_start]);
-    let mut rest = data;
-    while !rest.is_empty() {
-        let ws = rest
-            .find(|c: char| !(c.is_ascii() && is_ws(c as u8)))
-            .unwrap_or(rest.len());
-        out.push_str(&rest[..ws]);
-        rest = &rest[ws..];
-        let end = rest
-            .find(|c: char| c.is_ascii() && is_ws(c as u8))
-            .unwrap_or(rest.len());
-        let tok = &rest[..end];
-        match tok.parse::<f32>() {
-            Ok(v) if long(tok) => out.push_str(&format!("{v:?}")),
-            _ => out.push_str(tok),
+    let mut at = 0;
+    for (i, line) in text.split('\n').enumerate() {
+        if i > 0 {
+            out.push('\n');
         }
-        rest = &rest[end..];
+        match skip(line, at) {
+            None => out.push_str(line),
+            Some(k) => {
+                let mut rest = line;
+                let mut word = 0;
+                while !rest.is_empty() {
+                    let ws = rest.find(|c: char| !is_sep(c)).unwrap_or(rest.len());
+                    out.push_str(&rest[..ws]);
+                    rest = &rest[ws..];
+                    let end = rest.find(is_sep).unwrap_or(rest.len());
+                    let tok = &rest[..end];
+                    match tok.parse::<f32>() {
+                        Ok(v) if word >= k && long(&tok) => out.push_str(&format!("{v:?}")),
+                        _ => out.push_str(tok),
+                    }
+                    if !tok.is_empty() {
+                        word += 1;
+                    }
+                    rest = &rest[end..];
+                }
+            }
+        }
+        at += line.len() + 1;
     }
     Some(out)
 }
