@@ -290,6 +290,17 @@ const CASES: &[(&str, Option<usize>, &str)] = &[
         Some(37),
         "motion value 4 ('abc') is not a number",
     ),
+    // Also found by fuzzing: long tokens that are not numbers, whose digit prefix overflowed it too.
+    (
+        "long_value_not_a_number.bvh",
+        Some(36),
+        "motion value 4 ('0.00000000000000000000A000000') is not a number",
+    ),
+    (
+        "long_value_with_nul_bytes.bvh",
+        Some(36),
+        "motion value 4 (",
+    ),
 ];
 
 fn dir() -> std::path::PathBuf {

@@ -82,11 +82,15 @@ const MAX_VALUE_CHARS: usize = 20;
 /// The text with every longer number respelled as the shortest decimal of its f32 (the value Rust's
 /// correctly rounded parse gives), or `None` when no number is that long: the motion values, the
 /// `OFFSET` values and the frame time (the numbers bvh_anim parses). Whitespace and lines stay as
-/// they are, so line numbers in errors do not move; a long token that is not a number is left for
-/// bvh_anim to report.
-pub(super) fn respell_long_values(text: &str, h: &Header) -> Option<String> {
+/// they are, so line numbers in errors do not move. A long token that Rust does not read as a number
+/// is an error here: bvh_anim's parser could read a prefix of it and overflow just the same.
+pub(super) fn respell_long_values(
+    path: &Path,
+    text: &str,
+    h: &Header,
+) -> Result<Option<String>, IoError> {
     let is_sep = |c: char| c.is_ascii() && is_ws(c as u8);
-    let long = |t: &&str| t.len() > MAX_VALUE_CHARS && t.parse::<f32>().is_ok();
+    let long = |t: &&str| t.len() > MAX_VALUE_CHARS;
     // How many leading words of a line are not numbers (None: the line holds none bvh_anim parses).
     let skip = |line: &str, at: usize| -> Option<usize> {
         let mut w = line.split(is_sep).filter(|t| !t.is_empty());
@@ -112,7 +116,7 @@ pub(super) fn respell_long_values(text: &str, h: &Header) -> Option<String> {
         at += line.len() + 1;
     }
     if !any {
-        return None;
+        return Ok(None);
     }
     let mut out = String::with_capacity(text.len());
     let mut at = 0;
@@ -131,9 +135,22 @@ pub(super) fn respell_long_values(text: &str, h: &Header) -> Option<String> {
                     rest = &rest[ws..];
                     let end = rest.find(is_sep).unwrap_or(rest.len());
                     let tok = &rest[..end];
-                    match tok.parse::<f32>() {
-                        Ok(v) if word >= k && long(&tok) => out.push_str(&format!("{v:?}")),
-                        _ => out.push_str(tok),
+                    if word >= k && long(&tok) {
+                        let Ok(v) = tok.parse::<f32>() else {
+                            let what = if at >= h.data_start {
+                                format!("motion value {}", word + 1)
+                            } else {
+                                "value".to_string()
+                            };
+                            return Err(IoError::parse(
+                                path,
+                                Some(i + 1),
+                                format!("{what} ({}) is not a number", quote(tok)),
+                            ));
+                        };
+                        out.push_str(&format!("{v:?}"));
+                    } else {
+                        out.push_str(tok);
                     }
                     if !tok.is_empty() {
                         word += 1;
@@ -144,7 +161,7 @@ pub(super) fn respell_long_values(text: &str, h: &Header) -> Option<String> {
         }
         at += line.len() + 1;
     }
-    Some(out)
+    Ok(Some(out))
 }
 
 /// Line number and text of the `index`-th value of frame `f` (for error messages only).

@@ -155,7 +155,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<BvhClip, IoError> {
     let text = unify_line_endings(text);
     let header = header::scan_header(path, &text)?;
     frames::scan_frames(path, &text, &header)?;
-    let text = match frames::respell_long_values(&text, &header) {
+    let text = match frames::respell_long_values(path, &text, &header)? {
         Some(t) => Cow::Owned(t),
         None => text,
     };
