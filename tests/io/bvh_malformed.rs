@@ -301,6 +301,18 @@ const CASES: &[(&str, Option<usize>, &str)] = &[
         Some(36),
         "motion value 4 (",
     ),
+    // Fuzzing again: a long OFFSET value, respelled shorter, then a bad motion value whose error
+    // was located with the offsets of the text before respelling (a slice past its end).
+    (
+        "long_offset_then_infinite_value.bvh",
+        Some(21),
+        "motion value 7 ('1e39') is not a finite number",
+    ),
+    (
+        "long_offset_then_nan_value.bvh",
+        Some(20),
+        "motion value 4 ('NaN') is not a finite number",
+    ),
 ];
 
 fn dir() -> std::path::PathBuf {

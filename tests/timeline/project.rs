@@ -368,3 +368,20 @@ fn relocate_keeps_references_pointing_at_the_same_files() {
         before[0]
     );
 }
+
+#[test]
+fn a_reference_to_the_project_folder_saves_as_a_readable_path() {
+    // Found by fuzzing (fuzz/fuzz_targets/project_load.rs): these references are blank relative to
+    // the project's folder, and were written as "", which reads back as "clip path is empty".
+    let path = std::path::Path::new("/fuzz/project.json");
+    for clip in ["=/..", " //.", "."] {
+        let text = format!(
+            r#"{{"version": 1, "frames": 400, "style": [{{"start": 0, "end": 200, "clip": {clip:?}}}]}}"#
+        );
+        let tl = project::from_json(&text, path).unwrap();
+        let saved = project::to_json(&tl, path);
+        let again = project::from_json(&saved, path)
+            .unwrap_or_else(|e| panic!("{clip:?} saved as {saved}: {e}"));
+        assert_eq!(project::to_json(&again, path), saved, "{clip:?}");
+    }
+}

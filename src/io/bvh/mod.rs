@@ -155,9 +155,13 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<BvhClip, IoError> {
     let text = unify_line_endings(text);
     let header = header::scan_header(path, &text)?;
     frames::scan_frames(path, &text, &header)?;
-    let text = match frames::respell_long_values(path, &text, &header)? {
-        Some(t) => Cow::Owned(t),
-        None => text,
+    // Respelled header numbers move the offsets the header scan found: scan the new text again.
+    let (text, header) = match frames::respell_long_values(path, &text, &header)? {
+        Some(t) => {
+            let h = header::scan_header(path, &t)?;
+            (Cow::Owned(t), h)
+        }
+        None => (text, header),
     };
     let bvh = frames::run_bvh_anim(path, &text)?;
     frames::build(path, &text, header, &bvh)

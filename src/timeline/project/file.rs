@@ -247,7 +247,15 @@ pub(super) fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
             Refs::Verbatim => path_to_string(r),
             Refs::RelativeTo(dir) => {
                 let abs = absolute(&tl.resolve_reference(r));
-                path_to_string(&relative_to(&abs, dir).unwrap_or(abs))
+                let rel = path_to_string(&relative_to(&abs, dir).unwrap_or(abs));
+                // A reference to the project's own folder (or a folder named by spaces in it)
+                // is blank relative to it, which reads back as "clip path is empty" and made the
+                // saved project unreadable (found by fuzzing): prefix "./".
+                if rel.trim().is_empty() {
+                    format!("./{rel}")
+                } else {
+                    rel
+                }
             }
         }
     };
