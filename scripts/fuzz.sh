@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # A libFuzzer campaign on one target of fuzz/ (bvh_parse, retarget, project_load), resumable: the
-# corpus grows in fuzz/corpus/TARGET and is minimized into it at the end; crashes land in
-# fuzz/artifacts/TARGET (copy each one into tests/fixtures/malformed with a test once fixed).
+# corpus grows in fuzz/corpus/TARGET (unpacked from the kept fuzz/corpus/TARGET.tar.xz when
+# missing), is minimized into it at the end and packed again; crashes land in fuzz/artifacts/TARGET
+# (copy each one into tests/fixtures/malformed, or a test, once fixed).
 # Usage: scripts/fuzz.sh TARGET SECONDS [JOBS]   (needs the nightly toolchain and `cargo install cargo-fuzz`)
 # Seeds: tests/fixtures/malformed and the real clips (BVH targets), the demo project (project_load). Without sanitizers: Rust code is memory-safe, and what is looked
 # for is panics, aborts, runaway memory (-rss_limit_mb) and hangs (-timeout).
@@ -10,6 +11,7 @@ target=${1:?target}; secs=${2:-3600}; jobs=${3:-1}
 cd "$(dirname "$0")/.."
 corpus=fuzz/corpus/$target
 seeds=fuzz/seeds/$target
+if [ ! -d "$corpus" ] && [ -f "$corpus.tar.xz" ]; then tar -xJf "$corpus.tar.xz" -C fuzz/corpus; fi
 mkdir -p "$corpus" "$seeds" fuzz/artifacts/"$target"
 case $target in
   bvh_parse|retarget)
@@ -27,3 +29,4 @@ cargo +nightly fuzz run --sanitizer none "$target" "corpus/$target" "seeds/$targ
   -max_total_time="$secs" -max_len=65536 -rss_limit_mb=2048 -timeout=10 "${par[@]}" \
   -print_final_stats=1 -artifact_prefix="artifacts/$target/"
 cargo +nightly fuzz cmin --sanitizer none "$target" "corpus/$target"
+tar -cJf "corpus/$target.tar.xz" -C corpus "$target"
