@@ -216,12 +216,12 @@ impl FrameTimes {
     }
 }
 
-/// The whole app state. Public fields so tests (and the viewport) can read it.
 /// Playback's frame rate while a take generates on a software renderer. Under lavapipe a frame
 /// costs ~80 ms of the same two cores the denoiser runs on; at full rate the app's job took 1.7–1.9×
 /// `flexmogen generate`'s time (scripts/profile_ui.sh --play).
 pub const GENERATING_PLAYBACK_FPS: f64 = 8.0;
 
+/// The whole app state. Public fields so tests (and the viewport) can read it.
 pub struct Studio {
     pub editor: Editor,
     /// The project file, `None` until saved (the demo too).
@@ -841,9 +841,10 @@ pub fn run(config: AppConfig) -> anyhow::Result<()> {
         Box::new(move |cc| {
             cc.egui_ctx.set_theme(egui::Theme::Dark);
             let mut studio = Studio::new(config);
-            studio.software_renderer = cc.wgpu_render_state.as_ref().is_some_and(|rs| {
-                rs.adapter.get_info().device_type == eframe::wgpu::DeviceType::Cpu
-            });
+            studio.software_renderer = cc
+                .wgpu_render_state
+                .as_ref()
+                .is_some_and(|rs| crate::viewport::is_software(&rs.adapter.get_info()));
             studio.view3d.attach(cc.wgpu_render_state.as_ref(), pass);
             Ok(Box::new(StudioApp { studio }))
         }),

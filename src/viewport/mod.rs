@@ -62,9 +62,12 @@ fn default_adapter() -> &'static Option<wgpu::AdapterInfo> {
 /// Whether the default adapter is a software renderer (lavapipe, llvmpipe, SwiftShader): its
 /// drawing runs on the CPU cores.
 pub fn default_adapter_is_software() -> bool {
-    default_adapter()
-        .as_ref()
-        .is_some_and(|i| i.device_type == wgpu::DeviceType::Cpu)
+    default_adapter().as_ref().is_some_and(is_software)
+}
+
+/// Whether `info` describes a software renderer (its drawing runs on the CPU cores).
+pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
+    info.device_type == wgpu::DeviceType::Cpu
 }
 
 impl PassConfig {

@@ -89,77 +89,87 @@ pub(super) fn respell_long_values(
     text: &str,
     h: &Header,
 ) -> Result<Option<String>, IoError> {
-    let is_sep = |c: char| c.is_ascii() && is_ws(c as u8);
-    let long = |t: &&str| t.len() > MAX_VALUE_CHARS;
-    // How many leading words of a line are not numbers (None: the line holds none bvh_anim parses).
-    let skip = |line: &str, at: usize| -> Option<usize> {
-        let mut w = line.split(is_sep).filter(|t| !t.is_empty());
-        if at >= h.data_start {
-            return Some(0);
-        }
-        match (w.next(), w.next()) {
-            (Some("OFFSET"), _) => Some(1),
-            (Some("Frame"), Some(t)) if t.starts_with("Time") => Some(2),
-            _ => None,
-        }
-    };
-    let mut at = 0;
-    let mut any = false;
-    for line in text.split('\n') {
-        if let Some(k) = skip(line, at) {
-            any |= line
-                .split(is_sep)
-                .filter(|t| !t.is_empty())
-                .skip(k)
-                .any(|t| long(&t));
-        }
-        at += line.len() + 1;
-    }
-    if !any {
-        return Ok(None);
-    }
-    let mut out = String::with_capacity(text.len());
+    let mut out: Option<String> = None;
     let mut at = 0;
     for (i, line) in text.split('\n').enumerate() {
-        if i > 0 {
-            out.push('\n');
+        let respelled = respell_line(path, line, i + 1, at >= h.data_start)?;
+        match (respelled, out.as_mut()) {
+            (Some(new), None) => {
+                let mut o = String::with_capacity(text.len());
+                o.push_str(&text[..at]);
+                o.push_str(&new);
+                out = Some(o);
+            }
+            (Some(new), Some(o)) => o.push_str(&new),
+            (None, Some(o)) => o.push_str(line),
+            (None, None) => {}
         }
-        match skip(line, at) {
-            None => out.push_str(line),
-            Some(k) => {
-                let mut rest = line;
-                let mut word = 0;
-                while !rest.is_empty() {
-                    let ws = rest.find(|c: char| !is_sep(c)).unwrap_or(rest.len());
-                    out.push_str(&rest[..ws]);
-                    rest = &rest[ws..];
-                    let end = rest.find(is_sep).unwrap_or(rest.len());
-                    let tok = &rest[..end];
-                    if word >= k && long(&tok) {
-                        let Ok(v) = tok.parse::<f32>() else {
-                            let what = if at >= h.data_start {
-                                format!("motion value {}", word + 1)
-                            } else {
-                                "value".to_string()
-                            };
-                            return Err(IoError::parse(
-                                path,
-                                Some(i + 1),
-                                format!("{what} ({}) is not a number", quote(tok)),
-                            ));
-                        };
-                        out.push_str(&format!("{v:?}"));
-                    } else {
-                        out.push_str(tok);
-                    }
-                    if !tok.is_empty() {
-                        word += 1;
-                    }
-                    rest = &rest[end..];
-                }
+        if let Some(o) = out.as_mut() {
+            if at + line.len() < text.len() {
+                o.push('\n');
             }
         }
         at += line.len() + 1;
+    }
+    Ok(out)
+}
+
+/// One line of [`respell_long_values`] (`line_no` counted from 1; `motion`: a frame line), or
+/// `None` when it holds no long number bvh_anim parses.
+fn respell_line(
+    path: &Path,
+    line: &str,
+    line_no: usize,
+    motion: bool,
+) -> Result<Option<String>, IoError> {
+    let is_sep = |c: char| c.is_ascii() && is_ws(c as u8);
+    let mut words = line.split(is_sep).filter(|t| !t.is_empty());
+    // Leading words that are not numbers.
+    let skip = if motion {
+        0
+    } else {
+        match (words.next(), words.next()) {
+            (Some("OFFSET"), _) => 1,
+            (Some("Frame"), Some(t)) if t.starts_with("Time") => 2,
+            _ => return Ok(None),
+        }
+    };
+    let long = |t: &str| t.len() > MAX_VALUE_CHARS;
+    if !line
+        .split(is_sep)
+        .filter(|t| !t.is_empty())
+        .skip(skip)
+        .any(long)
+    {
+        return Ok(None);
+    }
+    let mut out = String::with_capacity(line.len());
+    let (mut rest, mut word) = (line, 0);
+    while !rest.is_empty() {
+        let ws = rest.find(|c: char| !is_sep(c)).unwrap_or(rest.len());
+        out.push_str(&rest[..ws]);
+        rest = &rest[ws..];
+        let end = rest.find(is_sep).unwrap_or(rest.len());
+        let tok = &rest[..end];
+        if word >= skip && long(tok) {
+            let Ok(v) = tok.parse::<f32>() else {
+                let what = if motion {
+                    format!("motion value {}", word + 1)
+                } else {
+                    "value".to_string()
+                };
+                return Err(IoError::parse(
+                    path,
+                    Some(line_no),
+                    format!("{what} ({}) is not a number", quote(tok)),
+                ));
+            };
+            out.push_str(&format!("{v:?}"));
+        } else {
+            out.push_str(tok);
+        }
+        word += !tok.is_empty() as usize;
+        rest = &rest[end..];
     }
     Ok(Some(out))
 }
