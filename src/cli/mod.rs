@@ -92,8 +92,8 @@ pub fn inspection_text(i: &Inspection) -> String {
         (Some(r), _) => {
             let _ = writeln!(
                 s,
-                "mapping onto the model skeleton ({} frames at {} fps, scale {:.4} from leg length {:.3} → {:.2} cm, up {}, reference: {}):",
-                r.frames, r.fps, r.scale, r.source_leg_length, r.model_leg_length, r.up_axis, r.reference
+                "mapping onto the model skeleton ({} frames at {} fps, scale {:.4} from leg length {:.3} → {:.2} cm, up {} from the {}, floor moved {:+.1} cm, reference: {}):",
+                r.frames, r.fps, r.scale, r.source_leg_length, r.model_leg_length, r.up_axis, r.up_axis_from, r.floor_shift, r.reference
             );
             for m in &r.mapping {
                 let _ = writeln!(

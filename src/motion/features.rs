@@ -28,6 +28,8 @@ pub const CONTACTS: usize = 6 + 6 * NUM_JOINTS;
 /// (medians over clips; 99th percentile of slow frames 12.7 and 6.0). A foot joint counts as planted when
 /// it is this low and this slow (cm, cm per frame at 30 fps).
 pub const CONTACT_MAX_SPEED: f32 = 1.5;
+/// The toe's height (cm) standing on the floor: where a retargeted clip's floor is put.
+pub const TOE_REST_HEIGHT: f32 = 4.2;
 pub const CONTACT_MAX_HEIGHT_ANKLE: f32 = 13.5;
 pub const CONTACT_MAX_HEIGHT_TOE: f32 = 6.5;
 

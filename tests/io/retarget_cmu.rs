@@ -198,29 +198,155 @@ fn cmu_bone_directions_match_source() {
     }
 }
 
-#[test]
-fn a_stooped_reference_still_finds_its_up_axis() {
-    // The lower back bent 60° forward on every frame: the head is then nearer the horizontal than
-    // the vertical from the hips, as in a deep stoop; the legs still stand.
-    let mut c = load("131_01");
-    let back = c.src.skeleton.index_of("lowerback").unwrap();
-    let axis = {
-        // Forward is where the toes point from the ankles in the rest pose.
-        let ws = c.src.world_positions();
-        let (toe, ankle) = (
-            c.src.skeleton.index_of("LeftToe").unwrap(),
-            c.src.skeleton.index_of("LeftAnkle").unwrap(),
-        );
-        let fwd = (ws[toe] - ws[ankle]).with_y(0.0).normalize();
+/// 131_01 with its lower back turned `degrees` about `axis_of(forward)` on every frame (a stoop
+/// forward, or a lean to the side), and the whole clip moved `drop` source units down.
+fn bent(name: &str, degrees: f32, sideways: bool, drop: f32) -> Motion {
+    let mut m = load(name).src;
+    let back = m.skeleton.index_of("lowerback").unwrap();
+    // Forward is where the toes point from the ankles in the rest pose.
+    let ws = m.world_positions();
+    let (toe, ankle) = (
+        m.skeleton.index_of("LeftToe").unwrap(),
+        m.skeleton.index_of("LeftAnkle").unwrap(),
+    );
+    let fwd = (ws[toe] - ws[ankle]).with_y(0.0).normalize();
+    let axis = if sideways {
+        fwd
+    } else {
         Vec3::Y.cross(fwd).normalize()
     };
-    for f in 0..c.src.num_frames() {
-        let r = &mut c.src.rotations_mut(f)[back];
-        *r = glam::Quat::from_axis_angle(axis, 60f32.to_radians()) * *r;
+    for f in 0..m.num_frames() {
+        let r = &mut m.rotations_mut(f)[back];
+        *r = glam::Quat::from_axis_angle(axis, degrees.to_radians()) * *r;
+        m.translations_mut(f)[0].y -= drop;
     }
-    let out = retarget::retarget(Path::new("stooped.bvh"), &c.src).unwrap();
-    assert_eq!(out.report.up_axis, c.out.report.up_axis);
-    // The legs are as before, so the feet reach the same floor.
-    let low = |m: &Motion| flexmogen::motion::foot_lock::lowest_foot(m);
-    assert!((low(&out.motion) - low(&c.out.motion)).abs() < 2.0);
+    m
+}
+
+/// The floor a converted clip stands on (0 is right), and its lowest foot joint.
+fn floor_and_lowest(m: &Motion) -> (f32, f32) {
+    (
+        retarget::floor_height(m).unwrap(),
+        flexmogen::motion::foot_lock::lowest_foot(m),
+    )
+}
+
+#[test]
+fn stooped_and_leaning_references_convert_with_the_feet_on_the_floor() {
+    // The lower back bent 40–60° forward (the head then nearer the horizontal than the vertical
+    // from the hips, as in a deep stoop) or 40° to the side; the legs still stand.
+    let plain = load("131_01").out;
+    let (floor0, low0) = floor_and_lowest(&plain.motion);
+    for (degrees, sideways) in [(40.0, false), (50.0, false), (60.0, false), (40.0, true)] {
+        let src = bent("131_01", degrees, sideways, 0.0);
+        let out = retarget::retarget(Path::new("bent.bvh"), &src).unwrap();
+        let (floor, low) = floor_and_lowest(&out.motion);
+        println!(
+            "{degrees}° {}: up {} from the {}, floor {floor:+.2} cm, lowest foot {low:.2} cm \
+             (upright: {floor0:+.2}, {low0:.2})",
+            if sideways { "sideways" } else { "forward" },
+            out.report.up_axis,
+            out.report.up_axis_from
+        );
+        assert_eq!(out.report.up_axis, "+Y");
+        // CMU's toe joint stands ~3 cm higher than the model's: within the tolerance, not moved.
+        assert!(
+            (floor - floor0).abs() < 1.0,
+            "{degrees}°: floor at {floor} cm vs {floor0}"
+        );
+        assert!(
+            floor.abs() < retarget::FLOOR_TOLERANCE,
+            "{degrees}°: floor at {floor} cm"
+        );
+        assert!(
+            (low - low0).abs() < 2.0,
+            "{degrees}°: lowest foot {low} vs {low0}"
+        );
+    }
+}
+
+#[test]
+fn a_reference_recorded_below_the_floor_is_put_on_it() {
+    // A capture whose floor lies 71 cm under y = 0 (scaled), stooped as well.
+    let scale = load("131_01").out.report.scale;
+    let src = bent("131_01", 50.0, false, 71.0 / scale);
+    let out = retarget::retarget(Path::new("low.bvh"), &src).unwrap();
+    let (floor, low) = floor_and_lowest(&out.motion);
+    println!(
+        "floor moved {:+.2} cm; floor {floor:+.2}, lowest foot {low:.2}",
+        out.report.floor_shift
+    );
+    // 71 cm less the CMU toe joint's ~3 cm above the model's.
+    assert!(
+        (out.report.floor_shift - 71.0).abs() < retarget::FLOOR_TOLERANCE,
+        "{}",
+        out.report.floor_shift
+    );
+    assert!(
+        floor.abs() < 1.0 && low > -1.0,
+        "floor {floor}, lowest foot {low}"
+    );
+}
+
+#[test]
+fn a_z_up_stooped_reference_is_turned_by_its_floor_contacts() {
+    // The rest pose (offsets) stands along +Y while the animation stands along +Z: the feet are
+    // lowest along +Z, so the contacts overrule the offsets.
+    let src = bent("131_01", 50.0, false, 0.0);
+    let r = glam::Quat::from_rotation_x(std::f32::consts::FRAC_PI_2); // +Y → +Z
+    let mut z = src.clone();
+    for f in 0..z.num_frames() {
+        let root = &mut z.rotations_mut(f)[0];
+        *root = r * *root;
+        let t = &mut z.translations_mut(f)[0];
+        *t = r * *t;
+    }
+    let out = retarget::retarget(Path::new("z.bvh"), &z).unwrap();
+    assert_eq!(out.report.up_axis, "+Z");
+    assert!(
+        out.report.up_axis_from.contains("contacts"),
+        "{}",
+        out.report.up_axis_from
+    );
+    let (floor, _) = floor_and_lowest(&out.motion);
+    let (floor0, _) = floor_and_lowest(&load("131_01").out.motion);
+    assert!(
+        (floor - floor0).abs() < 1.0,
+        "floor at {floor} cm vs {floor0}"
+    );
+}
+
+#[test]
+fn every_clip_we_write_converts_again() {
+    // What `convert` writes (the model skeleton, whose zero pose is a straight line) is read back
+    // and converted again: the same up axis from its rest pose, the same floor, the same motion.
+    let dir = std::env::temp_dir().join(format!("reconvert-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (i, src) in [
+        load("131_02").src,
+        bent("131_01", 60.0, false, 0.0),
+        bent("131_03", 40.0, true, 0.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let once = retarget::retarget(Path::new("a.bvh"), src).unwrap().motion;
+        let p = dir.join(format!("{i}.bvh"));
+        bvh::write_file(&p, &once, &bvh::default_layout(&once.skeleton)).unwrap();
+        let read = bvh::read_file(&p).unwrap().motion;
+        let again = retarget::retarget(&p, &read).unwrap();
+        assert_eq!(again.report.up_axis, "+Y", "clip {i}");
+        assert_eq!(again.report.floor_shift, 0.0, "clip {i}");
+        let (wa, wb) = (once.world_positions(), again.motion.world_positions());
+        let worst = wa
+            .iter()
+            .zip(&wb)
+            .map(|(a, b)| (*a - *b).length())
+            .fold(0.0, f32::max);
+        assert!(
+            worst < 0.5,
+            "clip {i}: a joint moved {worst} cm on the second conversion"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

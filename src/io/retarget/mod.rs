@@ -29,10 +29,12 @@
 //!    resampled to 30 fps.
 
 mod align;
+mod ground;
 mod mapping;
 mod names;
 
 pub use align::{reference_frames, reference_local_rotations};
+pub use ground::{floor_height, put_on_floor, FLOOR_TOLERANCE};
 pub use mapping::{map_skeleton, SkeletonMapping};
 pub use names::{classify_name, name_tokens, normalize_name, Kind, NameClass, Side};
 
@@ -72,8 +74,9 @@ pub fn retarget(path: &Path, source: &Motion) -> Result<Retargeted, IoError> {
     let fit = rigs.fit(source, &map)?;
     let clip = resample(source, TARGET_FPS);
     let frames = clip.num_frames();
-    let motion = rigs.pose_frames(&clip, &fit);
-    let report = rigs.report(&map, &fit, source, frames);
+    let mut motion = rigs.pose_frames(&clip, &fit);
+    let mut report = rigs.report(&map, &fit, source, frames);
+    report.floor_shift = put_on_floor(&mut motion);
     Ok(Retargeted { motion, report })
 }
 
@@ -98,6 +101,7 @@ struct RestPoses {
 /// What is fixed for the whole clip, found once from the rest poses.
 struct Fit {
     up_axis: Vec3,
+    up_axis_from: &'static str,
     /// Turns the source's up axis onto +Y.
     r_up: Quat,
     /// The model's reference T-pose as local rotations (filled joints keep these).
@@ -129,7 +133,8 @@ impl<'a> Rigs<'a> {
     /// Up axis, rest poses, scale and the per-joint alignment, in that order (each step's error
     /// comes before the next step runs).
     fn fit(&self, source: &Motion, map: &SkeletonMapping) -> Result<Fit, IoError> {
-        let up_axis = self.up_axis(source)?;
+        let up = self.up_axis(source, map.model_convention)?;
+        let (up_axis, up_axis_from) = (up.axis, up.from);
         let r_up = Quat::from_rotation_arc(up_axis, Vec3::Y);
         let ref_local = reference_local_rotations();
         let rest = self.rest_poses(map.model_convention, &ref_local, r_up);
@@ -138,56 +143,13 @@ impl<'a> Rigs<'a> {
         let align = self.joint_alignments(&rest, b, source_leg)?;
         Ok(Fit {
             up_axis,
+            up_axis_from,
             r_up,
             ref_local,
             source_leg,
             model_leg,
             scale: model_leg / source_leg,
             align,
-        })
-    }
-
-    /// The source axis that points up, from the animation (the zero pose of Bandai-style rigs is not
-    /// upright): over about 200 sampled frames, the mean of the hips-to-head and the ankles-to-hips
-    /// directions, which must be close to one axis. Each makes up for the other: a stooped, leaning or
-    /// sprinting body tilts its spine far from vertical and its stance legs much less; a seated one
-    /// the other way round.
-    fn up_axis(&self, source: &Motion) -> Result<Vec3, IoError> {
-        let s_hips = self.sidx(rig::HIPS);
-        let up_probe = self.src[rig::HEAD].unwrap_or(self.sidx(2));
-        let ankles = [self.sidx(rig::FOOT_L), self.sidx(rig::FOOT_R)];
-        let mut pose = WorldPose::default();
-        let mut up_sum = Vec3::ZERO;
-        let step = (source.num_frames() / 200).max(1);
-        for f in (0..source.num_frames()).step_by(step) {
-            world_pose(
-                &self.parents_s,
-                source.rotations(f),
-                source.translations(f),
-                &mut pose,
-            );
-            let hips = pose.positions[s_hips];
-            let feet = 0.5 * (pose.positions[ankles[0]] + pose.positions[ankles[1]]);
-            up_sum += (pose.positions[up_probe] - hips).normalize_or_zero()
-                + (hips - feet).normalize_or_zero();
-        }
-        let up_mean = up_sum.try_normalize().unwrap_or(Vec3::Y);
-        let a = up_mean.abs();
-        if a.max_element() < 0.8 {
-            return Err(IoError::invalid(
-                self.path,
-                format!(
-                    "cannot tell which axis is up: head above hips above feet points on average along ({:.2}, {:.2}, {:.2})",
-                    up_mean.x, up_mean.y, up_mean.z
-                ),
-            ));
-        }
-        Ok(if a.x >= a.y && a.x >= a.z {
-            Vec3::X * up_mean.x.signum()
-        } else if a.y >= a.z {
-            Vec3::Y * up_mean.y.signum()
-        } else {
-            Vec3::Z * up_mean.z.signum()
         })
     }
 
@@ -292,6 +254,8 @@ impl<'a> Rigs<'a> {
             source_leg_length: fit.source_leg,
             model_leg_length: fit.model_leg,
             up_axis: axis_name(fit.up_axis),
+            up_axis_from: fit.up_axis_from.to_string(),
+            floor_shift: 0.0,
             reference: if map.model_convention {
                 "model reference T-pose (the source uses the model skeleton's joints)".to_string()
             } else {
@@ -324,6 +288,11 @@ pub struct RetargetReport {
     pub model_leg_length: f32,
     /// The source axis that points up (`+Y`, `+Z`, …); rotated onto +Y.
     pub up_axis: String,
+    /// What gave the up axis: the rest pose, the floor contacts or the average posture.
+    pub up_axis_from: String,
+    /// Centimetres the clip was raised (or lowered, negative) to put its floor at `y = 0`; 0 where
+    /// its feet already stood within [`FLOOR_TOLERANCE`] of it.
+    pub floor_shift: f32,
     /// Which pose of the source was aligned with the model's reference T-pose.
     pub reference: String,
     pub source_fps: f32,
