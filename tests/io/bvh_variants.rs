@@ -247,6 +247,22 @@ fn leaves_without_end_site_and_names_with_colons() {
 }
 
 #[test]
+fn names_that_become_one_once_written_stay_apart() {
+    // Found by fuzzing: a name with a space is written with `_`, and then equals another joint's.
+    let text = "HIERARCHY\nROOT R\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n\
+                JOINT T J21\n{\nOFFSET 0 1 0\n}\nJOINT T_J21\n{\nOFFSET 0 2 0\n}\n\
+                JOINT T_J21_2\n{\nOFFSET 0 3 0\n}\n}\nMOTION\nFrames: 1\nFrame Time: 0.0333333\n0 0 0\n";
+    let a = read("alike.bvh", text);
+    assert_eq!(a.motion.num_joints(), 4);
+    let written = bvh::to_string(&a.motion, &a.channels);
+    let b = read("again.bvh", &written);
+    let names: Vec<&str> = b.motion.skeleton.names().collect();
+    // The names that need no respelling keep theirs; the respelled one takes the first free suffix.
+    assert_eq!(names, ["R", "T_J21_3", "T_J21", "T_J21_2"], "{written}");
+    assert_same_world("again", &a, &b, 1e-6);
+}
+
+#[test]
 fn hand_written_small_files() {
     // One joint with an End Site: bvh_anim alone would take the End Site offset for the root's.
     let single = "HIERARCHY\nROOT Hips\n{\n  OFFSET 1 2 3\n  CHANNELS 3 Yrotation Xrotation Zrotation\n  \

@@ -4,7 +4,6 @@ use super::{JointChannels, MAX_DEPTH, MAX_JOINTS, MIN_FRAME_TIME};
 use crate::io::IoError;
 use crate::motion::{EulerOrder, Motion, Skeleton};
 use glam::Vec3;
-use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -40,6 +39,35 @@ fn bvh_name(name: &str, j: usize) -> String {
     } else {
         format!("joint{j}")
     }
+}
+
+/// Every joint's name as written ([`bvh_name`]), made unique: readers refuse a name used twice, and
+/// two names can become one once spelled for BVH ("T J21" and "T_J21"). Names that need no change
+/// keep it; a respelled one that is taken gets the first free `_2`, `_3`, ….
+fn written_names(sk: &crate::motion::Skeleton) -> Vec<String> {
+    let mut used = std::collections::HashSet::new();
+    let mut names: Vec<Option<String>> = sk
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(j, joint)| {
+            let n = bvh_name(&joint.name, j);
+            (n == joint.name && used.insert(n.clone())).then_some(n)
+        })
+        .collect();
+    for (j, name) in names.iter_mut().enumerate() {
+        if name.is_none() {
+            let base = bvh_name(&sk.joints[j].name, j);
+            let mut n = base.clone();
+            let mut k = 2;
+            while !used.insert(n.clone()) {
+                n = format!("{base}_{k}");
+                k += 1;
+            }
+            *name = Some(n);
+        }
+    }
+    names.into_iter().flatten().collect()
 }
 
 /// Number of whole frames the clip's buffers hold (guards against ragged buffers).
@@ -80,6 +108,7 @@ pub fn to_string(motion: &Motion, layout: &[JointChannels]) -> String {
         l
     };
     let frames = whole_frames(motion);
+    let names = written_names(sk);
     let mut s = String::with_capacity(4096 + frames * n * 40);
     s.push_str("HIERARCHY\n");
     // Depth-first with an explicit stack, so a deep chain cannot overflow the call stack.
@@ -102,7 +131,7 @@ pub fn to_string(motion: &Motion, layout: &[JointChannels]) -> String {
                 let joint = &sk.joints[j];
                 let kw = if Some(j) == root { "ROOT" } else { "JOINT" };
                 let o = joint.offset;
-                let _ = writeln!(s, "{ind}{kw} {}", bvh_name(&joint.name, j));
+                let _ = writeln!(s, "{ind}{kw} {}", names[j]);
                 let _ = writeln!(s, "{ind}{{");
                 let _ = writeln!(s, "{ind}\tOFFSET {:.6} {:.6} {:.6}", z(o.x), z(o.y), z(o.z));
                 let l = layout_of(j);
@@ -200,16 +229,13 @@ pub fn check_writable(
         return bad(format!("frame rate {} is not usable", motion.fps));
     }
     let mut depth = vec![0usize; n];
-    let mut names = HashMap::new();
+    let names = written_names(sk);
     for (j, joint) in sk.joints.iter().enumerate() {
         depth[j] = joint.parent.map_or(1, |p| depth[p] + 1);
         if depth[j] > MAX_DEPTH {
             return bad(format!("joints nested deeper than {MAX_DEPTH} levels"));
         }
-        let name = bvh_name(&joint.name, j);
-        if let Some(first) = names.insert(name.clone(), j) {
-            return bad(format!("joints {first} and {j} are both named {name}"));
-        }
+        let name = &names[j];
         let finite = |v: Vec3| v.is_finite();
         if !finite(joint.offset) || !joint.end_site.is_none_or(finite) {
             return bad(format!("joint {name} has a non-finite offset"));
