@@ -176,6 +176,19 @@ enum DataCommand {
         #[arg(long, value_delimiter = ',')]
         datasets: Vec<u8>,
     },
+    /// Fit the manner term's gate (`manner_gate.json`: each trained action's mean posture, and per
+    /// body part how far from it a reference may lie and still pass its posture) into a model's
+    /// folder.
+    MannerGate {
+        /// The built data the model was trained on.
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long)]
+        model: PathBuf,
+        /// Only clips of these Bandai datasets (1, 2) count; default all in the build.
+        #[arg(long, value_delimiter = ',')]
+        datasets: Vec<u8>,
+    },
 }
 
 /// The authoring app on the demo project, offering to restore an autosave if the last session did
@@ -332,6 +345,11 @@ fn main() -> ExitCode {
                 model,
                 datasets,
             } => cli::data_vocabulary(&data, &model, &datasets),
+            DataCommand::MannerGate {
+                data,
+                model,
+                datasets,
+            } => cli::data_manner_gate(&data, &model, &datasets),
         },
     };
     match result {

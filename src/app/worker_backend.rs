@@ -188,7 +188,7 @@ impl GenerationBackend for WorkerBackend {
                 .and_then(|v| v.parse::<u64>().ok())
                 .unwrap_or(120);
             job.preview_every = PreviewEvery::Interval(Duration::from_millis(ms));
-            let locked: Vec<std::ops::Range<usize>> = request
+            let mut locked: Vec<std::ops::Range<usize>> = request
                 .locked
                 .iter()
                 .map(|r| r.start as usize..r.end as usize)
@@ -207,6 +207,18 @@ impl GenerationBackend for WorkerBackend {
                             frames: range.start as usize..range.end as usize,
                             latent: latent.clone(),
                         });
+                        // The frames of the kept tokens are the previous take's exactly: its
+                        // latent alone does not give them back where a last projection in feature
+                        // space (the manner term's) made them.
+                        let fpt = cfg.frames_per_token;
+                        let a = range.start as usize / fpt * fpt;
+                        let b = (range.end as usize).div_ceil(fpt) * fpt;
+                        locked = crate::motion::splice::merge_ranges(
+                            locked
+                                .iter()
+                                .cloned()
+                                .chain([0..a, b..request.compiled.frames as usize]),
+                        );
                     }
                 }
             }

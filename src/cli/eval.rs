@@ -65,8 +65,9 @@ pub struct EvalArgs {
     /// Style guidance w_s of the generated rows (the No-style row uses 0).
     #[arg(long, default_value_t = flexmogen::inference::diffusion::Guidance::RECOMMENDED.w_style)]
     pub ws: f32,
-    /// Weight of the training-free manner term (`inference::manner`) in the rows with a reference.
-    #[arg(long, default_value_t = 0.0)]
+    /// Weight of the training-free manner term (`inference::manner`) in the rows with a reference
+    /// (default: the app's).
+    #[arg(long, default_value_t = flexmogen::inference::settings::DEFAULT_MANNER_WEIGHT)]
     pub wm: f32,
     /// Judge generated motion without the foot-contact cleanup the app applies.
     #[arg(long)]

@@ -198,6 +198,24 @@ pub fn data_vocabulary(data: &Path, model: &Path, datasets: &[u8]) -> anyhow::Re
     Ok(())
 }
 
+pub fn data_manner_gate(data: &Path, model_dir: &Path, datasets: &[u8]) -> anyhow::Result<()> {
+    let store = flexmogen::train::data_build::FeatureStore::open(data)?;
+    let model = flexmogen::inference::Model::load(model_dir).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let gate = flexmogen::train::manner_gate::fit(&store, &model, datasets)?;
+    gate.save(model_dir).map_err(|e| anyhow::anyhow!("{e}"))?;
+    println!(
+        "{}: {} actions",
+        model_dir
+            .join(flexmogen::inference::manner::GATE_FILE)
+            .display(),
+        gate.actions.len()
+    );
+    for line in &gate.calibration {
+        println!("  {line}");
+    }
+    Ok(())
+}
+
 pub fn data_build(src: &Path, out: &Path, withhold_styles: &[String]) -> anyhow::Result<()> {
     let r = flexmogen::train::data_build::build_withholding(src, out, withhold_styles)?;
     println!("{}", serde_json::to_string_pretty(&r)?);

@@ -284,6 +284,11 @@ pub struct Model {
     tensors: HashMap<String, Tensor>,
     /// The denoiser's per-thread shards, kept across generations.
     shards: chunked::ShardCache,
+    /// Which parts of a reference the manner term may pass to a prompt's action (`manner_gate.json`
+    /// beside the weights; without it every part).
+    pub manner_gate: Option<manner::MannerGate>,
+    /// What the model was trained on (`vocabulary.json`), to name a prompt's action for the gate.
+    pub vocabulary: Option<crate::model::vocabulary::Vocabulary>,
 }
 
 impl Model {
@@ -311,6 +316,8 @@ impl Model {
             device: device.clone(),
             tensors,
             shards: Default::default(),
+            manner_gate: None,
+            vocabulary: None,
         })
     }
 
@@ -336,7 +343,10 @@ impl Model {
         device: &Device,
     ) -> Result<Self, InferenceError> {
         let w = weights::load_dir(dir, expect, device)?;
-        Self::from_tensors(w.config, w.tensors, w.source, device)
+        let mut m = Self::from_tensors(w.config, w.tensors, w.source, device)?;
+        m.manner_gate = manner::MannerGate::load(dir).map_err(InferenceError::BadInput)?;
+        m.vocabulary = crate::model::vocabulary::load(dir).map_err(InferenceError::BadInput)?;
+        Ok(m)
     }
 
     /// Loads `dir` if it exists, else a seeded random model of `config` (check `is_random_init`).
@@ -448,6 +458,20 @@ impl Model {
             .flatten_all()?
             .to_vec1::<f32>()?;
         Ok(manner::MannerStats::of(&x, clip.frames))
+    }
+
+    /// The share of the manner term each slot of a reference with statistics `stats` takes under a
+    /// prompt of `action` (`None`: no prompt, or one outside the model's actions): the model's
+    /// [`manner::MannerGate`], or every slot whole without one.
+    pub fn manner_weights(
+        &self,
+        action: Option<&str>,
+        stats: &manner::MannerStats,
+    ) -> [f32; STYLE_SLOTS] {
+        match &self.manner_gate {
+            Some(g) => g.weights(action, stats),
+            None => [1.0; STYLE_SLOTS],
+        }
     }
 
     /// The style encoder's mean code before the eraser (for the evaluation's probes).

@@ -7,7 +7,7 @@ use super::diffusion::Guidance;
 pub const MAX_STEPS: u32 = 1000;
 
 /// The manner term's weight in new projects, the CLI and the app (docs/EVAL.md has its measurement).
-pub const DEFAULT_MANNER_WEIGHT: f32 = 0.0;
+pub const DEFAULT_MANNER_WEIGHT: f32 = 1.0;
 
 /// DDIM steps, CFG weights w_c and w_s, seed and the foot cleanup (DESIGN.md's project fields).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -23,6 +23,7 @@ use super::{
 use crate::inference::manner::MannerStats;
 use crate::inference::score::StyleSource;
 use crate::io::IoError;
+use crate::model::vocabulary::VocabularyIndex;
 use crate::motion::features::{self, FeatureError, RootStart};
 use crate::motion::foot_lock;
 use crate::motion::Motion;
@@ -210,8 +211,9 @@ impl Worker {
                 lower_thread_priority();
                 let mut text = text;
                 let mut coder = ModelStyleCoder::new(m.clone());
+                let mut actions = PromptActions::default();
                 for job in rx {
-                    run_job(&m, &mut text, &mut coder, job);
+                    run_job(&m, &mut text, &mut coder, &mut actions, job);
                 }
             })
             .expect("spawning the inference thread");
@@ -269,7 +271,13 @@ impl Drop for Worker {
     }
 }
 
-fn run_job(model: &Model, text: &mut dyn TextEmbedder, coder: &mut ModelStyleCoder, job: Job) {
+fn run_job(
+    model: &Model,
+    text: &mut dyn TextEmbedder,
+    coder: &mut ModelStyleCoder,
+    actions: &mut PromptActions,
+    job: Job,
+) {
     let send = |e: JobEvent| {
         let _ = job.events.send(e);
         if let Some(n) = &job.notify {
@@ -283,7 +291,15 @@ fn run_job(model: &Model, text: &mut dyn TextEmbedder, coder: &mut ModelStyleCod
     // A bug in one job (or in a caller's embedder) must not take the thread and every later job
     // with it: report it as this job's failure.
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        generate(model, text, coder, &job.request, &job.cancel, &send)
+        generate(
+            model,
+            text,
+            coder,
+            actions,
+            &job.request,
+            &job.cancel,
+            &send,
+        )
     }))
     .unwrap_or_else(|p| {
         let why = p
@@ -350,6 +366,7 @@ fn generate(
     model: &Model,
     text: &mut dyn TextEmbedder,
     coder: &mut ModelStyleCoder,
+    actions: &mut PromptActions,
     req: &JobRequest,
     cancel: &AtomicBool,
     send: &dyn Fn(JobEvent),
@@ -369,7 +386,8 @@ fn generate(
     let score = Score::compile(&input, text)?;
     let mut cond = conditions_from_score(model, &score)?;
     if let (JobInput::Clips(clips), true) = (&req.input, req.sampler.manner_weight != 0.0) {
-        set_manner_targets(&mut cond, &score, clips, coder)?;
+        let actions = actions.of_tokens(model, text, &score);
+        set_manner_targets(&mut cond, &score, clips, coder, model, &actions)?;
     }
     let opts = SampleOptions {
         ddim: DdimOptions {
@@ -395,6 +413,9 @@ fn generate(
         }
         keep
     });
+    if let Some(k) = &keep {
+        cond.manner.release(k);
+    }
     let inpaint = match (&req.regenerate, &keep) {
         (Some(r), Some(k)) => Some(Inpaint {
             latent: &r.latent,
@@ -450,24 +471,62 @@ fn generate(
     Ok((features_to_motion(&f, req.sampler.foot_lock)?, z))
 }
 
+/// The trained action each token's prompt names, for the manner gate: the model's vocabulary
+/// with its captions embedded once, on the first generation that needs it.
+#[derive(Default)]
+pub struct PromptActions {
+    index: Option<Option<VocabularyIndex>>,
+}
+
+impl PromptActions {
+    /// Per token, the nearest trained action of its prompt; `None` with no prompt, a prompt outside
+    /// the model's actions, or a model without a vocabulary or a gate.
+    fn of_tokens(
+        &mut self,
+        model: &Model,
+        text: &mut dyn TextEmbedder,
+        score: &Score,
+    ) -> Vec<Option<String>> {
+        let index = self.index.get_or_insert_with(|| {
+            let v = model
+                .vocabulary
+                .clone()
+                .filter(|_| model.manner_gate.is_some())?;
+            VocabularyIndex::build_with(v, &mut |t| text.embed(t).map_err(|e| e.to_string())).ok()
+        });
+        let d = score.text.len() / score.tokens.max(1);
+        (0..score.tokens)
+            .map(|k| {
+                let i = index.as_ref().filter(|_| score.text_mask[k])?;
+                i.nearest(&score.text[k * d..(k + 1) * d])
+                    .filter(|n| !n.outside)
+                    .map(|n| n.action)
+            })
+            .collect()
+    }
+}
+
 /// The manner term's targets: each styled slot of each token takes the posture statistics of the
-/// reference clip in force there (the score's [`StyleSource`]).
+/// reference clip in force there (the score's [`StyleSource`]), gated by the action the token's
+/// prompt names ([`Model::manner_weights`]).
 fn set_manner_targets(
     cond: &mut Conditions,
     score: &Score,
     clips: &ClipScoreInput,
     coder: &mut ModelStyleCoder,
+    model: &Model,
+    actions: &[Option<String>],
 ) -> Result<(), WorkerError> {
     let source = |k: usize, slot: StyleSlot| score.style_source[k * NUM_STYLE_PARTS + slot.index()];
     for slot in crate::inference::manner::MANNER_SLOTS {
-        // One target per run of tokens under the same interval, not one per token.
+        // One target per run of tokens under the same interval and action, not one per token.
         let mut k = 0;
         while k < score.tokens {
-            let run = source(k, slot);
+            let run = (source(k, slot), &actions[k]);
             let end = (k..score.tokens)
-                .find(|&e| source(e, slot) != run)
+                .find(|&e| (source(e, slot), &actions[e]) != run)
                 .unwrap_or(score.tokens);
-            let path = match run {
+            let path = match run.0 {
                 Some(StyleSource::Track(i)) => Some(&clips.style[i].code),
                 Some(StyleSource::Lane(part, i)) => Some(&clips.parts[part][i].code),
                 None => None,
@@ -477,7 +536,8 @@ fn set_manner_targets(
                     clip: path.clone(),
                     source,
                 })?;
-                cond.manner.set(k..end, &[slot], &stats);
+                let w = model.manner_weights(run.1.as_deref(), &stats);
+                cond.manner.set_gated(k..end, slot, &stats, w[slot.index()]);
             }
             k = end;
         }

@@ -63,6 +63,9 @@ pub struct Nearest {
     pub outside: bool,
 }
 
+/// Embeds captions: one unit-norm embedding per text, in order.
+pub type CaptionEmbedder<'a> = dyn FnMut(&[&str]) -> Result<Vec<TextEmbedding>, String> + 'a;
+
 /// A vocabulary with its captions embedded, ready to place prompts.
 pub struct VocabularyIndex {
     pub vocabulary: Vocabulary,
@@ -71,10 +74,17 @@ pub struct VocabularyIndex {
 
 impl VocabularyIndex {
     pub fn build(vocabulary: Vocabulary, enc: &mut TextEncoder) -> Result<Self, String> {
+        Self::build_with(vocabulary, &mut |texts| {
+            enc.encode(texts).map_err(|e| e.to_string())
+        })
+    }
+
+    /// [`Self::build`] with any embedder of captions (one unit-norm embedding per text, in order).
+    pub fn build_with(vocabulary: Vocabulary, embed: &mut CaptionEmbedder) -> Result<Self, String> {
         let mut captions = Vec::new();
         for (a, act) in vocabulary.actions.iter().enumerate() {
             let texts: Vec<&str> = act.captions.iter().map(String::as_str).collect();
-            let embs = enc.encode(&texts).map_err(|e| e.to_string())?;
+            let embs = embed(&texts)?;
             for (c, e) in embs.into_iter().enumerate() {
                 captions.push((a, c, e));
             }

@@ -10,6 +10,20 @@ use glam::Vec3;
 
 use super::Motion;
 
+/// `ranges` sorted and merged where they overlap or touch, empty ones dropped.
+pub fn merge_ranges(ranges: impl IntoIterator<Item = Range<usize>>) -> Vec<Range<usize>> {
+    let mut v: Vec<Range<usize>> = ranges.into_iter().filter(|r| !r.is_empty()).collect();
+    v.sort_by_key(|r| r.start);
+    let mut out: Vec<Range<usize>> = Vec::with_capacity(v.len());
+    for r in v {
+        match out.last_mut() {
+            Some(last) if r.start <= last.end => last.end = last.end.max(r.end),
+            _ => out.push(r),
+        }
+    }
+    out
+}
+
 /// Keeps `old`'s frames in `locks` (sorted, disjoint, within both clips) in `new`.
 pub fn keep_locked(new: &mut Motion, old: &Motion, locks: &[Range<usize>]) {
     let n = new.num_frames().min(old.num_frames());
@@ -67,6 +81,12 @@ mod tests {
     use super::*;
     use crate::motion::rig;
     use glam::Quat;
+
+    #[test]
+    fn ranges_merge_where_they_touch_or_overlap() {
+        let got = merge_ranges([8..12, 0..4, 3..6, 12..14, 20..20, 16..18]);
+        assert_eq!(got, vec![0..6, 8..14, 16..18]);
+    }
 
     #[test]
     fn locked_frames_come_back_exactly_and_the_rest_joins_them() {

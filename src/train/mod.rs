@@ -11,6 +11,7 @@ pub mod erase;
 pub mod eval;
 pub mod foot_loss;
 pub mod manner;
+pub mod manner_gate;
 pub mod metrics;
 pub mod runner;
 pub mod stages;

@@ -187,6 +187,8 @@ fn style_codes_from_bvh_are_cached_and_usable() {
     let w = Worker::spawn(model, FakeText::default());
     let (plain, _) = done(w.start(request(24, 3, 0)).wait(|_| {}));
     let mut req = request(24, 3, 0);
+    // The learned path alone: the manner term moves the legs whatever the weights.
+    req.sampler.manner_weight = 0.0;
     if let JobInput::Clips(c) = &mut req.input {
         c.parts[BodyPart::Legs] = vec![StyleInterval {
             blend_in: 0,
@@ -243,6 +245,10 @@ fn the_manner_term_gives_a_lane_its_references_posture_and_only_that_lane() {
             / a.mean[i].len() as f32
     };
     let (plain, matched) = (run(0.0), run(1.0));
+    assert!(
+        model.manner_gate.is_some(),
+        "the shipped model has its manner gate"
+    );
     for leg in [StyleSlot::LeftLeg, StyleSlot::RightLeg] {
         let (before, after) = (dist(&plain, &target, leg), dist(&matched, &target, leg));
         // Not exact: the moved 6D rotation features are made rotations again when decoded.
@@ -255,6 +261,51 @@ fn the_manner_term_gives_a_lane_its_references_posture_and_only_that_lane() {
         dist(&matched, &target, StyleSlot::LeftLeg),
     );
     assert!(arm > 3.0 * leg, "arm {arm} vs leg {leg} from the reference");
+}
+
+#[test]
+fn the_manner_gate_keeps_a_reference_of_another_action_out() {
+    // The elderly walk on the legs lane, with the real text encoder: under a walk prompt the gate
+    // is open (the test above shows the legs then take its posture); under a wave prompt it is
+    // shut, and the take is exactly the one without the term.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/default");
+    let model = Arc::new(Model::load(&shipped).unwrap());
+    let text = flexmogen::model::text::TextEncoder::load(
+        flexmogen::model::text::TextEncoder::default_dir(),
+    )
+    .unwrap();
+    let w = Worker::spawn(model.clone(), text);
+    let path = fixture("dataset-2_walk_elderly_002.bvh");
+    let run = |prompt: &str, manner_weight: f32| {
+        let mut req = request(48, 3, 0);
+        req.sampler.manner_weight = manner_weight;
+        req.sampler.foot_lock = false;
+        if let JobInput::Clips(c) = &mut req.input {
+            c.text[0].prompt = prompt.into();
+            c.parts[BodyPart::Legs] = vec![StyleInterval {
+                blend_in: 0,
+                start: 0,
+                end: 48,
+                code: path.clone(),
+                strength: 1.0,
+            }];
+        }
+        done(w.start(req).wait(|_| {})).0
+    };
+    let wave = "a person waves with both hands";
+    let (off, on) = (run(wave, 0.0), run(wave, 1.0));
+    assert_eq!(
+        off.rotations, on.rotations,
+        "a walk reference moved a wave's legs"
+    );
+    let (off, on) = (
+        run("a person walks forward", 0.0),
+        run("a person walks forward", 1.0),
+    );
+    assert_ne!(
+        off.rotations, on.rotations,
+        "the gate shut on a walk's own reference"
+    );
 }
 
 #[test]

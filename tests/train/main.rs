@@ -7,6 +7,7 @@ mod bench;
 mod classifier;
 mod data_build;
 mod eval_report;
+mod manner_gate;
 mod metrics_real;
 mod stages;
 mod style_eraser;

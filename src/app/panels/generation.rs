@@ -152,7 +152,8 @@ fn sampler_grid(ui: &mut Ui, s: SamplerSettings, tx: &Sender<AppCommand>) {
             });
             let hover = "w_manner: how far each reference's posture (mean joint angles of every body \
                  part it styles) and swing amplitude are imposed on the generated motion, beside \
-                 the learned style code: 0 = off, 1 = matched. Works for manners the model never saw.";
+                 the learned style code: 0 = off, 1 = matched. Works for manners the model never saw; \
+                 a reference of another action than the prompt's passes nothing.";
             weight_row(ui, "Posture match", hover, s.manner_weight, 1.0, tx, |manner_weight| {
                 SamplerSettings { manner_weight, ..s }
             });

@@ -99,21 +99,34 @@ struct Context<'a> {
     model: &'a Model,
     o: &'a EvalOptions,
     sample: &'a SampleFn<'a>,
+    /// The model's actions, to place a prompt for the manner gate as the app does.
+    vocab: Option<&'a crate::model::vocabulary::VocabularyIndex>,
 }
 
 /// Sets `reference`'s posture statistics as the manner target of every body part over `tokens`
-/// (used by the sampler when the manner weight is not 0).
+/// (used by the sampler when the manner weight is not 0), each part gated by how near the
+/// reference's part lies to the posture of the action `prompt` names ([`Model::manner_weights`]).
 fn set_manner(
-    model: &Model,
+    cx: &Context,
     cond: &mut crate::inference::Conditions,
     tokens: std::ops::Range<usize>,
     reference: &Features,
+    prompt: &[f32],
 ) -> anyhow::Result<()> {
-    let stats = model
+    let stats = cx
+        .model
         .manner_of(reference)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    cond.manner
-        .set(tokens, &crate::inference::manner::MANNER_SLOTS, &stats);
+    let action = cx
+        .vocab
+        .and_then(|v| v.nearest(prompt))
+        .filter(|n| !n.outside)
+        .map(|n| n.action);
+    let w = cx.model.manner_weights(action.as_deref(), &stats);
+    for s in crate::inference::manner::MANNER_SLOTS {
+        cond.manner
+            .set_gated(tokens.clone(), s, &stats, w[s.index()]);
+    }
     Ok(())
 }
 
@@ -153,11 +166,19 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             .generate(cond, frames, &opts, &mut |_| {}, &|| false)
             .map_err(|e| anyhow::anyhow!("{e}"))
     };
+    let vocab = match crate::model::vocabulary::load(&o.model).map_err(|e| anyhow::anyhow!(e))? {
+        Some(v) => Some(
+            crate::model::vocabulary::VocabularyIndex::build(v, &mut text)
+                .map_err(|e| anyhow::anyhow!(e))?,
+        ),
+        None => None,
+    };
     let cx = Context {
         store: &store,
         model: &model,
         o,
         sample: &sample,
+        vocab: vocab.as_ref(),
     };
     // Both section sets judge withheld styles and new actions with the widest judges there are.
     let wide = judges_all.as_ref().unwrap_or(&judges);

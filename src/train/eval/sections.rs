@@ -49,7 +49,7 @@ impl Context<'_> {
         let mut cond = self.model.conditions(frames);
         cond.set_text(0..cond.tokens, &emb);
         cond.set_style(0..cond.tokens, &code);
-        super::set_manner(self.model, &mut cond, 0..usize::MAX, reference)?;
+        super::set_manner(self, &mut cond, 0..usize::MAX, reference, &emb)?;
         let (f, _, _) = exported(&(self.sample)(&cond, frames, seed, w)?, self.o.foot_lock)?;
         Ok(f)
     }

@@ -213,7 +213,7 @@ impl SplitTables<'_> {
         let mut no_style = cond.clone();
         no_style.style.fill(0.0);
         no_style.has_style.fill(false);
-        set_manner(model, &mut cond, 0..usize::MAX, &reference)?;
+        set_manner(self.cx, &mut cond, 0..usize::MAX, &reference, &emb)?;
         let real = fit_length(store, c.real, frames);
         let round_trip = model
             .encode_motion(&real)
@@ -335,8 +335,8 @@ impl SplitTables<'_> {
                     if r == 1 {
                         cond.set_style(0..bt, &ca);
                         cond.set_style(bt..cond.tokens, &cb);
-                        set_manner(model, &mut cond, 0..bt, &whole(c.reference))?;
-                        set_manner(model, &mut cond, bt..usize::MAX, &whole(c.second))?;
+                        set_manner(self.cx, &mut cond, 0..bt, &whole(c.reference), &emb)?;
+                        set_manner(self.cx, &mut cond, bt..usize::MAX, &whole(c.second), &emb)?;
                     } else {
                         cond.set_style(0..cond.tokens, &global);
                     }

@@ -369,6 +369,11 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
         export_model(&b.varmap, &o.config, &dir, &summary)?;
         // What it was trained on, for the app's About box and its unknown-prompt marks.
         super::vocabulary::write(&o.data, &[], &o.text_dir, &dir)?;
+        // Which parts of a reference the manner term may pass to a prompt's action.
+        let model = crate::inference::Model::load(&dir).map_err(|e| anyhow::anyhow!("{e}"))?;
+        super::manner_gate::fit(&store, &model, &[])?
+            .save(&dir)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
     }
     Ok(summary)
 }
