@@ -129,7 +129,10 @@ fn zero_gate_sam_leaves_the_output_exactly_unchanged() {
 #[test]
 fn cfg_with_unit_content_weight_and_no_style_is_the_conditional_pass() {
     let cfg = ModelConfig::tiny();
-    let model = model_with_live_sam(&cfg, 4);
+    let mut model = model_with_live_sam(&cfg, 4);
+    // The formula is checked in f32: with bf16 tiles (the default on AMX CPUs) batched and separate
+    // passes agreed only to 1.7e-4 once, in a full test run under load.
+    model.set_precision(flexmogen::model::amx::Precision::F32);
     let den = &model.nets.denoiser;
     let dev = Device::Cpu;
     let n = 31;
