@@ -166,29 +166,23 @@ enum DataCommand {
     },
     /// Write what a model was trained on (`vocabulary.json`: actions with their captions, manners,
     /// and the similarity below which a prompt is outside them) into its folder.
-    Vocabulary {
-        /// The built data the model was trained on.
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long)]
-        model: PathBuf,
-        /// Only clips of these Bandai datasets (1, 2) count; default all in the build.
-        #[arg(long, value_delimiter = ',')]
-        datasets: Vec<u8>,
-    },
-    /// Fit the manner term's gate (`manner_gate.json`: each trained action's mean posture, and per
-    /// body part how far from it a reference may lie and still pass its posture) into a model's
-    /// folder.
-    MannerGate {
-        /// The built data the model was trained on.
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long)]
-        model: PathBuf,
-        /// Only clips of these Bandai datasets (1, 2) count; default all in the build.
-        #[arg(long, value_delimiter = ',')]
-        datasets: Vec<u8>,
-    },
+    Vocabulary(ModelDataArgs),
+    /// Fit the manner term's gate (`manner_gate.json`: each trained action's mean posture
+    /// statistics and a discriminant that names a reference's action) into a model's folder.
+    MannerGate(ModelDataArgs),
+}
+
+/// A model folder and the built data it was trained on.
+#[derive(clap::Args)]
+struct ModelDataArgs {
+    /// The built data the model was trained on.
+    #[arg(long)]
+    data: PathBuf,
+    #[arg(long)]
+    model: PathBuf,
+    /// Only clips of these Bandai datasets (1, 2) count; default all in the build.
+    #[arg(long, value_delimiter = ',')]
+    datasets: Vec<u8>,
 }
 
 /// The authoring app on the demo project, offering to restore an autosave if the last session did
@@ -340,16 +334,8 @@ fn main() -> ExitCode {
                 out,
                 withhold_styles,
             } => cli::data_build(&src, &out, &withhold_styles),
-            DataCommand::Vocabulary {
-                data,
-                model,
-                datasets,
-            } => cli::data_vocabulary(&data, &model, &datasets),
-            DataCommand::MannerGate {
-                data,
-                model,
-                datasets,
-            } => cli::data_manner_gate(&data, &model, &datasets),
+            DataCommand::Vocabulary(a) => cli::data_vocabulary(&a.data, &a.model, &a.datasets),
+            DataCommand::MannerGate(a) => cli::data_manner_gate(&a.data, &a.model, &a.datasets),
         },
     };
     match result {

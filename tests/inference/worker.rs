@@ -209,6 +209,24 @@ fn style_codes_from_bvh_are_cached_and_usable() {
     }
 }
 
+/// 48 frames of `prompt` at 3 steps, `reference` on the legs lane, no foot cleanup.
+fn legs_styled(prompt: &str, reference: &Path, manner_weight: f32) -> JobRequest {
+    let mut req = request(48, 3, 0);
+    req.sampler.manner_weight = manner_weight;
+    req.sampler.foot_lock = false;
+    if let JobInput::Clips(c) = &mut req.input {
+        c.text[0].prompt = prompt.into();
+        c.parts[BodyPart::Legs] = vec![StyleInterval {
+            blend_in: 0,
+            start: 0,
+            end: 48,
+            code: reference.to_path_buf(),
+            strength: 1.0,
+        }];
+    }
+    req
+}
+
 #[test]
 fn the_manner_term_gives_a_lane_its_references_posture_and_only_that_lane() {
     use flexmogen::inference::manner::MannerStats;
@@ -219,18 +237,7 @@ fn the_manner_term_gives_a_lane_its_references_posture_and_only_that_lane() {
     let target = ModelStyleCoder::new(model.clone()).manner(&path).unwrap();
     let w = Worker::spawn(model.clone(), FakeText::default());
     let run = |manner_weight: f32| {
-        let mut req = request(48, 3, 0);
-        req.sampler.manner_weight = manner_weight;
-        req.sampler.foot_lock = false;
-        if let JobInput::Clips(c) = &mut req.input {
-            c.parts[BodyPart::Legs] = vec![StyleInterval {
-                blend_in: 0,
-                start: 0,
-                end: 48,
-                code: path.clone(),
-                strength: 1.0,
-            }];
-        }
+        let req = legs_styled("a person walks forward", &path, manner_weight);
         let (m, _) = done(w.start(req).wait(|_| {}));
         let f = flexmogen::motion::features::encode(&m).unwrap();
         model.manner_of(&f).unwrap()
@@ -277,20 +284,11 @@ fn the_manner_gate_keeps_a_reference_of_another_action_out() {
     let w = Worker::spawn(model.clone(), text);
     let path = fixture("dataset-2_walk_elderly_002.bvh");
     let run = |prompt: &str, manner_weight: f32| {
-        let mut req = request(48, 3, 0);
-        req.sampler.manner_weight = manner_weight;
-        req.sampler.foot_lock = false;
-        if let JobInput::Clips(c) = &mut req.input {
-            c.text[0].prompt = prompt.into();
-            c.parts[BodyPart::Legs] = vec![StyleInterval {
-                blend_in: 0,
-                start: 0,
-                end: 48,
-                code: path.clone(),
-                strength: 1.0,
-            }];
-        }
-        done(w.start(req).wait(|_| {})).0
+        done(
+            w.start(legs_styled(prompt, &path, manner_weight))
+                .wait(|_| {}),
+        )
+        .0
     };
     let wave = "a person waves with both hands";
     let (off, on) = (run(wave, 0.0), run(wave, 1.0));

@@ -143,15 +143,7 @@ impl Rigs<'_> {
             .collect();
         let mut hits = [0usize; 6];
         let mut n = 0usize;
-        let mut pose = WorldPose::default();
-        let step = (source.num_frames() / 200).max(1);
-        for f in (0..source.num_frames()).step_by(step) {
-            world_pose(
-                &self.parents_s,
-                source.rotations(f),
-                source.translations(f),
-                &mut pose,
-            );
+        self.for_sampled_poses(source, |pose| {
             for (a, axis) in AXES.iter().enumerate() {
                 let lowest = body
                     .iter()
@@ -165,25 +157,32 @@ impl Rigs<'_> {
                 hits[a] += usize::from(is_foot[lowest]);
             }
             n += 1;
-        }
+        });
         hits.map(|h| h as f32 / n.max(1) as f32)
+    }
+
+    /// Calls `f` with the source's world pose on about 200 frames spread over the clip.
+    fn for_sampled_poses(&self, source: &Motion, mut f: impl FnMut(&WorldPose)) {
+        let mut pose = WorldPose::default();
+        let step = (source.num_frames() / 200).max(1);
+        for frame in (0..source.num_frames()).step_by(step) {
+            world_pose(
+                &self.parents_s,
+                source.rotations(frame),
+                source.translations(frame),
+                &mut pose,
+            );
+            f(&pose);
+        }
     }
 
     /// The mean of the hips-to-head and feet-to-hips directions over about 200 sampled frames.
     fn mean_posture_up(&self, source: &Motion) -> Vec3 {
-        let mut pose = WorldPose::default();
         let mut sum = Vec3::ZERO;
-        let step = (source.num_frames() / 200).max(1);
-        for f in (0..source.num_frames()).step_by(step) {
-            world_pose(
-                &self.parents_s,
-                source.rotations(f),
-                source.translations(f),
-                &mut pose,
-            );
+        self.for_sampled_poses(source, |pose| {
             let (up, down) = self.torso_and_legs(&pose.positions);
             sum += up.normalize_or_zero() + down.normalize_or_zero();
-        }
+        });
         sum.try_normalize().unwrap_or(Vec3::Y)
     }
 }
