@@ -386,7 +386,7 @@ fn generate(
     let score = Score::compile(&input, text)?;
     let mut cond = conditions_from_score(model, &score)?;
     if let (JobInput::Clips(clips), true) = (&req.input, req.sampler.manner_weight != 0.0) {
-        let actions = actions.of_tokens(model, text, &score);
+        let actions = actions.of_tokens(model, text, &score)?;
         set_manner_targets(&mut cond, &score, clips, coder, model, &actions)?;
     }
     let opts = SampleOptions {
@@ -486,23 +486,38 @@ impl PromptActions {
         model: &Model,
         text: &mut dyn TextEmbedder,
         score: &Score,
-    ) -> Vec<Option<String>> {
-        let index = self.index.get_or_insert_with(|| {
-            let v = model
+    ) -> Result<Vec<Option<String>>, WorkerError> {
+        if self.index.is_none() {
+            // A failure is not kept: the next generation tries again.
+            let built = match model
                 .vocabulary
                 .clone()
-                .filter(|_| model.manner_gate.is_some())?;
-            VocabularyIndex::build_with(v, &mut |t| text.embed(t).map_err(|e| e.to_string())).ok()
-        });
+                .filter(|_| model.manner_gate.is_some())
+            {
+                Some(v) => Some(
+                    VocabularyIndex::build_with(v, &mut |t| {
+                        text.embed(t).map_err(|e| e.to_string())
+                    })
+                    .map_err(|e| {
+                        WorkerError::BadRequest(format!(
+                            "placing the prompts among the model's actions: {e}"
+                        ))
+                    })?,
+                ),
+                None => None,
+            };
+            self.index = Some(built);
+        }
+        let index = self.index.as_ref().and_then(Option::as_ref);
         let d = score.text.len() / score.tokens.max(1);
-        (0..score.tokens)
+        Ok((0..score.tokens)
             .map(|k| {
-                let i = index.as_ref().filter(|_| score.text_mask[k])?;
+                let i = index.filter(|_| score.text_mask[k])?;
                 i.nearest(&score.text[k * d..(k + 1) * d])
                     .filter(|n| !n.outside)
                     .map(|n| n.action)
             })
-            .collect()
+            .collect())
     }
 }
 
