@@ -513,9 +513,7 @@ impl PromptActions {
         Ok((0..score.tokens)
             .map(|k| {
                 let i = index.filter(|_| score.text_mask[k])?;
-                i.nearest(&score.text[k * d..(k + 1) * d])
-                    .filter(|n| !n.outside)
-                    .map(|n| n.action)
+                i.known_action(&score.text[k * d..(k + 1) * d])
             })
             .collect())
     }

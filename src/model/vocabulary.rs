@@ -95,6 +95,13 @@ impl VocabularyIndex {
         })
     }
 
+    /// The trained action a prompt's `embedding` names; `None` where it is outside them all.
+    pub fn known_action(&self, embedding: &[f32]) -> Option<String> {
+        self.nearest(embedding)
+            .filter(|n| !n.outside)
+            .map(|n| n.action)
+    }
+
     /// The nearest training caption to `embedding` (of a prompt), and whether it is outside.
     pub fn nearest(&self, embedding: &[f32]) -> Option<Nearest> {
         let (a, c, s) = self

@@ -285,7 +285,7 @@ fn calibrate(
                     .iter()
                     .map(|s| f64::from(w[s.index()]))
                     .sum::<f64>()
-                    / 5.0
+                    / MANNER_SLOTS.len() as f64
             };
             own_w += mean_w(gate.weights(Some(&gate.actions[truth].0), &s));
             for (b, (name, _)) in gate.actions.iter().enumerate() {

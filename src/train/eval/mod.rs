@@ -117,11 +117,7 @@ fn set_manner(
         .model
         .manner_of(reference)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let action = cx
-        .vocab
-        .and_then(|v| v.nearest(prompt))
-        .filter(|n| !n.outside)
-        .map(|n| n.action);
+    let action = cx.vocab.and_then(|v| v.known_action(prompt));
     let w = cx.model.manner_weights(action.as_deref(), &stats);
     for s in crate::inference::manner::MANNER_SLOTS {
         cond.manner
@@ -166,7 +162,8 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             .generate(cond, frames, &opts, &mut |_| {}, &|| false)
             .map_err(|e| anyhow::anyhow!("{e}"))
     };
-    let vocab = match crate::model::vocabulary::load(&o.model).map_err(|e| anyhow::anyhow!(e))? {
+    // The vocabulary was read with the weights.
+    let vocab = match model.vocabulary.clone() {
         Some(v) => Some(
             crate::model::vocabulary::VocabularyIndex::build(v, &mut text)
                 .map_err(|e| anyhow::anyhow!(e))?,
