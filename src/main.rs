@@ -240,6 +240,9 @@ fn main() -> ExitCode {
         Some(Command::Train(_)) | Some(Command::Bench { train: true, .. })
     ) {
         flexmogen::configure_cpu_threads();
+        // Every product of the step on AMX tiles where the CPU has them (three products, ≈ f32).
+        let p = flexmogen::model::amx::training_precision();
+        flexmogen::model::amx::use_for_all_products(p);
     }
     // Sampling: one thread per matrix product (and, through RAYON_NUM_THREADS, per element-wise op);
     // the denoiser spreads its own units over the cores instead.

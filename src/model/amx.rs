@@ -220,11 +220,9 @@ thread_local! {
 }
 
 /// Activations `(m, k)` → bf16 rows of `kp` (zero-padded), `mp` rows (zero rows below `m`).
-/// Compiled for AVX-512, so its loops run 16 values at a time.
 ///
 /// # Safety
 /// The CPU has AVX-512 F and BW ([`available`] implies both).
-#[target_feature(enable = "avx512f,avx512bw")]
 unsafe fn convert_rows(
     x: &[f32],
     m: usize,
@@ -234,24 +232,48 @@ unsafe fn convert_rows(
     hi: &mut Vec<u16>,
     lo: Option<&mut Vec<u16>>,
 ) {
-    // Every element is written below (values, then zero padding), so buffers only grow.
+    // Every element is written (values, then zero padding), so buffers only grow.
     let fit = |v: &mut Vec<u16>| {
         if v.len() < mp * kp {
             v.resize(mp * kp, 0);
         }
     };
     fit(hi);
+    let lo = lo.map(|l| {
+        fit(l);
+        &mut l[..mp * kp]
+    });
+    convert_into(x, k, m, k, kp, mp, &mut hi[..mp * kp], lo)
+}
+
+/// `rows` rows of `k` values, `rs` apart in `x`, → bf16 rows of `kp` (zero-padded), `mp` rows in
+/// all (zero rows below `rows`) in `hi` (and their remainders in `lo`). Compiled for AVX-512, so
+/// its loops run 16 values at a time.
+///
+/// # Safety
+/// The CPU has AVX-512 F and BW ([`available`] implies both).
+#[target_feature(enable = "avx512f,avx512bw")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn convert_into(
+    x: &[f32],
+    rs: usize,
+    rows: usize,
+    k: usize,
+    kp: usize,
+    mp: usize,
+    hi: &mut [u16],
+    lo: Option<&mut [u16]>,
+) {
     let pad = |v: &mut [u16]| {
         for r in 0..mp {
-            let from = if r < m { r * kp + k } else { r * kp };
+            let from = if r < rows { r * kp + k } else { r * kp };
             v[from..(r + 1) * kp].fill(0);
         }
     };
     match lo {
         Some(lo) => {
-            fit(lo);
-            for r in 0..m {
-                let src = &x[r * k..(r + 1) * k];
+            for r in 0..rows {
+                let src = &x[r * rs..r * rs + k];
                 let (h, l) = (&mut hi[r * kp..r * kp + k], &mut lo[r * kp..r * kp + k]);
                 for ((s, h), l) in src.iter().zip(h).zip(l) {
                     (*h, *l) = split(*s);
@@ -260,8 +282,8 @@ unsafe fn convert_rows(
             pad(lo);
         }
         None => {
-            for r in 0..m {
-                let src = &x[r * k..(r + 1) * k];
+            for r in 0..rows {
+                let src = &x[r * rs..r * rs + k];
                 for (s, h) in src.iter().zip(&mut hi[r * kp..r * kp + k]) {
                     *h = bf16(*s);
                 }
@@ -305,6 +327,68 @@ unsafe fn block_pass(a: *const u16, sa: usize, b0: *const u16, b1: *const u16, k
     );
 }
 
+/// [`block_pass`] of the three products `hi·lo + hi·hi + lo·hi` in one sweep: per k block six
+/// tile loads for twelve products (three separate passes load twelve), since loads from L2, not
+/// the products, bound a pass.
+///
+/// # Safety
+/// As [`block_pass`], for `a = [hi, lo]` rows and `b_hi`, `b_lo` tiles.
+unsafe fn block_pass3(
+    [a, al]: [*const u16; 2],
+    sa: usize,
+    [b0, b1]: [*const u16; 2],
+    [l0, l1]: [*const u16; 2],
+    kbs: usize,
+) {
+    let a2 = a.add(sa / 2 * 16);
+    let al2 = al.add(sa / 2 * 16);
+    asm!(
+        "2:",
+        "tileloadd tmm4, [{a} + {sa}*1]",
+        "tileloadd tmm5, [{a2} + {sa}*1]",
+        "tileloadd tmm6, [{l0} + {s64}*1]",
+        "tileloadd tmm7, [{l1} + {s64}*1]",
+        "tdpbf16ps tmm0, tmm4, tmm6",
+        "tdpbf16ps tmm1, tmm4, tmm7",
+        "tdpbf16ps tmm2, tmm5, tmm6",
+        "tdpbf16ps tmm3, tmm5, tmm7",
+        "tileloadd tmm6, [{b0} + {s64}*1]",
+        "tileloadd tmm7, [{b1} + {s64}*1]",
+        "tdpbf16ps tmm0, tmm4, tmm6",
+        "tdpbf16ps tmm1, tmm4, tmm7",
+        "tdpbf16ps tmm2, tmm5, tmm6",
+        "tdpbf16ps tmm3, tmm5, tmm7",
+        "tileloadd tmm4, [{al} + {sa}*1]",
+        "tileloadd tmm5, [{al2} + {sa}*1]",
+        "tdpbf16ps tmm0, tmm4, tmm6",
+        "tdpbf16ps tmm1, tmm4, tmm7",
+        "tdpbf16ps tmm2, tmm5, tmm6",
+        "tdpbf16ps tmm3, tmm5, tmm7",
+        "add {a}, 64",
+        "add {a2}, 64",
+        "add {al}, 64",
+        "add {al2}, 64",
+        "add {b0}, 1024",
+        "add {b1}, 1024",
+        "add {l0}, 1024",
+        "add {l1}, 1024",
+        "dec {n}",
+        "jnz 2b",
+        a = inout(reg) a => _,
+        a2 = inout(reg) a2 => _,
+        al = inout(reg) al => _,
+        al2 = inout(reg) al2 => _,
+        b0 = inout(reg) b0 => _,
+        b1 = inout(reg) b1 => _,
+        l0 = inout(reg) l0 => _,
+        l1 = inout(reg) l1 => _,
+        n = inout(reg) kbs => _,
+        sa = in(reg) sa,
+        s64 = in(reg) 64usize,
+        options(nostack, readonly),
+    );
+}
+
 /// `out (m, n) = x (m, k) · Wᵀ + b` with `p`'s weights; three tile products when `p` has
 /// remainders and `three` is set, else one.
 ///
@@ -319,25 +403,64 @@ pub fn matmul(x: &[f32], m: usize, p: &Packed, three: bool, out: &mut [f32]) {
     assert_eq!(out.len(), m * p.n, "output size");
     let three = three && p.lo.is_some();
     let (kp, np, n) = (p.kp, p.np, p.n);
-    let kbs = kp / 32;
     let mp = m.div_ceil(32) * 32;
     SCRATCH.with(|s| {
         let mut s = s.borrow_mut();
         let (ahi, alo) = &mut *s;
         // SAFETY: `available()` was asserted above.
         unsafe { convert_rows(x, m, p.k, kp, mp, ahi, three.then_some(&mut *alo)) };
-        let sa = kp * 2;
-        let mut c = [[0f32; 256]; 4];
-        let out_ptr = out.as_mut_ptr();
-        // SAFETY: `available()` granted the tile state; every pointer below stays inside `ahi`/
-        // `alo` (mp × kp), the packed tiles (np/16 × kbs tiles), the bias tiles (np/16), `c`, and
-        // `out` (tiles stored there only when all 16 × 16 of them are inside m × n).
-        unsafe {
-            asm!("ldtilecfg [{}]", in(reg) TILE_CONFIG.0.as_ptr(), options(nostack, readonly));
-            for mb in (0..mp).step_by(32) {
-                for nb in (0..np).step_by(32) {
-                    // The accumulators start at the bias (every row of a bias tile is the bias).
-                    let bt = |j: usize| p.bias_tiles.as_ptr().add((nb / 16 + j) * 256);
+        let b = Operand {
+            hi: &p.hi,
+            lo: if three { p.lo.as_deref() } else { None },
+        };
+        let a = Operand {
+            hi: ahi,
+            lo: three.then_some(&alo[..]),
+        };
+        // SAFETY: `available()`; `a` holds `mp × kp` values, `b` `np/16 × kp/32` tiles, the bias
+        // tiles `np/16`, and `out` `m × n`.
+        unsafe { tile_rows(a, kp, m, b, np, n, Some(&p.bias_tiles), out) };
+    });
+}
+
+/// One side of a tile product: bf16 values, and their remainders for three products.
+#[derive(Clone, Copy)]
+struct Operand<'a> {
+    hi: &'a [u16],
+    lo: Option<&'a [u16]>,
+}
+
+/// `out (m, n) = A · B` (+ the bias tiles' rows): `a` `mp × kp` bf16 rows (`mp` = `m` rounded up
+/// to 32, zero rows below `m`), `b` packed as [`Packed`] packs (`np/16` column blocks of `kp/32`
+/// tiles). Three products where both sides carry remainders (small terms first), else one.
+///
+/// # Safety
+/// [`available`] is true and the slices hold what is said above.
+#[allow(clippy::too_many_arguments)]
+unsafe fn tile_rows(
+    a: Operand,
+    kp: usize,
+    m: usize,
+    b: Operand,
+    np: usize,
+    n: usize,
+    bias_tiles: Option<&[f32]>,
+    out: &mut [f32],
+) {
+    let kbs = kp / 32;
+    let mp = m.div_ceil(32) * 32;
+    debug_assert!(a.hi.len() >= mp * kp && b.hi.len() >= np * kp && out.len() >= m * n);
+    let three = a.lo.is_some() && b.lo.is_some();
+    let sa = kp * 2;
+    let mut c = [[0f32; 256]; 4];
+    let out_ptr = out.as_mut_ptr();
+    asm!("ldtilecfg [{}]", in(reg) TILE_CONFIG.0.as_ptr(), options(nostack, readonly));
+    for mb in (0..mp).step_by(32) {
+        for nb in (0..np).step_by(32) {
+            match bias_tiles {
+                // The accumulators start at the bias (every row of a bias tile is the bias).
+                Some(bt) => {
+                    let bt = |j: usize| bt.as_ptr().add((nb / 16 + j) * 256);
                     asm!(
                         "tileloadd tmm0, [{b0} + {s}*1]",
                         "tileloadd tmm1, [{b1} + {s}*1]",
@@ -348,68 +471,405 @@ pub fn matmul(x: &[f32], m: usize, p: &Packed, three: bool, out: &mut [f32]) {
                         s = in(reg) 64usize,
                         options(nostack, readonly),
                     );
-                    let tile =
-                        |v: &Vec<u16>, j: usize| v.as_ptr().add((nb / 16 + j) * kbs * TILE_U16);
-                    let a_hi = ahi.as_ptr().add(mb * kp);
-                    if three {
-                        let lo = p.lo.as_ref().expect("checked");
-                        // Small terms first: hi·lo, lo·hi, then hi·hi.
-                        block_pass(a_hi, sa, tile(lo, 0), tile(lo, 1), kbs);
-                        block_pass(
-                            alo.as_ptr().add(mb * kp),
-                            sa,
-                            tile(&p.hi, 0),
-                            tile(&p.hi, 1),
-                            kbs,
-                        );
-                    }
-                    block_pass(a_hi, sa, tile(&p.hi, 0), tile(&p.hi, 1), kbs);
-                    // Tiles: 0 = rows 0–15 × cols 0–15, 1 = rows 0–15 × cols 16–31, 2, 3 the next
-                    // rows. Whole tiles go straight into `out`, edge tiles through `c`.
-                    let whole =
-                        |t: usize| mb + (t / 2) * 16 + 16 <= m && nb + (t % 2) * 16 + 16 <= n;
-                    let dst = |t: usize, ct: &mut [f32; 256]| -> (*mut f32, usize) {
-                        if whole(t) {
-                            (
-                                out_ptr.add((mb + (t / 2) * 16) * n + nb + (t % 2) * 16),
-                                n * 4,
-                            )
-                        } else {
-                            (ct.as_mut_ptr(), 64)
-                        }
-                    };
-                    let [c0, c1, c2, c3] = &mut c;
-                    let ((d0, s0), (d1, s1), (d2, s2), (d3, s3)) =
-                        (dst(0, c0), dst(1, c1), dst(2, c2), dst(3, c3));
-                    asm!(
-                        "tilestored [{d0} + {s0}*1], tmm0",
-                        "tilestored [{d1} + {s1}*1], tmm1",
-                        "tilestored [{d2} + {s2}*1], tmm2",
-                        "tilestored [{d3} + {s3}*1], tmm3",
-                        d0 = in(reg) d0, s0 = in(reg) s0,
-                        d1 = in(reg) d1, s1 = in(reg) s1,
-                        d2 = in(reg) d2, s2 = in(reg) s2,
-                        d3 = in(reg) d3, s3 = in(reg) s3,
-                        options(nostack),
+                }
+                None => asm!(
+                    "tilezero tmm0",
+                    "tilezero tmm1",
+                    "tilezero tmm2",
+                    "tilezero tmm3",
+                    options(nostack, nomem),
+                ),
+            }
+            let tile = |v: &[u16], j: usize| v.as_ptr().add((nb / 16 + j) * kbs * TILE_U16);
+            let a_hi = a.hi.as_ptr().add(mb * kp);
+            match (three, a.lo, b.lo) {
+                (true, Some(alo), Some(blo)) => block_pass3(
+                    [a_hi, alo.as_ptr().add(mb * kp)],
+                    sa,
+                    [tile(b.hi, 0), tile(b.hi, 1)],
+                    [tile(blo, 0), tile(blo, 1)],
+                    kbs,
+                ),
+                _ => block_pass(a_hi, sa, tile(b.hi, 0), tile(b.hi, 1), kbs),
+            }
+            // Tiles: 0 = rows 0–15 × cols 0–15, 1 = rows 0–15 × cols 16–31, 2, 3 the next
+            // rows. Whole tiles go straight into `out`, edge tiles through `c`.
+            let whole = |t: usize| mb + (t / 2) * 16 + 16 <= m && nb + (t % 2) * 16 + 16 <= n;
+            let dst = |t: usize, ct: &mut [f32; 256]| -> (*mut f32, usize) {
+                if whole(t) {
+                    (
+                        out_ptr.add((mb + (t / 2) * 16) * n + nb + (t % 2) * 16),
+                        n * 4,
+                    )
+                } else {
+                    (ct.as_mut_ptr(), 64)
+                }
+            };
+            let [c0, c1, c2, c3] = &mut c;
+            let ((d0, s0), (d1, s1), (d2, s2), (d3, s3)) =
+                (dst(0, c0), dst(1, c1), dst(2, c2), dst(3, c3));
+            asm!(
+                "tilestored [{d0} + {s0}*1], tmm0",
+                "tilestored [{d1} + {s1}*1], tmm1",
+                "tilestored [{d2} + {s2}*1], tmm2",
+                "tilestored [{d3} + {s3}*1], tmm3",
+                d0 = in(reg) d0, s0 = in(reg) s0,
+                d1 = in(reg) d1, s1 = in(reg) s1,
+                d2 = in(reg) d2, s2 = in(reg) s2,
+                d3 = in(reg) d3, s3 = in(reg) s3,
+                options(nostack),
+            );
+            for (t, ct) in c.iter().enumerate() {
+                if whole(t) {
+                    continue;
+                }
+                let (r0, c0) = (mb + (t / 2) * 16, nb + (t % 2) * 16);
+                let cols = 16.min(n.saturating_sub(c0));
+                if cols == 0 {
+                    continue;
+                }
+                for r in 0..16.min(m.saturating_sub(r0)) {
+                    let row = r0 + r;
+                    std::ptr::copy_nonoverlapping(
+                        ct.as_ptr().add(r * 16),
+                        out_ptr.add(row * n + c0),
+                        cols,
                     );
-                    for (t, ct) in c.iter().enumerate() {
-                        if whole(t) {
-                            continue;
+                }
+            }
+        }
+    }
+    asm!("tilerelease", options(nostack, nomem));
+}
+
+/// A strided f32 matrix: element `(i, j)` at `v[i·rs + j·cs]`.
+#[derive(Clone, Copy, Debug)]
+pub struct Strided<'a> {
+    pub v: &'a [f32],
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl Strided<'_> {
+    #[inline(always)]
+    fn at(&self, i: usize, j: usize) -> f32 {
+        self.v[i * self.rs + j * self.cs]
+    }
+}
+
+/// The VNNI pair of `x0` (even k) and `x1` (odd k) as one u32, and the pair of their remainders.
+#[inline(always)]
+fn pair(x0: f32, x1: f32) -> (u32, u32) {
+    let ((h0, l0), (h1, l1)) = (split(x0), split(x1));
+    (
+        h0 as u32 | (h1 as u32) << 16,
+        l0 as u32 | (l1 as u32) << 16,
+    )
+}
+
+/// Column blocks `cols` (of 16) of `b` `(k, n)` packed into tiles as [`Packed::new`] packs a
+/// weight, as u32 pairs (one tile row = 16 pairs); `hi` (and `lo`) start at block `first` (the
+/// caller's share of the whole packing). Row-major and transposed `b` take loops over contiguous
+/// runs (compiled for AVX-512 by [`pack_b_avx512`]); other strides the element-wise path.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pack_b_impl(
+    b: Strided,
+    k: usize,
+    n: usize,
+    kp: usize,
+    cols: std::ops::Range<usize>,
+    hi: &mut [u32],
+    mut lo: Option<&mut [u32]>,
+    first: usize,
+) {
+    let kbs = kp / 32;
+    const T: usize = TILE_U16 / 2; // u32 pairs per tile
+    for nb in cols {
+        let full_n = nb * 16 + 16 <= n;
+        for kb in 0..kbs {
+            let base = ((nb - first) * kbs + kb) * T;
+            let full_k = kb * 32 + 32 <= k;
+            let (th, mut tl) = (
+                &mut hi[base..base + T],
+                lo.as_deref_mut().map(|l| &mut l[base..base + T]),
+            );
+            if full_n && full_k && b.cs == 1 {
+                // Rows 2r and 2r + 1 of the block, 16 columns each, contiguous.
+                for r in 0..16 {
+                    let k0 = kb * 32 + 2 * r;
+                    let r0 = &b.v[k0 * b.rs + nb * 16..][..16];
+                    let r1 = &b.v[(k0 + 1) * b.rs + nb * 16..][..16];
+                    let dh = &mut th[r * 16..r * 16 + 16];
+                    match tl.as_deref_mut() {
+                        Some(tl) => {
+                            let dl = &mut tl[r * 16..r * 16 + 16];
+                            for c in 0..16 {
+                                (dh[c], dl[c]) = pair(r0[c], r1[c]);
+                            }
                         }
-                        let (r0, c0) = (mb + (t / 2) * 16, nb + (t % 2) * 16);
-                        let cols = 16.min(n.saturating_sub(c0));
-                        if cols == 0 {
-                            continue;
+                        None => {
+                            for c in 0..16 {
+                                dh[c] = pair(r0[c], r1[c]).0;
+                            }
                         }
-                        for r in 0..16.min(m.saturating_sub(r0)) {
-                            let row = r0 + r;
-                            out[row * n + c0..row * n + c0 + cols]
-                                .copy_from_slice(&ct[r * 16..r * 16 + cols]);
+                    }
+                }
+            } else if full_n && full_k && b.rs == 1 {
+                // Column nn of the block is one contiguous run of 32 k values.
+                for c in 0..16 {
+                    let col = &b.v[(nb * 16 + c) * b.cs + kb * 32..][..32];
+                    for r in 0..16 {
+                        let (h, l) = pair(col[2 * r], col[2 * r + 1]);
+                        th[r * 16 + c] = h;
+                        if let Some(tl) = tl.as_deref_mut() {
+                            tl[r * 16 + c] = l;
+                        }
+                    }
+                }
+            } else {
+                for r in 0..16 {
+                    for c in 0..16 {
+                        let nn = nb * 16 + c;
+                        let at = |kk: usize| {
+                            if kk < k && nn < n {
+                                b.at(kk, nn)
+                            } else {
+                                0.0
+                            }
+                        };
+                        let k0 = kb * 32 + 2 * r;
+                        let (h, l) = pair(at(k0), at(k0 + 1));
+                        th[r * 16 + c] = h;
+                        if let Some(tl) = tl.as_deref_mut() {
+                            tl[r * 16 + c] = l;
                         }
                     }
                 }
             }
-            asm!("tilerelease", options(nostack, nomem));
         }
-    });
+    }
+}
+
+/// [`pack_b_impl`] compiled for AVX-512.
+///
+/// # Safety
+/// The CPU has AVX-512 F and BW ([`available`] implies both).
+#[target_feature(enable = "avx512f,avx512bw")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn pack_b(
+    b: Strided,
+    k: usize,
+    n: usize,
+    kp: usize,
+    cols: std::ops::Range<usize>,
+    hi: &mut [u32],
+    lo: Option<&mut [u32]>,
+    first: usize,
+) {
+    pack_b_impl(b, k, n, kp, cols, hi, lo, first)
+}
+
+/// u32 pairs seen as the bf16 values a tile loads (u32's alignment covers u16's).
+fn as_u16(v: &[u32]) -> &[u16] {
+    // SAFETY: same allocation, twice the length in half-size elements, alignment 4 ≥ 2.
+    unsafe { std::slice::from_raw_parts(v.as_ptr() as *const u16, v.len() * 2) }
+}
+
+/// Rows `r0..r0 + rows` of `a` `(m, k)` as bf16 rows of `kp` (zero-padded, zero rows past `m`).
+///
+/// # Safety
+/// The CPU has AVX-512 F and BW ([`available`] implies both).
+#[target_feature(enable = "avx512f,avx512bw")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn convert_a(
+    a: Strided,
+    m: usize,
+    k: usize,
+    kp: usize,
+    r0: usize,
+    rows: usize,
+    hi: &mut [u16],
+    mut lo: Option<&mut [u16]>,
+) {
+    let real = rows.min(m.saturating_sub(r0));
+    if a.cs == 1 || k == 1 {
+        let x = &a.v[(r0 * a.rs).min(a.v.len())..];
+        convert_into(x, a.rs, real, k, kp, rows, hi, lo);
+        return;
+    }
+    hi[..rows * kp].fill(0);
+    if let Some(l) = lo.as_deref_mut() {
+        l[..rows * kp].fill(0);
+    }
+    if a.rs == 1 {
+        // Column-major (a transposed operand, as in a weight's gradient): column kk of 16 rows is
+        // one contiguous run.
+        for rb in (0..real).step_by(16) {
+            let cnt = 16.min(real - rb);
+            for kk in 0..k {
+                let col = &a.v[kk * a.cs + r0 + rb..][..cnt];
+                for (r, &x) in col.iter().enumerate() {
+                    let (h, l) = split(x);
+                    hi[(rb + r) * kp + kk] = h;
+                    if let Some(lo) = lo.as_deref_mut() {
+                        lo[(rb + r) * kp + kk] = l;
+                    }
+                }
+            }
+        }
+        return;
+    }
+    for r in 0..real {
+        for kk in 0..k {
+            let (h, l) = split(a.at(r0 + r, kk));
+            hi[r * kp + kk] = h;
+            if let Some(lo) = lo.as_deref_mut() {
+                lo[r * kp + kk] = l;
+            }
+        }
+    }
+}
+
+thread_local! {
+    /// Per-thread buffers of [`matmul_strided`]'s left operand (hi, lo).
+    static A_ROWS: RefCell<(Vec<u16>, Vec<u16>)> = const { RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// `out (m, n) = a (m, k) · b (k, n)`, both strided (any transposition), on AMX tiles, three
+/// products (≈ f32) with `three`, else one (bf16). The rows are split over rayon's pool in blocks
+/// of 32; `b` is packed once per call (its column blocks split the same way).
+///
+/// # Panics
+/// If AMX is not [`available`] or `out` is not `m × n`.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_strided(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Strided,
+    b: Strided,
+    three: bool,
+    out: &mut [f32],
+) {
+    use rayon::prelude::*;
+    assert!(available(), "AMX tile products are not available on this CPU");
+    assert_eq!(out.len(), m * n, "output size");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        out.fill(0.0);
+        return;
+    }
+    let (kp, np) = (k.div_ceil(32) * 32, n.div_ceil(32) * 32);
+    let pairs = np * kp / 2;
+    let mut bhi = vec![0u32; pairs];
+    let mut blo = if three { vec![0u32; pairs] } else { Vec::new() };
+    // Pack `b` by column blocks of 16 over the pool (SAFETY of `pack_b`: `available()`).
+    let per = kp * 8;
+    let blocks = np / 16;
+    let threads = rayon::current_num_threads().max(1);
+    let chunk = blocks.div_ceil(threads).max(1);
+    if three {
+        bhi.par_chunks_mut(chunk * per)
+            .zip(blo.par_chunks_mut(chunk * per))
+            .enumerate()
+            .for_each(|(i, (h, l))| {
+                let nb0 = i * chunk;
+                unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, Some(l), nb0) };
+            });
+    } else {
+        bhi.par_chunks_mut(chunk * per).enumerate().for_each(|(i, h)| {
+            let nb0 = i * chunk;
+            unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, None, nb0) };
+        });
+    }
+    let bop = Operand {
+        hi: as_u16(&bhi),
+        lo: three.then_some(as_u16(&blo)),
+    };
+    // Rows in blocks of 32 (a whole number per thread), at least 64 rows a thread.
+    let mblocks = m.div_ceil(32);
+    let per_thread = mblocks.div_ceil(threads).max(2);
+    out.par_chunks_mut(per_thread * 32 * n)
+        .enumerate()
+        .for_each(|(i, o)| {
+            let r0 = i * per_thread * 32;
+            let rows = o.len() / n;
+            let mp = rows.div_ceil(32) * 32;
+            A_ROWS.with(|s| {
+                let mut s = s.borrow_mut();
+                let (ahi, alo) = &mut *s;
+                for v in [&mut *ahi, &mut *alo] {
+                    if v.len() < mp * kp {
+                        v.resize(mp * kp, 0);
+                    }
+                }
+                // SAFETY: `available()` was asserted (AVX-512 F and BW).
+                unsafe { convert_a(a, m, k, kp, r0, mp, ahi, three.then_some(&mut alo[..])) };
+                let aop = Operand {
+                    hi: ahi,
+                    lo: three.then_some(&alo[..]),
+                };
+                // SAFETY: `available()` was asserted; `aop` holds `mp × kp` values, `bop`
+                // `np/16 × kp/32` tiles, `o` `rows × n`.
+                unsafe { tile_rows(aop, kp, rows, bop, np, n, None, o) };
+            });
+        });
+}
+
+/// Products smaller than this many multiply-adds stay on gemm (tile set-up and packing would
+/// cost more than they save).
+const TRAINING_MIN_WORK: usize = 1 << 16;
+
+/// 0: none installed; else 1 + the precision's index (see [`training_hook`]).
+static TRAINING: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// The precision training's matrix products take: `FLEXMOGEN_TRAIN_MATMUL` (`f32`, `bf16x3`,
+/// `bf16`), else [`Precision::Bf16x3`] where AMX is [`available`] (≈ f32: gradients within 1e-5
+/// of gemm's, benches/README.md) and `f32` elsewhere.
+pub fn training_precision() -> Precision {
+    let want = std::env::var("FLEXMOGEN_TRAIN_MATMUL")
+        .ok()
+        .and_then(|v| Precision::parse(&v))
+        .unwrap_or(Precision::Bf16x3);
+    runnable(want)
+}
+
+/// Routes every f32 matrix product of candle's CPU backend in this process (forward and backward,
+/// any transposition) through [`matmul_strided`] at `p`, or back to gemm with [`Precision::F32`].
+/// For training processes: sampling's linear layers have their own packed tiles ([`Packed`]).
+pub fn use_for_all_products(p: Precision) {
+    let p = runnable(p);
+    let code = match p {
+        Precision::F32 => 0,
+        Precision::Bf16x3 => 1,
+        Precision::Bf16 => 2,
+    };
+    TRAINING.store(code, std::sync::atomic::Ordering::Relaxed);
+    candle_core::cpu_backend::set_f32_matmul_hook((code != 0).then_some(training_hook));
+}
+
+fn training_hook(p: &mut candle_core::cpu_backend::F32MatMul) -> bool {
+    let three = match TRAINING.load(std::sync::atomic::Ordering::Relaxed) {
+        1 => true,
+        2 => false,
+        _ => return false,
+    };
+    if p.m * p.n * p.k < TRAINING_MIN_WORK {
+        return false;
+    }
+    let a = Strided {
+        v: p.lhs,
+        rs: p.lhs_rs,
+        cs: p.lhs_cs,
+    };
+    let b = Strided {
+        v: p.rhs,
+        rs: p.rhs_rs,
+        cs: p.rhs_cs,
+    };
+    matmul_strided(p.m, p.n, p.k, a, b, three, p.dst);
+    true
 }

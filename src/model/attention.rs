@@ -239,13 +239,37 @@ impl BandedAttention {
         )?;
         self.o.forward(&out)
     }
+
+    /// [`Self::forward`] through the blocked, skewed composition of tensor ops (the reference the
+    /// fused band kernels are tested against).
+    pub fn forward_composed(
+        &self,
+        x: &Tensor,
+        plan: &BandPlan,
+        sam: Option<SamBias>,
+    ) -> Result<Tensor> {
+        let bk = self.rel_pos.matmul(&self.k_pos.t()?)?;
+        let bv = self.rel_pos.matmul(&self.v_pos.t()?)?;
+        let out = banded_composed(
+            [&self.q, &self.k, &self.v],
+            &bk,
+            &bv,
+            self.heads,
+            x,
+            plan,
+            sam,
+        )?;
+        self.o.forward(&out)
+    }
 }
 
 /// Banded attention of `heads` heads before the output projection: `x` `(B, N, d_in)` → `(B, N, c)`,
 /// `c` the projections' output width (`heads × head width`). The weights may be a slice of a layer's
 /// heads (rows of `q`, `k`, `v`, `k_pos`, `v_pos`), which is how the inference floor's sharded pass splits a layer
 /// over threads; the head width, and so the logit scale, is the same either way. With `qkv` (the
-/// three stacked) and no key mask, one product and the fused band kernel do it all.
+/// three stacked, sampling) and no key mask, one product and the fused band kernel do it all;
+/// without it (training, the VAE and style encoder anywhere) the differentiable band op of
+/// [`super::band_grad`] does the band.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn banded_heads(
     [q, k, v]: [&Dense; 3],
@@ -258,11 +282,8 @@ pub(crate) fn banded_heads(
     plan: &BandPlan,
     sam: Option<SamBias>,
 ) -> Result<Tensor> {
-    let (b, n, _) = x.dims3()?;
-    debug_assert_eq!(n, plan.n);
+    debug_assert_eq!(x.dim(1)?, plan.n);
     let kw = plan.window;
-    let w = 2 * kw + 1;
-    let (blk, nb, l, np) = (plan.blk, plan.nb, plan.l(), plan.np());
 
     // Per-offset position biases, (2K+1, d).
     let bk = rel_pos.matmul(&k_pos.t()?)?;
@@ -278,6 +299,47 @@ pub(crate) fn banded_heads(
             return out;
         }
     }
+    if !plan.key_masked && super::kernels::fused_training() {
+        let y = stacked_qkv(q, k, v, x)?;
+        let bkv = Tensor::cat(&[&bk, &bv], 1)?;
+        let dkv = match sam {
+            Some(s) => Some(Tensor::cat(&[s.dk, s.dv], 2)?),
+            None => None,
+        };
+        if let Some(out) = super::band_grad::banded_attention(&y, &bkv, dkv.as_ref(), h, kw) {
+            return out;
+        }
+    }
+    banded_composed([q, k, v], &bk, &bv, h, x, plan, sam)
+}
+
+/// `x · [W_q | W_k | W_v]ᵀ + [b_q | b_k | b_v]`, `(B, N, 3c)`: one product of three times the
+/// width instead of three (differentiable; the stacked weight is built per call, a small copy).
+fn stacked_qkv(q: &Dense, k: &Dense, v: &Dense, x: &Tensor) -> Result<Tensor> {
+    let w = Tensor::cat(&[q.weight(), k.weight(), v.weight()], 0)?;
+    let b = match (q.bias(), k.bias(), v.bias()) {
+        (Some(a), Some(b), Some(c)) => Some(Tensor::cat(&[a, b, c], 0)?),
+        _ => None,
+    };
+    candle_nn::Linear::new(w, b).forward(x)
+}
+
+/// The band as blocked, skewed tensor ops: key-masked batches, other devices, `FLEXMOGEN_FUSED=0`,
+/// and the reference both fused kernels are tested against.
+#[allow(clippy::too_many_arguments)]
+fn banded_composed(
+    [q, k, v]: [&Dense; 3],
+    bk: &Tensor,
+    bv: &Tensor,
+    h: usize,
+    x: &Tensor,
+    plan: &BandPlan,
+    sam: Option<SamBias>,
+) -> Result<Tensor> {
+    let (b, n, _) = x.dims3()?;
+    let kw = plan.window;
+    let w = 2 * kw + 1;
+    let (blk, nb, l, np) = (plan.blk, plan.nb, plan.l(), plan.np());
     let mut k = k.forward(x)?;
     let d = k.dim(2)?;
     let dh = d / h;

@@ -4,6 +4,7 @@
 
 pub mod amx;
 pub mod attention;
+pub mod band_grad;
 pub mod config;
 pub mod denoiser;
 pub mod dense;

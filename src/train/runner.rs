@@ -5,7 +5,8 @@
 use super::batch::Rng;
 use anyhow::Context;
 use candle_core::{Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarMap};
+use crate::train::optim::AdamW;
+use candle_nn::{Optimizer, ParamsAdamW, VarMap};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;

@@ -82,3 +82,57 @@ fn fused_silu_matches_the_formula() {
         );
     }
 }
+
+/// Training's products (`amx::matmul_strided`, every transposition candle hands gemm): against an
+/// f64 product, at a linear layer's forward (x · Wᵀ), its input gradient (dy · W) and its weight
+/// gradient (dyᵀ · x) at training's sizes, and at ragged ones.
+#[test]
+fn strided_products_match_f32_in_every_layout() {
+    use flexmogen::model::amx::Strided;
+    if !amx::available() {
+        eprintln!("no AMX on this CPU: tile products not tested");
+        return;
+    }
+    let mut rng = SeededRng::new(11);
+    for (m, k, n) in [(640, 256, 768), (768, 640, 256), (33, 48, 40), (70, 1, 50), (5, 300, 3)] {
+        let a = values(&mut rng, m * k);
+        let b = values(&mut rng, k * n);
+        // The same values stored row-major and transposed.
+        let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+        let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+        let layouts_a = [
+            Strided { v: &a, rs: k, cs: 1 },
+            Strided { v: &at, rs: 1, cs: m },
+        ];
+        let layouts_b = [
+            Strided { v: &b, rs: n, cs: 1 },
+            Strided { v: &bt, rs: 1, cs: k },
+        ];
+        for (ia, sa) in layouts_a.iter().enumerate() {
+            for (ib, sb) in layouts_b.iter().enumerate() {
+                for three in [true, false] {
+                    let mut out = vec![f32::NAN; m * n];
+                    amx::matmul_strided(m, n, k, *sa, *sb, three, &mut out);
+                    let mut worst = 0f64;
+                    for i in 0..m {
+                        for j in 0..n {
+                            let (mut exact, mut scale) = (0f64, 0f64);
+                            for t in 0..k {
+                                let prod = a[i * k + t] as f64 * b[t * n + j] as f64;
+                                exact += prod;
+                                scale += prod.abs();
+                            }
+                            worst = worst.max((out[i * n + j] as f64 - exact).abs() / scale);
+                        }
+                    }
+                    // bf16 keeps 8 significant bits: each input within 2^-8, a product 2^-7.
+                    let bound = if three { 3e-5 } else { 8e-3 };
+                    assert!(
+                        worst < bound,
+                        "{m}×{k}×{n}, a layout {ia}, b layout {ib}, three {three}: error {worst}"
+                    );
+                }
+            }
+        }
+    }
+}

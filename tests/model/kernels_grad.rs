@@ -125,3 +125,73 @@ fn a_module_layer_norm_trains_through_the_fused_kernel() {
     let g = weighted(&y, &randn(&[2, 3, 16], 1.0)).backward().unwrap();
     assert!(g.get(&x).is_some() && g.get(&wv).is_some());
 }
+
+/// The fused band op (`model::band_grad`, what `BandedAttention::forward` runs in training) against
+/// the blocked, skewed composition: values and the gradient of every input and parameter, with and
+/// without SAM's per-token biases, at head widths that take the vector loops (64, 16) and their
+/// remainder (12), sequences shorter than the window and not a multiple of the query block.
+#[test]
+fn fused_banded_attention_matches_the_composed_ops() {
+    use candle_nn::{VarBuilder, VarMap};
+    use flexmogen::model::attention::{BandPlan, BandedAttention, SamBias};
+    for (rows, n, d, heads, window) in [
+        (3, 13, 64, 4, 3),
+        (2, 40, 256, 4, 8),
+        (2, 5, 48, 4, 8),
+        (1, 1, 32, 2, 2),
+    ] {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, candle_core::DType::F32, &Device::Cpu);
+        let att = BandedAttention::new(d, heads, window, 16, vb).unwrap();
+        let x = Var::from_tensor(&randn(&[rows, n, d], 1.0)).unwrap();
+        let dk = Var::from_tensor(&randn(&[rows, n, d], 0.5)).unwrap();
+        let dv = Var::from_tensor(&randn(&[rows, n, d], 0.5)).unwrap();
+        let w = randn(&[rows, n, d], 1.0);
+        let plan = BandPlan::new(n, window, None, &Device::Cpu).unwrap();
+        for with_sam in [false, true] {
+            let sam = with_sam.then(|| SamBias {
+                dk: dk.as_tensor(),
+                dv: dv.as_tensor(),
+            });
+            let fused = att.forward(x.as_tensor(), &plan, sam).unwrap();
+            let composed = att.forward_composed(x.as_tensor(), &plan, sam).unwrap();
+            let what = format!("{rows}×{n}×{d}, {heads} heads, window {window}, SAM {with_sam}");
+            let dy = max_abs(&fused, &composed);
+            assert!(dy < 1e-5, "{what}: output differs by {dy}");
+            let gf = weighted(&fused, &w).backward().unwrap();
+            let gc = weighted(&composed, &w).backward().unwrap();
+            let mut vars: Vec<(String, Var)> = vec![("x".into(), x.clone())];
+            if with_sam {
+                vars.push(("dk".into(), dk.clone()));
+                vars.push(("dv".into(), dv.clone()));
+            }
+            for (name, v) in vm.data().lock().unwrap().iter() {
+                vars.push((name.clone(), v.clone()));
+            }
+            let scale = |t: &Tensor| t.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            // Each error is measured against the larger of its own scale and a thousandth of the
+            // largest gradient; the key bias's gradient is zero but for rounding (a shift of every
+            // key leaves the softmax as it is), so both must be that, not equal.
+            let largest = vars
+                .iter()
+                .filter_map(|(_, v)| gc.get(v).map(scale))
+                .fold(0f32, f32::max);
+            for (name, v) in &vars {
+                let (a, b) = (gf.get(v), gc.get(v));
+                let (Some(a), Some(b)) = (a, b) else {
+                    panic!("{what}: {name} has a gradient in only one of the two")
+                };
+                if name.ends_with("k.bias") {
+                    let (sa, sb) = (scale(a), scale(b));
+                    assert!(
+                        sa.max(sb) < 1e-4 * largest,
+                        "{what}: key bias gradient {sa} (composed {sb}), largest {largest}"
+                    );
+                    continue;
+                }
+                let e = max_abs(a, b) / scale(b).max(1e-3 * largest);
+                assert!(e < 1e-4, "{what}: {name} gradient differs by {e} of its scale");
+            }
+        }
+    }
+}

@@ -11,3 +11,4 @@ mod shipped_model;
 mod text_encoder;
 mod vae;
 mod weights;
+mod amx_timing_tmp;

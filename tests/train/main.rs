@@ -9,5 +9,6 @@ mod data_build;
 mod eval_report;
 mod manner_gate;
 mod metrics_real;
+mod optim;
 mod stages;
 mod style_eraser;
