@@ -11,4 +11,3 @@ mod shipped_model;
 mod text_encoder;
 mod vae;
 mod weights;
-mod amx_timing_tmp;
