@@ -557,6 +557,129 @@ impl Strided<'_> {
     }
 }
 
+/// [`split`] of sixteen lanes: each 32-bit lane of the results holds its bf16 in the low half.
+///
+/// # Safety
+/// The CPU has AVX-512 F.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn split16(x: std::arch::x86_64::__m512) -> (std::arch::x86_64::__m512i, std::arch::x86_64::__m512i) {
+    use std::arch::x86_64::*;
+    let round = |x: __m512| {
+        let b = _mm512_castps_si512(x);
+        let odd = _mm512_and_si512(_mm512_srli_epi32::<16>(b), _mm512_set1_epi32(1));
+        let r = _mm512_srli_epi32::<16>(_mm512_add_epi32(_mm512_add_epi32(b, _mm512_set1_epi32(0x7fff)), odd));
+        // NaN stays NaN (as `bf16`).
+        let nan = _mm512_cmp_ps_mask::<_CMP_UNORD_Q>(x, x);
+        _mm512_mask_mov_epi32(r, nan, _mm512_set1_epi32(0x7fc0))
+    };
+    let hi = round(x);
+    let back = _mm512_castsi512_ps(_mm512_slli_epi32::<16>(hi));
+    (hi, round(_mm512_sub_ps(x, back)))
+}
+
+/// Sixteen bf16 lanes (low halves of `v`) stored as u16 at `dst`, the first `cnt` of them.
+///
+/// # Safety
+/// AVX-512 F and BW; `dst` valid for `cnt` u16.
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+unsafe fn store16(v: std::arch::x86_64::__m512i, dst: *mut u16, cnt: usize) {
+    use std::arch::x86_64::*;
+    let mask = if cnt >= 16 { 0xffff } else { (1u16 << cnt) - 1 };
+    _mm512_mask_cvtepi32_storeu_epi16(dst as *mut i16, mask, v);
+}
+
+/// Rows `r0..r0 + real` of a strided `a` whose rows are not contiguous (column-major, or the
+/// strided views batched products hand over) → bf16 rows of `kp`, sixteen k values per gather.
+/// `hi` and `lo` are zeroed beforehand.
+///
+/// # Safety
+/// AVX-512 F and BW; `a` holds every element of rows `< m` and columns `< k`.
+#[target_feature(enable = "avx512f,avx512bw")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn convert_a_columns(
+    a: Strided,
+    k: usize,
+    kp: usize,
+    r0: usize,
+    real: usize,
+    hi: &mut [u16],
+    mut lo: Option<&mut [u16]>,
+) {
+    use std::arch::x86_64::*;
+    let cs = a.cs as i32;
+    let idx = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(cs),
+    );
+    for r in 0..real {
+        for kk in (0..k).step_by(16) {
+            let cnt = 16.min(k - kk);
+            let mask = if cnt >= 16 { 0xffff } else { (1u16 << cnt) - 1 };
+            let base = a.v.as_ptr().add((r0 + r) * a.rs + kk * a.cs);
+            let x = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), mask, idx, base as *const f32);
+            let (h, l) = split16(x);
+            store16(h, hi.as_mut_ptr().add(r * kp + kk), cnt);
+            if let Some(lo) = lo.as_deref_mut() {
+                store16(l, lo.as_mut_ptr().add(r * kp + kk), cnt);
+            }
+        }
+    }
+}
+
+/// One tile row of VNNI pairs from `x0` (even k) and `x1` (odd k) lanes: `h0 | h1 << 16` per lane.
+///
+/// # Safety
+/// AVX-512 F.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn pairs16(
+    x0: std::arch::x86_64::__m512,
+    x1: std::arch::x86_64::__m512,
+) -> (std::arch::x86_64::__m512i, std::arch::x86_64::__m512i) {
+    use std::arch::x86_64::*;
+    let ((h0, l0), (h1, l1)) = (split16(x0), split16(x1));
+    (
+        _mm512_or_si512(h0, _mm512_slli_epi32::<16>(h1)),
+        _mm512_or_si512(l0, _mm512_slli_epi32::<16>(l1)),
+    )
+}
+
+/// A whole 32 × 16 block of `b` into one tile (and its remainders), sixteen columns per vector:
+/// rows of a row-major `b` are loaded directly, columns of a transposed one gathered.
+///
+/// # Safety
+/// AVX-512 F; the block lies inside `b`; `th`/`tl` hold a tile's 256 u32.
+#[target_feature(enable = "avx512f")]
+unsafe fn pack_tile(b: Strided, kk0: usize, nn0: usize, th: &mut [u32], tl: Option<&mut [u32]>) {
+    use std::arch::x86_64::*;
+    let mut tl = tl;
+    let idx = _mm512_mullo_epi32(
+        _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+        _mm512_set1_epi32(b.cs as i32),
+    );
+    for r in 0..16 {
+        let (k0, k1) = (kk0 + 2 * r, kk0 + 2 * r + 1);
+        let (x0, x1) = if b.cs == 1 {
+            (
+                _mm512_loadu_ps(b.v.as_ptr().add(k0 * b.rs + nn0)),
+                _mm512_loadu_ps(b.v.as_ptr().add(k1 * b.rs + nn0)),
+            )
+        } else {
+            (
+                _mm512_i32gather_ps::<4>(idx, b.v.as_ptr().add(k0 * b.rs + nn0 * b.cs) as *const f32),
+                _mm512_i32gather_ps::<4>(idx, b.v.as_ptr().add(k1 * b.rs + nn0 * b.cs) as *const f32),
+            )
+        };
+        let (h, l) = pairs16(x0, x1);
+        _mm512_storeu_si512(th.as_mut_ptr().add(r * 16) as *mut __m512i, h);
+        if let Some(tl) = tl.as_deref_mut() {
+            _mm512_storeu_si512(tl.as_mut_ptr().add(r * 16) as *mut __m512i, l);
+        }
+    }
+}
+
 /// The VNNI pair of `x0` (even k) and `x1` (odd k) as one u32, and the pair of their remainders.
 #[inline(always)]
 fn pair(x0: f32, x1: f32) -> (u32, u32) {
@@ -594,39 +717,10 @@ fn pack_b_impl(
                 &mut hi[base..base + T],
                 lo.as_deref_mut().map(|l| &mut l[base..base + T]),
             );
-            if full_n && full_k && b.cs == 1 {
-                // Rows 2r and 2r + 1 of the block, 16 columns each, contiguous.
-                for r in 0..16 {
-                    let k0 = kb * 32 + 2 * r;
-                    let r0 = &b.v[k0 * b.rs + nb * 16..][..16];
-                    let r1 = &b.v[(k0 + 1) * b.rs + nb * 16..][..16];
-                    let dh = &mut th[r * 16..r * 16 + 16];
-                    match tl.as_deref_mut() {
-                        Some(tl) => {
-                            let dl = &mut tl[r * 16..r * 16 + 16];
-                            for c in 0..16 {
-                                (dh[c], dl[c]) = pair(r0[c], r1[c]);
-                            }
-                        }
-                        None => {
-                            for c in 0..16 {
-                                dh[c] = pair(r0[c], r1[c]).0;
-                            }
-                        }
-                    }
-                }
-            } else if full_n && full_k && b.rs == 1 {
-                // Column nn of the block is one contiguous run of 32 k values.
-                for c in 0..16 {
-                    let col = &b.v[(nb * 16 + c) * b.cs + kb * 32..][..32];
-                    for r in 0..16 {
-                        let (h, l) = pair(col[2 * r], col[2 * r + 1]);
-                        th[r * 16 + c] = h;
-                        if let Some(tl) = tl.as_deref_mut() {
-                            tl[r * 16 + c] = l;
-                        }
-                    }
-                }
+            if full_n && full_k && (b.cs == 1 || b.cs * 16 < i32::MAX as usize) {
+                // SAFETY: `pack_b_impl` runs only compiled for AVX-512 (`pack_b`), and the block
+                // is whole inside `b`.
+                unsafe { pack_tile(b, kb * 32, nb * 16, th, tl.as_deref_mut()) };
             } else {
                 for r in 0..16 {
                     for c in 0..16 {
@@ -702,22 +796,10 @@ unsafe fn convert_a(
     if let Some(l) = lo.as_deref_mut() {
         l[..rows * kp].fill(0);
     }
-    if a.rs == 1 {
-        // Column-major (a transposed operand, as in a weight's gradient): column kk of 16 rows is
-        // one contiguous run.
-        for rb in (0..real).step_by(16) {
-            let cnt = 16.min(real - rb);
-            for kk in 0..k {
-                let col = &a.v[kk * a.cs + r0 + rb..][..cnt];
-                for (r, &x) in col.iter().enumerate() {
-                    let (h, l) = split(x);
-                    hi[(rb + r) * kp + kk] = h;
-                    if let Some(lo) = lo.as_deref_mut() {
-                        lo[(rb + r) * kp + kk] = l;
-                    }
-                }
-            }
-        }
+    if a.cs * 16 < i32::MAX as usize {
+        // Rows that are not contiguous (a transposed operand, as in a weight's gradient, or a
+        // batched view): sixteen k values of a row per gather.
+        convert_a_columns(a, k, kp, r0, real, hi, lo);
         return;
     }
     for r in 0..real {
@@ -859,6 +941,9 @@ fn training_hook(p: &mut candle_core::cpu_backend::F32MatMul) -> bool {
     };
     if p.m * p.n * p.k < TRAINING_MIN_WORK {
         return false;
+    }
+    if std::env::var_os("TRACE_MM").is_some() {
+        eprintln!("MM {} {} {} a({},{}) b({},{})", p.m, p.n, p.k, p.lhs_rs, p.lhs_cs, p.rhs_rs, p.rhs_cs);
     }
     let a = Strided {
         v: p.lhs,
