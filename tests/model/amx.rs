@@ -100,9 +100,18 @@ fn strided_products_match_f32_in_every_layout() {
         // The same values stored row-major and transposed.
         let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
         let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+        // And a view whose rows are not contiguous either way, as batched products hand over:
+        // element (i, j) at 2i + 2mj, every other value unused.
+        let mut spread = vec![f32::NAN; 2 * m * k];
+        for i in 0..m {
+            for j in 0..k {
+                spread[2 * i + 2 * m * j] = a[i * k + j];
+            }
+        }
         let layouts_a = [
             Strided { v: &a, rs: k, cs: 1 },
             Strided { v: &at, rs: 1, cs: m },
+            Strided { v: &spread, rs: 2, cs: 2 * m },
         ];
         let layouts_b = [
             Strided { v: &b, rs: n, cs: 1 },
