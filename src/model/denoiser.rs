@@ -266,7 +266,8 @@ impl Denoiser {
             .unsqueeze(1)?
             .broadcast_mul(&self.time_freqs)?;
         let e = Tensor::cat(&[a.sin()?, a.cos()?], 1)?;
-        self.time2.forward(&self.time1.forward(&e)?.silu()?)
+        self.time2
+            .forward(&super::kernels::silu(&self.time1.forward(&e)?)?)
     }
 
     /// The band plan for `n` tokens (reusable across steps and layers).

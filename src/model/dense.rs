@@ -123,7 +123,7 @@ impl Dense {
     pub fn forward_silu(&self, x: &Tensor) -> Result<Tensor> {
         match self.tile_product(x, true) {
             Some(y) => y,
-            None => self.linear.forward(x)?.silu(),
+            None => super::kernels::silu(&self.linear.forward(x)?),
         }
     }
 

@@ -353,6 +353,84 @@ pub fn fused_training() -> bool {
     *ON.get_or_init(|| std::env::var("FLEXMOGEN_FUSED").map_or(true, |v| v != "0"))
 }
 
+/// SiLU through [`silu_train`] where gradients are tracked and the fused kernels are on, else
+/// candle's (inference, other devices, `FLEXMOGEN_FUSED=0`).
+pub fn silu(x: &Tensor) -> Result<Tensor> {
+    if x.track_op() && fused_training() {
+        if let Some(y) = silu_train(x) {
+            return y;
+        }
+    }
+    x.silu()
+}
+
+/// Differentiable SiLU: one pass forward (the vectorized [`silu_in_place`]) and one backward,
+/// `dx = g · σ(x) · (1 + x · (1 − σ(x)))`, where candle's `silu` backward composes seven
+/// element-wise ops (each a new buffer and a pass): the VAE's and style encoder's MLPs at full
+/// frame rate made it a fifth of their backward pass. `None` where `x` is not f32 on the CPU.
+pub fn silu_train(x: &Tensor) -> Option<Result<Tensor>> {
+    fits_train(x).then(|| x.contiguous()?.apply_op1(Silu))
+}
+
+struct Silu;
+
+impl CustomOp1 for Silu {
+    fn name(&self) -> &'static str {
+        "flexmogen-silu"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let Some(src) = contiguous(s, l) else {
+            candle_core::bail!("silu: f32 contiguous input expected")
+        };
+        let mut dst = src.to_vec();
+        rows_map(true, 1024.min(dst.len()).max(1), &mut dst, |_, block| {
+            silu_in_place(block)
+        });
+        Ok((CpuStorage::F32(dst), l.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let g = grad_res.contiguous()?;
+        Ok(Some(arg.contiguous()?.apply_op2_no_bwd(&g, &SiluBwd)?))
+    }
+}
+
+struct SiluBwd;
+
+impl CustomOp2 for SiluBwd {
+    fn name(&self) -> &'static str {
+        "flexmogen-silu-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (Some(x), Some(g)) = (contiguous(s1, l1), contiguous(s2, l2)) else {
+            candle_core::bail!("silu backward: f32 contiguous inputs expected")
+        };
+        if x.len() != g.len() {
+            candle_core::bail!("silu backward: shape mismatch")
+        }
+        // σ(x) = silu(x) / x would lose x = 0; the vector kernel gives silu, so σ comes from
+        // 1 / (1 + e^-x) computed here per block.
+        let mut dst = vec![0f32; x.len()];
+        let d = 1024.min(dst.len()).max(1);
+        rows_map(true, d, &mut dst, |r0, block| {
+            let (x, g) = (&x[r0 * d..r0 * d + block.len()], &g[r0 * d..r0 * d + block.len()]);
+            for ((o, &x), &g) in block.iter_mut().zip(x).zip(g) {
+                let s = 1.0 / (1.0 + (-x).exp());
+                *o = g * s * (1.0 + x * (1.0 - s));
+            }
+        });
+        Ok((CpuStorage::F32(dst), l1.shape().clone()))
+    }
+}
+
 /// `v ← v·σ(v)` (SiLU) in place, sixteen values at a time where the CPU has AVX-512: sampling's
 /// tile products apply it to the MLP's hidden layer as they write it, where candle's `silu` was a
 /// tenth of a step in libm's scalar `expf`. Within ~1e-6 of `x / (1 + e^-x)` (tests/model/amx.rs).

@@ -195,3 +195,25 @@ fn fused_banded_attention_matches_the_composed_ops() {
         }
     }
 }
+
+#[test]
+fn fused_silu_matches_candles_and_finite_differences() {
+    // 3 × 50 × 700 values: split over rayon's threads in blocks, with a remainder block.
+    let x = Var::from_tensor(&randn(&[3, 50, 700], 3.0)).unwrap();
+    let w = randn(&[3, 50, 700], 1.0);
+    let fused = kernels::silu_train(x.as_tensor()).unwrap().unwrap();
+    let composed = x.as_tensor().silu().unwrap();
+    let dy = max_abs(&fused, &composed);
+    assert!(dy < 1e-5, "silu values differ by {dy}");
+    let gf = weighted(&fused, &w).backward().unwrap();
+    let gc = weighted(&composed, &w).backward().unwrap();
+    let d = max_abs(gf.get(&x).unwrap(), gc.get(&x).unwrap());
+    assert!(d < 1e-5, "silu gradient vs candle's: {d}");
+    let f = |t: &Tensor| {
+        weighted(&kernels::silu_train(t).unwrap().unwrap(), &w)
+            .to_scalar::<f32>()
+            .unwrap()
+    };
+    let e = finite_difference_error(x.as_tensor(), gf.get(&x).unwrap(), &f);
+    assert!(e < 2e-2, "silu gradient vs finite differences: {e}");
+}
