@@ -308,13 +308,35 @@ class StageRun:
         out["adamw_update_max_abs_over_lr"] = upd / lr
         return out
 
-    def time(self, warmup, repeats):
+    def torch_grads(self, autocast):
+        """Loss and flat gradient of the trained parameters, in fp32 or under bf16 autocast."""
+        params, nets, _ = self.fresh()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            loss = stage_loss(self.stage, nets, self.batch, {}, self.step["recipe"])
+        loss.float().backward()
+        return loss.item(), {n: params[n].grad.float() for n in self.trained}
+
+    def autocast_error(self):
+        """How far PyTorch's own bf16 autocast lands from its fp32 step: the scale of error that bf16
+        matrix products bring, against which candle's bf16 products are judged."""
+        l32, g32 = self.torch_grads(False)
+        lbf, gbf = self.torch_grads(True)
+        flat32 = torch.cat([g32[n].flatten() for n in self.trained])
+        flatbf = torch.cat([gbf[n].flatten() for n in self.trained])
+        floor = 1e-4 * flat32.norm().item()
+        worst = max((gbf[n] - g32[n]).norm().item() / max(g32[n].norm().item(), floor)
+                    for n in self.trained)
+        return {"loss_rel": abs(lbf - l32) / abs(l32), "grad_rel_global": rel(flatbf, flat32),
+                "grad_rel_worst": worst}
+
+    def time(self, warmup, repeats, autocast=False):
         params, nets, opt = self.fresh()
         recipe = self.step["recipe"]
 
         def one():
             t0 = time.perf_counter()
-            loss = stage_loss(self.stage, nets, self.batch, {}, recipe)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+                loss = stage_loss(self.stage, nets, self.batch, {}, recipe)
             loss.item()
             t1 = time.perf_counter()
             loss.backward()
@@ -354,21 +376,35 @@ def main():
             cmd += ["--stage", s]
         env = dict(os.environ, RAYON_NUM_THREADS=str(args.threads))
         subprocess.run(cmd, check=True, env=env)
-    candle = {s["stage"]: s for s in json.loads((args.dump / "candle_train.json").read_text())["stages"]}
+    report = json.loads((args.dump / "candle_train.json").read_text())
+    candle = {s["stage"]: s for s in report["stages"]}
+    products = report.get("matrix_products", "f32")
+    print(f"candle's matrix products: {products}")
     results = {}
     ok = True
     for stage in stages:
         run = StageRun(stage, args.dump / stage)
         chk = run.check()
+        ac = run.autocast_error()
         fwd, bwd, adam, step = run.time(args.warmup, args.repeats)
+        afwd, abwd, aadam, astep = run.time(args.warmup, args.repeats, autocast=True)
         c = candle[stage]
-        res = {"check": chk, "torch_ms": {"forward": fwd, "backward": bwd, "optimizer": adam,
-                                          "step": step},
+        res = {"check": chk, "autocast_vs_fp32": ac,
+               "torch_ms": {"forward": fwd, "backward": bwd, "optimizer": adam, "step": step},
+               "torch_autocast_ms": {"forward": afwd, "backward": abwd, "optimizer": aadam,
+                                     "step": astep},
                "candle_ms": {k: c[k]["median_ms"] for k in ("forward", "backward", "optimizer",
                                                               "step")},
                "load_torch": os.getloadavg()[0]}
-        good = chk["loss_rel"] <= args.tol and chk["grad_rel_global"] <= args.tol \
-            and chk["grad_rel_worst"] <= args.tol
+        # f32 and bf16x3 products must match torch's fp32 step within --tol; one bf16 product per
+        # matrix product is held to what torch's own bf16 autocast does (within 1.5x of its error).
+        if products == "bf16":
+            bound = {k: max(args.tol, 1.5 * ac[k]) for k in ("loss_rel", "grad_rel_global",
+                                                              "grad_rel_worst")}
+        else:
+            bound = {k: args.tol for k in ("loss_rel", "grad_rel_global", "grad_rel_worst")}
+        res["bounds"] = bound
+        good = all(chk[k] <= bound[k] for k in bound)
         res["pass"] = good
         ok &= good
         results[stage] = res
@@ -381,6 +417,10 @@ def main():
               f"{chk['adamw_update_max_abs_over_lr']:.2g} lr; {'PASS' if good else 'FAIL'}")
         if inter:
             print(f"  detached intermediates vs candle, max-abs: {inter}")
+        print(f"  torch bf16 autocast vs torch fp32: loss rel {ac['loss_rel']:.2g}, grads rel L2 "
+              f"global {ac['grad_rel_global']:.2g}, worst {ac['grad_rel_worst']:.2g}; bounds "
+              f"loss {bound['loss_rel']:.2g}, global {bound['grad_rel_global']:.2g}, worst "
+              f"{bound['grad_rel_worst']:.2g}")
     print(f"\nmedian ms of {args.repeats} steps after {args.warmup} warm-up, {args.threads} threads "
           f"(candle / torch ratio in brackets):")
     print(f"  {'stage':>6} {'forward':>22} {'backward':>22} {'AdamW':>20} {'step':>22}")
@@ -393,10 +433,18 @@ def main():
     tc = sum(r["candle_ms"]["step"] for r in results.values())
     tt = sum(r["torch_ms"]["step"] for r in results.values())
     print(f"  {'total':>6} step candle {tc:.1f} ms, torch {tt:.1f} ms ({tc / tt:.2f}x)")
+    print("\nstep against torch under bf16 autocast (candle / torch autocast, and torch fp32's speed-up"
+          " over autocast):")
+    for stage, r in results.items():
+        c, a, t = r["candle_ms"]["step"], r["torch_autocast_ms"]["step"], r["torch_ms"]["step"]
+        print(f"  {stage:>6} {c:.1f} / {a:.1f} ({c / a:.2f}x); fp32 {t:.1f} ms")
+    print("\ncandle's speed-up over torch fp32 per stage (torch ms / candle ms): " + ", ".join(
+        f"{s} {r['torch_ms']['step'] / r['candle_ms']['step']:.2f}x" for s, r in results.items()))
     (args.dump / "train_comparison.json").write_text(json.dumps(
         {"stages": results, "torch": torch.__version__, "omp_wait_policy": omp,
+         "candle_matrix_products": products,
          "threads": args.threads, "repeats": args.repeats, "warmup": args.warmup}, indent=2))
-    print(f"\nloss and gradients within {args.tol:g} relative: {'PASS' if ok else 'FAIL'}")
+    print(f"\nloss and gradients within their bounds: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1
 
 

@@ -933,6 +933,15 @@ pub fn use_for_all_products(p: Precision) {
     candle_core::cpu_backend::set_f32_matmul_hook((code != 0).then_some(training_hook));
 }
 
+/// The precision [`use_for_all_products`] set (`f32`: gemm).
+pub fn all_products_precision() -> Precision {
+    match TRAINING.load(std::sync::atomic::Ordering::Relaxed) {
+        1 => Precision::Bf16x3,
+        2 => Precision::Bf16,
+        _ => Precision::F32,
+    }
+}
+
 fn training_hook(p: &mut candle_core::cpu_backend::F32MatMul) -> bool {
     let three = match TRAINING.load(std::sync::atomic::Ordering::Relaxed) {
         1 => true,
@@ -941,9 +950,6 @@ fn training_hook(p: &mut candle_core::cpu_backend::F32MatMul) -> bool {
     };
     if p.m * p.n * p.k < TRAINING_MIN_WORK {
         return false;
-    }
-    if std::env::var_os("TRACE_MM").is_some() {
-        eprintln!("MM {} {} {} a({},{}) b({},{})", p.m, p.n, p.k, p.lhs_rs, p.lhs_cs, p.rhs_rs, p.rhs_cs);
     }
     let a = Strided {
         v: p.lhs,

@@ -132,6 +132,8 @@ pub struct StageTiming {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TrainBenchReport {
     pub threads: usize,
+    /// How the step's matrix products ran (`f32`: gemm; `bf16x3`, `bf16`: AMX tiles).
+    pub matrix_products: String,
     pub warmup: usize,
     pub repeats: usize,
     pub weights: String,
@@ -145,8 +147,8 @@ impl std::fmt::Display for TrainBenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "training step per stage, median of {} after {} warm-up, {} threads, weights {}, load {:.2}",
-            self.repeats, self.warmup, self.threads, self.weights, self.load_average
+            "training step per stage, median of {} after {} warm-up, {} threads, {} products, weights {}, load {:.2}",
+            self.repeats, self.warmup, self.threads, self.matrix_products, self.weights, self.load_average
         )?;
         writeln!(
             f,
@@ -223,6 +225,7 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
     let total_step_ms = out.iter().map(|s| s.step.median_ms).sum();
     let report = TrainBenchReport {
         threads: candle_core::utils::get_num_threads(),
+        matrix_products: crate::model::amx::all_products_precision().name().into(),
         warmup: o.warmup,
         repeats: o.repeats,
         weights: match &weights {
