@@ -240,7 +240,7 @@ fn main() -> ExitCode {
         Some(Command::Train(_)) | Some(Command::Bench { train: true, .. })
     ) {
         flexmogen::configure_cpu_threads();
-        // Every product of the step on AMX tiles where the CPU has them (three products, ≈ f32).
+        // Every product of the step on AMX tiles where the CPU has them (bf16 products, f32 weights).
         let p = flexmogen::model::amx::training_precision();
         flexmogen::model::amx::use_for_all_products(p);
     }

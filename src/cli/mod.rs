@@ -273,6 +273,10 @@ pub struct TrainArgs {
 
 /// `flexmogen train STAGE`.
 pub fn train(a: TrainArgs) -> anyhow::Result<()> {
+    flexmogen::on_training_threads(|| train_on_this_thread(a))?
+}
+
+fn train_on_this_thread(a: TrainArgs) -> anyhow::Result<()> {
     use flexmogen::model::ModelConfig;
     use flexmogen::train::{runner::RunOptions, stages};
     let config = match a.config.as_str() {
@@ -524,7 +528,7 @@ pub fn bench_train(a: &TrainBenchArgs) -> anyhow::Result<()> {
     o.repeats = a.steps;
     o.warmup = a.warmup.max(usize::from(a.dump.is_some()));
     o.dump = a.dump.clone();
-    let r = bench::run(&o)?;
+    let r = flexmogen::on_training_threads(|| bench::run(&o))??;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
     } else {

@@ -909,13 +909,19 @@ const TRAINING_MIN_WORK: usize = 1 << 16;
 static TRAINING: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
 
 /// The precision training's matrix products take: `FLEXMOGEN_TRAIN_MATMUL` (`f32`, `bf16x3`,
-/// `bf16`), else [`Precision::Bf16x3`] where AMX is [`available`] (≈ f32: gradients within 1e-5
-/// of gemm's, benches/README.md) and `f32` elsewhere.
+/// `bf16`), else [`Precision::Bf16`] where AMX is [`available`] (bf16 products with f32 master
+/// weights, moments and element-wise work, as PyTorch's bf16 autocast; `f32` elsewhere).
+///
+/// Why bf16 and not the ≈ f32 `bf16x3`: three products per product cost most of the tiles' gain
+/// (t2m step 166 against 152 ms, benches/README.md). One bf16 product moves a step's gradients by
+/// 1.4–2.3 % of their norm, as much as PyTorch's autocast moves its own (1.9–4.1 %), and
+/// `torch_train_reference.py` checks candle's bf16 step against that bound; the same training runs
+/// in f32 and bf16 products end at the same loss (benches/README.md, "Training precision").
 pub fn training_precision() -> Precision {
     let want = std::env::var("FLEXMOGEN_TRAIN_MATMUL")
         .ok()
         .and_then(|v| Precision::parse(&v))
-        .unwrap_or(Precision::Bf16x3);
+        .unwrap_or(Precision::Bf16);
     runnable(want)
 }
 
