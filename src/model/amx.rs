@@ -613,16 +613,25 @@ unsafe fn convert_a_columns(
         _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
         _mm512_set1_epi32(cs),
     );
-    for r in 0..real {
+    // Blocks of 16 rows × 16 k: in a column-major `a` the block's 16 columns are 16 cache lines,
+    // which stay in L1 while its 16 rows gather from them.
+    for rb in (0..real).step_by(16) {
         for kk in (0..k).step_by(16) {
             let cnt = 16.min(k - kk);
             let mask = if cnt >= 16 { 0xffff } else { (1u16 << cnt) - 1 };
-            let base = a.v.as_ptr().add((r0 + r) * a.rs + kk * a.cs);
-            let x = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), mask, idx, base as *const f32);
-            let (h, l) = split16(x);
-            store16(h, hi.as_mut_ptr().add(r * kp + kk), cnt);
-            if let Some(lo) = lo.as_deref_mut() {
-                store16(l, lo.as_mut_ptr().add(r * kp + kk), cnt);
+            for r in rb..(rb + 16).min(real) {
+                let base = a.v.as_ptr().add((r0 + r) * a.rs + kk * a.cs);
+                let x = _mm512_mask_i32gather_ps::<4>(
+                    _mm512_setzero_ps(),
+                    mask,
+                    idx,
+                    base as *const f32,
+                );
+                let (h, l) = split16(x);
+                store16(h, hi.as_mut_ptr().add(r * kp + kk), cnt);
+                if let Some(lo) = lo.as_deref_mut() {
+                    store16(l, lo.as_mut_ptr().add(r * kp + kk), cnt);
+                }
             }
         }
     }

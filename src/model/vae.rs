@@ -70,7 +70,11 @@ impl Module for Up2 {
                 xp.narrow(1, 2, l)?,
             ],
             D::Minus1,
-        )?;
+        )?
+        // candle concatenates along the last dimension through transposes, so `win` is strided:
+        // made contiguous, the projection is one (B·L, 3C) product, and its weight gradient one
+        // product too instead of B of them summed (a fifth of the VAE's training step).
+        .contiguous()?;
         self.proj.forward(&win)?.reshape((b, 2 * l, self.c_out))
     }
 }
