@@ -563,12 +563,17 @@ impl Strided<'_> {
 /// The CPU has AVX-512 F.
 #[target_feature(enable = "avx512f")]
 #[inline]
-unsafe fn split16(x: std::arch::x86_64::__m512) -> (std::arch::x86_64::__m512i, std::arch::x86_64::__m512i) {
+unsafe fn split16(
+    x: std::arch::x86_64::__m512,
+) -> (std::arch::x86_64::__m512i, std::arch::x86_64::__m512i) {
     use std::arch::x86_64::*;
     let round = |x: __m512| {
         let b = _mm512_castps_si512(x);
         let odd = _mm512_and_si512(_mm512_srli_epi32::<16>(b), _mm512_set1_epi32(1));
-        let r = _mm512_srli_epi32::<16>(_mm512_add_epi32(_mm512_add_epi32(b, _mm512_set1_epi32(0x7fff)), odd));
+        let r = _mm512_srli_epi32::<16>(_mm512_add_epi32(
+            _mm512_add_epi32(b, _mm512_set1_epi32(0x7fff)),
+            odd,
+        ));
         // NaN stays NaN (as `bf16`).
         let nan = _mm512_cmp_ps_mask::<_CMP_UNORD_Q>(x, x);
         _mm512_mask_mov_epi32(r, nan, _mm512_set1_epi32(0x7fc0))
@@ -677,8 +682,14 @@ unsafe fn pack_tile(b: Strided, kk0: usize, nn0: usize, th: &mut [u32], tl: Opti
             )
         } else {
             (
-                _mm512_i32gather_ps::<4>(idx, b.v.as_ptr().add(k0 * b.rs + nn0 * b.cs) as *const f32),
-                _mm512_i32gather_ps::<4>(idx, b.v.as_ptr().add(k1 * b.rs + nn0 * b.cs) as *const f32),
+                _mm512_i32gather_ps::<4>(
+                    idx,
+                    b.v.as_ptr().add(k0 * b.rs + nn0 * b.cs) as *const f32,
+                ),
+                _mm512_i32gather_ps::<4>(
+                    idx,
+                    b.v.as_ptr().add(k1 * b.rs + nn0 * b.cs) as *const f32,
+                ),
             )
         };
         let (h, l) = pairs16(x0, x1);
@@ -693,10 +704,7 @@ unsafe fn pack_tile(b: Strided, kk0: usize, nn0: usize, th: &mut [u32], tl: Opti
 #[inline(always)]
 fn pair(x0: f32, x1: f32) -> (u32, u32) {
     let ((h0, l0), (h1, l1)) = (split(x0), split(x1));
-    (
-        h0 as u32 | (h1 as u32) << 16,
-        l0 as u32 | (l1 as u32) << 16,
-    )
+    (h0 as u32 | (h1 as u32) << 16, l0 as u32 | (l1 as u32) << 16)
 }
 
 /// Column blocks `cols` (of 16) of `b` `(k, n)` packed into tiles as [`Packed::new`] packs a
@@ -844,7 +852,10 @@ pub fn matmul_strided(
     out: &mut [f32],
 ) {
     use rayon::prelude::*;
-    assert!(available(), "AMX tile products are not available on this CPU");
+    assert!(
+        available(),
+        "AMX tile products are not available on this CPU"
+    );
     assert_eq!(out.len(), m * n, "output size");
     if m == 0 || n == 0 {
         return;
@@ -871,10 +882,12 @@ pub fn matmul_strided(
                 unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, Some(l), nb0) };
             });
     } else {
-        bhi.par_chunks_mut(chunk * per).enumerate().for_each(|(i, h)| {
-            let nb0 = i * chunk;
-            unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, None, nb0) };
-        });
+        bhi.par_chunks_mut(chunk * per)
+            .enumerate()
+            .for_each(|(i, h)| {
+                let nb0 = i * chunk;
+                unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, None, nb0) };
+            });
     }
     let bop = Operand {
         hi: as_u16(&bhi),
@@ -923,7 +936,7 @@ static TRAINING: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(
 ///
 /// Why bf16 and not the ≈ f32 `bf16x3`: three products per product cost most of the tiles' gain
 /// (t2m step 166 against 152 ms, benches/README.md). One bf16 product moves a step's gradients by
-/// 1.4–2.3 % of their norm, as much as PyTorch's autocast moves its own (1.9–4.1 %), and
+/// 1.4–2.9 % of their norm, as much as PyTorch's autocast moves its own (1.7–4.3 %), and
 /// `torch_train_reference.py` checks candle's bf16 step against that bound; the same training runs
 /// in f32 and bf16 products end at the same loss (benches/README.md, "Training precision").
 pub fn training_precision() -> Precision {

@@ -36,7 +36,13 @@ impl Dims {
     }
 
     /// Checks `qkv (rows, n, 3c)`, `bkv (2K+1, 2c)` and SAM's `dkv (rows, n, 2c)` against each other.
-    fn of(qkv: &Layout, bkv: &Layout, dkv: Option<&Layout>, heads: usize, k: usize) -> Result<Dims> {
+    fn of(
+        qkv: &Layout,
+        bkv: &Layout,
+        dkv: Option<&Layout>,
+        heads: usize,
+        k: usize,
+    ) -> Result<Dims> {
         let (rows, n, c3) = qkv.shape().dims3()?;
         let c = c3 / 3;
         let ok = c3 % 3 == 0
@@ -217,7 +223,11 @@ fn backward_rows(s: &Inputs, g: &[f32], r0: usize, dqkv: &mut [f32]) -> Vec<f32>
                     let o = j + k - i;
                     let ds = p[t] * (dp[t] - sum) * scale;
                     // dq_i += ds · k̃
-                    axpy(ds, &keys[t * dh..(t + 1) * dh], &mut drow[i * 3 * c + h0..][..dh]);
+                    axpy(
+                        ds,
+                        &keys[t * dh..(t + 1) * dh],
+                        &mut drow[i * 3 * c + h0..][..dh],
+                    );
                     // dk_j and bk_o += ds · q_i; dv_j and bv_o += p · g_i
                     axpy(ds, q, &mut drow[j * 3 * c + c + h0..][..dh]);
                     axpy(ds, q, &mut dbkv[o * 2 * c + h0..][..dh]);
@@ -446,7 +456,10 @@ unsafe fn backward_rows_avx512(s: &Inputs, g: &[f32], r0: usize, dqkv: &mut [f32
                 }
                 let dqp = d.add(i * 3 * c + h0);
                 for (l, v) in dq.iter().enumerate().take(lanes) {
-                    _mm512_storeu_ps(dqp.add(16 * l), _mm512_add_ps(*v, _mm512_loadu_ps(dqp.add(16 * l))));
+                    _mm512_storeu_ps(
+                        dqp.add(16 * l),
+                        _mm512_add_ps(*v, _mm512_loadu_ps(dqp.add(16 * l))),
+                    );
                 }
             }
         }
@@ -501,7 +514,9 @@ fn with_slices<R>(ts: &[&Tensor], f: impl FnOnce(&[&[f32]], &[Layout]) -> Result
     for (st, l) in &guards {
         match (&**st, l.contiguous_offsets()) {
             (candle_core::Storage::Cpu(CpuStorage::F32(v)), Some((a, b))) => slices.push(&v[a..b]),
-            _ => candle_core::bail!("banded attention backward: f32 contiguous CPU inputs expected"),
+            _ => {
+                candle_core::bail!("banded attention backward: f32 contiguous CPU inputs expected")
+            }
         }
         layouts.push((*l).clone());
     }
@@ -517,7 +532,13 @@ struct BandOp {
 
 impl BandOp {
     fn fwd(&self, ins: &[(&CpuStorage, &Layout)]) -> Result<(CpuStorage, Shape)> {
-        let d = Dims::of(ins[0].1, ins[1].1, ins.get(2).map(|x| x.1), self.heads, self.window)?;
+        let d = Dims::of(
+            ins[0].1,
+            ins[1].1,
+            ins.get(2).map(|x| x.1),
+            self.heads,
+            self.window,
+        )?;
         let s = Inputs {
             d,
             qkv: slice("qkv", ins[0].0, ins[0].1)?,
@@ -549,7 +570,10 @@ impl BandOp {
             };
             let g = v[args.len()];
             if g.len() != d.rows * d.n * d.c {
-                candle_core::bail!("banded attention backward: gradient {:?}", l[args.len()].dims())
+                candle_core::bail!(
+                    "banded attention backward: gradient {:?}",
+                    l[args.len()].dims()
+                )
             }
             let (a, b) = backward(&s, g);
             Ok((a, b, d))

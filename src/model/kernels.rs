@@ -421,7 +421,10 @@ impl CustomOp2 for SiluBwd {
         let mut dst = vec![0f32; x.len()];
         let d = 1024.min(dst.len()).max(1);
         rows_map(true, d, &mut dst, |r0, block| {
-            let (x, g) = (&x[r0 * d..r0 * d + block.len()], &g[r0 * d..r0 * d + block.len()]);
+            let (x, g) = (
+                &x[r0 * d..r0 * d + block.len()],
+                &g[r0 * d..r0 * d + block.len()],
+            );
             for ((o, &x), &g) in block.iter_mut().zip(x).zip(g) {
                 let s = 1.0 / (1.0 + (-x).exp());
                 *o = g * s * (1.0 + x * (1.0 - s));

@@ -3,9 +3,9 @@
 //! moments restart, which costs a few hundred steps of warm-up, not correctness).
 
 use super::batch::Rng;
+use crate::train::optim::AdamW;
 use anyhow::Context;
 use candle_core::{Device, Tensor};
-use crate::train::optim::AdamW;
 use candle_nn::{Optimizer, ParamsAdamW, VarMap};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};

@@ -94,7 +94,13 @@ fn strided_products_match_f32_in_every_layout() {
         return;
     }
     let mut rng = SeededRng::new(11);
-    for (m, k, n) in [(640, 256, 768), (768, 640, 256), (33, 48, 40), (70, 1, 50), (5, 300, 3)] {
+    for (m, k, n) in [
+        (640, 256, 768),
+        (768, 640, 256),
+        (33, 48, 40),
+        (70, 1, 50),
+        (5, 300, 3),
+    ] {
         let a = values(&mut rng, m * k);
         let b = values(&mut rng, k * n);
         // The same values stored row-major and transposed.
@@ -109,13 +115,33 @@ fn strided_products_match_f32_in_every_layout() {
             }
         }
         let layouts_a = [
-            Strided { v: &a, rs: k, cs: 1 },
-            Strided { v: &at, rs: 1, cs: m },
-            Strided { v: &spread, rs: 2, cs: 2 * m },
+            Strided {
+                v: &a,
+                rs: k,
+                cs: 1,
+            },
+            Strided {
+                v: &at,
+                rs: 1,
+                cs: m,
+            },
+            Strided {
+                v: &spread,
+                rs: 2,
+                cs: 2 * m,
+            },
         ];
         let layouts_b = [
-            Strided { v: &b, rs: n, cs: 1 },
-            Strided { v: &bt, rs: 1, cs: k },
+            Strided {
+                v: &b,
+                rs: n,
+                cs: 1,
+            },
+            Strided {
+                v: &bt,
+                rs: 1,
+                cs: k,
+            },
         ];
         for (ia, sa) in layouts_a.iter().enumerate() {
             for (ib, sb) in layouts_b.iter().enumerate() {

@@ -168,7 +168,14 @@ fn fused_banded_attention_matches_the_composed_ops() {
             for (name, v) in vm.data().lock().unwrap().iter() {
                 vars.push((name.clone(), v.clone()));
             }
-            let scale = |t: &Tensor| t.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            let scale = |t: &Tensor| {
+                t.abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            };
             // Each error is measured against the larger of its own scale and a thousandth of the
             // largest gradient; the key bias's gradient is zero but for rounding (a shift of every
             // key leaves the softmax as it is), so both must be that, not equal.
@@ -190,7 +197,10 @@ fn fused_banded_attention_matches_the_composed_ops() {
                     continue;
                 }
                 let e = max_abs(a, b) / scale(b).max(1e-3 * largest);
-                assert!(e < 1e-4, "{what}: {name} gradient differs by {e} of its scale");
+                assert!(
+                    e < 1e-4,
+                    "{what}: {name} gradient differs by {e} of its scale"
+                );
             }
         }
     }

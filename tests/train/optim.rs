@@ -22,7 +22,10 @@ fn vars(seed: u64) -> Vec<Var> {
 fn loss(vs: &[Var], ws: &[Tensor]) -> Tensor {
     let mut total = Tensor::zeros((), candle_core::DType::F32, &Device::Cpu).unwrap();
     for (v, w) in vs[..vs.len() - 1].iter().zip(ws) {
-        let term = (v.as_tensor().sqr().unwrap() * w).unwrap().sum_all().unwrap();
+        let term = (v.as_tensor().sqr().unwrap() * w)
+            .unwrap()
+            .sum_all()
+            .unwrap();
         total = (total + term).unwrap();
     }
     total
@@ -44,7 +47,9 @@ fn in_place_adamw_takes_candles_steps() {
         b.set_learning_rate(3e-3 / (1.0 + step as f64));
         let ws: Vec<Tensor> = ours
             .iter()
-            .map(|v| (Tensor::rand(0f32, 1., v.shape(), &Device::Cpu).unwrap() + step as f64).unwrap())
+            .map(|v| {
+                (Tensor::rand(0f32, 1., v.shape(), &Device::Cpu).unwrap() + step as f64).unwrap()
+            })
             .collect();
         a.step(&loss(&ours, &ws).backward().unwrap()).unwrap();
         b.step(&loss(&theirs, &ws).backward().unwrap()).unwrap();
@@ -53,11 +58,9 @@ fn in_place_adamw_takes_candles_steps() {
         let d = flexmogen::inference::max_abs_diff(o.as_tensor(), t.as_tensor()).unwrap();
         assert!(d < 1e-6, "parameter {i}: {d} from candle-nn's AdamW");
     }
-    let moved = flexmogen::inference::max_abs_diff(
-        ours[0].as_tensor(),
-        &vars(5)[0].as_tensor().clone(),
-    )
-    .unwrap();
+    let moved =
+        flexmogen::inference::max_abs_diff(ours[0].as_tensor(), &vars(5)[0].as_tensor().clone())
+            .unwrap();
     assert!(moved > 1e-3, "the large parameter moved by only {moved}");
     let after: Vec<f32> = ours[3].as_tensor().to_vec1().unwrap();
     assert_eq!(before, after, "a parameter without a gradient was changed");
