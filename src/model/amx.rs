@@ -630,7 +630,7 @@ unsafe fn convert_a_columns(
                     _mm512_setzero_ps(),
                     mask,
                     idx,
-                    base as *const f32,
+                    base,
                 );
                 let (h, l) = split16(x);
                 store16(h, hi.as_mut_ptr().add(r * kp + kk), cnt);
@@ -684,11 +684,11 @@ unsafe fn pack_tile(b: Strided, kk0: usize, nn0: usize, th: &mut [u32], tl: Opti
             (
                 _mm512_i32gather_ps::<4>(
                     idx,
-                    b.v.as_ptr().add(k0 * b.rs + nn0 * b.cs) as *const f32,
+                    b.v.as_ptr().add(k0 * b.rs + nn0 * b.cs),
                 ),
                 _mm512_i32gather_ps::<4>(
                     idx,
-                    b.v.as_ptr().add(k1 * b.rs + nn0 * b.cs) as *const f32,
+                    b.v.as_ptr().add(k1 * b.rs + nn0 * b.cs),
                 ),
             )
         };

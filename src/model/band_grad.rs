@@ -263,7 +263,7 @@ fn over_rows<R: Send>(
 
 /// Head widths the vector kernels take: whole vectors of 16, at most 8 of them kept in registers.
 fn vector_width(dh: usize) -> bool {
-    dh % 16 == 0 && dh <= 128
+    dh.is_multiple_of(16) && dh <= 128
 }
 
 /// Pointers into one batch row's effective keys or values: `kv + sam + b` per channel.
