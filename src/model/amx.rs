@@ -626,12 +626,7 @@ unsafe fn convert_a_columns(
             let mask = if cnt >= 16 { 0xffff } else { (1u16 << cnt) - 1 };
             for r in rb..(rb + 16).min(real) {
                 let base = a.v.as_ptr().add((r0 + r) * a.rs + kk * a.cs);
-                let x = _mm512_mask_i32gather_ps::<4>(
-                    _mm512_setzero_ps(),
-                    mask,
-                    idx,
-                    base,
-                );
+                let x = _mm512_mask_i32gather_ps::<4>(_mm512_setzero_ps(), mask, idx, base);
                 let (h, l) = split16(x);
                 store16(h, hi.as_mut_ptr().add(r * kp + kk), cnt);
                 if let Some(lo) = lo.as_deref_mut() {
@@ -682,14 +677,8 @@ unsafe fn pack_tile(b: Strided, kk0: usize, nn0: usize, th: &mut [u32], tl: Opti
             )
         } else {
             (
-                _mm512_i32gather_ps::<4>(
-                    idx,
-                    b.v.as_ptr().add(k0 * b.rs + nn0 * b.cs),
-                ),
-                _mm512_i32gather_ps::<4>(
-                    idx,
-                    b.v.as_ptr().add(k1 * b.rs + nn0 * b.cs),
-                ),
+                _mm512_i32gather_ps::<4>(idx, b.v.as_ptr().add(k0 * b.rs + nn0 * b.cs)),
+                _mm512_i32gather_ps::<4>(idx, b.v.as_ptr().add(k1 * b.rs + nn0 * b.cs)),
             )
         };
         let (h, l) = pairs16(x0, x1);

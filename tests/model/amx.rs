@@ -143,23 +143,29 @@ fn strided_products_match_f32_in_every_layout() {
                 cs: k,
             },
         ];
+        // The exact product and each output's scale Σ|a||b|, once per size (the debug suite runs
+        // this too).
+        let (mut exact, mut scale) = (vec![0f64; m * n], vec![0f64; m * n]);
+        for i in 0..m {
+            for t in 0..k {
+                let x = a[i * k + t] as f64;
+                for j in 0..n {
+                    let prod = x * b[t * n + j] as f64;
+                    exact[i * n + j] += prod;
+                    scale[i * n + j] += prod.abs();
+                }
+            }
+        }
         for (ia, sa) in layouts_a.iter().enumerate() {
             for (ib, sb) in layouts_b.iter().enumerate() {
                 for three in [true, false] {
                     let mut out = vec![f32::NAN; m * n];
                     amx::matmul_strided(m, n, k, *sa, *sb, three, &mut out);
-                    let mut worst = 0f64;
-                    for i in 0..m {
-                        for j in 0..n {
-                            let (mut exact, mut scale) = (0f64, 0f64);
-                            for t in 0..k {
-                                let prod = a[i * k + t] as f64 * b[t * n + j] as f64;
-                                exact += prod;
-                                scale += prod.abs();
-                            }
-                            worst = worst.max((out[i * n + j] as f64 - exact).abs() / scale);
-                        }
-                    }
+                    let worst = out
+                        .iter()
+                        .zip(exact.iter().zip(&scale))
+                        .map(|(o, (e, s))| (*o as f64 - e).abs() / s)
+                        .fold(0f64, f64::max);
                     // bf16 keeps 8 significant bits: each input within 2^-8, a product 2^-7.
                     let bound = if three { 3e-5 } else { 8e-3 };
                     assert!(
