@@ -31,6 +31,22 @@ fn contiguous3<'a>(what: &str, inputs: [(&'a CpuStorage, &Layout); 3]) -> Result
     }
 }
 
+/// A backward op's two inputs (a forward value and its gradient) as f32 slices of one size, or an
+/// error naming `what`.
+fn same_size_pair<'a>(
+    what: &str,
+    (s1, l1): (&'a CpuStorage, &Layout),
+    (s2, l2): (&'a CpuStorage, &Layout),
+) -> Result<(&'a [f32], &'a [f32])> {
+    let (Some(a), Some(b)) = (contiguous(s1, l1), contiguous(s2, l2)) else {
+        candle_core::bail!("{what}: f32 contiguous inputs expected")
+    };
+    if a.len() != b.len() {
+        candle_core::bail!("{what}: shape mismatch")
+    }
+    Ok((a, b))
+}
+
 /// Fills `dst` (rows of `d`) block by block: `f(first row, block)`, returning each block's result in
 /// order. With `parallel`, the blocks run on rayon's pool (training: its threads are otherwise idle
 /// between matrix products); sampling calls these from its own threads and runs them inline.
@@ -116,12 +132,7 @@ impl CustomOp2 for SoftmaxBwd {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (Some(y), Some(g)) = (contiguous(s1, l1), contiguous(s2, l2)) else {
-            candle_core::bail!("softmax backward: f32 contiguous inputs expected")
-        };
-        if y.len() != g.len() {
-            candle_core::bail!("softmax backward: shape mismatch")
-        }
+        let (y, g) = same_size_pair("softmax backward", (s1, l1), (s2, l2))?;
         let d = l1.dims().last().copied().unwrap_or(1).max(1);
         let mut dst = vec![0f32; y.len()];
         rows_map(self.parallel, d, &mut dst, |r0, block| {
@@ -410,12 +421,7 @@ impl CustomOp2 for SiluBwd {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (Some(x), Some(g)) = (contiguous(s1, l1), contiguous(s2, l2)) else {
-            candle_core::bail!("silu backward: f32 contiguous inputs expected")
-        };
-        if x.len() != g.len() {
-            candle_core::bail!("silu backward: shape mismatch")
-        }
+        let (x, g) = same_size_pair("silu backward", (s1, l1), (s2, l2))?;
         // σ(x) = silu(x) / x would lose x = 0; the vector kernel gives silu, so σ comes from
         // 1 / (1 + e^-x) computed here per block.
         let mut dst = vec![0f32; x.len()];
