@@ -422,18 +422,19 @@ impl CustomOp2 for SiluBwd {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (x, g) = same_size_pair("silu backward", (s1, l1), (s2, l2))?;
-        // σ(x) = silu(x) / x would lose x = 0; the vector kernel gives silu, so σ comes from
-        // 1 / (1 + e^-x) computed here per block.
         let mut dst = vec![0f32; x.len()];
         let d = 1024.min(dst.len()).max(1);
+        let avx512 = std::is_x86_feature_detected!("avx512f");
         rows_map(true, d, &mut dst, |r0, block| {
             let (x, g) = (
                 &x[r0 * d..r0 * d + block.len()],
                 &g[r0 * d..r0 * d + block.len()],
             );
-            for ((o, &x), &g) in block.iter_mut().zip(x).zip(g) {
-                let s = 1.0 / (1.0 + (-x).exp());
-                *o = g * s * (1.0 + x * (1.0 - s));
+            if avx512 {
+                // SAFETY: the feature was just detected.
+                unsafe { silu_grad_avx512(x, g, block) }
+            } else {
+                silu_grad(x, g, block)
             }
         });
         Ok((CpuStorage::F32(dst), l1.shape().clone()))
@@ -452,30 +453,67 @@ pub fn silu_in_place(v: &mut [f32]) {
     }
 }
 
-/// Sixteen lanes at a time: `e^-x` as `2^n · p(r)` (`vscalefps`), and the division as a
-/// reciprocal estimate plus one Newton step (a `vdivps` per vector was most of the cost).
+/// σ(x) of sixteen lanes: `e^-x` as `2^n · p(r)` (`vscalefps`), and the division as a reciprocal
+/// estimate plus one Newton step (a `vdivps` per vector was most of the cost).
+///
+/// # Safety
+/// The CPU has AVX-512 F.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn sigmoid16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let c = |x: f32| _mm512_set1_ps(x);
+    let t = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(c(0.0), x), c(-87.0)), c(88.0));
+    // Round to nearest (imm 8: nearest, exceptions suppressed).
+    let n = _mm512_roundscale_ps::<0x08>(_mm512_mul_ps(t, c(std::f32::consts::LOG2_E)));
+    let r = _mm512_fnmadd_ps(n, c(0.693_145_75), t);
+    let r = _mm512_fnmadd_ps(n, c(1.428_606_8e-6), r);
+    let mut p = c(1.0 / 720.0);
+    for k in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = _mm512_fmadd_ps(p, r, c(k));
+    }
+    let d = _mm512_add_ps(c(1.0), _mm512_scalef_ps(p, n));
+    let rc = _mm512_rcp14_ps(d);
+    _mm512_mul_ps(rc, _mm512_fnmadd_ps(d, rc, c(2.0)))
+}
+
+/// Sixteen lanes at a time, `x · σ(x)` ([`sigmoid16`]).
 #[target_feature(enable = "avx512f")]
 unsafe fn silu_avx512(v: &mut [f32]) {
     use std::arch::x86_64::*;
-    let c = |x: f32| _mm512_set1_ps(x);
     let mut chunks = v.chunks_exact_mut(16);
     for ch in &mut chunks {
         let x = _mm512_loadu_ps(ch.as_ptr());
-        let t = _mm512_min_ps(_mm512_max_ps(_mm512_sub_ps(c(0.0), x), c(-87.0)), c(88.0));
-        // Round to nearest (imm 8: nearest, exceptions suppressed).
-        let n = _mm512_roundscale_ps::<0x08>(_mm512_mul_ps(t, c(std::f32::consts::LOG2_E)));
-        let r = _mm512_fnmadd_ps(n, c(0.693_145_75), t);
-        let r = _mm512_fnmadd_ps(n, c(1.428_606_8e-6), r);
-        let mut p = c(1.0 / 720.0);
-        for k in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
-            p = _mm512_fmadd_ps(p, r, c(k));
-        }
-        let d = _mm512_add_ps(c(1.0), _mm512_scalef_ps(p, n));
-        let rc = _mm512_rcp14_ps(d);
-        let rc = _mm512_mul_ps(rc, _mm512_fnmadd_ps(d, rc, c(2.0)));
-        _mm512_storeu_ps(ch.as_mut_ptr(), _mm512_mul_ps(x, rc));
+        _mm512_storeu_ps(ch.as_mut_ptr(), _mm512_mul_ps(x, sigmoid16(x)));
     }
     silu_scalar(chunks.into_remainder())
+}
+
+/// SiLU's backward `o = g · σ(x) · (1 + x · (1 − σ(x)))` for one block.
+fn silu_grad(x: &[f32], g: &[f32], o: &mut [f32]) {
+    for ((o, &x), &g) in o.iter_mut().zip(x).zip(g) {
+        let s = 1.0 / (1.0 + (-x).exp());
+        *o = g * s * (1.0 + x * (1.0 - s));
+    }
+}
+
+/// [`silu_grad`] sixteen lanes at a time ([`sigmoid16`]).
+#[target_feature(enable = "avx512f")]
+unsafe fn silu_grad_avx512(x: &[f32], g: &[f32], o: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let one = _mm512_set1_ps(1.0);
+    let whole = o.len() / 16 * 16;
+    for i in (0..whole).step_by(16) {
+        let xv = _mm512_loadu_ps(x.as_ptr().add(i));
+        let s = sigmoid16(xv);
+        let t = _mm512_fmadd_ps(xv, _mm512_sub_ps(one, s), one);
+        let gv = _mm512_loadu_ps(g.as_ptr().add(i));
+        _mm512_storeu_ps(
+            o.as_mut_ptr().add(i),
+            _mm512_mul_ps(_mm512_mul_ps(gv, s), t),
+        );
+    }
+    silu_grad(&x[whole..], &g[whole..], &mut o[whole..])
 }
 
 fn silu_scalar(v: &mut [f32]) {
