@@ -925,7 +925,7 @@ static TRAINING: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(
 ///
 /// Why bf16 and not the ≈ f32 `bf16x3`: three products per product cost most of the tiles' gain
 /// (t2m step 166 against 152 ms, benches/README.md). One bf16 product moves a step's gradients by
-/// 1.4–2.9 % of their norm, as much as PyTorch's autocast moves its own (1.7–4.3 %), and
+/// 1.3–2.9 % of their norm, less than PyTorch's autocast moves its own (1.7–6.7 %), and
 /// `torch_train_reference.py` checks candle's bf16 step against that bound; the same training runs
 /// in f32 and bf16 products end at the same loss (benches/README.md, "Training precision").
 pub fn training_precision() -> Precision {
