@@ -2,6 +2,8 @@
 //! the number of element-wise threads does not change a training step's loss or any gradient, bit for
 //! bit, on the default-size networks (activations far above candle's 64 Ki-element parallel threshold).
 //! candle reads CANDLE_NUM_THREADS once per process, so the step runs in two child processes.
+//! The same step also checks training's matrix products on AMX tiles (`amx::use_for_all_products`,
+//! process-wide, so in child processes too) against gemm's.
 
 use candle_core::{DType, Device, Tensor, D};
 use candle_nn::{VarBuilder, VarMap};
@@ -11,6 +13,9 @@ use std::collections::HashMap;
 
 const CHILD: &str = "FLEXMOGEN_THREADS_CHILD_OUT";
 const NAME: &str = "elementwise_threads_do_not_change_a_training_step";
+/// The child's matrix-product precision (`f32`, `bf16x3`, `bf16`), installed as `flexmogen train` does.
+const PRODUCTS: &str = "FLEXMOGEN_THREADS_CHILD_PRODUCTS";
+const TILES: &str = "tile_products_keep_a_training_step_within_their_precision";
 
 fn rand(rng: &mut Rng, shape: &[usize], scale: f32) -> Tensor {
     let n: usize = shape.iter().product();
@@ -83,10 +88,98 @@ fn child(out: &str) {
     candle_core::safetensors::save(&all, out).unwrap();
 }
 
+/// [`child`] as a training command runs it: with `PRODUCTS` set, every product through the tiles
+/// at that precision, on the training pool.
+fn run_child(out: &str) {
+    match std::env::var(PRODUCTS) {
+        Ok(p) => {
+            let p = flexmogen::model::amx::Precision::parse(&p).expect("a precision");
+            flexmogen::model::amx::use_for_all_products(p);
+            flexmogen::on_training_threads(|| child(out)).unwrap();
+        }
+        Err(_) => child(out),
+    }
+}
+
+/// Runs test `name`'s child with `env` and reads back its loss and gradients.
+fn step_in_child(
+    name: &str,
+    dir: &std::path::Path,
+    tag: &str,
+    env: &[(&str, &str)],
+) -> HashMap<String, Tensor> {
+    let out = dir.join(format!("grads_{tag}.safetensors"));
+    let mut cmd = std::process::Command::new(std::env::current_exe().unwrap());
+    cmd.args([name, "--exact", "--nocapture"])
+        .env(CHILD, &out)
+        .env("RAYON_NUM_THREADS", "2");
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    assert!(cmd.status().unwrap().success(), "child {tag} failed");
+    candle_core::safetensors::load(&out, &Device::Cpu).unwrap()
+}
+
+#[test]
+fn tile_products_keep_a_training_step_within_their_precision() {
+    if let Ok(out) = std::env::var(CHILD) {
+        run_child(&out);
+        return;
+    }
+    if !flexmogen::model::amx::available() {
+        eprintln!("no AMX on this CPU: training's tile products not tested");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let gemm = step_in_child(TILES, dir.path(), "f32", &[(PRODUCTS, "f32")]);
+    let flat = |m: &HashMap<String, Tensor>| -> Vec<f32> {
+        let mut keys: Vec<_> = m.keys().filter(|k| *k != "loss").cloned().collect();
+        keys.sort();
+        keys.iter()
+            .flat_map(|k| m[k].flatten_all().unwrap().to_vec1::<f32>().unwrap())
+            .collect()
+    };
+    let reference = flat(&gemm);
+    let norm = reference.iter().map(|x| x * x).sum::<f32>().sqrt();
+    // bf16x3 is ≈ f32 (~16 bits per operand); one bf16 product keeps 8 bits, and moves a step's
+    // gradients by a few per cent, as PyTorch's autocast does (benches/README.md).
+    for (p, bound) in [("bf16x3", 1e-4), ("bf16", 0.05)] {
+        let tiles = step_in_child(TILES, dir.path(), p, &[(PRODUCTS, p)]);
+        assert_eq!(tiles.len(), gemm.len(), "{p}: not the same gradients");
+        let v = flat(&tiles);
+        let err = v
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f32>()
+            .sqrt()
+            / norm;
+        eprintln!("{p} products: gradients {err:.2e} (relative L2) from gemm's");
+        assert!(
+            err < bound,
+            "{p}: gradients {err} (relative L2) from gemm's"
+        );
+        let (la, lb) = (
+            tiles["loss"].to_scalar::<f32>().unwrap(),
+            gemm["loss"].to_scalar::<f32>().unwrap(),
+        );
+        assert!(
+            ((la - lb) / lb).abs() < bound,
+            "{p}: loss {la} against gemm's {lb}"
+        );
+        if p == "bf16" {
+            assert!(
+                err > 1e-5,
+                "bf16 products left the gradients as gemm's: not on the tiles?"
+            );
+        }
+    }
+}
+
 #[test]
 fn elementwise_threads_do_not_change_a_training_step() {
     if let Ok(out) = std::env::var(CHILD) {
-        child(&out);
+        run_child(&out);
         return;
     }
     let dir = tempfile::tempdir().unwrap();
