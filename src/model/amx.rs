@@ -135,10 +135,10 @@ pub struct Packed {
     kp: usize,
     np: usize,
     /// `[n block of 16][k block of 32]` tiles; tile row `r` holds, for each of its 16 columns `c`,
-    /// the pair `W[c][2r], W[c][2r + 1]` of its k block.
-    hi: Vec<u16>,
+    /// the pair `W[c][2r], W[c][2r + 1]` of its k block, as one u32 (what [`pack_b`] writes).
+    hi: Vec<u32>,
     /// The remainders `W − hi` (only for [`Precision::Bf16x3`]).
-    lo: Option<Vec<u16>>,
+    lo: Option<Vec<u32>>,
     /// Per 16-column block, a 16 × 16 tile whose every row is the bias (zeros without one): the
     /// accumulators' start.
     bias_tiles: Vec<f32>,
@@ -149,20 +149,20 @@ impl Packed {
     pub fn new(wt: &[f32], k: usize, n: usize, bias: Option<Vec<f32>>, split_lo: bool) -> Packed {
         assert_eq!(wt.len(), k * n, "weight size");
         let (kp, np) = (k.div_ceil(32) * 32, n.div_ceil(32) * 32);
-        let kbs = kp / 32;
-        let mut hi = vec![0u16; np * kp];
-        let mut lo = split_lo.then(|| vec![0u16; np * kp]);
-        for kk in 0..k {
-            for nn in 0..n {
-                let (h, l) = split(wt[kk * n + nn]);
-                let (nb, c) = (nn / 16, nn % 16);
-                let (kb, r, p) = (kk / 32, (kk % 32) / 2, kk % 2);
-                let i = (nb * kbs + kb) * TILE_U16 + r * 32 + c * 2 + p;
-                hi[i] = h;
-                if let Some(lo) = lo.as_mut() {
-                    lo[i] = l;
-                }
-            }
+        let pairs = np * kp / 2;
+        let mut hi = vec![0u32; pairs];
+        let mut lo = split_lo.then(|| vec![0u32; pairs]);
+        let b = Strided {
+            v: wt,
+            rs: n,
+            cs: 1,
+        };
+        let blocks = 0..np / 16;
+        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
+            // SAFETY: the features were just detected.
+            unsafe { pack_b(b, k, n, kp, blocks, &mut hi, lo.as_deref_mut(), 0) };
+        } else {
+            pack_b_impl(b, k, n, kp, blocks, &mut hi, lo.as_deref_mut(), 0, false);
         }
         let mut bias_tiles = vec![0f32; np * 16];
         if let Some(b) = &bias {
@@ -410,8 +410,12 @@ pub fn matmul(x: &[f32], m: usize, p: &Packed, three: bool, out: &mut [f32]) {
         // SAFETY: `available()` was asserted above.
         unsafe { convert_rows(x, m, p.k, kp, mp, ahi, three.then_some(&mut *alo)) };
         let b = Operand {
-            hi: &p.hi,
-            lo: if three { p.lo.as_deref() } else { None },
+            hi: as_u16(&p.hi),
+            lo: if three {
+                p.lo.as_deref().map(as_u16)
+            } else {
+                None
+            },
         };
         let a = Operand {
             hi: ahi,
@@ -698,8 +702,9 @@ fn pair(x0: f32, x1: f32) -> (u32, u32) {
 
 /// Column blocks `cols` (of 16) of `b` `(k, n)` packed into tiles as [`Packed::new`] packs a
 /// weight, as u32 pairs (one tile row = 16 pairs); `hi` (and `lo`) start at block `first` (the
-/// caller's share of the whole packing). Row-major and transposed `b` take loops over contiguous
-/// runs (compiled for AVX-512 by [`pack_b_avx512`]); other strides the element-wise path.
+/// caller's share of the whole packing). With `vector` (only from [`pack_b`], compiled for
+/// AVX-512), whole 32 × 16 blocks are loaded or gathered sixteen columns at a time; edge blocks, and
+/// everything without `vector`, take the element-wise path.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn pack_b_impl(
@@ -711,6 +716,7 @@ fn pack_b_impl(
     hi: &mut [u32],
     mut lo: Option<&mut [u32]>,
     first: usize,
+    vector: bool,
 ) {
     let kbs = kp / 32;
     const T: usize = TILE_U16 / 2; // u32 pairs per tile
@@ -723,8 +729,8 @@ fn pack_b_impl(
                 &mut hi[base..base + T],
                 lo.as_deref_mut().map(|l| &mut l[base..base + T]),
             );
-            if full_n && full_k && (b.cs == 1 || b.cs * 16 < i32::MAX as usize) {
-                // SAFETY: `pack_b_impl` runs only compiled for AVX-512 (`pack_b`), and the block
+            if vector && full_n && full_k && b.cs * 16 < i32::MAX as usize {
+                // SAFETY: `vector` comes only from `pack_b`, compiled for AVX-512, and the block
                 // is whole inside `b`.
                 unsafe { pack_tile(b, kb * 32, nb * 16, th, tl.as_deref_mut()) };
             } else {
@@ -767,7 +773,7 @@ unsafe fn pack_b(
     lo: Option<&mut [u32]>,
     first: usize,
 ) {
-    pack_b_impl(b, k, n, kp, cols, hi, lo, first)
+    pack_b_impl(b, k, n, kp, cols, hi, lo, first, true)
 }
 
 /// u32 pairs seen as the bf16 values a tile loads (u32's alignment covers u16's).
