@@ -69,9 +69,9 @@ impl Dims {
 }
 
 fn slice<'a>(what: &str, s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
-    match (s, l.contiguous_offsets()) {
-        (CpuStorage::F32(v), Some((a, b))) => Ok(&v[a..b]),
-        _ => candle_core::bail!("banded attention {what}: f32 contiguous input expected"),
+    match super::kernels::contiguous(s, l) {
+        Some(v) => Ok(v),
+        None => candle_core::bail!("banded attention {what}: f32 contiguous input expected"),
     }
 }
 
@@ -85,17 +85,28 @@ struct Inputs<'a> {
 }
 
 impl Inputs<'_> {
-    /// Effective key (`part` 0) or value (`part` 1) of head channels `h0..h0 + dh` of token `j` seen
-    /// from offset index `o`, written into `dst`.
+    /// Where the effective key (`part` 0) or value (`part` 1) of token `j` of row `r`, head channels
+    /// from `h0`, seen from offset index `o`, comes from: its offsets in `qkv`, `dkv` and `bkv`.
+    #[inline(always)]
+    fn offsets(&self, part: usize, r: usize, j: usize, o: usize, h0: usize) -> [usize; 3] {
+        let Dims { n, c, .. } = self.d;
+        [
+            (r * n + j) * 3 * c + (1 + part) * c + h0,
+            (r * n + j) * 2 * c + part * c + h0,
+            o * 2 * c + part * c + h0,
+        ]
+    }
+
+    /// The effective key or value ([`Self::offsets`]) `kv + sam + b`, written into `dst` (`dh`).
     #[inline(always)]
     fn effective(&self, part: usize, r: usize, j: usize, o: usize, h0: usize, dst: &mut [f32]) {
-        let Dims { n, c, dh, .. } = self.d;
-        let base = (r * n + j) * 3 * c + (1 + part) * c + h0;
-        let kv = &self.qkv[base..base + dh];
-        let b = &self.bkv[o * 2 * c + part * c + h0..][..dh];
+        let dh = self.d.dh;
+        let [kv, sam, b] = self.offsets(part, r, j, o, h0);
+        let kv = &self.qkv[kv..kv + dh];
+        let b = &self.bkv[b..b + dh];
         match self.dkv {
             Some(s) => {
-                let sb = &s[(r * n + j) * 2 * c + part * c + h0..][..dh];
+                let sb = &s[sam..sam + dh];
                 for (((d, a), b), s) in dst.iter_mut().zip(kv).zip(b).zip(sb) {
                     *d = a + s + b;
                 }
@@ -154,14 +165,19 @@ fn probabilities(s: &Inputs, r: usize, i: usize, h0: usize, p: &mut [f32], keys:
         p[t] = dot(q, key) * scale;
         max = max.max(p[t]);
     }
-    let cnt = hi + 1 - lo;
+    normalize(&mut p[..hi + 1 - lo], max);
+}
+
+/// Logits whose largest is `max` → softmax probabilities, in place.
+#[inline(always)]
+fn normalize(p: &mut [f32], max: f32) {
     let mut sum = 0f32;
-    for l in &mut p[..cnt] {
+    for l in p.iter_mut() {
         *l = (*l - max).exp();
         sum += *l;
     }
     let inv = 1.0 / sum;
-    for l in &mut p[..cnt] {
+    for l in p.iter_mut() {
         *l *= inv;
     }
 }
@@ -208,7 +224,6 @@ fn backward_rows(s: &Inputs, g: &[f32], r0: usize, dqkv: &mut [f32]) -> Vec<f32>
         for i in 0..n {
             let lo = i.saturating_sub(k);
             let hi = (i + k).min(n - 1);
-            let cnt = hi + 1 - lo;
             for h0 in (0..c).step_by(dh) {
                 probabilities(s, r, i, h0, &mut p, &mut keys);
                 let gi = &g[(r * n + i) * c + h0..][..dh];
@@ -234,7 +249,6 @@ fn backward_rows(s: &Inputs, g: &[f32], r0: usize, dqkv: &mut [f32]) -> Vec<f32>
                     axpy(p[t], gi, &mut drow[j * 3 * c + 2 * c + h0..][..dh]);
                     axpy(p[t], gi, &mut dbkv[o * 2 * c + c + h0..][..dh]);
                 }
-                debug_assert!(cnt <= w);
             }
         }
     }
@@ -294,16 +308,13 @@ impl Effective {
 }
 
 impl Inputs<'_> {
-    /// Pointers to the effective key (`part` 0) or value (`part` 1) of token `j` of row `r`, head
-    /// channels from `h0`, seen from offset index `o`.
+    /// Pointers to the effective key or value ([`Self::offsets`]), for the vector kernels.
     fn effective_ptrs(&self, part: usize, r: usize, j: usize, o: usize, h0: usize) -> Effective {
-        let Dims { n, c, .. } = self.d;
+        let [kv, sam, b] = self.offsets(part, r, j, o, h0);
         Effective {
-            kv: self.qkv[(r * n + j) * 3 * c + (1 + part) * c + h0..].as_ptr(),
-            sam: self
-                .dkv
-                .map(|s| s[(r * n + j) * 2 * c + part * c + h0..].as_ptr()),
-            b: self.bkv[o * 2 * c + part * c + h0..].as_ptr(),
+            kv: self.qkv[kv..].as_ptr(),
+            sam: self.dkv.map(|s| s[sam..].as_ptr()),
+            b: self.bkv[b..].as_ptr(),
         }
     }
 }
@@ -334,16 +345,7 @@ unsafe fn probabilities_avx512(s: &Inputs, r: usize, i: usize, h0: usize, p: &mu
         p[t] = _mm512_reduce_add_ps(acc) * scale;
         max = max.max(p[t]);
     }
-    let cnt = hi + 1 - lo;
-    let mut sum = 0f32;
-    for l in &mut p[..cnt] {
-        *l = (*l - max).exp();
-        sum += *l;
-    }
-    let inv = 1.0 / sum;
-    for l in &mut p[..cnt] {
-        *l *= inv;
-    }
+    normalize(&mut p[..hi + 1 - lo], max);
 }
 
 /// [`forward_rows`] with AVX-512 intrinsics (`vector_width(dh)`).
@@ -506,23 +508,6 @@ fn backward(s: &Inputs, g: &[f32]) -> (Vec<f32>, Vec<f32>) {
     (dqkv, dbkv)
 }
 
-/// Reads `ts` (f32, contiguous, on the CPU) and runs `f` on their slices.
-fn with_slices<R>(ts: &[&Tensor], f: impl FnOnce(&[&[f32]], &[Layout]) -> Result<R>) -> Result<R> {
-    let guards: Vec<_> = ts.iter().map(|t| t.storage_and_layout()).collect();
-    let mut slices = Vec::with_capacity(ts.len());
-    let mut layouts = Vec::with_capacity(ts.len());
-    for (st, l) in &guards {
-        match (&**st, l.contiguous_offsets()) {
-            (candle_core::Storage::Cpu(CpuStorage::F32(v)), Some((a, b))) => slices.push(&v[a..b]),
-            _ => {
-                candle_core::bail!("banded attention backward: f32 contiguous CPU inputs expected")
-            }
-        }
-        layouts.push((*l).clone());
-    }
-    f(&slices, &layouts)
-}
-
 /// The op over `(qkv, bkv)` (no SAM biases) or `(qkv, bkv, dkv)`.
 #[derive(Clone, Copy)]
 struct BandOp {
@@ -559,7 +544,8 @@ impl BandOp {
         let grad = grad.contiguous()?;
         let mut all: Vec<&Tensor> = args.to_vec();
         all.push(&grad);
-        let (dqkv, dbkv, d) = with_slices(&all, |v, l| {
+        let what = "banded attention backward";
+        let (dqkv, dbkv, d) = super::kernels::with_f32_slices(what, &all, |v, l| {
             let dkv_l = (args.len() == 3).then(|| &l[2]);
             let d = Dims::of(&l[0], &l[1], dkv_l, self.heads, self.window)?;
             let s = Inputs {
@@ -655,7 +641,7 @@ pub fn banded_attention(
     heads: usize,
     window: usize,
 ) -> Option<Result<Tensor>> {
-    let fits = |t: &Tensor| t.device().is_cpu() && t.dtype() == candle_core::DType::F32;
+    let fits = super::kernels::fits_train;
     if !(fits(qkv) && fits(bkv) && dkv.is_none_or(fits)) {
         return None;
     }

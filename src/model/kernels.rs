@@ -15,7 +15,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> Option<&'a [f32]> {
+pub(super) fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> Option<&'a [f32]> {
     match (s, l.contiguous_offsets()) {
         (CpuStorage::F32(v), Some((a, b))) => Some(&v[a..b]),
         _ => None,
@@ -332,7 +332,7 @@ pub(crate) fn layer_norm(x: &Tensor, w: &Tensor, b: &Tensor, eps: f32) -> Option
 }
 
 /// Whether `t` can take the differentiable kernels: f32 on the CPU (any layout; made contiguous).
-fn fits_train(t: &Tensor) -> bool {
+pub(super) fn fits_train(t: &Tensor) -> bool {
     t.device().is_cpu() && t.dtype() == candle_core::DType::F32
 }
 
@@ -565,8 +565,7 @@ pub(crate) fn banded_attention(
             bv.dims()
         )
         }
-        // Read guards on each input's storage for the duration of the pass.
-        let guards: Vec<_> = [
+        let inputs: Vec<&Tensor> = [
             Some(qkv),
             Some(bk),
             Some(bv),
@@ -575,39 +574,50 @@ pub(crate) fn banded_attention(
         ]
         .into_iter()
         .flatten()
-        .map(|t| t.storage_and_layout())
         .collect();
-        let slices: Vec<&[f32]> = guards
-            .iter()
-            .map(|(st, l)| match (&**st, l.contiguous_offsets()) {
-                (candle_core::Storage::Cpu(CpuStorage::F32(v)), Some((a, z))) => Ok(&v[a..z]),
-                _ => Err(candle_core::Error::Msg(
-                    "banded attention: f32 contiguous CPU inputs expected".into(),
-                )),
-            })
-            .collect::<Result<_>>()?;
-        let band = Band {
-            n,
-            c,
-            dh: c / heads.max(1),
-            window,
-            qkv: slices[0],
-            bk: slices[1],
-            bv: slices[2],
-            dk: slices.get(3).copied(),
-            dv: slices.get(4).copied(),
-        };
-        let mut out = vec![0f32; b * n * c];
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the feature was just detected.
-            unsafe { band_rows_avx512(&band, &mut out) }
-        } else {
-            band_rows(&band, &mut out)
-        }
-        drop(slices);
-        drop(guards);
+        let out = with_f32_slices("banded attention", &inputs, |slices, _| {
+            let band = Band {
+                n,
+                c,
+                dh: c / heads.max(1),
+                window,
+                qkv: slices[0],
+                bk: slices[1],
+                bv: slices[2],
+                dk: slices.get(3).copied(),
+                dv: slices.get(4).copied(),
+            };
+            let mut out = vec![0f32; b * n * c];
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the feature was just detected.
+                unsafe { band_rows_avx512(&band, &mut out) }
+            } else {
+                band_rows(&band, &mut out)
+            }
+            Ok(out)
+        })?;
         Tensor::from_vec(out, (b, n, c), qkv.device())
     })())
+}
+
+/// Runs `f` on the f32 contents (and layouts) of `ts`, each contiguous on the CPU, holding their
+/// storages' read guards for as long as it runs; an error naming `what` otherwise.
+pub(super) fn with_f32_slices<R>(
+    what: &str,
+    ts: &[&Tensor],
+    f: impl FnOnce(&[&[f32]], &[Layout]) -> Result<R>,
+) -> Result<R> {
+    let guards: Vec<_> = ts.iter().map(|t| t.storage_and_layout()).collect();
+    let mut slices = Vec::with_capacity(ts.len());
+    let mut layouts = Vec::with_capacity(ts.len());
+    for (st, l) in &guards {
+        match (&**st, l.contiguous_offsets()) {
+            (candle_core::Storage::Cpu(CpuStorage::F32(v)), Some((a, b))) => slices.push(&v[a..b]),
+            _ => candle_core::bail!("{what}: f32 contiguous CPU inputs expected"),
+        }
+        layouts.push((*l).clone());
+    }
+    f(&slices, &layouts)
 }
 
 struct Band<'a> {
