@@ -868,22 +868,18 @@ pub fn matmul_strided(
     let blocks = np / 16;
     let threads = rayon::current_num_threads().max(1);
     let chunk = blocks.div_ceil(threads).max(1);
-    if three {
-        bhi.par_chunks_mut(chunk * per)
-            .zip(blo.par_chunks_mut(chunk * per))
-            .enumerate()
-            .for_each(|(i, (h, l))| {
-                let nb0 = i * chunk;
-                unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, Some(l), nb0) };
-            });
+    let lo_chunks: Vec<Option<&mut [u32]>> = if three {
+        blo.chunks_mut(chunk * per).map(Some).collect()
     } else {
-        bhi.par_chunks_mut(chunk * per)
-            .enumerate()
-            .for_each(|(i, h)| {
-                let nb0 = i * chunk;
-                unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, None, nb0) };
-            });
-    }
+        bhi.chunks(chunk * per).map(|_| None).collect()
+    };
+    bhi.par_chunks_mut(chunk * per)
+        .zip(lo_chunks)
+        .enumerate()
+        .for_each(|(i, (h, l))| {
+            let nb0 = i * chunk;
+            unsafe { pack_b(b, k, n, kp, nb0..(nb0 + chunk).min(blocks), h, l, nb0) };
+        });
     let bop = Operand {
         hi: as_u16(&bhi),
         lo: three.then_some(as_u16(&blo)),
@@ -966,10 +962,10 @@ pub fn all_products_precision() -> Precision {
 }
 
 fn training_hook(p: &mut candle_core::cpu_backend::F32MatMul) -> bool {
-    let three = match TRAINING.load(std::sync::atomic::Ordering::Relaxed) {
-        1 => true,
-        2 => false,
-        _ => return false,
+    let three = match all_products_precision() {
+        Precision::Bf16x3 => true,
+        Precision::Bf16 => false,
+        Precision::F32 => return false,
     };
     if p.m * p.n * p.k < TRAINING_MIN_WORK {
         return false;

@@ -300,7 +300,9 @@ pub(crate) fn banded_heads(
         }
     }
     if !plan.key_masked && super::kernels::fused_training() {
-        let y = stacked_qkv(q, k, v, x)?;
+        // One product of three times the width instead of three (differentiable: the stacked
+        // weight is built per call, a small copy).
+        let y = stack_qkv(q, k, v)?.forward(x)?;
         let bkv = Tensor::cat(&[&bk, &bv], 1)?;
         let dkv = match sam {
             Some(s) => Some(Tensor::cat(&[s.dk, s.dv], 2)?),
@@ -311,17 +313,6 @@ pub(crate) fn banded_heads(
         }
     }
     banded_composed([q, k, v], &bk, &bv, h, x, plan, sam)
-}
-
-/// `x · [W_q | W_k | W_v]ᵀ + [b_q | b_k | b_v]`, `(B, N, 3c)`: one product of three times the
-/// width instead of three (differentiable; the stacked weight is built per call, a small copy).
-fn stacked_qkv(q: &Dense, k: &Dense, v: &Dense, x: &Tensor) -> Result<Tensor> {
-    let w = Tensor::cat(&[q.weight(), k.weight(), v.weight()], 0)?;
-    let b = match (q.bias(), k.bias(), v.bias()) {
-        (Some(a), Some(b), Some(c)) => Some(Tensor::cat(&[a, b, c], 0)?),
-        _ => None,
-    };
-    candle_nn::Linear::new(w, b).forward(x)
 }
 
 /// The band as blocked, skewed tensor ops: key-masked batches, other devices, `FLEXMOGEN_FUSED=0`,
