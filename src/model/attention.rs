@@ -299,7 +299,7 @@ pub(crate) fn banded_heads(
             return out;
         }
     }
-    if !plan.key_masked && super::kernels::fused_training() {
+    if !plan.key_masked && super::kernels::fused_training() && super::kernels::fits_train(x) {
         // One product of three times the width instead of three (differentiable: the stacked
         // weight is built per call, a small copy).
         let y = stack_qkv(q, k, v)?.forward(x)?;
