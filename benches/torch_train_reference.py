@@ -108,10 +108,19 @@ class Nets:
         return self.lin(torch.cat([a, z], -1), name + ".proj")
 
     def up(self, x, name):
-        b, l, _ = x.shape
-        xp = F.pad(x, (0, 0, 1, 1))
-        win = torch.cat([xp[:, 0:l], xp[:, 1:l + 1], xp[:, 2:l + 2]], -1)
-        y = self.lin(win, name + ".proj")
+        def windows(h):
+            n = h.shape[1]
+            hp = F.pad(h, (0, 0, 1, 1))
+            return torch.cat([hp[:, 0:n], hp[:, 1:n + 1], hp[:, 2:n + 2]], -1)
+
+        b, l, c = x.shape
+        if self.cfg["vae"].get("upsample", "sub_pixel") == "linear":
+            # Linear interpolation at i -/+ 1/4 (ends repeated), then a kernel-3 convolution.
+            prev = torch.cat([x[:, :1], x[:, :-1]], 1)
+            nxt = torch.cat([x[:, 1:], x[:, -1:]], 1)
+            h = torch.stack([0.75 * x + 0.25 * prev, 0.75 * x + 0.25 * nxt], 2).reshape(b, 2 * l, c)
+            return self.lin(windows(h), name + ".proj")
+        y = self.lin(windows(x), name + ".proj")
         return y.reshape(b, 2 * l, y.shape[-1] // 2)
 
     def vae_encode(self, x):

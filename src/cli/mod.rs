@@ -265,10 +265,35 @@ pub struct TrainArgs {
     /// vae: weight of the foot velocity and contact terms (recipe default 0.1; 0 turns them off).
     #[arg(long)]
     pub foot_loss: Option<f64>,
+    /// vae: weights of the whole-body joint position, velocity and acceleration terms through forward
+    /// kinematics, as P,V,A (recipe default 0.01,0.1,0.5; 0,0,0 turns them off).
+    #[arg(long, value_name = "P,V,A")]
+    pub kinematic_loss: Option<String>,
     /// style, sam: share of windows put in a made manner (`train::augment`); SAM puts the row's
     /// style references in the same manner (recipe default 0).
     #[arg(long)]
     pub manner_aug: Option<f32>,
+}
+
+/// `--kinematic-loss P,V,A`.
+fn parse_kinematic_weights(s: &str) -> anyhow::Result<flexmogen::train::foot_loss::KinematicWeights> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("--kinematic-loss '{s}': {e} (expected P,V,A)"))?;
+    match v[..] {
+        [position, velocity, acceleration]
+            if v.iter().all(|w| w.is_finite() && *w >= 0.0) =>
+        {
+            Ok(flexmogen::train::foot_loss::KinematicWeights {
+                position,
+                velocity,
+                acceleration,
+            })
+        }
+        _ => anyhow::bail!("--kinematic-loss '{s}': expected three weights ≥ 0 as P,V,A"),
+    }
 }
 
 /// `flexmogen train STAGE`.
@@ -297,6 +322,10 @@ fn train_on_this_thread(a: TrainArgs) -> anyhow::Result<()> {
                 pair_prob: a.pair_prob.unwrap_or(d.pair_prob),
                 pair_same_content: a.pair_same_content.unwrap_or(d.pair_same_content),
                 vae_foot: a.foot_loss.unwrap_or(d.vae_foot),
+                vae_kinematic: match &a.kinematic_loss {
+                    Some(s) => parse_kinematic_weights(s)?,
+                    None => d.vae_kinematic,
+                },
                 manner_aug: a.manner_aug.unwrap_or(d.manner_aug),
                 ..d
             }

@@ -36,6 +36,24 @@ pub struct VaeConfig {
     /// Width of the relative position vectors p_{j−i}.
     pub pos_dim: usize,
     pub mlp_ratio: usize,
+    /// How the decoder doubles its rate. Absent in configs written before the choice existed, which
+    /// were all sub-pixel.
+    #[serde(default)]
+    pub upsample: Upsample,
+}
+
+/// The decoder's ×2 up-sampling.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Upsample {
+    /// Each input position emits two outputs through two different weight sets (kernel 3). Even and
+    /// odd frames come from different weights, so a briefly trained decoder alternates frame to frame
+    /// (jitter at 15 Hz).
+    #[default]
+    SubPixel,
+    /// Linear interpolation to the doubled rate, then one kernel-3 convolution at that rate: every
+    /// output frame is made by the same weights, so no period-2 pattern is built in.
+    Linear,
 }
 
 /// Per-part style VAE and the style decoder used to train it.
@@ -99,6 +117,7 @@ impl ModelConfig {
                 window: 8,
                 pos_dim: 32,
                 mlp_ratio: 4,
+                upsample: Upsample::Linear,
             },
             style: StyleConfig {
                 part_width: 64,
@@ -139,6 +158,7 @@ impl ModelConfig {
                 window: 2,
                 pos_dim: 4,
                 mlp_ratio: 2,
+                upsample: Upsample::Linear,
             },
             style: StyleConfig {
                 part_width: 8,

@@ -6,15 +6,17 @@
 //! no global context, paper §Temporal attention).
 //!
 //! The convolutions are written as gathers + one matrix product each, so they need no layout changes:
-//! the stride-2 down-sampling is exactly a kernel-4, stride-2, padding-1 `Conv1d`; the ×2 up-sampling is
-//! a kernel-3 sub-pixel convolution (each input position emits two outputs from itself and its two
-//! neighbours), which contains the kernel-4, stride-2, padding-1 `ConvTranspose1d` as a special case.
+//! the stride-2 down-sampling is exactly a kernel-4, stride-2, padding-1 `Conv1d`. The ×2 up-sampling
+//! is, by config ([`Upsample`]), linear interpolation followed by a kernel-3 convolution at the doubled
+//! rate (the default: one set of weights for every output frame, so nothing alternates frame to frame),
+//! or the older kernel-3 sub-pixel convolution (each input position emits two outputs through two weight
+//! sets), which contains the kernel-4, stride-2, padding-1 `ConvTranspose1d` as a special case.
 //!
 //! Sequences must have a multiple of 4 frames; [`pad_frames`] repeats the last frame to get there and
 //! callers trim the decoded motion back.
 
 use super::attention::{layer_norm, BandPlan, Block, LayerNorm};
-use super::config::ModelConfig;
+use super::config::{ModelConfig, Upsample};
 use candle_core::{Module, Result, Tensor, D};
 use candle_nn::{Linear, VarBuilder};
 
@@ -43,39 +45,72 @@ impl Module for Down2 {
     }
 }
 
-/// ×2 sub-pixel up-sampling, kernel 3: `(B, L, C) → (B, 2L, C')`.
+/// ×2 temporal up-sampling, `(B, L, C) → (B, 2L, C')`, by [`Upsample`]: sub-pixel (kernel 3, two
+/// weight sets) or linear interpolation followed by a kernel-3 convolution at the doubled rate.
 #[derive(Clone, Debug)]
 pub struct Up2 {
     pub proj: Linear,
     pub c_out: usize,
+    pub kind: Upsample,
 }
 
 impl Up2 {
-    pub fn new(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(c_in: usize, c_out: usize, kind: Upsample, vb: VarBuilder) -> Result<Self> {
+        let outputs = match kind {
+            Upsample::SubPixel => 2 * c_out,
+            Upsample::Linear => c_out,
+        };
         Ok(Self {
-            proj: candle_nn::linear(3 * c_in, 2 * c_out, vb.pp("proj"))?,
+            proj: candle_nn::linear(3 * c_in, outputs, vb.pp("proj"))?,
             c_out,
+            kind,
         })
     }
+}
+
+/// Kernel-3 windows `(B, L, 3C)` of a `(B, L, C)` sequence, zero-padded at both ends.
+fn windows3(x: &Tensor) -> Result<Tensor> {
+    let l = x.dim(1)?;
+    let xp = x.pad_with_zeros(1, 1, 1)?;
+    Tensor::cat(
+        &[
+            xp.narrow(1, 0, l)?,
+            xp.narrow(1, 1, l)?,
+            xp.narrow(1, 2, l)?,
+        ],
+        D::Minus1,
+    )?
+    // candle concatenates along the last dimension through transposes, so the windows are strided:
+    // made contiguous, the projection is one (B·L, 3C) product, and its weight gradient one product
+    // too instead of B of them summed (a fifth of the VAE's training step).
+    .contiguous()
+}
+
+/// Linear interpolation to twice the rate, samples at i ∓ ¼ (the ends repeat their frame):
+/// `out[2i] = ¾ x[i] + ¼ x[i−1]`, `out[2i+1] = ¾ x[i] + ¼ x[i+1]`.
+pub fn interpolate2(x: &Tensor) -> Result<Tensor> {
+    let (b, l, c) = x.dims3()?;
+    if l == 1 {
+        return Tensor::cat(&[x, x], 1);
+    }
+    let prev = Tensor::cat(&[x.narrow(1, 0, 1)?, x.narrow(1, 0, l - 1)?], 1)?;
+    let next = Tensor::cat(&[x.narrow(1, 1, l - 1)?, x.narrow(1, l - 1, 1)?], 1)?;
+    let centre = (x * 0.75)?;
+    let even = (&centre + (prev * 0.25)?)?;
+    let odd = (&centre + (next * 0.25)?)?;
+    Tensor::stack(&[even, odd], 2)?.reshape((b, 2 * l, c))
 }
 
 impl Module for Up2 {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, l, _) = x.dims3()?;
-        let xp = x.pad_with_zeros(1, 1, 1)?;
-        let win = Tensor::cat(
-            &[
-                xp.narrow(1, 0, l)?,
-                xp.narrow(1, 1, l)?,
-                xp.narrow(1, 2, l)?,
-            ],
-            D::Minus1,
-        )?
-        // candle concatenates along the last dimension through transposes, so `win` is strided:
-        // made contiguous, the projection is one (B·L, 3C) product, and its weight gradient one
-        // product too instead of B of them summed (a fifth of the VAE's training step).
-        .contiguous()?;
-        self.proj.forward(&win)?.reshape((b, 2 * l, self.c_out))
+        match self.kind {
+            Upsample::SubPixel => self
+                .proj
+                .forward(&windows3(x)?)?
+                .reshape((b, 2 * l, self.c_out)),
+            Upsample::Linear => self.proj.forward(&windows3(&interpolate2(x)?)?),
+        }
     }
 }
 
@@ -109,7 +144,7 @@ impl MotionVae {
         for i in 0..2 {
             enc_blocks.push(block(vb.pp(format!("enc.blocks.{i}")))?);
             downs.push(Down2::new(w, w, vb.pp(format!("enc.down.{i}")))?);
-            ups.push(Up2::new(w, w, vb.pp(format!("dec.up.{i}")))?);
+            ups.push(Up2::new(w, w, c.upsample, vb.pp(format!("dec.up.{i}")))?);
             dec_blocks.push(block(vb.pp(format!("dec.blocks.{i}")))?);
         }
         Ok(Self {

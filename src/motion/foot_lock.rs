@@ -36,12 +36,26 @@ pub struct FootLockOptions {
     pub grounded_max_speed: f32,
     /// Largest horizontal shift of a pinned foot (cm).
     pub max_shift: f32,
-    /// Frames over which the shift fades to zero after lift-off.
+    /// Frames over which the shift fades to zero after lift-off (smoothstep, so the foot leaves the
+    /// pin without a kink in its path).
     pub release_frames: usize,
+    /// Frames over which a new pin takes hold (smoothstep from the foot's own path to the pin): a foot
+    /// stopped dead in one frame is a jerk spike.
+    pub ramp_in_frames: usize,
+    /// Hysteresis: once planted, a foot stays planted while slower than this (cm per frame) ...
+    pub stay_max_speed: f32,
+    /// ... and no higher than the contact heights plus this (cm), so a foot hovering at the threshold
+    /// is not pinned and released on alternate frames.
+    pub stay_height_margin: f32,
+    /// Contacts shorter than this (frames) are dropped: a one- or two-frame pin only makes a flicker.
+    pub min_contact_frames: usize,
     /// Contact gaps this short (frames) are closed, so one noisy frame does not re-pin the foot.
     pub fill_gaps: usize,
     /// Correct the root trajectory from the planted feet before pinning them.
     pub correct_root: bool,
+    /// Standard deviation (frames) of the Gaussian low-pass on the root's per-frame correction: the
+    /// correction switches with the stance feet, and unfiltered it shakes the whole body.
+    pub root_smoothing: f32,
 }
 
 impl Default for FootLockOptions {
@@ -52,8 +66,13 @@ impl Default for FootLockOptions {
             grounded_max_speed: 6.0,
             max_shift: 25.0,
             release_frames: 8,
+            ramp_in_frames: 3,
+            stay_max_speed: 8.0,
+            stay_height_margin: 3.0,
+            min_contact_frames: 3,
             fill_gaps: 2,
             correct_root: true,
+            root_smoothing: 2.0,
         }
     }
 }
@@ -153,27 +172,37 @@ pub fn lock_feet(
     for (side, leg) in LEGS.iter().enumerate() {
         let other = &LEGS[1 - side];
         let (mut pin, mut follow) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        let mut was_on = false;
         for (f, pose) in poses.iter().enumerate() {
             let by_channel = contacts
                 .get(f)
                 .is_some_and(|c| c[side] > o.contact_threshold);
             let p = pose.positions[leg.toe];
+            let ankle = pose.positions[leg.foot].y;
             let speed = toe_speed(f, leg);
-            let low = p.y < CONTACT_MAX_HEIGHT_TOE
-                || pose.positions[leg.foot].y < CONTACT_MAX_HEIGHT_ANKLE;
-            let on = speed < o.grounded_max_speed
+            let low = p.y < CONTACT_MAX_HEIGHT_TOE || ankle < CONTACT_MAX_HEIGHT_ANKLE;
+            let enter = speed < o.grounded_max_speed
                 && ((by_channel && low) || p.y < o.grounded_toe_height);
+            // Hysteresis: a planted foot is released only when it clearly moves or lifts.
+            let stay = was_on
+                && speed < o.stay_max_speed
+                && (p.y < CONTACT_MAX_HEIGHT_TOE + o.stay_height_margin
+                    || ankle < CONTACT_MAX_HEIGHT_ANKLE + o.stay_height_margin);
+            let on = enter || stay;
+            was_on = on;
             let slower = speed < CONTACT_MAX_SPEED || speed <= toe_speed(f, other) + 1.0;
             pin.push(on);
             follow.push(on && slower);
         }
         fill_short_gaps(&mut pin, o.fill_gaps);
         fill_short_gaps(&mut follow, o.fill_gaps);
+        drop_short_runs(&mut pin, o.min_contact_frames);
+        drop_short_runs(&mut follow, o.min_contact_frames);
         planted.push(pin);
         stance.push(follow);
     }
     report.root_offset = if o.correct_root {
-        correct_root(motion, &poses, &stance)
+        correct_root(motion, &poses, &stance, o.root_smoothing)
     } else {
         vec![Vec3::ZERO; n]
     };
@@ -208,9 +237,14 @@ pub fn lock_feet(
 /// horizontal slide is taken off the root's step), and returns the offset applied on every frame. A
 /// decoded root that travels faster or slower than its legs step is most of the skating; fixing it
 /// here leaves the leg IK only small residual shifts.
-fn correct_root(motion: &mut Motion, poses: &[WorldPose], planted: &[Vec<bool>]) -> Vec<Vec3> {
+fn correct_root(
+    motion: &mut Motion,
+    poses: &[WorldPose],
+    planted: &[Vec<bool>],
+    smoothing: f32,
+) -> Vec<Vec3> {
     let n = motion.num_frames();
-    let mut offsets = vec![Vec3::ZERO; n];
+    let mut steps = vec![Vec3::ZERO; n];
     for f in 0..n.saturating_sub(1) {
         let mut slide = Vec3::ZERO;
         let mut count = 0;
@@ -234,12 +268,69 @@ fn correct_root(motion: &mut Motion, poses: &[WorldPose], planted: &[Vec<bool>])
         } else {
             Vec3::ZERO
         };
-        offsets[f + 1] = offsets[f] + step;
+        steps[f + 1] = step;
+    }
+    let steps = gaussian_smooth(&steps, smoothing);
+    let mut offsets = vec![Vec3::ZERO; n];
+    for f in 1..n {
+        offsets[f] = offsets[f - 1] + steps[f];
     }
     for (f, off) in offsets.iter().enumerate() {
         motion.translations_mut(f)[rig::HIPS] += *off;
     }
     offsets
+}
+
+/// `v` through a Gaussian of standard deviation `sigma` frames (the ends renormalized, so a constant
+/// stays constant); `sigma` ≤ 0 returns it unchanged.
+fn gaussian_smooth(v: &[Vec3], sigma: f32) -> Vec<Vec3> {
+    if sigma <= 0.0 || v.len() < 2 {
+        return v.to_vec();
+    }
+    let r = (3.0 * sigma).ceil() as isize;
+    let w: Vec<f32> = (-r..=r)
+        .map(|k| (-0.5 * (k as f32 / sigma).powi(2)).exp())
+        .collect();
+    let n = v.len() as isize;
+    (0..n)
+        .map(|i| {
+            let (mut acc, mut sum) = (Vec3::ZERO, 0f32);
+            for k in -r..=r {
+                let j = i + k;
+                if (0..n).contains(&j) {
+                    let wk = w[(k + r) as usize];
+                    acc += v[j as usize] * wk;
+                    sum += wk;
+                }
+            }
+            acc / sum
+        })
+        .collect()
+}
+
+/// Clears runs of planted frames shorter than `min`.
+fn drop_short_runs(planted: &mut [bool], min: usize) {
+    let n = planted.len();
+    let mut f = 0;
+    while f < n {
+        if !planted[f] {
+            f += 1;
+            continue;
+        }
+        let start = f;
+        while f < n && planted[f] {
+            f += 1;
+        }
+        if f - start < min {
+            planted[start..f].iter_mut().for_each(|p| *p = false);
+        }
+    }
+}
+
+/// 3t² − 2t³ on [0, 1]: starts and ends with zero slope.
+fn smoothstep(t: f32) -> f32 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
 }
 
 /// Sets `planted` on runs of at most `max` unplanted frames between two planted ones.
@@ -261,7 +352,12 @@ fn fill_short_gaps(planted: &mut [bool], max: usize) {
     }
 }
 
-/// The horizontal shift of the foot on every frame: toward the pin while planted, fading after.
+/// The horizontal shift of the foot on every frame: toward the pin while planted, fading after. At
+/// touch-down the shown foot starts where it is (possibly still shifted), so nothing jumps, and keeps a
+/// share of its own motion that falls to zero along a smoothstep over
+/// [`FootLockOptions::ramp_in_frames`]: it slows to a stop instead of stopping dead, and the pin is
+/// where it stops. After lift-off the shift fades along a smoothstep over
+/// [`FootLockOptions::release_frames`].
 fn pin_shifts(
     planted: &[bool],
     toe_xz: impl Fn(usize) -> Vec2,
@@ -269,34 +365,53 @@ fn pin_shifts(
     report: &mut FootLockReport,
 ) -> Vec<Vec2> {
     let mut out = vec![Vec2::ZERO; planted.len()];
-    let mut pin: Option<Vec2> = None;
+    // Where the planted foot is shown, and for how many frames it has been planted.
+    let mut shown: Option<Vec2> = None;
+    let mut since_pin = 0usize;
     let mut prev = Vec2::ZERO;
+    let mut prev_here = Vec2::ZERO;
     let mut released_from = Vec2::ZERO;
-    let mut since_release = 0usize;
+    let mut since_release: Option<usize> = None;
     for (f, &on) in planted.iter().enumerate() {
         let here = toe_xz(f);
         let shift = if on {
-            // A new pin starts where the (possibly still shifted) foot is now, so nothing jumps.
-            let p = *pin.get_or_insert(here + prev);
-            let mut s = p - here;
+            let at = match shown {
+                None => {
+                    since_pin = 0;
+                    here + prev
+                }
+                Some(at) => {
+                    since_pin += 1;
+                    let keep =
+                        1.0 - smoothstep(since_pin as f32 / o.ramp_in_frames.max(1) as f32);
+                    at + (here - prev_here) * keep
+                }
+            };
+            let mut s = at - here;
             if s.length() > o.max_shift {
                 s = s.normalize() * o.max_shift;
-                pin = Some(here + s);
                 report.dragged += 1;
             }
-            since_release = 0;
+            shown = Some(here + s);
+            since_release = None;
             s
         } else {
-            if pin.take().is_some() {
+            if shown.take().is_some() {
                 released_from = prev;
-                since_release = 0;
+                since_release = Some(0);
             }
-            since_release += 1;
-            let k = o.release_frames.max(1) as f32;
-            released_from * (1.0 - since_release as f32 / k).max(0.0)
+            match since_release.as_mut() {
+                Some(k) => {
+                    *k += 1;
+                    released_from
+                        * (1.0 - smoothstep(*k as f32 / o.release_frames.max(1) as f32))
+                }
+                None => Vec2::ZERO,
+            }
         };
         out[f] = shift;
         prev = shift;
+        prev_here = here;
     }
     out
 }
@@ -371,20 +486,43 @@ mod tests {
     }
 
     #[test]
-    fn shift_holds_the_pin_then_fades() {
+    fn shift_takes_hold_then_fades_without_kinks() {
         let o = FootLockOptions {
-            release_frames: 4,
+            ramp_in_frames: 3,
             ..Default::default()
         };
-        let planted = [true, true, true, false, false, false, false, false];
+        let mut planted = vec![true; 6];
+        planted.extend([false; 12]);
         let mut r = FootLockReport::default();
         // The toe glides 2 cm per frame along x.
         let s = pin_shifts(&planted, |f| Vec2::new(2.0 * f as f32, 0.0), &o, &mut r);
+        let x: Vec<f32> = (0..planted.len()).map(|f| 2.0 * f as f32 + s[f].x).collect();
         assert_eq!(s[0], Vec2::ZERO);
-        assert_eq!(s[2], Vec2::new(-4.0, 0.0));
-        assert_eq!(s[3], Vec2::new(-3.0, 0.0));
-        assert_eq!(s[6], Vec2::ZERO);
+        // It slows down without going back, then holds once the ramp is over.
+        for f in 1..=3 {
+            assert!(x[f] >= x[f - 1] && x[f] - x[f - 1] < 2.0, "frame {f}: {x:?}");
+        }
+        for f in 4..6 {
+            assert!((x[f] - x[3]).abs() < 1e-5, "frame {f}: {x:?}");
+        }
+        // Lets go smoothly: the shift shrinks every frame and is gone after release_frames.
+        for f in 6..6 + o.release_frames {
+            assert!(s[f].x.abs() < s[f - 1].x.abs(), "frame {f}");
+        }
+        assert_eq!(s[6 + o.release_frames], Vec2::ZERO);
+        // No kink: the shown toe's speed changes by little more than the raw toe's speed per frame.
+        for f in 1..x.len() - 1 {
+            let acc = x[f + 1] - 2.0 * x[f] + x[f - 1];
+            assert!(acc.abs() <= 2.5, "frame {f}: {acc} in {x:?}");
+        }
         assert_eq!(r.dragged, 0);
+    }
+
+    #[test]
+    fn short_contacts_are_dropped() {
+        let mut p = vec![true, true, false, true, true, true, false, true];
+        drop_short_runs(&mut p, 3);
+        assert_eq!(p, vec![false, false, false, true, true, true, false, false]);
     }
 
     #[test]

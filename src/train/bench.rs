@@ -199,9 +199,11 @@ pub fn run(o: &TrainBenchOptions) -> anyhow::Result<TrainBenchReport> {
     } else {
         None
     };
-    // The PyTorch reference ports the VAE's reconstruction and KL terms, not the foot terms.
+    // The PyTorch reference ports the VAE's reconstruction and KL terms, not the foot or kinematic
+    // terms.
     let recipe = Recipe {
         vae_foot: 0.0,
+        vae_kinematic: Default::default(),
         ..Recipe::default()
     };
     let schedule = NoiseSchedule::new(&cfg.diffusion);

@@ -1,6 +1,7 @@
-//! The VAE's foot terms: differentiable forward kinematics of both legs from the feature vector, so the
-//! decoder is trained on what skating is made of (the foot's velocity in the world), not only on the
-//! per-channel feature error, which lets small leg-rotation and root-velocity errors add up to a slide.
+//! The VAE's kinematic terms: differentiable forward kinematics from the feature vector, so the decoder
+//! is trained on what skating and jitter are made of (the foot's velocity in the world, every joint's
+//! velocity and acceleration), not only on the per-channel feature error, which lets small rotation and
+//! root-velocity errors add up along each chain into a slide or a frame-to-frame shake.
 //!
 //! A foot joint at frame f sits at `p(f)` in the root's frame (hip translation, pelvis rotation, leg
 //! chain). The root moves by `v(f)` (its frame) and turns by `ω(f)`, so the joint's displacement from f
@@ -69,26 +70,126 @@ pub fn foot_positions(raw: &Tensor) -> Result<Tensor> {
     Tensor::stack(&out, 2)
 }
 
-/// Per-frame displacement of the four foot joints, frame f → f+1 in frame f's root (cm per frame),
-/// `(B, T−1, 4, 3)`.
-pub fn foot_velocities(raw: &Tensor) -> Result<Tensor> {
+/// `R_y(w) v` for per-frame angles `w` `(B, T, 1, 1)` and vectors `v` `(B, T, J, 3)`.
+fn turn_y(w: &Tensor, v: &Tensor) -> Result<Tensor> {
+    let (c, s) = (w.cos()?, w.sin()?);
+    let (x, y, z) = (v.narrow(3, 0, 1)?, v.narrow(3, 1, 1)?, v.narrow(3, 2, 1)?);
+    let rx = (c.broadcast_mul(&x)? + s.broadcast_mul(&z)?)?;
+    let rz = (c.broadcast_mul(&z)? - s.broadcast_mul(&x)?)?;
+    Tensor::cat(&[rx, y, rz], 3)
+}
+
+/// Per-frame displacement, frame f → f+1 in frame f's root (cm per frame), `(B, T−1, J, 3)`, of joints
+/// whose positions in the root's frame are `p` `(B, T, J, 3)`, from unnormalized features `raw`.
+pub fn displacements(raw: &Tensor, p: &Tensor) -> Result<Tensor> {
     let t = raw.dim(1)?;
-    let p = foot_positions(raw)?;
     let (now, next) = (p.narrow(1, 0, t - 1)?, p.narrow(1, 1, t - 1)?);
     let head = raw.narrow(1, 0, t - 1)?;
     let w = head.narrow(2, ROOT_ANG_VEL, 1)?.unsqueeze(3)?;
-    let (c, s) = (w.cos()?, w.sin()?);
-    let (nx, ny, nz) = (
-        next.narrow(3, 0, 1)?,
-        next.narrow(3, 1, 1)?,
-        next.narrow(3, 2, 1)?,
+    let moved = turn_y(&w, &next)?;
+    let v = Tensor::cat(
+        &[
+            head.narrow(2, ROOT_LIN_VEL, 1)?,
+            Tensor::zeros_like(&head.narrow(2, ROOT_LIN_VEL, 1)?)?,
+            head.narrow(2, ROOT_LIN_VEL + 1, 1)?,
+        ],
+        2,
+    )?
+    .unsqueeze(2)?;
+    moved.broadcast_add(&v)? - now
+}
+
+/// Per-frame change of displacement (cm per frame²), `(B, T−2, J, 3)`: displacement f+1 turned into
+/// frame f's root minus displacement f.
+pub fn accelerations(raw: &Tensor, d: &Tensor) -> Result<Tensor> {
+    let n = d.dim(1)?;
+    let w = raw.narrow(1, 0, n - 1)?.narrow(2, ROOT_ANG_VEL, 1)?.unsqueeze(3)?;
+    turn_y(&w, &d.narrow(1, 1, n - 1)?)? - d.narrow(1, 0, n - 1)?
+}
+
+/// Per-frame displacement of the four foot joints, frame f → f+1 in frame f's root (cm per frame),
+/// `(B, T−1, 4, 3)`.
+pub fn foot_velocities(raw: &Tensor) -> Result<Tensor> {
+    displacements(raw, &foot_positions(raw)?)
+}
+
+/// Every joint's position in the root's frame, `(B, T, 21, 3)`, from unnormalized features
+/// `(B, T, 134)`: forward kinematics down the rig's tree.
+pub fn joint_positions(raw: &Tensor) -> Result<Tensor> {
+    let sk = rig::skeleton();
+    let n = sk.joints.len();
+    let mut world_rot: Vec<Option<[Tensor; 3]>> = vec![None; n];
+    let mut pos: Vec<Tensor> = Vec::with_capacity(n);
+    let has_children: Vec<bool> = (0..n)
+        .map(|j| sk.joints.iter().any(|c| c.parent == Some(j)))
+        .collect();
+    for (j, joint) in sk.joints.iter().enumerate() {
+        let local = rotation(raw, ROTATIONS + 6 * j)?;
+        let (p, r) = match joint.parent {
+            None => (raw.narrow(2, HIP_POS, 3)?, local),
+            Some(par) => {
+                let pr = world_rot[par].as_ref().expect("parents come first");
+                let p = (apply_const(pr, joint.offset, glam::Vec3::ZERO)? + &pos[par])?;
+                let r = if has_children[j] {
+                    let col = |k: usize| apply(pr, &local[k], glam::Vec3::ZERO);
+                    [col(0)?, col(1)?, col(2)?]
+                } else {
+                    local
+                };
+                (p, r)
+            }
+        };
+        pos.push(p);
+        if has_children[j] {
+            world_rot[j] = Some(r);
+        }
+    }
+    Tensor::stack(&pos, 2)
+}
+
+/// Weights of the whole-body kinematic terms of the VAE loss ([`kinematic_loss`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct KinematicWeights {
+    /// Squared error of joint positions in the root's frame (cm²).
+    pub position: f64,
+    /// Squared error of joint displacements per frame (cm² per frame²).
+    pub velocity: f64,
+    /// Squared error of the change of displacement per frame (cm² per frame⁴): what frame-to-frame
+    /// jitter is made of, and what the per-channel feature error barely sees.
+    pub acceleration: f64,
+}
+
+impl KinematicWeights {
+    pub fn any(&self) -> bool {
+        self.position > 0.0 || self.velocity > 0.0 || self.acceleration > 0.0
+    }
+}
+
+/// The whole-body kinematic terms from normalized reconstruction `rec` and target `x` `(B, T, 134)`:
+/// joint positions, velocities and accelerations through forward kinematics, each against the
+/// target's, weighted by `w`.
+pub fn kinematic_loss(
+    rec: &Tensor,
+    x: &Tensor,
+    mean: &Tensor,
+    std: &Tensor,
+    w: KinematicWeights,
+) -> Result<Tensor> {
+    let unnorm = |t: &Tensor| t.broadcast_mul(std)?.broadcast_add(mean);
+    let (raw_rec, raw_x) = (unnorm(rec)?, unnorm(x)?);
+    let (p_rec, p_x) = (joint_positions(&raw_rec)?, joint_positions(&raw_x)?.detach());
+    let (d_rec, d_x) = (
+        displacements(&raw_rec, &p_rec)?,
+        displacements(&raw_x, &p_x)?.detach(),
     );
-    let rx = (c.broadcast_mul(&nx)? + s.broadcast_mul(&nz)?)?;
-    let rz = (c.broadcast_mul(&nz)? - s.broadcast_mul(&nx)?)?;
-    let vx = head.narrow(2, ROOT_LIN_VEL, 1)?.unsqueeze(3)?;
-    let vz = head.narrow(2, ROOT_LIN_VEL + 1, 1)?.unsqueeze(3)?;
-    let moved = Tensor::cat(&[rx.broadcast_add(&vx)?, ny, rz.broadcast_add(&vz)?], 3)?;
-    moved - now
+    let (a_rec, a_x) = (
+        accelerations(&raw_rec, &d_rec)?,
+        accelerations(&raw_x, &d_x)?.detach(),
+    );
+    let mse = |a: &Tensor, b: &Tensor| (a - b)?.sqr()?.mean_all();
+    let mut loss = (mse(&p_rec, &p_x)? * w.position)?;
+    loss = (loss + (mse(&d_rec, &d_x)? * w.velocity)?)?;
+    loss + (mse(&a_rec, &a_x)? * w.acceleration)?
 }
 
 /// Scale of the foot terms: a velocity error of this many cm per frame costs as much as one unit of

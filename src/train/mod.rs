@@ -13,6 +13,7 @@ pub mod foot_loss;
 pub mod manner;
 pub mod manner_gate;
 pub mod metrics;
+pub mod motion_quality;
 pub mod optim;
 pub mod runner;
 pub mod stages;

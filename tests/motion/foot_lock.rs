@@ -130,3 +130,36 @@ fn generate_cleans_up_unless_asked_not_to() {
         assert!((head(&pc, hc) - head(&pr, hr)).length() < 0.05, "frame {k}");
     }
 }
+
+/// The cleanup must not add shake: pins that take hold and let go along smoothsteps, contacts with
+/// hysteresis and a low-passed root correction leave a jittery, gliding walk no jerkier than it was.
+#[test]
+fn cleanup_adds_no_jerk() {
+    use flexmogen::train::motion_quality::measure;
+    for name in [
+        "dataset-2_walk_elderly_002.bvh",
+        "dataset-2_walk-turn-left_normal_001.bvh",
+        "dataset-2_run_active_001.bvh",
+    ] {
+        let (f, m) = decoded(name);
+        let mut noisy = m.clone();
+        let mut s = 7u32;
+        for k in 0..noisy.num_frames() {
+            let phase = k as f32 * std::f32::consts::TAU / 16.0;
+            s = s.wrapping_mul(1664525).wrapping_add(1013904223);
+            let jitter = ((s >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 1.5;
+            noisy.translations_mut(k)[rig::HIPS] +=
+                glam::Vec3::new(6.0 * phase.sin() + jitter, 0.0, jitter);
+        }
+        let mut fixed = noisy.clone();
+        clean_up(&mut fixed, &f);
+        let (raw, cleaned) = (measure(&noisy), measure(&fixed));
+        eprintln!("{name}: jerk {:.3} -> {:.3}", raw.jerk, cleaned.jerk);
+        assert!(cleaned.jerk <= raw.jerk * 1.02, "{name}: {raw:?} -> {cleaned:?}");
+        // And on clean capture the cleanup keeps capture's smoothness.
+        let mut kept = m.clone();
+        clean_up(&mut kept, &f);
+        let (a, b) = (measure(&m).jerk, measure(&kept).jerk);
+        assert!(b <= a * 1.10 + 0.02, "{name}: clean capture's jerk {a} -> {b}");
+    }
+}

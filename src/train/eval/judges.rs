@@ -6,6 +6,7 @@ use crate::motion::foot_lock;
 use crate::train::classifier::{self, Classifier, Target};
 use crate::train::data_build::FeatureStore;
 use crate::train::metrics::foot_skating_ratio;
+use crate::train::motion_quality::{self, MotionQuality};
 use anyhow::Context as _;
 use candle_core::{Device, Tensor, D};
 use std::path::Path;
@@ -82,14 +83,37 @@ pub(super) fn fit_length(store: &FeatureStore, clip: usize, frames: usize) -> Fe
     Features { data, frames }
 }
 
+/// What a generation exports, for the judges: its features (foot contacts cleaned up when asked), the
+/// skating ratio and motion-quality measures before and after the cleanup.
+pub(super) struct Exported {
+    pub features: Features,
+    pub raw_skate: f32,
+    pub skate: f32,
+    pub raw_quality: MotionQuality,
+    pub quality: MotionQuality,
+}
+
 /// The motion a generation exports (foot contacts cleaned up when `lock`), as features for the judges,
 /// with its skating ratio before and after the cleanup.
 pub(super) fn exported(f: &Features, lock: bool) -> anyhow::Result<(Features, f32, f32)> {
+    let e = exported_with_quality(f, lock)?;
+    Ok((e.features, e.raw_skate, e.skate))
+}
+
+/// [`exported`] with the motion-quality measures of the motion before and after the cleanup.
+pub(super) fn exported_with_quality(f: &Features, lock: bool) -> anyhow::Result<Exported> {
     let mut motion =
         features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
     let raw = foot_skating_ratio(&motion);
+    let raw_quality = motion_quality::measure(&motion);
     if !lock {
-        return Ok((f.clone(), raw, raw));
+        return Ok(Exported {
+            features: f.clone(),
+            raw_skate: raw,
+            skate: raw,
+            raw_quality,
+            quality: raw_quality,
+        });
     }
     let before = motion.clone();
     let report = foot_lock::clean_up(&mut motion, f);
@@ -120,7 +144,13 @@ pub(super) fn exported(f: &Features, lock: bool) -> anyhow::Result<(Features, f3
             }
         }
     }
-    Ok((locked, raw, foot_skating_ratio(&motion)))
+    Ok(Exported {
+        features: locked,
+        raw_skate: raw,
+        skate: foot_skating_ratio(&motion),
+        raw_quality,
+        quality: motion_quality::measure(&motion),
+    })
 }
 
 pub(super) fn argmax(p: &[f32]) -> usize {

@@ -1,7 +1,7 @@
 //! One split's tables: single style at each length, and two styles switching at the mid-point.
 
 use super::cases::{cases, Case};
-use super::judges::{exported, fit_length, Judges};
+use super::judges::{exported, exported_with_quality, fit_length, Judges};
 use super::{cell, Context, Sections};
 use super::{set_manner, Weights};
 use crate::io::dataset::{Split, STYLES};
@@ -9,6 +9,7 @@ use crate::model::text::TextEncoder;
 use crate::motion::features::{Features, FEATURE_DIM};
 use crate::train::captions;
 use crate::train::metrics::{frechet_distance, switch_measures, top_k_accuracy, SwitchMeasures};
+use crate::train::motion_quality::MotionQuality;
 use std::fmt::Write as _;
 
 /// The first line of the details CSV (`EvalOptions::details`).
@@ -42,6 +43,8 @@ struct SeedRow {
     embed: Vec<Vec<f32>>,
     skate: Vec<f64>,
     raw_skate: Vec<f64>,
+    /// Motion quality as exported and before the cleanup, with whether the case is a gait.
+    quality: Vec<(MotionQuality, MotionQuality, bool)>,
 }
 
 /// Per row: one value per seed of every column.
@@ -56,6 +59,32 @@ struct Row {
     fid: Vec<f64>,
     skate: Vec<f64>,
     raw_skate: Vec<f64>,
+    /// As exported, then before the cleanup: [jerk, high-frequency share, gait periodicity, slide].
+    quality: [Vec<f64>; 4],
+    raw_quality: [Vec<f64>; 4],
+}
+
+/// Per seed: the mean over cases of each motion-quality measure (periodicity over gait cases only,
+/// slide over cases with a flat-foot frame).
+fn quality_means(q: &[(MotionQuality, bool)]) -> [f64; 4] {
+    let mean = |v: Vec<f64>| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    [
+        mean(q.iter().map(|(m, _)| m.jerk as f64).collect()),
+        mean(q.iter().map(|(m, _)| m.high_frequency as f64).collect()),
+        mean(
+            q.iter()
+                .filter(|(_, gait)| *gait)
+                .filter_map(|(m, _)| m.periodicity.map(f64::from))
+                .collect(),
+        ),
+        mean(q.iter().filter_map(|(m, _)| m.slide.map(f64::from)).collect()),
+    ]
 }
 
 impl Row {
@@ -80,7 +109,21 @@ impl Row {
             .push(s.skate.iter().sum::<f64>() / s.skate.len() as f64);
         self.raw_skate
             .push(s.raw_skate.iter().sum::<f64>() / s.raw_skate.len() as f64);
+        let cooked: Vec<(MotionQuality, bool)> = s.quality.iter().map(|q| (q.0, q.2)).collect();
+        let raw: Vec<(MotionQuality, bool)> = s.quality.iter().map(|q| (q.1, q.2)).collect();
+        for (k, v) in quality_means(&cooked).into_iter().enumerate() {
+            self.quality[k].push(v);
+        }
+        for (k, v) in quality_means(&raw).into_iter().enumerate() {
+            self.raw_quality[k].push(v);
+        }
     }
+}
+
+/// Whether content `c` is a gait (its toe heights should repeat): walks and runs.
+fn is_gait(c: usize) -> bool {
+    let name = crate::io::dataset::CONTENTS[c];
+    name.starts_with("walk") || name == "run" || name == "dash"
 }
 
 /// One split's section: a heading, its single-style tables, then (unless the decoder alone is judged,
@@ -155,7 +198,9 @@ impl SplitTables<'_> {
                 row.add_seed(s, &contents, &real_emb, self.judges_all.is_some());
             }
         }
-        Ok(self.single_style_table(frames, names, &rows))
+        let mut md = self.single_style_table(frames, names, &rows);
+        md.push_str(&quality_table(frames, names, &rows));
+        Ok(md)
     }
 
     /// The judgements of the first `rows` rows at one seed, case by case.
@@ -172,8 +217,11 @@ impl SplitTables<'_> {
             let outs = self.single_style_motions(text, c, frames, seed, rows > 2)?;
             for (r, f) in outs.iter().enumerate() {
                 // Rows 1–3 are the model's output: judge what the app would export.
-                let (f, raw_skate, skate) = exported(f, o.foot_lock && (1..=3).contains(&r))?;
+                let e = exported_with_quality(f, o.foot_lock && (1..=3).contains(&r))?;
+                let (f, raw_skate, skate) = (e.features, e.raw_skate, e.skate);
                 let row = &mut per_row[r];
+                row.quality
+                    .push((e.quality, e.raw_quality, is_gait(c.content)));
                 row.style.push(judges.probs(&judges.style, &f)?);
                 row.labels.push(c.style);
                 row.content.push(judges.probs(&judges.content, &f)?);
@@ -434,6 +482,44 @@ fn switch_table(b: usize, frames: usize, stats: &[[Vec<f64>; 5]]) -> String {
             },
             cell(&s[4])
         );
+    }
+    let _ = writeln!(md);
+    md
+}
+
+/// Motion quality of the single-style rows (`train::motion_quality`): the real clip, its VAE round trip,
+/// then the generated rows as exported and, for Ours, before the foot cleanup.
+fn quality_table(frames: usize, names: &[&str], rows: &[Row]) -> String {
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "### Motion quality, {frames} frames\n\nFrom joint positions after forward kinematics: jerk is the \
+         median over joints of the mean ‖third difference‖ (cm/frame³); high-frequency share is the share of \
+         joint-speed power above 6 Hz; gait periodicity is the toe heights' autocorrelation peak at lags of \
+         0.3–2 s, over the walk and run cases; slide is the share of flat-foot frames whose toe moves more \
+         than 1 cm/frame.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| row | jerk | high-frequency share | gait periodicity | slide share |\n|---|---|---|---|---|"
+    );
+    let line = |md: &mut String, name: &str, q: &[Vec<f64>; 4]| {
+        let _ = writeln!(
+            md,
+            "| {name} | {} | {} | {} | {} |",
+            cell(&q[0]),
+            cell(&q[1]),
+            cell(&q[2]),
+            cell(&q[3])
+        );
+    };
+    for (r, (name, row)) in names.iter().zip(rows).enumerate() {
+        if r == 2 {
+            line(&mut md, "Ours (as exported)", &row.quality);
+            line(&mut md, "Ours raw (no foot cleanup)", &row.raw_quality);
+        } else {
+            line(&mut md, name, &row.quality);
+        }
     }
     let _ = writeln!(md);
     md

@@ -124,19 +124,31 @@ fn captions<'a>(ctx: &LossContext<'a>) -> anyhow::Result<&'a Tensor> {
         .context("this stage needs the caption embeddings")
 }
 
-/// Reconstruction + KL, and the foot terms when the recipe weights them.
+/// Reconstruction + KL, and the foot and whole-body kinematic terms when the recipe weights them.
 fn vae_loss(ctx: &LossContext, rec: &mut Record, x: &Tensor) -> anyhow::Result<Tensor> {
     let (nets, recipe, dev) = (ctx.nets, ctx.recipe, ctx.dev);
     let (mu, logvar) = nets.vae.encode(x)?;
     let z = reparam(&mu, &logvar, rec, "eps")?;
     let rec_x = nets.vae.decode(&z)?;
     let mut loss = (candle_nn::loss::mse(&rec_x, x)? + (kl(&mu, &logvar)? * recipe.vae_kl)?)?;
-    if recipe.vae_foot > 0.0 {
+    if recipe.vae_foot > 0.0 || recipe.vae_kinematic.any() {
         let store = ctx.sampler.store;
         let mean = Tensor::from_slice(&store.mean, FEATURE_DIM, dev)?;
         let std = Tensor::from_slice(&store.std, FEATURE_DIM, dev)?;
-        let foot = crate::train::foot_loss::foot_loss(&rec_x, x, &mean, &std)?;
-        loss = (loss + (foot * recipe.vae_foot)?)?;
+        if recipe.vae_foot > 0.0 {
+            let foot = crate::train::foot_loss::foot_loss(&rec_x, x, &mean, &std)?;
+            loss = (loss + (foot * recipe.vae_foot)?)?;
+        }
+        if recipe.vae_kinematic.any() {
+            let kin = crate::train::foot_loss::kinematic_loss(
+                &rec_x,
+                x,
+                &mean,
+                &std,
+                recipe.vae_kinematic,
+            )?;
+            loss = (loss + kin)?;
+        }
     }
     Ok(loss)
 }

@@ -73,6 +73,9 @@ pub struct Recipe {
     pub vae_kl: f64,
     /// VAE: weight of the foot velocity and contact terms (`train::foot_loss`).
     pub vae_foot: f64,
+    /// VAE: weights of the whole-body position, velocity and acceleration terms
+    /// (`train::foot_loss::kinematic_loss`).
+    pub vae_kinematic: crate::train::foot_loss::KinematicWeights,
     pub style_kl: f64,
     /// Share of windows put in a made manner (`train::augment`, a fresh training-range manner each
     /// time), so style is a continuum, not the labelled manners. Style: before encoding. SAM: the
@@ -98,6 +101,11 @@ impl Default for Recipe {
         Recipe {
             vae_kl: 1e-4,
             vae_foot: 0.1,
+            vae_kinematic: crate::train::foot_loss::KinematicWeights {
+                position: 0.01,
+                velocity: 0.1,
+                acceleration: 0.5,
+            },
             style_kl: 1e-4,
             manner_aug: 0.0,
             part_noise_prob: 0.3,
