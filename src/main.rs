@@ -47,6 +47,15 @@ enum Command {
     },
     /// Retarget a BVH file onto the model skeleton (30 fps) and write .bvh, .glb or .gltf.
     Convert { input: PathBuf, output: PathBuf },
+    /// How BVH clips move, on the model skeleton at 30 fps: jerk (cm/frame³), the share of joint-speed
+    /// power above 6 Hz, gait periodicity and the flat-foot slide share (`train::motion_quality`).
+    Quality {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Print JSON lines instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Train one stage of the model (vae → style → t2m → sam; classifiers for evaluation).
     Train(cli::TrainArgs),
     /// DESIGN.md's evaluation protocol: writes a Markdown report.
@@ -269,6 +278,7 @@ fn main() -> ExitCode {
         Some(Command::Convert { input, output }) => cli::convert(&input, &output)
             .map_err(Into::into)
             .map(|msg| eprintln!("{msg}")),
+        Some(Command::Quality { files, json }) => cli::quality(&files, json),
         Some(Command::Train(a)) => cli::train(a),
         Some(Command::Eval(a)) => cli::eval::eval(a),
         Some(Command::Generate {

@@ -152,6 +152,36 @@ pub fn convert(input: &Path, output: &Path) -> Result<String, IoError> {
     ))
 }
 
+/// `flexmogen quality FILE…`: each clip retargeted onto the model skeleton, then measured.
+pub fn quality(files: &[std::path::PathBuf], json: bool) -> anyhow::Result<()> {
+    use flexmogen::train::motion_quality::measure;
+    if !json {
+        println!("jerk\thf_share\tperiodicity\tslide\tfile");
+    }
+    let opt = |v: Option<f32>| v.map_or("-".to_string(), |x| format!("{x:.3}"));
+    for f in files {
+        let clip = bvh::read_file(f)?;
+        let r = retarget::retarget(f, &clip.motion)?;
+        let q = measure(&r.motion);
+        if json {
+            println!(
+                "{}",
+                serde_json::json!({"file": f.display().to_string(), "quality": q})
+            );
+        } else {
+            println!(
+                "{:.3}\t{:.4}\t{}\t{}\t{}",
+                q.jerk,
+                q.high_frequency,
+                opt(q.periodicity),
+                opt(q.slide),
+                f.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// `flexmogen data check`: the feature round trip over the whole data set.
 pub fn data_check(src: &Path, json: bool) -> anyhow::Result<()> {
     let r = flexmogen::train::data_check::check(src)?;

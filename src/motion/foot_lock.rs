@@ -3,16 +3,21 @@
 //! feet that glide a few centimetres per frame while the model says they are planted; real capture
 //! almost never does that (DESIGN.md's skating ratio: 0.004 on real clips, 0.4 decoded).
 //!
-//! A foot is planted on a frame when it moves slower than [`FootLockOptions::grounded_max_speed`] and
-//! either the model's decoded contact channel says so (with the foot low) or its toe is within
-//! [`GROUNDED_TOE_HEIGHT`] of the floor. First the root's path is corrected: on frames where a planted
-//! foot is also the slower of the two (a stance foot), the root loses that foot's slide beyond what a
-//! rolling foot does in capture. Then, while planted, the whole foot (ankle and toe) is shifted
-//! horizontally so the toe stays where it landed, keeping the foot's own world rotation (so it can
-//! still roll onto the ball); the hip and knee rotations change to put the ankle there, the knee
-//! turning only about its bend axis. After lift-off the shift fades out over
-//! [`FootLockOptions::release_frames`]. A shift never grows past [`FootLockOptions::max_shift`]: past
-//! that the pin is dragged along, so a foot the body has left behind slides rather than stretching the leg.
+//! A foot becomes planted on a frame when it moves slower than [`FootLockOptions::grounded_max_speed`]
+//! and either the model's decoded contact channel says so (with the foot low) or its toe is within
+//! [`GROUNDED_TOE_HEIGHT`] of the floor; once planted it stays so until it clearly moves or lifts
+//! (hysteresis: [`FootLockOptions::stay_max_speed`], [`FootLockOptions::stay_height_margin`]), and
+//! contacts of one or two frames are dropped, so a foot at the threshold is not pinned and released on
+//! alternate frames. First the root's path is corrected: on frames where a planted foot is also the
+//! slower of the two (a stance foot), the root loses that foot's slide beyond what a rolling foot does
+//! in capture, and that per-frame correction is low-passed before it is integrated. Then, while
+//! planted, the whole foot (ankle and toe) is shifted horizontally so the toe stays where it stopped,
+//! keeping the foot's own world rotation (so it can still roll onto the ball); the hip and knee rotations
+//! change to put the ankle there, the knee turning only about its bend axis. The pin takes hold over
+//! [`FootLockOptions::ramp_in_frames`] and fades after lift-off over
+//! [`FootLockOptions::release_frames`], both along smoothsteps: a foot stopped or released within one
+//! frame is a jerk spike. A shift never grows past [`FootLockOptions::max_shift`]: past that the pin
+//! is dragged along, so a foot the body has left behind slides rather than stretching the leg.
 
 use super::features::{
     Features, CONTACTS, CONTACT_MAX_HEIGHT_ANKLE, CONTACT_MAX_HEIGHT_TOE, CONTACT_MAX_SPEED,

@@ -190,10 +190,11 @@ mod tests {
         let mut shaky = smooth.clone();
         for f in 0..120 {
             let s = if f % 2 == 0 { 1.0 } else { -1.0 };
-            shaky.translations_mut(f)[rig::HIPS].x += s;
+            shaky.translations_mut(f)[rig::HIPS].z += s;
         }
         let (a, b) = (measure(&smooth), measure(&shaky));
-        // ±1 cm alternating: third difference 8 cm per frame³ at every joint.
+        // ±1 cm alternating along the travel: third difference 8 cm per frame³ at every joint, and
+        // the speed alternates between 0 and 4 cm per frame.
         assert!(a.jerk < 0.5, "{a:?}");
         assert!((b.jerk - 8.0).abs() < 0.6, "{b:?}");
         assert!(a.high_frequency < 0.05, "{a:?}");

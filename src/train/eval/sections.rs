@@ -248,8 +248,9 @@ pub(super) fn manner(cx: &Context, text: &mut TextEncoder) -> anyhow::Result<Str
     Ok(md)
 }
 
-/// A row's name and its retrieval per seed (the Real row has one, seed-free).
-type MannerRow = (String, Vec<Retrieval>);
+/// A row's name and its retrieval per seed (the Real row has one, seed-free), by the posture
+/// descriptor and by the movement descriptor.
+type MannerRow = (String, Vec<Retrieval>, Vec<Retrieval>);
 
 /// The Real row where every reference has another take, then the generated rows (Ours, No style).
 fn manner_rows(
@@ -261,23 +262,28 @@ fn manner_rows(
 ) -> anyhow::Result<Vec<MannerRow>> {
     let (store, o) = (cx.store, cx.o);
     let clips = &store.index.clips;
-    let ref_desc: Vec<Vec<f32>> = refs
+    let (ref_desc, ref_move): (Vec<Vec<f32>>, Vec<Vec<f32>>) = refs
         .iter()
-        .map(|&(r, _)| describe(&fit_length(store, r, clips[r].frames)))
-        .collect::<anyhow::Result<_>>()?;
+        .map(|&(r, _)| describe_both(&fit_length(store, r, clips[r].frames)))
+        .collect::<anyhow::Result<Vec<_>>>()?
+        .into_iter()
+        .unzip();
     let mut rows: Vec<MannerRow> = Vec::new();
     // Real: another take of each reference's style (only where every reference has one).
     if refs.iter().all(|(_, t)| t.is_some()) {
-        let q: Vec<Vec<f32>> = refs
+        let (q, qm): (Vec<Vec<f32>>, Vec<Vec<f32>>) = refs
             .iter()
             .map(|&(_, t)| {
                 let t = t.expect("checked");
-                describe(&fit_length(store, t, clips[t].frames))
+                describe_both(&fit_length(store, t, clips[t].frames))
             })
-            .collect::<anyhow::Result<_>>()?;
+            .collect::<anyhow::Result<Vec<_>>>()?
+            .into_iter()
+            .unzip();
         rows.push((
             "Real (another take of the reference's style)".into(),
             vec![retrieval(&q, &ref_desc)],
+            vec![retrieval(&qm, &ref_move)],
         ));
     }
     let ours = Weights::ours(o);
@@ -297,15 +303,18 @@ fn manner_rows(
     }
     generated.push(("No style (w_s = 0)".to_string(), Weights::NONE));
     for (name, ws) in generated {
-        let mut per_seed = Vec::new();
+        let (mut per_seed, mut per_seed_move) = (Vec::new(), Vec::new());
         for &seed in &o.seeds {
-            let mut q = Vec::with_capacity(refs.len());
+            let (mut q, mut qm) = (Vec::with_capacity(refs.len()), Vec::with_capacity(refs.len()));
             for &(r, _) in refs {
-                q.push(describe(&cx.styled(text, walk, r, frames, seed, ws)?)?);
+                let (d, m) = describe_both(&cx.styled(text, walk, r, frames, seed, ws)?)?;
+                q.push(d);
+                qm.push(m);
             }
             per_seed.push(retrieval(&q, &ref_desc));
+            per_seed_move.push(retrieval(&qm, &ref_move));
         }
-        rows.push((name, per_seed));
+        rows.push((name, per_seed, per_seed_move));
     }
     Ok(rows)
 }
@@ -314,6 +323,12 @@ fn manner_rows(
 pub(super) fn describe(f: &Features) -> anyhow::Result<Vec<f32>> {
     let m = features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
     Ok(descriptor(&m))
+}
+
+/// The posture and the movement descriptors of raw features, decoded as the app plays them.
+fn describe_both(f: &Features) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+    let m = features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
+    Ok((descriptor(&m), crate::train::manner::movement_descriptor(&m)))
 }
 
 fn manner_table(
@@ -327,7 +342,7 @@ fn manner_table(
         md,
         "| row | top-1 | top-3 | own / other distance | spread | top-1, dataset-2 refs | top-1, dataset-1 refs |\n|---|---|---|---|---|---|---|"
     );
-    for (name, rs) in rows {
+    for (name, rs, _) in rows {
         let col = |f: &dyn Fn(&Retrieval) -> f32| -> Vec<f64> {
             rs.iter().map(|r| f(r) as f64).collect()
         };
@@ -352,6 +367,30 @@ fn manner_table(
             cell(&col(&|r| r.spread_queries)),
             count(2),
             count(1)
+        );
+    }
+    let _ = writeln!(md);
+    let _ = writeln!(
+        md,
+        "The same walks ranked by the movement descriptor (`train::manner::movement_descriptor`: \
+         correlations of the body parts' speeds, the hips' bounce spectrum, correlations of the hands' and \
+         feet's forward swings), which reads how the joints move together and which the manner term, \
+         made of posture means and spreads, cannot satisfy by construction.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| row | top-1 | top-3 | own / other distance |\n|---|---|---|---|"
+    );
+    for (name, _, rs) in rows {
+        let col = |f: &dyn Fn(&Retrieval) -> f32| -> Vec<f64> {
+            rs.iter().map(|r| f(r) as f64).collect()
+        };
+        let _ = writeln!(
+            md,
+            "| {name} | {} | {} | {} |",
+            cell(&col(&|r| r.top1)),
+            cell(&col(&|r| r.top3)),
+            cell(&col(&|r| r.ratio)),
         );
     }
     let _ = writeln!(md);

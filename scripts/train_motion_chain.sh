@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# The default model's chain on a decoder trained for motion quality, on datasets 2 and 1 (the build of
+# both: `flexmogen data build --src DIR_WITH_BOTH --out data/built`):
+#   1. vae from scratch: linear-interpolation up-sampling (config `vae.upsample: linear`), reconstruction
+#      + KL + foot velocity and contact terms + whole-body joint position, velocity and acceleration
+#      terms through forward kinematics (`train::foot_loss`);
+#   2. t2m on it: the previous-stage checkpoint is the shipped model with the new VAE composed in
+#      (`scripts/compose_model.py`), so the style encoder stays the shipped one and the denoiser starts
+#      from the shipped weights (a warm start: the latent space is new, its text path is not);
+#   3. sam on the new t2m, warm-started from the shipped SAM weights (`--warm-start`; the shipped eraser
+#      comes along, since the style encoder is the same).
+# Every stage resumes from its checkpoint: rerun the script to continue where it stopped. A stage whose
+# checkpoint is committed under checkpoints/ (scripts/keep_checkpoints.sh) is taken from there on a
+# fresh machine. One thread per stage (CANDLE_NUM_THREADS=1) unless told otherwise, so the other core
+# stays free for ordinary work.
+# Usage: scripts/train_motion_chain.sh [DATA_DIR] [RUN_DIR] [STAGES...]   (default stages: vae t2m sam)
+# Budgets: VAE_STEPS/VAE_MINUTES, T2M_STEPS/T2M_MINUTES, SAM_STEPS/SAM_MINUTES (steps cap the cosine
+# schedule; minutes stop a stage early, and a rerun continues it).
+set -euo pipefail
+data=${1:-data/built}; run=${2:-runs/motion_chain}; shift 2 || true
+stages=${*:-vae t2m sam}
+bin=${FLEXMOGEN_BIN:-target/release/flexmogen}
+base=${BASE_MODEL:-assets/models/default}
+export CANDLE_NUM_THREADS=${CANDLE_NUM_THREADS:-1}
+# A stage kept in the repository (checkpoints/STAGE.safetensors) seeds a run folder that lacks it.
+for s in vae t2m sam; do
+  if [ -f "checkpoints/$s.safetensors" ] && [ ! -f "$run/$s/checkpoint.safetensors" ]; then
+    mkdir -p "$run/$s"
+    cp "checkpoints/$s.safetensors" "$run/$s/checkpoint.safetensors"
+    [ -f "checkpoints/$s.state.json" ] && cp "checkpoints/$s.state.json" "$run/$s/state.json"
+  fi
+done
+for s in $stages; do
+  case $s in
+    vae)
+      "$bin" train vae --data "$data" --out "$run" --steps "${VAE_STEPS:-12000}" \
+        --minutes "${VAE_MINUTES:-70}" --batch 16 --max-frames 160 --lr 1e-3 --foot-loss 0.1 \
+        --kinematic-loss 0.01,0.1,0.5 --resume ;;
+    t2m)
+      if [ ! -f "$run/style/checkpoint.safetensors" ] || [ "$run/vae/checkpoint.safetensors" -nt "$run/style/checkpoint.safetensors" ]; then
+        python3 scripts/compose_model.py "$base" "$run/style.composed" "vae.=$run/vae/checkpoint.safetensors"
+        mkdir -p "$run/style"
+        cp "$run/style.composed/model.safetensors" "$run/style/checkpoint.safetensors"
+      fi
+      "$bin" train t2m --data "$data" --out "$run" --steps "${T2M_STEPS:-12000}" \
+        --minutes "${T2M_MINUTES:-60}" --batch 16 --max-frames 160 --lr 3e-4 --resume ;;
+    sam)
+      if [ -f "$run/sam/checkpoint.safetensors" ]; then
+        "$bin" train sam --data "$data" --out "$run" --steps "${SAM_STEPS:-3000}" \
+          --minutes "${SAM_MINUTES:-40}" --batch 8 --max-frames 120 --lr 2e-4 --pair-prob 0.6 \
+          --pair-same-content 0.5 --resume
+      else
+        "$bin" train sam --data "$data" --out "$run" --steps "${SAM_STEPS:-3000}" \
+          --minutes "${SAM_MINUTES:-40}" --batch 8 --max-frames 120 --lr 2e-4 --pair-prob 0.6 \
+          --pair-same-content 0.5 --warm-start "$base/model.safetensors"
+      fi ;;
+    *) echo "unknown stage $s (vae, t2m, sam)" >&2; exit 2 ;;
+  esac
+done
