@@ -4,15 +4,19 @@
 #   1. vae from scratch: linear-interpolation up-sampling (config `vae.upsample: linear`), reconstruction
 #      + KL + foot velocity and contact terms + whole-body joint position, velocity and acceleration
 #      terms through forward kinematics (`train::foot_loss`);
-#   2. t2m on it: the previous-stage checkpoint is the shipped model with the new VAE composed in
-#      (`scripts/compose_model.py`), so the style encoder stays the shipped one and the denoiser starts
-#      from the shipped weights (a warm start: the latent space is new, its text path is not);
+#   2. t2m on it, from scratch: the previous-stage checkpoint is the VAE stage's (its denoiser freshly
+#      initialized) with the shipped style encoder and decoder composed in (`scripts/compose_model.py`).
+#      T2M_FROM=shipped starts the denoiser from the shipped weights instead; on a new latent space
+#      that warm start carries the old one's statistics, and a chain trained that way stayed at twice
+#      the shipped model's FID on held-out pairs after 30,000 steps;
 #   3. sam on the new t2m, warm-started from the shipped SAM weights (`--warm-start`; the shipped eraser
 #      comes along, since the style encoder is the same).
-# Every stage resumes from its checkpoint: rerun the script to continue where it stopped. A stage whose
-# checkpoint is committed under checkpoints/ (scripts/keep_checkpoints.sh) is taken from there on a
-# fresh machine. One thread per stage (CANDLE_NUM_THREADS=1) unless told otherwise, so the other core
-# stays free for ordinary work.
+# Every stage resumes from its checkpoint: rerun the script to continue where it stopped. On a fresh
+# machine the run folder is seeded from what the repository keeps (assets/checkpoints/README.md): the
+# VAE stage's own weights (before t2m folds the latent standardization into them), and the step and RNG
+# state of each stage, whose weights are the shipped model's (SAM trains only its own weights, so the
+# shipped model holds the t2m stage's too). One thread per stage (CANDLE_NUM_THREADS=1) unless told
+# otherwise, so the other core stays free for ordinary work.
 # Usage: scripts/train_motion_chain.sh [DATA_DIR] [RUN_DIR] [STAGES...]   (default stages: vae t2m sam)
 # Budgets: VAE_STEPS/VAE_MINUTES, T2M_STEPS/T2M_MINUTES, SAM_STEPS/SAM_MINUTES (steps cap the cosine
 # schedule; minutes stop a stage early, and a rerun continues it).
@@ -22,14 +26,23 @@ stages=${*:-vae t2m sam}
 bin=${FLEXMOGEN_BIN:-target/release/flexmogen}
 base=${BASE_MODEL:-assets/models/default}
 export CANDLE_NUM_THREADS=${CANDLE_NUM_THREADS:-1}
-# A stage kept in the repository (checkpoints/STAGE.safetensors) seeds a run folder that lacks it.
-for s in vae t2m sam; do
-  if [ -f "checkpoints/$s.safetensors" ] && [ ! -f "$run/$s/checkpoint.safetensors" ]; then
+keep=${CHECKPOINTS:-assets/checkpoints}
+seed_stage() {  # seed_stage STAGE WEIGHTS: a run folder without the stage gets the kept weights and state
+  local s=$1 w=$2
+  if [ -f "$keep/$s.state.json" ] && [ ! -f "$run/$s/checkpoint.safetensors" ]; then
     mkdir -p "$run/$s"
-    cp "checkpoints/$s.safetensors" "$run/$s/checkpoint.safetensors"
-    [ -f "checkpoints/$s.state.json" ] && cp "checkpoints/$s.state.json" "$run/$s/state.json"
+    cp "$w" "$run/$s/checkpoint.safetensors"
+    cp "$keep/$s.state.json" "$run/$s/state.json"
+    cp "$keep/config.json" "$run/$s/config.json"
   fi
-done
+}
+if [ -f "$keep/vae.safetensors" ] && [ ! -f "$run/vae/checkpoint.safetensors" ]; then
+  python3 scripts/compose_model.py "$base" "$run/vae.kept" --config-from "$keep/config.json" \
+    "vae.=$keep/vae.safetensors" >/dev/null
+  seed_stage vae "$run/vae.kept/model.safetensors"
+fi
+seed_stage t2m "$base/model.safetensors"
+seed_stage sam "$base/model.safetensors"
 for s in $stages; do
   case $s in
     vae)
@@ -38,12 +51,20 @@ for s in $stages; do
         --kinematic-loss 0.01,0.1,0.5 --resume ;;
     t2m)
       if [ ! -f "$run/style/checkpoint.safetensors" ] || [ "$run/vae/checkpoint.safetensors" -nt "$run/style/checkpoint.safetensors" ]; then
-        python3 scripts/compose_model.py "$base" "$run/style.composed" "vae.=$run/vae/checkpoint.safetensors"
+        if [ "${T2M_FROM:-scratch}" = shipped ]; then
+          python3 scripts/compose_model.py "$base" "$run/style.composed" "vae.=$run/vae/checkpoint.safetensors"
+        else
+          mkdir -p "$run/vae.model"
+          cp "$run/vae/checkpoint.safetensors" "$run/vae.model/model.safetensors"
+          cp "$run/vae/config.json" "$run/vae.model/config.json"
+          python3 scripts/compose_model.py "$run/vae.model" "$run/style.composed" \
+            "style_encoder.=$base/model.safetensors" "style_decoder.=$base/model.safetensors"
+        fi
         mkdir -p "$run/style"
         cp "$run/style.composed/model.safetensors" "$run/style/checkpoint.safetensors"
       fi
       "$bin" train t2m --data "$data" --out "$run" --steps "${T2M_STEPS:-12000}" \
-        --minutes "${T2M_MINUTES:-60}" --batch 16 --max-frames 160 --lr 3e-4 --resume ;;
+        --minutes "${T2M_MINUTES:-60}" --batch 16 --max-frames 160 --lr "${T2M_LR:-4e-4}" --resume ;;
     sam)
       if [ -f "$run/sam/checkpoint.safetensors" ]; then
         "$bin" train sam --data "$data" --out "$run" --steps "${SAM_STEPS:-3000}" \

@@ -46,6 +46,8 @@ fn eval_writes_its_tables_and_one_details_line_per_two_style_sequence() {
     assert!(md.contains("No held-out takes in the data set"), "{md}");
     assert!(!md.contains("NaN"), "{md}");
     assert!(md.contains("### Single style, 64 frames"), "{md}");
+    assert!(md.contains("### Motion quality, 64 frames"), "{md}");
+    assert!(md.contains("| Ours raw (no foot cleanup) |"), "{md}");
     // The fixtures' walks are all training takes: no unseen reference to rank.
     assert!(md.contains("## Manner retrieval"), "{md}");
     assert!(

@@ -503,14 +503,22 @@ fn quality_table(frames: usize, names: &[&str], rows: &[Row]) -> String {
         md,
         "| row | jerk | high-frequency share | gait periodicity | slide share |\n|---|---|---|---|---|"
     );
+    // A seed without a gait case (or a flat-foot frame) has no value: a dash, not NaN.
+    let some = |v: &[f64]| {
+        if v.iter().any(|x| x.is_nan()) {
+            "—".to_string()
+        } else {
+            cell(v)
+        }
+    };
     let line = |md: &mut String, name: &str, q: &[Vec<f64>; 4]| {
         let _ = writeln!(
             md,
             "| {name} | {} | {} | {} | {} |",
-            cell(&q[0]),
-            cell(&q[1]),
-            cell(&q[2]),
-            cell(&q[3])
+            some(&q[0]),
+            some(&q[1]),
+            some(&q[2]),
+            some(&q[3])
         );
     };
     for (r, (name, row)) in names.iter().zip(rows).enumerate() {
