@@ -306,16 +306,16 @@ pub struct TrainArgs {
 }
 
 /// `--kinematic-loss P,V,A`.
-fn parse_kinematic_weights(s: &str) -> anyhow::Result<flexmogen::train::foot_loss::KinematicWeights> {
+fn parse_kinematic_weights(
+    s: &str,
+) -> anyhow::Result<flexmogen::train::foot_loss::KinematicWeights> {
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())
         .collect::<Result<_, _>>()
         .map_err(|e| anyhow::anyhow!("--kinematic-loss '{s}': {e} (expected P,V,A)"))?;
     match v[..] {
-        [position, velocity, acceleration]
-            if v.iter().all(|w| w.is_finite() && *w >= 0.0) =>
-        {
+        [position, velocity, acceleration] if v.iter().all(|w| w.is_finite() && *w >= 0.0) => {
             Ok(flexmogen::train::foot_loss::KinematicWeights {
                 position,
                 velocity,

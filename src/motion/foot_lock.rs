@@ -387,8 +387,7 @@ fn pin_shifts(
                 }
                 Some(at) => {
                     since_pin += 1;
-                    let keep =
-                        1.0 - smoothstep(since_pin as f32 / o.ramp_in_frames.max(1) as f32);
+                    let keep = 1.0 - smoothstep(since_pin as f32 / o.ramp_in_frames.max(1) as f32);
                     at + (here - prev_here) * keep
                 }
             };
@@ -408,8 +407,7 @@ fn pin_shifts(
             match since_release.as_mut() {
                 Some(k) => {
                     *k += 1;
-                    released_from
-                        * (1.0 - smoothstep(*k as f32 / o.release_frames.max(1) as f32))
+                    released_from * (1.0 - smoothstep(*k as f32 / o.release_frames.max(1) as f32))
                 }
                 None => Vec2::ZERO,
             }
@@ -501,11 +499,16 @@ mod tests {
         let mut r = FootLockReport::default();
         // The toe glides 2 cm per frame along x.
         let s = pin_shifts(&planted, |f| Vec2::new(2.0 * f as f32, 0.0), &o, &mut r);
-        let x: Vec<f32> = (0..planted.len()).map(|f| 2.0 * f as f32 + s[f].x).collect();
+        let x: Vec<f32> = (0..planted.len())
+            .map(|f| 2.0 * f as f32 + s[f].x)
+            .collect();
         assert_eq!(s[0], Vec2::ZERO);
         // It slows down without going back, then holds once the ramp is over.
         for f in 1..=3 {
-            assert!(x[f] >= x[f - 1] && x[f] - x[f - 1] < 2.0, "frame {f}: {x:?}");
+            assert!(
+                x[f] >= x[f - 1] && x[f] - x[f - 1] < 2.0,
+                "frame {f}: {x:?}"
+            );
         }
         for f in 4..6 {
             assert!((x[f] - x[3]).abs() < 1e-5, "frame {f}: {x:?}");

@@ -103,7 +103,10 @@ pub fn displacements(raw: &Tensor, p: &Tensor) -> Result<Tensor> {
 /// frame f's root minus displacement f.
 pub fn accelerations(raw: &Tensor, d: &Tensor) -> Result<Tensor> {
     let n = d.dim(1)?;
-    let w = raw.narrow(1, 0, n - 1)?.narrow(2, ROOT_ANG_VEL, 1)?.unsqueeze(3)?;
+    let w = raw
+        .narrow(1, 0, n - 1)?
+        .narrow(2, ROOT_ANG_VEL, 1)?
+        .unsqueeze(3)?;
     turn_y(&w, &d.narrow(1, 1, n - 1)?)? - d.narrow(1, 0, n - 1)?
 }
 
@@ -177,7 +180,10 @@ pub fn kinematic_loss(
 ) -> Result<Tensor> {
     let unnorm = |t: &Tensor| t.broadcast_mul(std)?.broadcast_add(mean);
     let (raw_rec, raw_x) = (unnorm(rec)?, unnorm(x)?);
-    let (p_rec, p_x) = (joint_positions(&raw_rec)?, joint_positions(&raw_x)?.detach());
+    let (p_rec, p_x) = (
+        joint_positions(&raw_rec)?,
+        joint_positions(&raw_x)?.detach(),
+    );
     let (d_rec, d_x) = (
         displacements(&raw_rec, &p_rec)?,
         displacements(&raw_x, &p_x)?.detach(),

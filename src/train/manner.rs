@@ -177,7 +177,9 @@ pub fn movement_descriptor(m: &Motion) -> Vec<f32> {
             (0..steps)
                 .map(|f| {
                     let js = part.joints();
-                    js.iter().map(|&j| (at(f + 1, j) - at(f, j)).length()).sum::<f32>()
+                    js.iter()
+                        .map(|&j| (at(f + 1, j) - at(f, j)).length())
+                        .sum::<f32>()
                         / js.len().max(1) as f32
                 })
                 .collect()
@@ -227,7 +229,10 @@ fn band_shares(x: &[f32], fps: f32) -> [f32; 6] {
         }
         let p = re * re + im * im;
         total += p;
-        if let Some(b) = BOUNCE_BANDS.iter().position(|(lo, hi)| hz >= *lo && hz < *hi) {
+        if let Some(b) = BOUNCE_BANDS
+            .iter()
+            .position(|(lo, hi)| hz >= *lo && hz < *hi)
+        {
             out[b] += p as f32;
         }
     }
@@ -361,7 +366,11 @@ mod tests {
         assert!(a.iter().all(|v| v.is_finite()));
         // A stooped copy moves the same way.
         let b = movement_descriptor(&walk(30.0, 0.4, 150));
-        let d: f32 = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+        let d: f32 = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max);
         assert!(d < 0.05, "{d}");
         // Forward swings: the right leg turned with the left, then against it, correlate with
         // opposite signs, fully.
@@ -376,7 +385,10 @@ mod tests {
             movement_descriptor(&m)[MOVEMENT_DIM - 1]
         };
         let (with, against) = (swing(1.0), swing(-1.0));
-        assert!(with.abs() > 0.9 && (with + against).abs() < 1e-3, "{with} {against}");
+        assert!(
+            with.abs() > 0.9 && (with + against).abs() < 1e-3,
+            "{with} {against}"
+        );
     }
 
     #[test]

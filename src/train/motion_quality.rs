@@ -22,7 +22,8 @@ pub struct MotionQuality {
     pub jerk: f32,
     /// Share of the joints' speed power spectrum above [`HIGH_FREQUENCY_HZ`] (mean removed).
     pub high_frequency: f32,
-    /// Peak of the toe heights' normalized autocorrelation at lags in [`GAIT_LAGS_S`], mean of both feet.
+    /// Peak of the toe heights' autocorrelation (Pearson, the clip against itself shifted) at lags in
+    /// [`GAIT_LAGS_S`], mean of both feet.
     pub periodicity: Option<f32>,
     /// Share of flat-foot frames (toe and ankle within contact height) whose toe slides faster than
     /// [`SLIDE_SPEED`].
@@ -129,18 +130,24 @@ fn gait_periodicity(p: &[Vec3], n: usize, nj: usize, fps: f32) -> Option<f32> {
     let mut sum = 0f32;
     for toe in [rig::TOES_L, rig::TOES_R] {
         let h: Vec<f64> = (0..n).map(|f| joint(p, nj, f, toe).y as f64).collect();
-        let mean = h.iter().sum::<f64>() / n as f64;
-        let d: Vec<f64> = h.iter().map(|v| v - mean).collect();
-        let var: f64 = d.iter().map(|v| v * v).sum::<f64>() / n as f64;
-        if var < 1e-6 {
-            continue;
-        }
-        let best = (lo..=hi)
-            .map(|lag| {
-                let c: f64 = (0..n - lag).map(|t| d[t] * d[t + lag]).sum::<f64>() / (n - lag) as f64;
-                c / var
-            })
-            .fold(f64::MIN, f64::max);
+        // Pearson correlation of the signal with itself `lag` frames later (at most 1).
+        let corr = |lag: usize| {
+            let (a, b) = (&h[..n - lag], &h[lag..]);
+            let m = a.len() as f64;
+            let (ma, mb) = (a.iter().sum::<f64>() / m, b.iter().sum::<f64>() / m);
+            let (mut sab, mut saa, mut sbb) = (0f64, 0f64, 0f64);
+            for (x, y) in a.iter().zip(b) {
+                sab += (x - ma) * (y - mb);
+                saa += (x - ma) * (x - ma);
+                sbb += (y - mb) * (y - mb);
+            }
+            if saa < 1e-9 || sbb < 1e-9 {
+                0.0
+            } else {
+                sab / (saa * sbb).sqrt()
+            }
+        };
+        let best = (lo..=hi).map(corr).fold(f64::MIN, f64::max);
         sum += best as f32;
     }
     Some(sum / 2.0)

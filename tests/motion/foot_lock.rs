@@ -155,11 +155,17 @@ fn cleanup_adds_no_jerk() {
         clean_up(&mut fixed, &f);
         let (raw, cleaned) = (measure(&noisy), measure(&fixed));
         eprintln!("{name}: jerk {:.3} -> {:.3}", raw.jerk, cleaned.jerk);
-        assert!(cleaned.jerk <= raw.jerk * 1.02, "{name}: {raw:?} -> {cleaned:?}");
+        assert!(
+            cleaned.jerk <= raw.jerk * 1.02,
+            "{name}: {raw:?} -> {cleaned:?}"
+        );
         // And on clean capture the cleanup keeps capture's smoothness.
         let mut kept = m.clone();
         clean_up(&mut kept, &f);
         let (a, b) = (measure(&m).jerk, measure(&kept).jerk);
-        assert!(b <= a * 1.10 + 0.02, "{name}: clean capture's jerk {a} -> {b}");
+        assert!(
+            b <= a * 1.10 + 0.02,
+            "{name}: clean capture's jerk {a} -> {b}"
+        );
     }
 }

@@ -305,7 +305,10 @@ fn manner_rows(
     for (name, ws) in generated {
         let (mut per_seed, mut per_seed_move) = (Vec::new(), Vec::new());
         for &seed in &o.seeds {
-            let (mut q, mut qm) = (Vec::with_capacity(refs.len()), Vec::with_capacity(refs.len()));
+            let (mut q, mut qm) = (
+                Vec::with_capacity(refs.len()),
+                Vec::with_capacity(refs.len()),
+            );
             for &(r, _) in refs {
                 let (d, m) = describe_both(&cx.styled(text, walk, r, frames, seed, ws)?)?;
                 q.push(d);
@@ -328,7 +331,10 @@ pub(super) fn describe(f: &Features) -> anyhow::Result<Vec<f32>> {
 /// The posture and the movement descriptors of raw features, decoded as the app plays them.
 fn describe_both(f: &Features) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
     let m = features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
-    Ok((descriptor(&m), crate::train::manner::movement_descriptor(&m)))
+    Ok((
+        descriptor(&m),
+        crate::train::manner::movement_descriptor(&m),
+    ))
 }
 
 fn manner_table(

@@ -83,7 +83,11 @@ fn quality_means(q: &[(MotionQuality, bool)]) -> [f64; 4] {
                 .filter_map(|(m, _)| m.periodicity.map(f64::from))
                 .collect(),
         ),
-        mean(q.iter().filter_map(|(m, _)| m.slide.map(f64::from)).collect()),
+        mean(
+            q.iter()
+                .filter_map(|(m, _)| m.slide.map(f64::from))
+                .collect(),
+        ),
     ]
 }
 
