@@ -13,9 +13,10 @@
 #      comes along, since the style encoder is the same).
 # Every stage resumes from its checkpoint: rerun the script to continue where it stopped. On a fresh
 # machine the run folder is seeded from what the repository keeps (assets/checkpoints/README.md): the
-# VAE stage's own weights (before t2m folds the latent standardization into them), and the step and RNG
-# state of each stage, whose weights are the shipped model's (SAM trains only its own weights, so the
-# shipped model holds the t2m stage's too). One thread per stage (CANDLE_NUM_THREADS=1) unless told
+# VAE stage's own weights (before t2m folds the latent standardization into them), the t2m stage's
+# checkpoint and the tensors SAM changed on it (`scripts/keep_checkpoints.py`), with each stage's step and
+# RNG state. Where the repository keeps no t2m weights, the shipped model holds them (SAM trains only its
+# own weights) and seeds both later stages. One thread per stage (CANDLE_NUM_THREADS=1) unless told
 # otherwise, so the other core stays free for ordinary work.
 # Usage: scripts/train_motion_chain.sh [DATA_DIR] [RUN_DIR] [STAGES...]   (default stages: vae t2m sam)
 # Budgets: VAE_STEPS/VAE_MINUTES, T2M_STEPS/T2M_MINUTES, SAM_STEPS/SAM_MINUTES (steps cap the cosine
@@ -41,8 +42,19 @@ if [ -f "$keep/vae.safetensors" ] && [ ! -f "$run/vae/checkpoint.safetensors" ];
     "vae.=$keep/vae.safetensors" >/dev/null
   seed_stage vae "$run/vae.kept/model.safetensors"
 fi
-seed_stage t2m "$base/model.safetensors"
-seed_stage sam "$base/model.safetensors"
+if [ -f "$keep/t2m.safetensors" ]; then
+  seed_stage t2m "$keep/t2m.safetensors"
+  if [ -f "$keep/sam.safetensors" ] && [ -f "$keep/sam.state.json" ] && [ ! -f "$run/sam/checkpoint.safetensors" ]; then
+    mkdir -p "$run/sam.kept"
+    python3 -c 'import sys; sys.path.insert(0, "scripts"); from compose_model import read, write
+t = read(sys.argv[1]); t.update(read(sys.argv[2])); write(sys.argv[3], t)' \
+      "$keep/t2m.safetensors" "$keep/sam.safetensors" "$run/sam.kept/model.safetensors"
+    seed_stage sam "$run/sam.kept/model.safetensors"
+  fi
+else
+  seed_stage t2m "$base/model.safetensors"
+  seed_stage sam "$base/model.safetensors"
+fi
 for s in $stages; do
   case $s in
     vae)

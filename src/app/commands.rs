@@ -54,16 +54,21 @@ pub enum Menu {
 }
 
 impl UICommand {
-    /// Every command, in menu order.
-    pub const ALL: [UICommand; 28] = [
+    /// Every command, in menu order: one export entry per [`MotionFormat::ALL`], so a new format
+    /// reaches the menu without a count to update.
+    pub const ALL: [UICommand;
+        UICommand::BEFORE_EXPORT.len() + MotionFormat::ALL.len() + UICommand::AFTER_EXPORT.len()] =
+        UICommand::in_menu_order();
+
+    const BEFORE_EXPORT: [UICommand; 5] = [
         UICommand::New,
         UICommand::Open,
         UICommand::Save,
         UICommand::SaveAs,
         UICommand::ImportStyle,
-        UICommand::Export(MotionFormat::ALL[0]),
-        UICommand::Export(MotionFormat::ALL[1]),
-        UICommand::Export(MotionFormat::ALL[2]),
+    ];
+
+    const AFTER_EXPORT: [UICommand; 20] = [
         UICommand::Undo,
         UICommand::Redo,
         UICommand::Duplicate,
@@ -85,6 +90,31 @@ impl UICommand {
         UICommand::ShowShortcuts,
         UICommand::AboutModel,
     ];
+
+    const fn in_menu_order<const N: usize>() -> [UICommand; N] {
+        let mut out = [UICommand::New; N];
+        let mut n = 0;
+        let mut i = 0;
+        while i < Self::BEFORE_EXPORT.len() {
+            out[n] = Self::BEFORE_EXPORT[i];
+            n += 1;
+            i += 1;
+        }
+        i = 0;
+        while i < MotionFormat::ALL.len() {
+            out[n] = UICommand::Export(MotionFormat::ALL[i]);
+            n += 1;
+            i += 1;
+        }
+        i = 0;
+        while i < Self::AFTER_EXPORT.len() {
+            out[n] = Self::AFTER_EXPORT[i];
+            n += 1;
+            i += 1;
+        }
+        assert!(n == N, "UICommand::ALL's length is the three lists'");
+        out
+    }
 
     /// Menu text.
     pub fn text(self) -> &'static str {

@@ -245,6 +245,11 @@ impl GenerationController {
         }
     }
 
+    /// Drop a pending automatic start (the Generate button still starts one).
+    pub fn hold(&mut self) {
+        self.deadline = None;
+    }
+
     /// The backend's latent of `take`, if it has it.
     pub fn latent_of(&self, take: &Arc<Motion>) -> Option<TakeLatent> {
         self.backend.latent_of(take)

@@ -116,7 +116,13 @@ pub struct StatusLog {
     acknowledged: usize,
     /// Errors not yet shown as toasts.
     unseen_errors: Vec<String>,
+    /// When each message came, so the status line lets old news go ([`STATUS_SECONDS`]).
+    times: Vec<std::time::Instant>,
 }
+
+/// How long the status line shows a message: an error stays until the user's next successful edit
+/// and this long after it came.
+pub const STATUS_SECONDS: f64 = 10.0;
 
 /// An error shown in a box over the viewport's corner until it expires or is dismissed, so it is
 /// seen even when later messages take the status line.
@@ -146,9 +152,31 @@ impl StatusLog {
     }
     fn push(&mut self, s: Severity, m: String) {
         self.messages.push((s, m));
+        self.times.push(std::time::Instant::now());
         if self.messages.len() > 50 {
             self.messages.remove(0);
+            self.times.remove(0);
             self.acknowledged = self.acknowledged.saturating_sub(1);
+        }
+    }
+
+    /// What the status line shows at `now`: the last message while it is news (younger than
+    /// [`STATUS_SECONDS`], or an error not yet acknowledged), and how long until that changes.
+    pub fn shown_at(
+        &self,
+        now: std::time::Instant,
+    ) -> (Option<&(Severity, String)>, Option<std::time::Duration>) {
+        let (Some(last), Some(&at)) = (self.messages.last(), self.times.last()) else {
+            return (None, None);
+        };
+        let ttl = std::time::Duration::from_secs_f64(STATUS_SECONDS);
+        let age = now.saturating_duration_since(at);
+        if last.0 == Severity::Error && !self.last_is_acknowledged() {
+            return (Some(last), None);
+        }
+        match ttl.checked_sub(age) {
+            Some(left) if !left.is_zero() => (Some(last), Some(left)),
+            _ => (None, None),
         }
     }
 
@@ -674,6 +702,12 @@ impl Studio {
         if let Some(t) = state.show_trajectory {
             self.view3d.options.show_trajectory = t;
         }
+        if let Some(a) = state.auto_generate {
+            self.generation.auto = a;
+        }
+        if let Some(s) = state.snap {
+            self.view.snap.enabled = s;
+        }
         self.saved_state = self.current_state();
     }
 
@@ -692,6 +726,8 @@ impl Studio {
             follow: Some(self.view3d.follow),
             time_unit: Some(self.timeline_ui.unit),
             show_trajectory: Some(self.view3d.options.show_trajectory),
+            auto_generate: Some(self.generation.auto),
+            snap: Some(self.view.snap.enabled),
         }
     }
 
@@ -752,6 +788,10 @@ impl Studio {
             self.compiled = compiled;
             if !self.generation.recall(&self.compiled) {
                 self.generation.on_edit(now);
+                if self.compiled.is_blank() {
+                    // An empty timeline has nothing to follow: File > New does not generate.
+                    self.generation.hold();
+                }
             }
         }
         self.view.sync(self.editor.timeline());

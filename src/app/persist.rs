@@ -19,6 +19,9 @@ pub struct AppState {
     pub follow: Option<bool>,
     pub time_unit: Option<super::timeline_widget::TimeUnit>,
     pub show_trajectory: Option<bool>,
+    /// "Regenerate automatically after edits", as the user last set it.
+    pub auto_generate: Option<bool>,
+    pub snap: Option<bool>,
 }
 
 /// The state file beside the recovery file.

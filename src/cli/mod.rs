@@ -33,20 +33,49 @@ pub struct JointInfo {
     pub position: bool,
 }
 
+/// A BVH file, or a .gltf/.glb file's skeleton and first animation.
 pub fn inspect(path: &Path) -> Result<Inspection, IoError> {
-    let BvhClip { motion, channels } = bvh::read_file(path)?;
+    let gltf = matches!(
+        MotionFormat::from_path(path),
+        Ok(MotionFormat::Glb | MotionFormat::Gltf)
+    );
+    let (motion, channels) = if gltf {
+        let motion = flexmogen::io::gltf_read::read_file(path)?;
+        // glTF animates rotations as quaternions; a joint "has position" when its translation moves.
+        let moves: Vec<bool> = (0..motion.num_joints())
+            .map(|j| {
+                (0..motion.num_frames()).any(|f| {
+                    (motion.translations(f)[j] - motion.skeleton.joints[j].offset).length() > 1e-4
+                })
+            })
+            .collect();
+        let c: Vec<(bool, String)> = moves
+            .iter()
+            .map(|&m| (m, "quaternion".to_string()))
+            .collect();
+        (motion, c)
+    } else {
+        let BvhClip { motion, channels } = bvh::read_file(path)?;
+        let c = channels
+            .iter()
+            .map(|c| (c.has_position, format!("{:?}", c.order)))
+            .collect();
+        (motion, c)
+    };
     let sk = &motion.skeleton;
     let joints = sk
         .joints
         .iter()
-        .zip(&channels)
-        .map(|(j, c)| JointInfo {
-            name: j.name.clone(),
-            parent: j.parent.map(|p| sk.joints[p].name.clone()),
-            channels: 3 + if c.has_position { 3 } else { 0 },
-            order: format!("{:?}", c.order),
-            position: c.has_position,
-        })
+        .zip(channels)
+        .map(
+            |(j, (has_position, order)): (_, (bool, String))| JointInfo {
+                name: j.name.clone(),
+                parent: j.parent.map(|p| sk.joints[p].name.clone()),
+                channels: 3 + if has_position { 3 } else { 0 },
+                order,
+                position: has_position,
+            },
+        )
         .collect();
     let (report, error) = match retarget::retarget(path, &motion) {
         Ok(r) => (Some(r.report), None),

@@ -5,6 +5,7 @@ pub mod bvh;
 pub mod dataset;
 pub mod error;
 pub mod gltf;
+pub mod gltf_read;
 pub mod retarget;
 
 pub use atomic::{check_writable, write_atomic};

@@ -478,6 +478,9 @@ unsafe fn sigmoid16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
 }
 
 /// Sixteen lanes at a time, `x · σ(x)` ([`sigmoid16`]).
+///
+/// # Safety
+/// The CPU has AVX-512 F (the slice bounds the loads and stores).
 #[target_feature(enable = "avx512f")]
 unsafe fn silu_avx512(v: &mut [f32]) {
     use std::arch::x86_64::*;
@@ -498,6 +501,10 @@ fn silu_grad(x: &[f32], g: &[f32], o: &mut [f32]) {
 }
 
 /// [`silu_grad`] sixteen lanes at a time ([`sigmoid16`]).
+///
+/// # Safety
+/// The CPU has AVX-512 F, and `x` and `g` are at least as long as `o` (the loads read them at `o`'s
+/// offsets).
 #[target_feature(enable = "avx512f")]
 unsafe fn silu_grad_avx512(x: &[f32], g: &[f32], o: &mut [f32]) {
     use std::arch::x86_64::*;
@@ -636,6 +643,11 @@ struct Band<'a> {
 
 /// [`band_rows`] with AVX-512 intrinsics where the head width is a multiple of 16: each logit is
 /// one fused pass over `q_i · (k_j + dk_j + bk_o)` and one reduction, each value row one pass.
+///
+/// # Safety
+/// The CPU has AVX-512 F, and `s` holds the shapes its fields say (`qkv` of `rows × n × 3c`, the
+/// SAM biases of `rows × n × c`, `bk` and `bv` of `2·window + 1` offsets × `c`), which the
+/// banded-attention op checks before it calls this: the loads are unchecked pointer reads.
 #[target_feature(enable = "avx512f")]
 unsafe fn band_rows_avx512(s: &Band, out: &mut [f32]) {
     use std::arch::x86_64::*;

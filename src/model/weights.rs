@@ -453,7 +453,7 @@ pub fn save_dir(
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     let cpath = dir.join(CONFIG_FILE);
     let json = serde_json::to_string_pretty(cfg).expect("config serializes");
-    std::fs::write(&cpath, json).map_err(io_err(&cpath))?;
+    crate::io::write_atomic(&cpath, json.as_bytes()).map_err(|e| atomic_err(&cpath, e))?;
     let mut views = Vec::with_capacity(tensors.len());
     let mut names: Vec<&String> = tensors.keys().collect();
     names.sort();
@@ -471,10 +471,20 @@ pub fn save_dir(
     }
     let meta = random_seed.map(|s| HashMap::from([(META_RANDOM_SEED.to_string(), s.to_string())]));
     let wpath = dir.join(WEIGHTS_FILE);
-    safetensors::serialize_to_file(views.iter().map(|(n, v)| (n.as_str(), v)), meta, &wpath)
-        .map_err(|e| WeightsError::Io {
-            path: wpath.clone(),
-            source: std::io::Error::other(e.to_string()),
+    let bytes =
+        safetensors::serialize(views.iter().map(|(n, v)| (n.as_str(), v)), meta).map_err(|e| {
+            WeightsError::Io {
+                path: wpath.clone(),
+                source: std::io::Error::other(e.to_string()),
+            }
         })?;
-    Ok(())
+    crate::io::write_atomic(&wpath, &bytes).map_err(|e| atomic_err(&wpath, e))
+}
+
+/// A failed atomic write as the weights' own error, naming the file.
+fn atomic_err(path: &Path, e: crate::io::IoError) -> WeightsError {
+    WeightsError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    }
 }

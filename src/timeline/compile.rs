@@ -52,6 +52,13 @@ fn at<T, F: Fn(&T) -> (u32, u32)>(v: &[T], frame: u32, span: F) -> Option<&T> {
 }
 
 impl CompiledTimeline {
+    /// No text and no style clip anywhere: nothing for a take to follow (a new, empty project).
+    pub fn is_blank(&self) -> bool {
+        self.text.is_empty()
+            && self.style.is_empty()
+            && self.parts.iter().all(|(_, v)| v.is_empty())
+    }
+
     /// The conditions without the style intervals whose file is in `missing`: those spans generate
     /// as if the clip were not there (a part lane falls back to the whole-body style), so one lost
     /// file does not stop the rest of the document.

@@ -189,3 +189,44 @@ fn convert_writes_gltf_and_errors_name_the_file() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).starts_with("error: "));
 }
+
+/// `inspect` reads the app's own glTF exports as it reads BVH.
+#[test]
+fn inspect_reads_gltf_exports() {
+    let dir = tempfile::tempdir().unwrap();
+    for ext in ["glb", "gltf"] {
+        let path = dir.path().join(format!("out.{ext}"));
+        let out = bin()
+            .arg("convert")
+            .arg(fixture("cmu/131_01.bvh"))
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let out = bin()
+            .args(["inspect", "--json"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["fps"], 30.0, "{ext}");
+        assert!(
+            v["frames"].as_u64().unwrap() > 200,
+            "{ext}: {}",
+            v["frames"]
+        );
+        let joints = v["joints"].as_array().unwrap();
+        assert_eq!(joints.len(), 21, "{ext}: the model skeleton");
+        assert_eq!(joints[0]["position"], true, "{ext}: the root moves");
+        assert_eq!(v["retarget_error"], serde_json::Value::Null, "{ext}");
+    }
+}

@@ -99,6 +99,10 @@ fn author_a_timeline_with_the_real_widgets() {
     h.step();
     let empty = h.state().timeline().clone();
     assert!(text_clips(&empty).is_empty());
+    assert!(
+        h.state().generation.pending_in(0.0).is_none() && !h.state().generation.is_running(),
+        "an empty new project starts no generation"
+    );
 
     // Double-click the text lane at frame 30: a clip appears with its prompt open for typing.
     let lane = lane_rect(&h, "text track 0");
@@ -683,6 +687,36 @@ fn an_old_error_is_acknowledged_by_the_next_successful_edit() {
 }
 
 #[test]
+fn status_messages_expire_but_an_unanswered_error_stays() {
+    use flexmogen::app::STATUS_SECONDS;
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    let later = Instant::now() + Duration::from_secs_f64(STATUS_SECONDS + 1.0);
+    h.state_mut().status.info("Saved.");
+    assert!(h.state().status.shown_at(Instant::now()).0.is_some());
+    assert!(
+        h.state().status.shown_at(later).0.is_none(),
+        "old news goes"
+    );
+    let send = |h: &Harness<'static, Studio>, e: flexmogen::timeline::Edit| {
+        h.state().sender().send(AppCommand::Edit(e)).unwrap()
+    };
+    send(&h, flexmogen::timeline::Edit::SetLength { frames: 1 });
+    h.step();
+    let later = Instant::now() + Duration::from_secs_f64(STATUS_SECONDS + 1.0);
+    assert!(
+        h.state().status.shown_at(later).0.is_some(),
+        "an error stays until the user goes on"
+    );
+    send(&h, flexmogen::timeline::Edit::SetLength { frames: 500 });
+    h.step();
+    let later = Instant::now() + Duration::from_secs_f64(STATUS_SECONDS + 1.0);
+    assert!(h.state().status.shown_at(later).0.is_none());
+}
+
+#[test]
 fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("state/app_state.json");
@@ -706,9 +740,13 @@ fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
         });
         h.state_mut().view3d.options.ghosts.enabled = false;
         h.state_mut().view3d.follow = false;
+        send(&h, AppCommand::SetAutoGenerate(false));
         wait(&mut h, "the state file", |_| {
-            std::fs::read_to_string(&state)
-                .is_ok_and(|t| t.contains("\"ghosts\": false") && t.contains("\"follow\": false"))
+            std::fs::read_to_string(&state).is_ok_and(|t| {
+                t.contains("\"ghosts\": false")
+                    && t.contains("\"follow\": false")
+                    && t.contains("\"auto_generate\": false")
+            })
         });
     }
     let mut h = start_with(&state);
@@ -718,6 +756,10 @@ fn recent_projects_imported_styles_and_overlays_persist_across_starts() {
     assert_eq!(h.state().recent.first(), Some(&project));
     assert!(!h.state().view3d.options.ghosts.enabled);
     assert!(!h.state().view3d.follow);
+    assert!(
+        !h.state().generation.auto,
+        "auto-regenerate stays off once turned off"
+    );
     // A broken state file is reported, not fatal.
     std::fs::write(&state, "{ not json").unwrap();
     let h = start_with(&state);

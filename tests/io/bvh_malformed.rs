@@ -313,6 +313,17 @@ const CASES: &[(&str, Option<usize>, &str)] = &[
         Some(20),
         "motion value 4 ('NaN') is not a finite number",
     ),
+    // Finite but beyond any capture: refused, not converted and written back.
+    (
+        "offset_huge.bvh",
+        Some(8),
+        "OFFSET value '1e15' is larger than the 1e8 limit",
+    ),
+    (
+        "value_huge.bvh",
+        Some(20),
+        "motion value 4 ('1e30') is larger than the 1e8 limit",
+    ),
 ];
 
 fn dir() -> std::path::PathBuf {
@@ -372,4 +383,23 @@ fn missing_file_is_an_io_error_naming_it() {
     let err = bvh::read_file(&path).unwrap_err();
     assert!(matches!(err, IoError::Io { .. }));
     assert!(err.to_string().contains("does_not_exist.bvh"));
+}
+
+/// A device with no size and no end is refused on its first bytes, not read for gigabytes.
+#[cfg(unix)]
+#[test]
+fn endless_device_is_refused_at_once() {
+    let path = Path::new("/dev/full");
+    if !path.exists() {
+        return;
+    }
+    let t = std::time::Instant::now();
+    for err in [
+        bvh::read_file(path).unwrap_err(),
+        bvh::read_file_window(path, 4.0).unwrap_err(),
+    ] {
+        let msg = err.to_string();
+        assert!(msg.starts_with("/dev/full:1: not a BVH file"), "{msg}");
+    }
+    assert!(t.elapsed().as_secs_f32() < 1.0, "{:?}", t.elapsed());
 }

@@ -143,6 +143,23 @@ fn round_trip(fixture: &str) {
         std::fs::read_to_string(&gltf_path).unwrap(),
         export::to_gltf_string(&clip.motion).unwrap()
     );
+    // The crate's own reader (what `inspect` uses) gives back the same skeleton and motion.
+    for path in [&glb, &gltf_path] {
+        let back = flexmogen::io::gltf_read::read_file(path).unwrap();
+        assert_eq!(
+            back.skeleton.names().collect::<Vec<_>>(),
+            clip.motion.skeleton.names().collect::<Vec<_>>()
+        );
+        assert_eq!(back.num_frames(), clip.motion.num_frames());
+        assert!((back.fps - clip.motion.fps).abs() < 1e-3, "{}", back.fps);
+        let worst = back
+            .world_positions()
+            .iter()
+            .zip(&clip.motion.world_positions())
+            .map(|(a, b)| (*a - *b).abs().max_element())
+            .fold(0f32, f32::max);
+        assert!(worst < 10.0 * TOL_CM, "{}: {worst} cm", path.display());
+    }
     println!("{fixture}: max world position error glb {e_glb:.2e} cm, gltf {e_gltf:.2e} cm");
 }
 

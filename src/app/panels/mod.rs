@@ -179,7 +179,16 @@ impl Studio {
             if self.busy > 0 {
                 ui.spinner();
             }
-            if let Some((sev, msg)) = self.status.last() {
+            let (shown, changes_in) = self.status.shown_at(std::time::Instant::now());
+            if let Some(d) = changes_in {
+                ui.ctx().request_repaint_after(d);
+            }
+            if shown.is_none() && !self.status.messages.is_empty() {
+                // Old news has gone from the line; its history is a hover away.
+                let r = ui.label(RichText::new("messages").weak());
+                r.on_hover_ui(|ui| message_history(ui, &self.status.messages));
+            }
+            if let Some((sev, msg)) = shown {
                 let text = RichText::new(msg);
                 let text = match sev {
                     _ if self.status.last_is_acknowledged() => text.weak(),
@@ -188,16 +197,7 @@ impl Studio {
                 };
                 let r = ui.label(text);
                 if self.status.messages.len() > 1 {
-                    r.on_hover_ui(|ui| {
-                        for (s, m) in self.status.messages.iter().rev().take(12) {
-                            let t = RichText::new(m);
-                            ui.label(if *s == Severity::Error {
-                                t.color(ERROR_RED)
-                            } else {
-                                t
-                            });
-                        }
-                    });
+                    r.on_hover_ui(|ui| message_history(ui, &self.status.messages));
                 }
             }
             ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
@@ -309,5 +309,17 @@ impl Studio {
             self.viewport.frame_character,
             &label,
         );
+    }
+}
+
+/// The last dozen status messages, newest first (the status line's hover).
+fn message_history(ui: &mut Ui, messages: &[(Severity, String)]) {
+    for (s, m) in messages.iter().rev().take(12) {
+        let t = RichText::new(m);
+        ui.label(if *s == Severity::Error {
+            t.color(ERROR_RED)
+        } else {
+            t
+        });
     }
 }

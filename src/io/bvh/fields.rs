@@ -63,7 +63,18 @@ pub(super) fn parse_offset(path: &Path, line: usize, t: &str) -> Result<Vec3, Io
     let mut v = [0f32; 3];
     for (k, s) in vals.iter().enumerate() {
         v[k] = match s.parse::<f32>() {
-            Ok(x) if x.is_finite() => x,
+            Ok(x) if x.abs() <= super::MAX_MAGNITUDE => x,
+            Ok(x) if x.is_finite() => {
+                return Err(IoError::parse(
+                    path,
+                    Some(line),
+                    format!(
+                        "OFFSET value {} is larger than the {:e} limit",
+                        quote(s),
+                        super::MAX_MAGNITUDE
+                    ),
+                ))
+            }
             Ok(_) => {
                 return Err(IoError::parse(
                     path,

@@ -262,6 +262,18 @@ pub(super) fn build(
                 format!("motion value {} ({tok}) is not a finite number", bad + 1),
             ));
         }
+        if let Some(big) = values.iter().position(|v| v.abs() > super::MAX_MAGNITUDE) {
+            let (line, tok) = locate_value(text, &h, f, big);
+            return Err(IoError::parse(
+                path,
+                line,
+                format!(
+                    "motion value {} ({tok}) is larger than the {:e} limit",
+                    big + 1,
+                    super::MAX_MAGNITUDE
+                ),
+            ));
+        }
         pose_frame(&mut motion, &h, f, values);
     }
     Ok(BvhClip {

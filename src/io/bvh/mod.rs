@@ -30,6 +30,7 @@ pub use write::{check_writable, default_layout, to_string, write_file};
 use super::IoError;
 use crate::motion::{EulerOrder, Motion};
 use std::borrow::Cow;
+use std::io::Read;
 use std::path::Path;
 
 /// What a BVH joint animates, kept so a file can be written back with its own layout.
@@ -57,14 +58,68 @@ pub const MIN_FRAME_TIME: f64 = 1e-5;
 /// Longest frame time accepted, in seconds (1 fps): a larger one is a broken file, and resampling it
 /// to 30 fps would ask for 30 frames per frame.
 pub const MAX_FRAME_TIME: f64 = 1.0;
+/// Largest magnitude of an offset, a position (in the file's units) or an angle (degrees): 1e8 is
+/// 1000 km in centimetres, beyond any capture, and larger values lose all precision in f32 and
+/// overflow what is computed from them.
+pub const MAX_MAGNITUDE: f32 = 1e8;
 
 pub fn read_file(path: &Path) -> Result<BvhClip, IoError> {
     let meta = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;
     if meta.len() > MAX_FILE_BYTES {
         return Err(too_big(path, meta.len()));
     }
-    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let mut bytes = Vec::new();
+    open(path)?
+        .read_to_end(&mut bytes)
+        .map_err(|e| IoError::io(path, e))?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(too_big(path, bytes.len() as u64));
+    }
     parse(path, &bytes)
+}
+
+/// Longest line [`read_file_window`] reads (a frame line of [`MAX_JOINTS`] joints is under 100 KB).
+const MAX_LINE_BYTES: u64 = 4 << 20;
+
+/// `path` for reading at most one byte past [`MAX_FILE_BYTES`], refused at once when it does not start
+/// as text (its first byte after whitespace is not printable ASCII): a device such as `/dev/full` has
+/// no size and no end, and would otherwise fail only after gigabytes.
+fn open(path: &Path) -> Result<std::io::BufReader<std::io::Take<std::fs::File>>, IoError> {
+    use std::io::BufRead;
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut r = std::io::BufReader::new(file.take(MAX_FILE_BYTES + 1));
+    let head = r.fill_buf().map_err(|e| IoError::io(path, e))?;
+    let head = head.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(head);
+    if let Some(&b) = head.iter().find(|b| !b.is_ascii_whitespace()) {
+        if !b.is_ascii_graphic() {
+            return Err(IoError::parse(
+                path,
+                Some(1),
+                format!("not a BVH file: it starts with the byte 0x{b:02x}, not text"),
+            ));
+        }
+    }
+    Ok(r)
+}
+
+/// One line of at most [`MAX_LINE_BYTES`]; 0 at the end of the file.
+fn read_line(
+    r: &mut impl std::io::BufRead,
+    line: &mut String,
+    path: &Path,
+) -> Result<usize, IoError> {
+    use std::io::BufRead;
+    let n = r
+        .take(MAX_LINE_BYTES)
+        .read_line(line)
+        .map_err(|e| IoError::io(path, e))?;
+    if n as u64 == MAX_LINE_BYTES && !line.ends_with('\n') {
+        return Err(IoError::invalid(
+            path,
+            format!("a line is longer than the {MAX_LINE_BYTES} byte limit"),
+        ));
+    }
+    Ok(n)
 }
 
 /// The middle `seconds` of a BVH file (all of a shorter one), reading only those frame lines: a
@@ -73,15 +128,13 @@ pub fn read_file(path: &Path) -> Result<BvhClip, IoError> {
 /// claimed, a window that does not parse) is read whole by [`read_file`], whose errors name the
 /// real line.
 pub fn read_file_window(path: &Path, seconds: f32) -> Result<BvhClip, IoError> {
-    use std::io::BufRead;
     const HEADER_LIMIT: usize = 4 << 20;
-    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
-    let mut r = std::io::BufReader::new(file);
+    let mut r = open(path)?;
     let (mut header, mut line) = (String::new(), String::new());
     let (mut claim, mut frame_time) = (None::<usize>, None::<f64>);
     loop {
         line.clear();
-        if r.read_line(&mut line).map_err(|e| IoError::io(path, e))? == 0 {
+        if read_line(&mut r, &mut line, path)? == 0 {
             break;
         }
         let t = line.trim();
@@ -113,7 +166,7 @@ pub fn read_file_window(path: &Path, seconds: f32) -> Result<BvhClip, IoError> {
     let mut i = 0;
     while i < start + keep {
         line.clear();
-        if r.read_line(&mut line).map_err(|e| IoError::io(path, e))? == 0 {
+        if read_line(&mut r, &mut line, path)? == 0 {
             return read_file(path);
         }
         if line.trim().is_empty() {

@@ -332,9 +332,9 @@ pub fn train_stage(stage: Stage, o: &StageOptions) -> anyhow::Result<RunSummary>
     let mut b = starting_networks(stage, o, &ro, resuming, &store, &dev)?;
     let sampler = stage_sampler(stage, o, &store)?;
     std::fs::create_dir_all(&ro.out)?;
-    std::fs::write(
-        ro.out.join("config.json"),
-        serde_json::to_string_pretty(&o.config)?,
+    crate::io::write_atomic(
+        &ro.out.join("config.json"),
+        serde_json::to_string_pretty(&o.config)?.as_bytes(),
     )?;
     if stage == Stage::T2m && !resuming {
         let (m, s) = standardize_latents(&b, &sampler, &o.config, &dev)?;
