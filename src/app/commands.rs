@@ -23,6 +23,10 @@ pub enum UICommand {
     Undo,
     Redo,
     Duplicate,
+    /// The selected clips to the app's clipboard, with their lanes.
+    Copy,
+    /// The clipboard's clips at the playhead.
+    Paste,
     SplitAtPlayhead,
     Delete,
     SelectAll,
@@ -68,9 +72,11 @@ impl UICommand {
         UICommand::ImportStyle,
     ];
 
-    const AFTER_EXPORT: [UICommand; 20] = [
+    const AFTER_EXPORT: [UICommand; 22] = [
         UICommand::Undo,
         UICommand::Redo,
+        UICommand::Copy,
+        UICommand::Paste,
         UICommand::Duplicate,
         UICommand::SplitAtPlayhead,
         UICommand::Delete,
@@ -132,6 +138,8 @@ impl UICommand {
             UICommand::Undo => "Undo",
             UICommand::Redo => "Redo",
             UICommand::Duplicate => "Duplicate",
+            UICommand::Copy => "Copy clips",
+            UICommand::Paste => "Paste clips at the playhead",
             UICommand::SplitAtPlayhead => "Split at playhead",
             UICommand::Delete => "Delete",
             UICommand::SelectAll => "Select all",
@@ -156,7 +164,8 @@ impl UICommand {
         use UICommand::*;
         match self {
             New | Open | Save | SaveAs | Export(_) | ImportStyle => Menu::File,
-            Undo | Redo | Duplicate | SplitAtPlayhead | Delete | SelectAll | Generate => Menu::Edit,
+            Undo | Redo | Copy | Paste | Duplicate | SplitAtPlayhead | Delete | SelectAll
+            | Generate => Menu::Edit,
             CycleTimeUnit | ToggleSnap | FrameViewport | CompareTakes => Menu::View,
             PlayPause | StepBack | StepForward | StepBack10 | StepForward10 | GoToStart
             | GoToEnd => Menu::Playback,
@@ -168,7 +177,11 @@ impl UICommand {
     pub fn is_text_editing(self) -> bool {
         matches!(
             self,
-            UICommand::Undo | UICommand::Redo | UICommand::SelectAll
+            UICommand::Undo
+                | UICommand::Redo
+                | UICommand::SelectAll
+                | UICommand::Copy
+                | UICommand::Paste
         )
     }
 
@@ -213,6 +226,8 @@ pub const BINDINGS: &[Binding] = &[
     bind(UICommand::Redo, CMD_SHIFT, Key::Z),
     bind(UICommand::Redo, CMD, Key::Y),
     bind(UICommand::Duplicate, CMD, Key::D),
+    bind(UICommand::Copy, CMD, Key::C),
+    bind(UICommand::Paste, CMD, Key::V),
     bind(UICommand::SplitAtPlayhead, NONE, Key::S),
     bind(UICommand::Delete, NONE, Key::Delete),
     bind(UICommand::Delete, NONE, Key::Backspace),
@@ -257,6 +272,20 @@ pub fn consume_shortcuts(input: &mut egui::InputState, typing: bool) -> Vec<UICo
             out.push(b.command);
         }
     }
+    // The windowing layer turns ctrl+C and ctrl+V into copy and paste events, not key presses.
+    if !typing {
+        input.events.retain(|e| match e {
+            egui::Event::Copy => {
+                out.push(UICommand::Copy);
+                false
+            }
+            egui::Event::Paste(_) => {
+                out.push(UICommand::Paste);
+                false
+            }
+            _ => true,
+        });
+    }
     out
 }
 
@@ -272,6 +301,8 @@ pub enum AppCommand {
     GestureUpdate(Edit),
     GestureEnd,
     GestureCancel,
+    /// Snap to a grid every N frames as well (the frame rate: seconds); 0 for none.
+    SetSnapGrid(u32),
     /// Add a text clip and open its prompt for typing (double-click on a text lane).
     AddTextClipAndEdit {
         track: usize,

@@ -29,10 +29,14 @@ impl Studio {
             AppCommand::Ui(u) => self.ui_command(u, now),
             AppCommand::Edit(e) => {
                 let what = edit_name(&e);
+                let asked = e.clone();
                 match self.editor.apply(e) {
                     Ok(a) => {
                         self.view.select_created(&a);
                         self.status.acknowledge();
+                        if let Some(note) = clamp_note(&asked, &a, self.editor.timeline()) {
+                            self.status.info(note);
+                        }
                         self.document_changed(now);
                     }
                     Err(err) => self.status.error(format!("Cannot {what}: {err}")),
@@ -107,14 +111,25 @@ impl Studio {
             }
             AppCommand::CancelGeneration => self.generation.cancel(),
             AppCommand::SetAutoGenerate(on) => self.generation.auto = on,
+            AppCommand::SetSnapGrid(frames) => self.view.snap.grid = frames,
             AppCommand::Restore(yes) => {
                 if let Some(ModalState::Recovery(r)) = self.modal.take() {
                     if yes {
                         let Recovered { timeline, project } = *r;
-                        self.replace_document(timeline, project, now);
+                        self.replace_document(timeline, project.clone(), now);
                         self.force_dirty = true;
                         self.status
                             .info("Restored the autosaved work; save it to keep it.");
+                        // The project's saved take comes back with it: the current take if the
+                        // work is as saved, else the one its locks keep frames from.
+                        if let Some(path) = project {
+                            self.spawn_task(move || TaskDone::RestoredTake {
+                                take: project::load_take(&project::take_path(&path))
+                                    .map(|t| t.map(Box::new))
+                                    .map_err(|e| e.to_string()),
+                                path,
+                            });
+                        }
                     } else {
                         self.discard_recovery();
                         self.status.info("Discarded the autosaved work.");
@@ -178,7 +193,20 @@ impl Studio {
             UICommand::Delete if !sel.is_empty() => {
                 self.command(AppCommand::Edit(Edit::Delete { ids: sel }), now)
             }
-            UICommand::Duplicate | UICommand::Delete => self
+            UICommand::Copy if !sel.is_empty() => {
+                self.clipboard = self.editor.timeline().copy_clips(&sel);
+                self.status
+                    .info(format!("Copied {} clip(s).", self.clipboard.len()));
+            }
+            UICommand::Paste if !self.clipboard.is_empty() => {
+                let clips = self.clipboard.clone();
+                let at = i64::from(self.view.playhead);
+                self.command(AppCommand::Edit(Edit::Paste { clips, at }), now)
+            }
+            UICommand::Paste => self
+                .status
+                .info("Nothing to paste: copy clips first (select them, ctrl+C)."),
+            UICommand::Duplicate | UICommand::Delete | UICommand::Copy => self
                 .status
                 .info("Select a clip first (click it on the timeline)."),
             UICommand::SplitAtPlayhead => {
@@ -289,6 +317,31 @@ impl Studio {
     }
 }
 
+/// What a typed edit became when the timeline clamped it (a clip keeps at least
+/// [`crate::timeline::MIN_CLIP_FRAMES`] frames and stays clear of its neighbours), said rather than
+/// done silently.
+fn clamp_note(asked: &Edit, applied: &crate::timeline::Applied, doc: &Timeline) -> Option<String> {
+    let why = format!(
+        "a clip keeps at least {} frames, inside the project and clear of its neighbours",
+        crate::timeline::MIN_CLIP_FRAMES
+    );
+    match *asked {
+        Edit::ResizeStart { id, new } => {
+            let got = doc.clip(id)?.1.start();
+            (i64::from(got) != new).then(|| format!("Start set to {got}, not {new}: {why}."))
+        }
+        Edit::ResizeEnd { id, new } => {
+            let got = doc.clip(id)?.1.end();
+            (i64::from(got) != new).then(|| format!("End set to {got}, not {new}: {why}."))
+        }
+        Edit::Move { delta, .. } if applied.changed && applied.delta != delta => Some(format!(
+            "Moved by {} frames, not {delta}: {why}.",
+            applied.delta
+        )),
+        _ => None,
+    }
+}
+
 /// What an edit does, for error messages ("Cannot split at frame 12: …").
 fn edit_name(e: &Edit) -> &'static str {
     match e {
@@ -298,6 +351,7 @@ fn edit_name(e: &Edit) -> &'static str {
         Edit::ResizeStart { .. } | Edit::ResizeEnd { .. } => "resize",
         Edit::SplitAt { .. } => "split",
         Edit::Duplicate { .. } => "duplicate",
+        Edit::Paste { .. } => "paste",
         Edit::Delete { .. } => "delete",
         Edit::SetPrompt { .. } => "set the prompt",
         Edit::SetStrength { .. } => "set the strength",

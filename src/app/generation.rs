@@ -279,6 +279,25 @@ impl GenerationController {
         self.show_result(compiled.clone(), motion);
     }
 
+    /// A take of other conditions (a saved take under a restored or changed document) as the one
+    /// the document's locks keep frames from: the next generation regenerates around them, with
+    /// auto on as after an edit.
+    pub fn adopt_for_locks(&mut self, motion: Arc<Motion>, latent: Option<TakeLatent>, now: f64) {
+        if let Some(l) = latent {
+            self.backend.adopt(&motion, l);
+        }
+        self.stop_quietly();
+        self.comparing = false;
+        self.finished = None;
+        self.result = Some(motion.clone());
+        self.preview.motion = Some(motion);
+        self.preview.is_final = true;
+        self.preview.version += 1;
+        if self.auto {
+            self.deadline = Some(now + self.debounce);
+        }
+    }
+
     /// Nothing runs or is due any more (a take is there already, so it is no cancellation).
     fn stop_quietly(&mut self) {
         if let Some(r) = self.running.take() {

@@ -270,6 +270,8 @@ pub struct Studio {
     pub recent: Vec<PathBuf>,
     /// Folders files were last chosen in by the app's browser, most recent first.
     pub recent_folders: Vec<PathBuf>,
+    /// Clips copied with ctrl+C, for ctrl+V (also into another document).
+    pub clipboard: Vec<crate::timeline::CopiedClip>,
     /// Every file dialog is the app's own browser (no desktop portal, or asked for).
     pub builtin_files: bool,
     /// Style clips' files found missing when the project was opened: kept in the document, marked
@@ -314,6 +316,9 @@ pub struct Studio {
     journal: Option<project::Journal>,
     /// The document last appended to the journal.
     journaled: Option<Timeline>,
+    /// The document when its unsaved work was last discarded (File > Quit, Discard): not written
+    /// to the journal again in the frames before the window closes.
+    discarded: Option<Timeline>,
     /// Files dropped on a style lane, waiting for their library check: (file, lane, start frame).
     pending_drops: Vec<(PathBuf, crate::timeline::LaneId, i64)>,
     /// Inspector prompt buffer: edits commit on Enter / focus loss, as one undo step.
@@ -385,7 +390,9 @@ impl Studio {
             after_save: None,
             journal: config.recovery_path.map(project::Journal::open),
             journaled: None,
+            discarded: None,
             inspector_prompt: None,
+            clipboard: Vec::new(),
             pending_drops: Vec::new(),
             title: String::new(),
             allow_close: false,
@@ -708,6 +715,9 @@ impl Studio {
         if let Some(s) = state.snap {
             self.view.snap.enabled = s;
         }
+        if let Some(s) = state.snap_seconds {
+            self.view.snap.grid = if s { self.editor.timeline().fps() } else { 0 };
+        }
         self.saved_state = self.current_state();
     }
 
@@ -728,6 +738,7 @@ impl Studio {
             show_trajectory: Some(self.view3d.options.show_trajectory),
             auto_generate: Some(self.generation.auto),
             snap: Some(self.view.snap.enabled),
+            snap_seconds: Some(self.view.snap.grid > 0),
         }
     }
 

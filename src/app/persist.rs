@@ -22,6 +22,8 @@ pub struct AppState {
     /// "Regenerate automatically after edits", as the user last set it.
     pub auto_generate: Option<bool>,
     pub snap: Option<bool>,
+    /// Snapping to whole seconds as well.
+    pub snap_seconds: Option<bool>,
 }
 
 /// The state file beside the recovery file.

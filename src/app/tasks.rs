@@ -29,6 +29,11 @@ pub(super) enum TaskDone {
         /// Frames written.
         result: Result<usize, String>,
     },
+    /// The take saved beside a restored document's project, for its locks.
+    RestoredTake {
+        path: PathBuf,
+        take: Result<Option<Box<project::SavedTake>>, String>,
+    },
 }
 
 impl Studio {
@@ -44,7 +49,8 @@ impl Studio {
                     self.missing_references = missing.iter().cloned().collect();
                     self.replace_document(*tl, Some(path.clone()), now);
                     self.push_recent(&path);
-                    self.adopt_saved_take(&path, take);
+                    let what = format!("Opened {}", path.display());
+                    self.adopt_saved_take(&path, take, what, now);
                     if !missing.is_empty() {
                         let names: Vec<String> =
                             missing.iter().map(|p| p.display().to_string()).collect();
@@ -86,6 +92,10 @@ impl Studio {
                     self.status.error(e);
                 }
             },
+            TaskDone::RestoredTake { path, take } => {
+                let what = format!("Restored the work on {}", path.display());
+                self.adopt_saved_take(&path, take, what, now)
+            }
             TaskDone::Exported { path, result } => match result {
                 Ok(frames) => self
                     .status
@@ -132,25 +142,37 @@ impl Studio {
         });
     }
 
-    /// A project just opened: its saved take becomes the result when it was generated from these
-    /// very conditions, so nothing regenerates; otherwise it is said why not.
+    /// The take saved beside `path`, for a document just opened or restored: the current take when
+    /// it was generated from the document as it is (nothing regenerates); else, when the document locks frames and the take has its length, the take those frames
+    /// are kept from (a lock means "keep these frames", also after a restore or another seed);
+    /// otherwise it is said why it is not used.
     fn adopt_saved_take(
         &mut self,
         path: &Path,
         take: Result<Option<Box<project::SavedTake>>, String>,
+        opened: String,
+        now: f64,
     ) {
-        let opened = format!("Opened {}", path.display());
         match take {
             Ok(Some(t)) => {
                 let dir = project::project_dir_of(path);
-                let now = project::fingerprint(&self.compiled, Some(&dir));
-                if t.conditions == now && t.motion.num_frames() == self.compiled.frames as usize {
-                    let frames = t.motion.num_frames();
+                let conditions = project::fingerprint(&self.compiled, Some(&dir));
+                let fits = t.motion.num_frames() == self.compiled.frames as usize;
+                let frames = t.motion.num_frames();
+                if t.conditions == conditions && fits {
                     let t = *t;
                     self.generation
                         .adopt(&self.compiled, Arc::new(t.motion), t.latent);
                     self.status
                         .info(format!("{opened} with its saved take ({frames} frames)."));
+                } else if fits && !self.generation.locks.is_empty() {
+                    let t = *t;
+                    self.generation
+                        .adopt_for_locks(Arc::new(t.motion), t.latent, now);
+                    self.status.info(format!(
+                        "{opened}: its locked frames are kept from the saved take, the rest is \
+                         generated again."
+                    ));
                 } else {
                     self.status.info(format!(
                         "{opened}. Its saved take is of an earlier version of the project, so it \
@@ -290,11 +312,14 @@ impl Studio {
     }
 
     /// The recovered or journaled work is no longer needed (saved, or discarded by the user).
+    /// The recovery journal goes, and the document as it is now counts as answered for: the frames
+    /// until the window closes (after File > Quit, Discard) do not write it again. A later edit does.
     pub(super) fn discard_recovery(&mut self) {
         if let Some(j) = &self.journal {
             j.discard();
         }
         self.journaled = None;
+        self.discarded = Some(self.editor.timeline().clone());
     }
 
     /// Once per frame: a committed change (not a drag in progress) of unsaved work is appended to
@@ -317,7 +342,9 @@ impl Studio {
             }
             return;
         }
-        if self.journaled.as_ref() == Some(self.editor.timeline()) {
+        if self.journaled.as_ref() == Some(self.editor.timeline())
+            || self.discarded.as_ref() == Some(self.editor.timeline())
+        {
             return;
         }
         j.append(self.editor.timeline(), self.path.as_deref());

@@ -230,11 +230,19 @@ impl GenerationBackend for WorkerBackend {
                         steps: steps as u32,
                         preview: None,
                     }),
-                    JobEvent::Preview { motion, step } => send(GenerationEvent::Progress {
-                        step: step as u32,
-                        steps: request.compiled.sampler.steps.max(1),
-                        preview: Some(Arc::new(motion)),
-                    }),
+                    JobEvent::Preview { mut motion, step } => {
+                        // A preview shows the locked frames as they will stay, not the
+                        // denoiser's guess at them.
+                        if let Some(prev) = request.previous.as_ref().filter(|_| !locked.is_empty())
+                        {
+                            crate::motion::splice::keep_locked(&mut motion, prev, &locked);
+                        }
+                        send(GenerationEvent::Progress {
+                            step: step as u32,
+                            steps: request.compiled.sampler.steps.max(1),
+                            preview: Some(Arc::new(motion)),
+                        })
+                    }
                     JobEvent::Done { mut motion, latent } => {
                         if let Some(prev) = request.previous.as_ref().filter(|_| !locked.is_empty())
                         {

@@ -19,7 +19,7 @@ pub use document::{
     relative_to, ClipId, ClipRef, LaneId, PartLanes, StyleClip, StyleTrack, TextClip, TextTrack,
     Timeline,
 };
-pub use edit::{Applied, Edit, EditError};
+pub use edit::{Applied, CopiedClip, Edit, EditError};
 pub use history::{Editor, DEFAULT_HISTORY};
 pub use project::ProjectError;
 pub use snap::{snap, snap_delta, SnapSettings};

@@ -9,6 +9,9 @@ pub struct SnapSettings {
     pub enabled: bool,
     /// Radius in frames.
     pub threshold: u32,
+    /// A grid to snap to as well, every `grid` frames (the frame rate: whole seconds); 0 for none.
+    /// Every whole frame is a target anyway (positions are frames).
+    pub grid: u32,
 }
 
 impl Default for SnapSettings {
@@ -16,27 +19,51 @@ impl Default for SnapSettings {
         SnapSettings {
             enabled: true,
             threshold: 4,
+            grid: 0,
         }
     }
 }
 
 impl SnapSettings {
-    /// [`snap`] when enabled, `frame` unchanged otherwise.
+    /// [`snap`] when enabled (to `targets` and the grid), `frame` unchanged otherwise.
     pub fn snap(&self, frame: i64, targets: &[u32]) -> i64 {
         if self.enabled {
-            snap(frame, targets, self.threshold)
+            snap(frame, &self.with_grid(targets, &[frame]), self.threshold)
         } else {
             frame
         }
     }
 
-    /// [`snap_delta`] when enabled, `delta` unchanged otherwise.
+    /// [`snap_delta`] when enabled (to `targets` and the grid), `delta` unchanged otherwise.
     pub fn snap_delta(&self, edges: &[u32], delta: i64, targets: &[u32]) -> i64 {
         if self.enabled {
-            snap_delta(edges, delta, targets, self.threshold)
+            let moved: Vec<i64> = edges.iter().map(|&e| i64::from(e) + delta).collect();
+            snap_delta(
+                edges,
+                delta,
+                &self.with_grid(targets, &moved),
+                self.threshold,
+            )
         } else {
             delta
         }
+    }
+
+    /// `targets` and the grid lines nearest each of `near`.
+    fn with_grid(&self, targets: &[u32], near: &[i64]) -> Vec<u32> {
+        let mut v = targets.to_vec();
+        if self.grid > 0 {
+            let g = i64::from(self.grid);
+            for &f in near {
+                let below = f.div_euclid(g) * g;
+                v.extend(
+                    [below, below + g]
+                        .into_iter()
+                        .filter_map(|x| u32::try_from(x).ok()),
+                );
+            }
+        }
+        v
     }
 }
 

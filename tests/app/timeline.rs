@@ -406,6 +406,93 @@ fn every_edit_is_journaled_and_the_next_start_offers_it_back() {
     assert!(h.state().is_dirty(), "restored work is unsaved until saved");
 }
 
+#[test]
+fn quit_and_discard_leaves_nothing_to_recover() {
+    use flexmogen::app::commands::Confirmation;
+    use flexmogen::app::{Guarded, ModalState};
+    let dir = tempfile::tempdir().unwrap();
+    let recovery = dir.path().join("recovery.json");
+    let mut c = config();
+    c.recovery_path = Some(recovery.clone());
+    let mut h = start(c);
+    wait(&mut h, "the style library", library_ready);
+    let tx = h.state().sender();
+    tx.send(AppCommand::NewSeed).unwrap();
+    wait(&mut h, "the journal", |_| recovery.exists());
+    // File > Quit with unsaved work asks; Discard quits.
+    h.state_mut().modal = Some(ModalState::Unsaved(Guarded::Quit));
+    tx.send(AppCommand::Confirm(Confirmation::Discard)).unwrap();
+    for _ in 0..10 {
+        h.step();
+    }
+    drop(h);
+    assert!(
+        flexmogen::timeline::project::load_recovery_from(&recovery)
+            .unwrap()
+            .is_none(),
+        "discarded work is gone: the next start offers nothing"
+    );
+}
+
+#[test]
+fn a_restored_document_keeps_its_locked_frames_from_the_saved_take() {
+    use flexmogen::timeline::project::{self, Recovered};
+    use flexmogen::timeline::Edit;
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("shot.json");
+    let mut tl = Timeline::demo();
+    tl.apply(Edit::SetLock {
+        start: 0,
+        end: 120,
+        locked: true,
+    })
+    .unwrap();
+    project::save(&shot, &tl).unwrap();
+    // The take saved beside it: not a rest pose, so it cannot be mistaken for a fresh one.
+    let mut take = flexmogen::motion::Motion::rest(
+        flexmogen::motion::rig::skeleton(),
+        tl.fps() as f32,
+        tl.frames() as usize,
+    );
+    take.rotations_mut(50)[3] = glam::Quat::from_rotation_x(0.7);
+    let fp = project::fingerprint(&tl.compile(), Some(dir.path()));
+    project::save_take(&project::take_path(&shot), &take, &fp, None).unwrap();
+    // The work then changed (another seed) and was lost without a clean exit.
+    let mut sampler = *tl.sampler();
+    sampler.seed += 1;
+    let mut changed = tl.clone();
+    changed.apply(Edit::SetSampler(sampler)).unwrap();
+
+    let mut c = AppConfig::new(Box::new(SimulatedBackend {
+        step_time: Duration::from_millis(1),
+    }));
+    c.recovery_path = Some(dir.path().join("recovery.json"));
+    c.recovered = Some(Recovered {
+        timeline: changed,
+        project: Some(shot.clone()),
+    });
+    let mut h = Harness::builder()
+        .with_size([1280.0, 800.0])
+        .with_step_dt(1.0 / 60.0)
+        .build_ui_state(|ui, s: &mut Studio| s.ui(ui), Studio::new(c));
+    h.state()
+        .sender()
+        .send(AppCommand::SetAutoGenerate(false))
+        .unwrap();
+    h.step();
+    h.get_by_label("Restore").click();
+    wait(&mut h, "the saved take", |s| {
+        logged(s, "locked frames are kept from the saved take")
+    });
+    let result = h.state().generation.result.clone().expect("a take");
+    assert_eq!(
+        result.rotations(50),
+        take.rotations(50),
+        "the saved take is the one the locks keep"
+    );
+    assert_eq!(h.state().generation.locks, vec![0..120]);
+}
+
 /// A file dropped from the file manager, as the native integration hands it over.
 #[derive(Debug)]
 struct Dropped(PathBuf);
@@ -687,6 +774,80 @@ fn an_old_error_is_acknowledged_by_the_next_successful_edit() {
 }
 
 #[test]
+fn clips_copy_and_paste_at_the_playhead_with_their_lanes() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    // Room after the demo's clips.
+    h.state()
+        .sender()
+        .send(AppCommand::Edit(flexmogen::timeline::Edit::SetLength {
+            frames: 800,
+        }))
+        .unwrap();
+    h.step();
+    h.get_by_label("text clip: a person walks forward").click();
+    h.step();
+    let before = h.state().timeline().clone();
+    let n = before.clip_ids().len();
+    h.key_press_modifiers(Modifiers::COMMAND, Key::C);
+    h.step();
+    assert_eq!(h.state().clipboard.len(), 1);
+    let free = before.text_tracks()[0]
+        .clips
+        .iter()
+        .map(|c| c.end)
+        .max()
+        .unwrap();
+    h.state_mut().view.playhead = free;
+    h.key_press_modifiers(Modifiers::COMMAND, Key::V);
+    h.step();
+    let after = h.state().timeline().clone();
+    assert_eq!(after.clip_ids().len(), n + 1, "one clip pasted");
+    let pasted = after.text_tracks()[0]
+        .clips
+        .iter()
+        .find(|c| c.start == free)
+        .expect("a copy at the playhead");
+    assert_eq!(pasted.prompt, "a person walks forward");
+    // The windowing layer's copy and paste events do the same; a paste that does not fit is said.
+    h.event(Event::Copy);
+    h.event(Event::Paste(String::new()));
+    h.step();
+    assert!(
+        logged(h.state(), "Cannot paste"),
+        "no room at the same place"
+    );
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(*h.state().timeline(), before, "one undo step");
+}
+
+#[test]
+fn the_viewport_says_when_its_take_is_out_of_date() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the first take", |s| {
+        library_ready(s) && s.generation.result.is_some() && !s.generation.is_running()
+    });
+    assert!(h.query_by_label_contains("OUT OF DATE").is_none());
+    let tx = h.state().sender();
+    tx.send(AppCommand::SetAutoGenerate(false)).unwrap();
+    tx.send(AppCommand::NewSeed).unwrap();
+    h.step();
+    h.step();
+    assert!(
+        h.query_by_label_contains("OUT OF DATE").is_some(),
+        "an edit with auto off leaves the old take on screen, marked"
+    );
+    tx.send(AppCommand::Ui(UICommand::Generate)).unwrap();
+    wait(&mut h, "the new take", |s| {
+        !s.generation.is_running() && s.generation.current_take(&s.compiled).is_some()
+    });
+    assert!(h.query_by_label_contains("OUT OF DATE").is_none());
+}
+
+#[test]
 fn status_messages_expire_but_an_unanswered_error_stays() {
     use flexmogen::app::STATUS_SECONDS;
     use std::time::{Duration, Instant};
@@ -794,6 +955,18 @@ fn dragging_the_end_marker_sets_the_length_in_one_undo_step_and_the_ruler_counts
         "01:00:00:05"
     );
     assert_eq!(format_frame(45, 30, TimeUnit::Seconds), "1.5 s");
+    // The inspector takes what the ruler shows.
+    use flexmogen::app::timeline_widget::parse_frame;
+    assert_eq!(
+        parse_frame("00:00:04:10", 30, TimeUnit::Timecode),
+        Some(130.0)
+    );
+    assert_eq!(parse_frame("4:10", 30, TimeUnit::Timecode), Some(130.0));
+    assert_eq!(parse_frame("130", 30, TimeUnit::Timecode), Some(130.0));
+    assert_eq!(parse_frame("1.5 s", 30, TimeUnit::Seconds), Some(45.0));
+    assert_eq!(parse_frame("350 f", 30, TimeUnit::Frames), Some(350.0));
+    assert_eq!(parse_frame("1:2:3:4:5", 30, TimeUnit::Timecode), None);
+    assert_eq!(parse_frame("soon", 30, TimeUnit::Seconds), None);
     for _ in 0..2 {
         h.get_by_label_contains("Ruler:").click();
         h.step();
@@ -811,12 +984,16 @@ fn a_blend_is_dragged_from_its_grip_in_one_undo_step() {
     let before = h.state().timeline().clone();
     let (start, _, _) = text_clips(&before)[1].clone();
     assert_eq!(before.text_tracks()[0].clips[1].blend_in, 0);
-    let grip = h
+    let grip_rect = h
         .get_by_label(&format!(
             "blend in at frame {start} on text track 0: 0 frames"
         ))
-        .rect()
-        .center();
+        .rect();
+    assert!(
+        grip_rect.width() >= 12.0 && grip_rect.height() >= 12.0,
+        "a grip one can hit: {grip_rect:?}"
+    );
+    let grip = grip_rect.center();
     let left = lane_rect(&h, "timeline ruler").left();
     // The grip sits at the blend's far end (start + blend / 2): 15 frames right is 30 frames.
     let to = Pos2::new(x_of(&h, left, start as f32 + 15.0), grip.y);

@@ -15,14 +15,23 @@ use std::sync::Arc;
 use crate::common::FakeText;
 
 fn run(backend: &mut WorkerBackend, request: GenerationRequest) -> (usize, usize, Arc<Motion>) {
+    let (progress, previews, m) = run_with_previews(backend, request);
+    (progress, previews.len(), m)
+}
+
+/// Progress events, the previews and the result of one job.
+fn run_with_previews(
+    backend: &mut WorkerBackend,
+    request: GenerationRequest,
+) -> (usize, Vec<Arc<Motion>>, Arc<Motion>) {
     let notify: Notify = Arc::new(|| {});
     let h = backend.start(request, notify);
-    let (mut progress, mut previews) = (0, 0);
+    let (mut progress, mut previews) = (0, Vec::new());
     for e in h.events.iter() {
         match e {
             GenerationEvent::Progress { preview, .. } => {
                 progress += 1;
-                previews += usize::from(preview.is_some());
+                previews.extend(preview);
             }
             GenerationEvent::Finished(m) => return (progress, previews, m),
             other => panic!("unexpected {other:?}"),
@@ -148,7 +157,7 @@ fn locked_frames_survive_a_regeneration_with_another_seed() {
         },
     );
     compiled.sampler.seed += 1;
-    let (_, _, second) = run(
+    let (_, previews, second) = run_with_previews(
         &mut backend,
         GenerationRequest {
             compiled,
@@ -160,6 +169,18 @@ fn locked_frames_survive_a_regeneration_with_another_seed() {
     for f in 100..200 {
         assert_eq!(first.rotations(f), second.rotations(f), "frame {f}");
         assert_eq!(first.translations(f), second.translations(f), "frame {f}");
+    }
+    // While it denoises, the preview already shows the locked frames as they stay.
+    assert!(!previews.is_empty());
+    for p in &previews {
+        for f in 100..200 {
+            assert_eq!(first.rotations(f), p.rotations(f), "preview, frame {f}");
+            assert_eq!(
+                first.translations(f),
+                p.translations(f),
+                "preview, frame {f}"
+            );
+        }
     }
     let moved = (300..400).any(|f| {
         first

@@ -139,6 +139,68 @@ fn duplicate_goes_after_the_originals_in_the_first_free_place() {
 }
 
 #[test]
+fn paste_puts_copies_on_their_lanes_at_the_playhead_or_refuses() {
+    let mut tl = Timeline::new(300);
+    tl.set_project_dir(Some(PathBuf::from("/projects/shot")));
+    let a = text(&mut tl, 10, 40, "a");
+    let s = style(&mut tl, LaneId::Part(BodyPart::Legs), 20, 60, "legs.bvh");
+    let copied = tl.copy_clips(&[s, a]);
+    assert_eq!(copied.len(), 2);
+    let before = tl.clone();
+    let r = tl
+        .apply(Edit::Paste {
+            clips: copied.clone(),
+            at: 100,
+        })
+        .unwrap();
+    assert_eq!(r.created.len(), 2);
+    // The earliest copy starts at the playhead; the group keeps its shape and lanes.
+    let (l0, c0) = tl.clip(r.created[0]).unwrap();
+    let (l1, c1) = tl.clip(r.created[1]).unwrap();
+    assert_eq!((l0, c0.start(), c0.end()), (LaneId::Text(0), 100, 130));
+    assert_eq!(
+        (l1, c1.start(), c1.end()),
+        (LaneId::Part(BodyPart::Legs), 110, 150)
+    );
+    if let (ClipRef::Style(orig), ClipRef::Style(copy)) = (before.clip(s).unwrap().1, c1) {
+        assert_eq!(
+            before.resolve_reference(&orig.reference),
+            tl.resolve_reference(&copy.reference)
+        );
+    } else {
+        panic!("a style clip");
+    }
+    // Onto the originals, or past the end: refused, nothing changes.
+    let now = tl.clone();
+    for at in [20, 290] {
+        assert!(matches!(
+            tl.apply(Edit::Paste {
+                clips: copied.clone(),
+                at
+            }),
+            Err(EditError::NoRoom { .. })
+        ));
+        assert_eq!(tl, now);
+    }
+    // Into another document: the reference still names the same file.
+    let mut other = Timeline::new(300);
+    other.set_project_dir(Some(PathBuf::from("/elsewhere")));
+    let r = other
+        .apply(Edit::Paste {
+            clips: copied,
+            at: 0,
+        })
+        .unwrap();
+    let (_, c) = other.clip(r.created[1]).unwrap();
+    if let (ClipRef::Style(orig), ClipRef::Style(copy)) = (before.clip(s).unwrap().1, c) {
+        assert_eq!(
+            before.resolve_reference(&orig.reference),
+            other.resolve_reference(&copy.reference)
+        );
+    }
+}
+
+#[test]
 fn move_clamps_against_neighbours_and_edges() {
     let mut tl = Timeline::new(100);
     let a = text(&mut tl, 0, 10, "a");
@@ -189,6 +251,7 @@ fn move_with_snapping() {
     let snap_cfg = SnapSettings {
         enabled: true,
         threshold: 5,
+        grid: 0,
     };
     let targets = tl.snap_targets(&[b], Some(77));
     assert!(targets.contains(&30) && targets.contains(&77) && !targets.contains(&100));
@@ -215,6 +278,16 @@ fn move_with_snapping() {
     // Ties go to the smaller target whatever the order.
     assert_eq!(snap(50, &[54, 46], 5), 46);
     assert_eq!(snap(50, &[46, 54], 5), 46);
+    // With the seconds grid (30 fps): 58 lands on 60, a drag of a group by 28 moves its edge at 0 to
+    // 30 (the nearest grid line to 28), and far from any line nothing moves.
+    let grid = SnapSettings {
+        grid: 30,
+        ..snap_cfg
+    };
+    assert_eq!(grid.snap(58, &[]), 60);
+    assert_eq!(grid.snap(45, &[]), 45);
+    assert_eq!(grid.snap_delta(&[0, 30], 28, &[]), 30);
+    assert_eq!(snap_cfg.snap(58, &[]), 58, "no grid, no target: unchanged");
     let _ = a;
 }
 

@@ -1,5 +1,5 @@
-//! The generation controls (right, under the inspector): sampler settings, generate / stop, and the
-//! progress and backend of the running generation.
+//! The generation controls (right): sampler settings under the inspector; generate / stop, the
+//! progress and the backend of the running generation in a strip at the panel's foot.
 
 use std::sync::mpsc::Sender;
 
@@ -32,11 +32,11 @@ impl Studio {
                 AppCommand::Edit(Edit::SetSampler(SamplerSettings { foot_lock, ..s })),
             );
         }
-        self.run_controls(ui, tx);
-        self.generation_status(ui);
     }
 
-    fn run_controls(&self, ui: &mut Ui, tx: &Sender<AppCommand>) {
+    /// Generate / Stop and auto-regenerate: in their own strip at the foot of the right panel
+    /// (`panels`), always in view.
+    pub(super) fn run_controls(&self, ui: &mut Ui, tx: &Sender<AppCommand>) {
         let mut auto = self.generation.auto;
         if ui
             .checkbox(&mut auto, "Regenerate automatically after edits")
@@ -67,7 +67,7 @@ impl Studio {
 
     /// Progress, or the auto-generation countdown, or the last result; then what was regenerated,
     /// the last error and the backend.
-    fn generation_status(&self, ui: &mut Ui) {
+    pub(super) fn generation_status(&self, ui: &mut Ui) {
         let now = ui.input(|i| i.time);
         if let Some(p) = self.generation.progress() {
             ui.add(egui::ProgressBar::new(p.fraction()).text(progress_text(&p)));

@@ -8,7 +8,7 @@ use eframe::egui::{self, RichText, Ui};
 use super::{gesture_or_edit, send};
 use crate::app::commands::AppCommand;
 use crate::app::library::{style_name, StyleLibrary};
-use crate::app::timeline_widget::{lane_color, lane_title};
+use crate::app::timeline_widget::{format_frame, lane_color, lane_title, parse_frame, TimeUnit};
 use crate::app::Studio;
 use crate::timeline::{ClipId, ClipRef, Edit, LaneId, StyleClip, TextClip, Timeline, MAX_STRENGTH};
 
@@ -33,7 +33,8 @@ impl Studio {
                 let Some((lane, clip)) = doc.clip(*id) else {
                     return;
                 };
-                clip_grid(ui, doc, &self.library, lane, clip, tx);
+                let unit = self.timeline_ui.unit;
+                clip_grid(ui, doc, &self.library, lane, clip, unit, tx);
                 if let ClipRef::Text(t) = clip {
                     prompt_editor(ui, &mut self.inspector_prompt, t, tx);
                     prompt_place(ui, self.prompts.place(&t.prompt));
@@ -83,6 +84,7 @@ fn clip_grid(
     library: &StyleLibrary,
     lane: LaneId,
     clip: ClipRef<'_>,
+    unit: TimeUnit,
     tx: &Sender<AppCommand>,
 ) {
     egui::Grid::new("inspector grid")
@@ -90,7 +92,7 @@ fn clip_grid(
         .spacing([8.0, 6.0])
         .show(ui, |ui| {
             lane_row(ui, doc, lane, clip, tx);
-            range_rows(ui, doc, clip, tx);
+            range_rows(ui, doc, clip, unit, tx);
             blend_row(ui, doc, clip, tx);
             if let ClipRef::Style(s) = clip {
                 style_rows(ui, doc, library, s, tx);
@@ -163,14 +165,46 @@ fn blend_row(ui: &mut Ui, doc: &Timeline, clip: ClipRef<'_>, tx: &Sender<AppComm
 }
 
 /// Start, end and length in frames, each with its time in seconds beside it.
-fn range_rows(ui: &mut Ui, doc: &Timeline, clip: ClipRef<'_>, tx: &Sender<AppCommand>) {
+/// A frame field in the ruler's unit: it shows and takes frames, seconds or timecode as the ruler
+/// does (View > time unit), and drags in frames.
+fn frame_field<'a>(
+    v: &'a mut u32,
+    range: std::ops::RangeInclusive<u32>,
+    fps: u32,
+    unit: TimeUnit,
+) -> egui::DragValue<'a> {
+    egui::DragValue::new(v)
+        .range(range)
+        .custom_formatter(move |n, _| {
+            let s = format_frame(n.round().max(0.0) as u32, fps, unit);
+            if unit == TimeUnit::Frames {
+                format!("{s} f")
+            } else {
+                s
+            }
+        })
+        .custom_parser(move |t| parse_frame(t, fps, unit))
+}
+
+fn range_rows(
+    ui: &mut Ui,
+    doc: &Timeline,
+    clip: ClipRef<'_>,
+    unit: TimeUnit,
+    tx: &Sender<AppCommand>,
+) {
     let (start, end) = (clip.start(), clip.end());
-    let fps = doc.fps() as f32;
+    let fps = doc.fps();
+    // The other unit beside, weak: frames when the ruler shows time, seconds when it shows frames.
+    let aside = |f: u32| match unit {
+        TimeUnit::Frames => format!("{:.2} s", f as f32 / fps.max(1) as f32),
+        _ => format!("{f} f"),
+    };
     let l = ui.label("Start");
     ui.horizontal(|ui| {
         let mut s = start;
         let r = ui
-            .add(egui::DragValue::new(&mut s).range(0..=end).suffix(" f"))
+            .add(frame_field(&mut s, 0..=end, fps, unit))
             .labelled_by(l.id);
         gesture_or_edit(
             &r,
@@ -180,18 +214,14 @@ fn range_rows(ui: &mut Ui, doc: &Timeline, clip: ClipRef<'_>, tx: &Sender<AppCom
             },
             tx,
         );
-        ui.label(RichText::new(format!("{:.2} s", start as f32 / fps)).weak());
+        ui.label(RichText::new(aside(start)).weak());
     });
     ui.end_row();
     let l = ui.label("End");
     ui.horizontal(|ui| {
         let mut e = end;
         let r = ui
-            .add(
-                egui::DragValue::new(&mut e)
-                    .range(start..=doc.frames())
-                    .suffix(" f"),
-            )
+            .add(frame_field(&mut e, start..=doc.frames(), fps, unit))
             .labelled_by(l.id);
         gesture_or_edit(
             &r,
@@ -201,14 +231,14 @@ fn range_rows(ui: &mut Ui, doc: &Timeline, clip: ClipRef<'_>, tx: &Sender<AppCom
             },
             tx,
         );
-        ui.label(RichText::new(format!("{:.2} s", end as f32 / fps)).weak());
+        ui.label(RichText::new(aside(end)).weak());
     });
     ui.end_row();
     ui.label("Length");
     ui.label(format!(
-        "{} f  ·  {:.2} s",
-        end - start,
-        (end - start) as f32 / fps
+        "{}  ·  {}",
+        format_frame(end - start, fps, unit),
+        aside(end - start)
     ));
     ui.end_row();
 }

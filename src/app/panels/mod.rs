@@ -60,6 +60,14 @@ impl Studio {
             .default_size(300.0)
             .min_size(240.0)
             .show(ui, |ui| {
+                // Generate, Stop and the progress stay in view however long the inspector gets.
+                egui::Panel::bottom("run controls")
+                    .resizable(false)
+                    .show(ui, |ui| {
+                        ui.add_space(4.0);
+                        self.run_controls(ui, &tx);
+                        self.generation_status(ui);
+                    });
                 egui::ScrollArea::vertical().show(ui, |ui| {
                     self.inspector(ui, &tx);
                     ui.add_space(8.0);
@@ -74,7 +82,10 @@ impl Studio {
         let enabled = match cmd {
             UICommand::Undo => self.editor.can_undo(),
             UICommand::Redo => self.editor.can_redo(),
-            UICommand::Duplicate | UICommand::Delete => !self.view.selection.is_empty(),
+            UICommand::Duplicate | UICommand::Delete | UICommand::Copy => {
+                !self.view.selection.is_empty()
+            }
+            UICommand::Paste => !self.clipboard.is_empty(),
             UICommand::Export(_) => self.generation.result.is_some(),
             UICommand::CompareTakes => {
                 self.generation.comparing || self.generation.previous_take().is_some()
@@ -255,6 +266,20 @@ impl Studio {
             {
                 send(tx, AppCommand::Ui(UICommand::ToggleSnap));
             }
+            let mut seconds = self.view.snap.grid > 0;
+            if ui
+                .add_enabled(
+                    self.view.snap.enabled,
+                    egui::Checkbox::new(&mut seconds, "to seconds"),
+                )
+                .on_hover_text("Snap to whole seconds as well")
+                .changed()
+            {
+                send(
+                    tx,
+                    AppCommand::SetSnapGrid(if seconds { doc.fps() } else { 0 }),
+                );
+            }
             if ui
                 .button("Fit")
                 .on_hover_text("Zoom to show the whole timeline")
@@ -297,6 +322,21 @@ impl Studio {
         let label = match (&motion, self.generation.preview.is_final) {
             (Some(m), true) if self.generation.comparing => {
                 format!("PREVIOUS take · {} frames (B: current)", m.num_frames())
+            }
+            // A take of other conditions than the timeline's (an edit since, auto off, or a job
+            // still to come) says so.
+            (Some(m), true) if self.generation.current_take(&self.compiled).is_none() => {
+                let next = if self.generation.is_running() {
+                    "regenerating"
+                } else if self.generation.pending_in(ui.input(|i| i.time)).is_some() {
+                    "regenerating soon"
+                } else {
+                    "Generate (ctrl+G) to update"
+                };
+                format!(
+                    "OUT OF DATE: the timeline changed since this take · {} frames · {next}",
+                    m.num_frames()
+                )
             }
             (Some(m), true) => format!("result · {} frames", m.num_frames()),
             (Some(_), false) => "denoising preview".to_string(),

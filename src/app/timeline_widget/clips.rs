@@ -37,8 +37,9 @@ impl ClipItem<'_> {
     }
 }
 
-/// Side of the blend grip's square, points.
-const BLEND_GRIP: f32 = 8.0;
+/// Side of the blend grip's hit square, points (the dot drawn in it is smaller): large enough to hit
+/// at once, and placed clear of the resize edge ([`EDGE`]).
+const BLEND_GRIP: f32 = 14.0;
 
 /// A clip whose file is missing: dark red, as Blender shows a missing texture in its own colour.
 const MISSING_FILL: Color32 = Color32::from_rgb(120, 30, 36);
@@ -144,7 +145,7 @@ impl TimelineWidget {
         let map = &cx.lay.map;
         let x = map
             .x(start as f32 + blend as f32 / 2.0)
-            .max(item.rect.left() + BLEND_GRIP / 2.0);
+            .max(item.rect.left() + EDGE + BLEND_GRIP / 2.0);
         let grip = Rect::from_center_size(
             Pos2::new(x, item.rect.top() + BLEND_GRIP / 2.0),
             Vec2::splat(BLEND_GRIP),

@@ -218,6 +218,32 @@ pub fn format_frame(frame: u32, fps: u32, unit: TimeUnit) -> String {
     }
 }
 
+/// A frame typed in `unit`, as [`format_frame`] writes it: `130`, `4.3 s` (or `4.3`), `00:00:04:10`
+/// (shorter timecodes count from the right: `4:10` is 4 s 10 f). A bare number in the timecode unit
+/// is frames. `None` for anything else.
+pub fn parse_frame(text: &str, fps: u32, unit: TimeUnit) -> Option<f64> {
+    let t = text.trim();
+    let fps = f64::from(fps.max(1));
+    let frames = match unit {
+        TimeUnit::Frames => t.trim_end_matches('f').trim().parse::<f64>().ok()?,
+        TimeUnit::Seconds => t.trim_end_matches('s').trim().parse::<f64>().ok()? * fps,
+        TimeUnit::Timecode if !t.contains(':') => t.parse::<f64>().ok()?,
+        TimeUnit::Timecode => {
+            let parts: Vec<u32> = t
+                .split(':')
+                .map(|p| p.trim().parse::<u32>().ok())
+                .collect::<Option<_>>()?;
+            if parts.len() > 4 {
+                return None;
+            }
+            let (ff, rest) = parts.split_last()?;
+            let secs = rest.iter().fold(0u64, |acc, &v| acc * 60 + u64::from(v));
+            secs as f64 * fps + f64::from(*ff)
+        }
+    };
+    frames.is_finite().then_some(frames.round())
+}
+
 fn send(tx: &Sender<AppCommand>, c: AppCommand) {
     // The receiver lives as long as the app; a send can only fail while it shuts down.
     let _ = tx.send(c);
@@ -262,8 +288,8 @@ impl TimelineWidget {
         let frames = doc.frames();
         let lay = Layout::new(ui, rect, lanes.len(), frames, view);
         let snap = SnapSettings {
-            enabled: view.snap.enabled,
             threshold: ((SNAP_PIXELS / view.pixels_per_frame).round() as u32).max(1),
+            ..view.snap
         };
         let visuals = ui.visuals().clone();
         let painter = ui.painter_at(rect);

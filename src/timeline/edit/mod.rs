@@ -7,7 +7,10 @@
 //! originals where they all fit. Edits that cannot be done without an overlap (moving to a lane without
 //! room, adding inside a clip) fail with an [`EditError`] and change nothing: every edit is atomic.
 
+mod clipboard;
 mod ops;
+
+pub use clipboard::CopiedClip;
 
 use std::collections::HashSet;
 use std::path::PathBuf;
@@ -59,6 +62,12 @@ pub enum Edit {
     /// Copy clips onto their own lanes, after the originals (see the module doc).
     Duplicate {
         ids: Vec<ClipId>,
+    },
+    /// Copies of clips ([`Timeline::copy_clips`]) on their own lanes, the earliest starting at `at`
+    /// (the playhead), in one undo step; refused when one would overlap a clip or leave the project.
+    Paste {
+        clips: Vec<CopiedClip>,
+        at: i64,
     },
     Delete {
         ids: Vec<ClipId>,
@@ -191,6 +200,7 @@ impl Timeline {
             Edit::ResizeEnd { id, new } => self.edit_resize_end(id, new)?,
             Edit::SplitAt { ids, frame } => self.edit_split_at(ids, frame, &mut out)?,
             Edit::Duplicate { ids } => self.edit_duplicate(ids, &mut out)?,
+            Edit::Paste { clips, at } => self.edit_paste(clips, at, &mut out)?,
             Edit::Delete { ids } => self.edit_delete(ids, &mut out)?,
             Edit::SetPrompt { id, prompt } => self.edit_set_prompt(id, prompt)?,
             Edit::SetStrength { ids, strength } => self.edit_set_strength(ids, strength)?,
