@@ -99,8 +99,12 @@ enum Command {
         /// Export the motion as sampled, without the foot-contact cleanup (pinned feet, corrected root path).
         #[arg(long)]
         no_foot_lock: bool,
+        /// Export on this character instead of the model skeleton: a BVH rig or a skinned .glb/.gltf
+        /// (its joint names, hierarchy and rest pose; the root path scaled by leg length).
+        #[arg(long)]
+        character: Option<PathBuf>,
     },
-    /// Generation speed and memory of the default-size networks on this machine.
+    /// Generation speed and memory of the default-size networks on the machine it runs on.
     ///
     /// With --reference-dump DIR: instead, one denoiser forward of a trained model (inputs, output
     /// and timing) for the PyTorch reference, benches/torch_reference.py.
@@ -294,6 +298,7 @@ fn main() -> ExitCode {
             wm,
             model,
             no_foot_lock,
+            character,
         }) => cli::generate(&cli::GenerateArgs {
             project,
             text,
@@ -307,6 +312,7 @@ fn main() -> ExitCode {
             manner_weight: wm,
             model,
             foot_lock: !no_foot_lock,
+            character,
         })
         .map(|msg| eprintln!("{msg}")),
         Some(Command::Bench {

@@ -20,6 +20,10 @@ pub enum UICommand {
     /// One entry per [`MotionFormat::ALL`].
     Export(MotionFormat),
     ImportStyle,
+    /// Choose a character (a BVH or glTF rig) that exports put the motion on.
+    ChooseCharacter,
+    /// Export on the model skeleton again.
+    ClearCharacter,
     Undo,
     Redo,
     Duplicate,
@@ -37,6 +41,10 @@ pub enum UICommand {
     StepForward10,
     GoToStart,
     GoToEnd,
+    /// A marker at the playhead.
+    AddMarker,
+    NextMarker,
+    PreviousMarker,
     FrameViewport,
     CycleTimeUnit,
     ToggleSnap,
@@ -64,15 +72,17 @@ impl UICommand {
         UICommand::BEFORE_EXPORT.len() + MotionFormat::ALL.len() + UICommand::AFTER_EXPORT.len()] =
         UICommand::in_menu_order();
 
-    const BEFORE_EXPORT: [UICommand; 5] = [
+    const BEFORE_EXPORT: [UICommand; 7] = [
         UICommand::New,
         UICommand::Open,
         UICommand::Save,
         UICommand::SaveAs,
         UICommand::ImportStyle,
+        UICommand::ChooseCharacter,
+        UICommand::ClearCharacter,
     ];
 
-    const AFTER_EXPORT: [UICommand; 22] = [
+    const AFTER_EXPORT: [UICommand; 25] = [
         UICommand::Undo,
         UICommand::Redo,
         UICommand::Copy,
@@ -93,6 +103,9 @@ impl UICommand {
         UICommand::StepForward10,
         UICommand::GoToStart,
         UICommand::GoToEnd,
+        UICommand::AddMarker,
+        UICommand::NextMarker,
+        UICommand::PreviousMarker,
         UICommand::ShowShortcuts,
         UICommand::AboutModel,
     ];
@@ -135,6 +148,8 @@ impl UICommand {
                 MotionFormat::Gltf => "Export glTF…",
             },
             UICommand::ImportStyle => "Import style clip…",
+            UICommand::ChooseCharacter => "Character…",
+            UICommand::ClearCharacter => "Export on the model skeleton",
             UICommand::Undo => "Undo",
             UICommand::Redo => "Redo",
             UICommand::Duplicate => "Duplicate",
@@ -150,6 +165,9 @@ impl UICommand {
             UICommand::StepForward10 => "Step forward 10 frames",
             UICommand::GoToStart => "Go to start",
             UICommand::GoToEnd => "Go to end",
+            UICommand::AddMarker => "Add a marker at the playhead",
+            UICommand::NextMarker => "Go to the next marker",
+            UICommand::PreviousMarker => "Go to the previous marker",
             UICommand::FrameViewport => "Frame character in viewport",
             UICommand::CycleTimeUnit => "Ruler: frames / seconds / timecode",
             UICommand::ToggleSnap => "Snapping",
@@ -163,12 +181,14 @@ impl UICommand {
     pub fn menu(self) -> Menu {
         use UICommand::*;
         match self {
-            New | Open | Save | SaveAs | Export(_) | ImportStyle => Menu::File,
+            New | Open | Save | SaveAs | Export(_) | ImportStyle | ChooseCharacter
+            | ClearCharacter => Menu::File,
             Undo | Redo | Copy | Paste | Duplicate | SplitAtPlayhead | Delete | SelectAll
             | Generate => Menu::Edit,
             CycleTimeUnit | ToggleSnap | FrameViewport | CompareTakes => Menu::View,
             PlayPause | StepBack | StepForward | StepBack10 | StepForward10 | GoToStart
-            | GoToEnd => Menu::Playback,
+            | GoToEnd | NextMarker | PreviousMarker => Menu::Playback,
+            AddMarker => Menu::Edit,
             ShowShortcuts | AboutModel => Menu::Help,
         }
     }
@@ -239,6 +259,9 @@ pub const BINDINGS: &[Binding] = &[
     bind(UICommand::StepForward10, SHIFT, Key::ArrowRight),
     bind(UICommand::GoToStart, NONE, Key::Home),
     bind(UICommand::GoToEnd, NONE, Key::End),
+    bind(UICommand::AddMarker, NONE, Key::M),
+    bind(UICommand::NextMarker, SHIFT, Key::M),
+    bind(UICommand::PreviousMarker, CMD_SHIFT, Key::M),
     bind(UICommand::FrameViewport, NONE, Key::F),
     bind(UICommand::Generate, CMD, Key::G),
     bind(UICommand::CompareTakes, NONE, Key::B),
@@ -313,6 +336,8 @@ pub enum AppCommand {
     SaveAs(Option<PathBuf>),
     Export(MotionFormat, Option<PathBuf>),
     ImportStyle(Option<PathBuf>),
+    /// The character exports put the motion on (`io::retarget::Character`), read off the UI thread.
+    SetCharacter(Option<PathBuf>),
     /// Files dropped from the file manager: projects open, BVH files join the library and, when
     /// dropped on a style lane at a frame, become clips there once they pass the check.
     DropFiles {
@@ -333,9 +358,9 @@ pub enum AppCommand {
     DialogClosed,
     /// The desktop's file dialog came back empty at once: there is none, so the app's own browser
     /// opens (and serves every later dialog).
-    NoPortal(crate::app::file_browser::Dialog),
+    NoPortal(Dialog),
     /// The app's browser chose a file for this purpose.
-    BrowserChose(crate::app::file_browser::Dialog, PathBuf),
+    BrowserChose(Dialog, PathBuf),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -343,6 +368,74 @@ pub enum Confirmation {
     Save,
     Discard,
     Cancel,
+}
+
+/// What a file chooser is for; the chosen path becomes this command.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dialog {
+    OpenProject,
+    SaveProject,
+    ImportStyle,
+    Character,
+    Export(MotionFormat),
+}
+
+impl Dialog {
+    pub fn command(self, path: PathBuf) -> AppCommand {
+        match self {
+            Dialog::OpenProject => AppCommand::Open(Some(path)),
+            Dialog::SaveProject => AppCommand::SaveAs(Some(path)),
+            Dialog::ImportStyle => AppCommand::ImportStyle(Some(path)),
+            Dialog::Character => AppCommand::SetCharacter(Some(path)),
+            Dialog::Export(f) => AppCommand::Export(f, Some(path)),
+        }
+    }
+
+    pub fn title(self) -> String {
+        match self {
+            Dialog::OpenProject => "Open project".into(),
+            Dialog::SaveProject => "Save project as".into(),
+            Dialog::ImportStyle => "Import a style clip".into(),
+            Dialog::Character => "Choose a character (BVH or glTF rig)".into(),
+            Dialog::Export(f) => format!("Export motion ({})", f.extension()),
+        }
+    }
+
+    /// The confirm button's text.
+    pub fn action(self) -> &'static str {
+        match self {
+            Dialog::OpenProject => "Open",
+            Dialog::SaveProject => "Save",
+            Dialog::ImportStyle => "Import",
+            Dialog::Character => "Use",
+            Dialog::Export(_) => "Export",
+        }
+    }
+
+    /// The file types listed (others with "Show all files").
+    pub fn extensions(self) -> &'static [&'static str] {
+        match self {
+            Dialog::OpenProject | Dialog::SaveProject => &["json"],
+            Dialog::ImportStyle => &["bvh"],
+            Dialog::Character => &["bvh", "glb", "gltf"],
+            Dialog::Export(MotionFormat::Bvh) => &["bvh"],
+            Dialog::Export(MotionFormat::Glb) => &["glb"],
+            Dialog::Export(MotionFormat::Gltf) => &["gltf"],
+        }
+    }
+
+    /// Writes a new file (Save, Export) rather than reading one.
+    pub fn writes(self) -> bool {
+        matches!(self, Dialog::SaveProject | Dialog::Export(_))
+    }
+
+    pub fn default_name(self) -> String {
+        match self {
+            Dialog::SaveProject => "project.json".into(),
+            Dialog::Export(f) => format!("motion.{}", f.extension()),
+            Dialog::OpenProject | Dialog::ImportStyle | Dialog::Character => String::new(),
+        }
+    }
 }
 
 #[cfg(test)]

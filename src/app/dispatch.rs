@@ -1,7 +1,7 @@
 //! The app's command dispatch: every [`AppCommand`] and [`UICommand`] lands here, once per frame,
 //! and becomes an edit, a file task, a generation request or a view change.
 
-use super::file_browser::Dialog;
+use super::commands::Dialog;
 use super::*;
 
 /// The style clips' files that are not there (resolved paths, each once).
@@ -79,6 +79,8 @@ impl Studio {
             AppCommand::Export(f, None) => self.dialog(Dialog::Export(f)),
             AppCommand::Export(f, Some(p)) => self.export(f, p),
             AppCommand::ImportStyle(None) => self.dialog(Dialog::ImportStyle),
+            AppCommand::SetCharacter(None) => self.dialog(Dialog::Character),
+            AppCommand::SetCharacter(Some(p)) => self.load_character(p),
             AppCommand::ImportStyle(Some(p)) => {
                 self.import_style(p);
             }
@@ -175,6 +177,14 @@ impl Studio {
             UICommand::SaveAs => self.command(AppCommand::SaveAs(None), now),
             UICommand::Export(f) => self.command(AppCommand::Export(f, None), now),
             UICommand::ImportStyle => self.command(AppCommand::ImportStyle(None), now),
+            UICommand::ChooseCharacter => self.command(AppCommand::SetCharacter(None), now),
+            UICommand::ClearCharacter => {
+                self.character_view.reset();
+                if self.character.take().is_some() {
+                    self.status
+                        .info("Exports put the motion on the model skeleton.");
+                }
+            }
             UICommand::Undo => {
                 self.timeline_ui.editing = None;
                 if self.editor.undo() {
@@ -234,6 +244,27 @@ impl Studio {
             }
             UICommand::GoToStart => self.view.playhead = 0,
             UICommand::GoToEnd => self.view.playhead = frames.saturating_sub(1),
+            UICommand::AddMarker => {
+                let n = self.timeline().markers().len() + 1;
+                let edit = Edit::AddMarker {
+                    frame: self.view.playhead,
+                    name: format!("Marker {n}"),
+                };
+                self.command(AppCommand::Edit(edit), now);
+            }
+            UICommand::NextMarker | UICommand::PreviousMarker => {
+                let ph = self.view.playhead;
+                let tl = self.timeline();
+                let to = if u == UICommand::NextMarker {
+                    tl.marker_after(ph)
+                } else {
+                    tl.marker_before(ph)
+                };
+                match to.map(|m| m.frame) {
+                    Some(f) => self.view.playhead = f.min(frames.saturating_sub(1)),
+                    None => self.status.info("No marker that way."),
+                }
+            }
             UICommand::FrameViewport => self.viewport.frame_character += 1,
             UICommand::CompareTakes => {
                 let msg = if self.generation.toggle_compare() {
@@ -364,6 +395,10 @@ fn edit_name(e: &Edit) -> &'static str {
         Edit::SetLoop { .. } => "set the loop",
         Edit::SetLock { .. } => "change the locked frames",
         Edit::SetBlend { .. } => "set the blend",
+        Edit::AddMarker { .. } => "add a marker",
+        Edit::RemoveMarker { .. } => "remove the marker",
+        Edit::RenameMarker { .. } => "rename the marker",
+        Edit::MoveMarker { .. } => "move the marker",
         Edit::SetLength { .. } => "change the length",
         Edit::SetSampler(_) => "change the sampler",
     }

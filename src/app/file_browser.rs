@@ -5,72 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver};
 
-use super::commands::AppCommand;
+use super::commands::Dialog;
 use super::generation::Notify;
-use crate::io::MotionFormat;
-
-/// What a file chooser is for; the chosen path becomes this command.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Dialog {
-    OpenProject,
-    SaveProject,
-    ImportStyle,
-    Export(MotionFormat),
-}
-
-impl Dialog {
-    pub fn command(self, path: PathBuf) -> AppCommand {
-        match self {
-            Dialog::OpenProject => AppCommand::Open(Some(path)),
-            Dialog::SaveProject => AppCommand::SaveAs(Some(path)),
-            Dialog::ImportStyle => AppCommand::ImportStyle(Some(path)),
-            Dialog::Export(f) => AppCommand::Export(f, Some(path)),
-        }
-    }
-
-    pub fn title(self) -> String {
-        match self {
-            Dialog::OpenProject => "Open project".into(),
-            Dialog::SaveProject => "Save project as".into(),
-            Dialog::ImportStyle => "Import a style clip".into(),
-            Dialog::Export(f) => format!("Export motion ({})", f.extension()),
-        }
-    }
-
-    /// The confirm button's text.
-    pub fn action(self) -> &'static str {
-        match self {
-            Dialog::OpenProject => "Open",
-            Dialog::SaveProject => "Save",
-            Dialog::ImportStyle => "Import",
-            Dialog::Export(_) => "Export",
-        }
-    }
-
-    /// The file types listed (others with "Show all files").
-    pub fn extensions(self) -> &'static [&'static str] {
-        match self {
-            Dialog::OpenProject | Dialog::SaveProject => &["json"],
-            Dialog::ImportStyle => &["bvh"],
-            Dialog::Export(MotionFormat::Bvh) => &["bvh"],
-            Dialog::Export(MotionFormat::Glb) => &["glb"],
-            Dialog::Export(MotionFormat::Gltf) => &["gltf"],
-        }
-    }
-
-    /// Writes a new file (Save, Export) rather than reading one.
-    pub fn writes(self) -> bool {
-        matches!(self, Dialog::SaveProject | Dialog::Export(_))
-    }
-
-    pub fn default_name(self) -> String {
-        match self {
-            Dialog::SaveProject => "project.json".into(),
-            Dialog::Export(f) => format!("motion.{}", f.extension()),
-            Dialog::OpenProject | Dialog::ImportStyle => String::new(),
-        }
-    }
-}
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Entry {

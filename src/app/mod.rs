@@ -13,6 +13,7 @@
 //! (generation::PreviewSlot) at the playhead. The real model runs behind
 //! [`worker_backend::WorkerBackend`], loaded off the UI thread at startup.
 
+mod character;
 pub mod commands;
 mod dispatch;
 pub mod file_browser;
@@ -294,6 +295,10 @@ pub struct Studio {
     pub player: crate::viewport::Playback,
     /// Export only the loop region (when there is one) instead of the whole timeline.
     pub export_loop_only: bool,
+    /// The character exports put the motion on; `None`: the model skeleton.
+    pub character: Option<Arc<crate::io::retarget::Character>>,
+    /// The take as the character, for the viewport.
+    pub character_view: character::CharacterView,
     /// An export asked for while the first take was still generating: it runs when that finishes.
     pending_export: Option<(crate::io::MotionFormat, PathBuf)>,
     state_path: Option<PathBuf>,
@@ -375,6 +380,8 @@ impl Studio {
             view3d: view3d::View3d::default(),
             player: crate::viewport::Playback::new(0, crate::motion::FPS as f32),
             export_loop_only: false,
+            character: None,
+            character_view: Default::default(),
             pending_export: None,
             state_path: config.state_path.clone(),
             saved_state: persist::AppState::default(),
@@ -685,6 +692,7 @@ impl Studio {
             self.busy = self.busy.saturating_sub(1);
             self.task_done(t, now);
         }
+        self.update_character_view();
     }
 
     /// Applies a persisted state at start: imported styles are checked again like new imports.

@@ -1,8 +1,10 @@
 //! Work the app does off the UI thread (project load and save, export, autosave, file dialogs) and
 //! what it does with the results when they come back.
 
-use super::file_browser::{Dialog, FileBrowser};
+use super::commands::Dialog;
+use super::file_browser::FileBrowser;
 use super::*;
+use crate::io::retarget::Character;
 
 /// A desktop dialog that returns nothing sooner than this was never shown.
 const NO_PORTAL_SECONDS: std::time::Duration = std::time::Duration::from_millis(700);
@@ -28,6 +30,17 @@ pub(super) enum TaskDone {
         path: PathBuf,
         /// Frames written.
         result: Result<usize, String>,
+        /// The character it was put on, if any.
+        character: Option<PathBuf>,
+    },
+    CharacterLoaded {
+        path: PathBuf,
+        result: Result<Arc<Character>, String>,
+    },
+    /// A take put on the character for the viewport.
+    OnCharacter {
+        take: Arc<Motion>,
+        result: Result<Arc<Motion>, String>,
     },
     /// The take saved beside a restored document's project, for its locks.
     RestoredTake {
@@ -96,12 +109,35 @@ impl Studio {
                 let what = format!("Restored the work on {}", path.display());
                 self.adopt_saved_take(&path, take, what, now)
             }
-            TaskDone::Exported { path, result } => match result {
-                Ok(frames) => self
-                    .status
-                    .info(format!("Exported {} ({frames} frames)", path.display())),
+            TaskDone::Exported {
+                path,
+                result,
+                character,
+            } => match result {
+                Ok(frames) => self.status.info(format!(
+                    "Exported {} ({frames} frames, {})",
+                    path.display(),
+                    match character {
+                        Some(c) => format!("on the character {}", c.display()),
+                        None => "on the model skeleton".to_string(),
+                    }
+                )),
                 Err(e) => self.status.error(e),
             },
+            TaskDone::CharacterLoaded { path, result } => match result {
+                Ok(c) => {
+                    self.status.info(format!(
+                        "Exports now put the motion on {} ({} joints); File > Export on the \
+                         model skeleton goes back.",
+                        path.display(),
+                        c.skeleton.len()
+                    ));
+                    self.character = Some(c);
+                    self.character_view.reset();
+                }
+                Err(e) => self.status.error(e),
+            },
+            TaskDone::OnCharacter { take, result } => self.character_take_done(take, result),
         }
     }
 
@@ -218,15 +254,37 @@ impl Studio {
             .timeline()
             .loop_region()
             .filter(|_| self.export_loop_only);
+        let character = self.character.clone();
         self.spawn_task(move || {
             let motion = match region {
                 Some((s, e)) => Arc::new(motion.slice(s as usize, e as usize)),
                 None => motion,
             };
-            let result = crate::io::export_motion(&path, format, &motion)
-                .map(|()| motion.num_frames())
-                .map_err(|e| e.to_string());
-            TaskDone::Exported { path, result }
+            let result = match &character {
+                Some(c) => crate::io::export_on_character(&path, format, &motion, c)
+                    .map(|m| m.num_frames()),
+                None => {
+                    crate::io::export_motion(&path, format, &motion).map(|()| motion.num_frames())
+                }
+            }
+            .map_err(|e| e.to_string());
+            TaskDone::Exported {
+                path,
+                result,
+                character: character.map(|c| c.path.clone()),
+            }
+        });
+    }
+
+    /// Read a character off the UI thread; exports use it once it has passed the mapping.
+    pub(super) fn load_character(&mut self, path: PathBuf) {
+        self.status
+            .info(format!("Reading the character {} …", path.display()));
+        self.spawn_task(move || TaskDone::CharacterLoaded {
+            result: Character::load(&path)
+                .map(Arc::new)
+                .map_err(|e| e.to_string()),
+            path,
         });
     }
 
@@ -248,7 +306,7 @@ impl Studio {
             .or_else(|| self.timeline().project_dir().map(Path::to_path_buf));
         let recent = self.recent_folders.first().cloned();
         let (first, fallback) = match kind {
-            Dialog::ImportStyle => (recent, self.assets_dir.join("styles")),
+            Dialog::ImportStyle | Dialog::Character => (recent, self.assets_dir.join("styles")),
             _ => (
                 project.or(recent),
                 std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/")),
@@ -279,6 +337,9 @@ impl Studio {
                     .set_file_name(kind.default_name())
                     .save_file(),
                 Dialog::ImportStyle => d.add_filter("BVH motion", &["bvh"]).pick_file(),
+                Dialog::Character => d
+                    .add_filter("BVH or glTF rig", kind.extensions())
+                    .pick_file(),
                 Dialog::Export(f) => d
                     .add_filter(f.extension(), &[f.extension()])
                     .set_file_name(kind.default_name())

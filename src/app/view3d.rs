@@ -18,6 +18,8 @@ pub struct View3d {
     pub follow: bool,
     /// `ViewportRequests::frame_character` already handled.
     framed: u64,
+    /// The "on character" box: `None` without a character, else whether the take is drawn on it.
+    pub on_character: Option<bool>,
 }
 
 impl Default for View3d {
@@ -28,6 +30,7 @@ impl Default for View3d {
             options: SceneOptions::default(),
             follow: true,
             framed: 0,
+            on_character: None,
         }
     }
 }
@@ -72,6 +75,10 @@ impl View3d {
             ui.separator();
             ui.checkbox(&mut self.options.ghosts.enabled, "ghosts");
             ui.checkbox(&mut self.options.show_trajectory, "path");
+            if let Some(show) = &mut self.on_character {
+                ui.checkbox(show, "on character")
+                    .on_hover_text("Draw the take on the chosen character (File > Character…)");
+            }
             if let Some(v) = &mut self.viewport {
                 ui.checkbox(&mut self.follow, "follow");
                 v.follow = self.follow;

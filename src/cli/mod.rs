@@ -420,6 +420,8 @@ pub struct GenerateArgs {
     pub model: Option<std::path::PathBuf>,
     /// False turns the foot-contact cleanup off even where the project has it on.
     pub foot_lock: bool,
+    /// Export on this character's skeleton (`io::retarget::onto`).
+    pub character: Option<std::path::PathBuf>,
 }
 
 /// Writes `motion` in the format of `out`'s extension (atomically, through the app's export path).
@@ -436,6 +438,12 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     MotionFormat::from_path(&a.out)?;
     // A bad output path is reported now, not after the whole generation.
     flexmogen::io::check_writable(&a.out)?;
+    // A character that cannot take the motion is refused before the generation, not after it.
+    let character = a
+        .character
+        .as_deref()
+        .map(flexmogen::io::retarget::Character::load)
+        .transpose()?;
     let mut job = match (&a.project, &a.text) {
         (Some(p), None) => {
             if a.style.is_some() || a.frames.is_some() {
@@ -539,9 +547,19 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     bar.finish_and_clear();
     match last {
         JobEvent::Done { motion, .. } => {
-            write_motion(&a.out, &motion)?;
+            let on = match &character {
+                Some(c) => {
+                    let format = MotionFormat::from_path(&a.out)?;
+                    flexmogen::io::export_on_character(&a.out, format, &motion, c)?;
+                    format!("on the character {}", c.path.display())
+                }
+                None => {
+                    write_motion(&a.out, &motion)?;
+                    "on the model skeleton".to_string()
+                }
+            };
             Ok(format!(
-                "wrote {}: {} frames at {} fps on the model skeleton",
+                "wrote {}: {} frames at {} fps {on}",
                 a.out.display(),
                 motion.num_frames(),
                 motion.fps

@@ -1,5 +1,5 @@
-//! `flexmogen bench`: generation speed and memory of a model on this machine (random weights are fine:
-//! the cost does not depend on the values). Run it in `--release`.
+//! `flexmogen bench`: generation speed and memory of a model on the machine it runs on (random
+//! weights are fine: the cost does not depend on the values). Run it in `--release`.
 
 use super::{Conditions, InferenceError, Model, SampleOptions};
 use crate::model::amx::{self, Precision};

@@ -146,6 +146,11 @@ pub struct StepPreview<'a> {
     pub x0: &'a Tensor,
 }
 
+/// Sampling steps unless a project or `--steps` says otherwise: the fewest steps whose eval stays
+/// within the confidence intervals of 100 on every measure (docs/EVAL.md "Sampling steps"; 10 steps
+/// loses manner retrieval).
+pub const DEFAULT_STEPS: u32 = 20;
+
 /// DDIM parameters.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DdimOptions {
@@ -158,7 +163,7 @@ pub struct DdimOptions {
 impl Default for DdimOptions {
     fn default() -> Self {
         DdimOptions {
-            steps: super::settings::DEFAULT_STEPS as usize,
+            steps: DEFAULT_STEPS as usize,
             eta: 0.0,
             seed: 0,
         }

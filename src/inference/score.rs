@@ -28,8 +28,7 @@ use std::collections::HashMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-/// Frames per latent token (the VAE's 4× temporal downsampling).
-pub const FRAMES_PER_TOKEN: usize = 4;
+use crate::model::FRAMES_PER_TOKEN;
 /// Width of a style code.
 pub const STYLE_DIM: usize = 384;
 /// Width of one body part's slice of a style code.

@@ -2,6 +2,7 @@
 //! overrides and a job runs. One type and one check for all of them.
 
 use super::diffusion::Guidance;
+pub use super::diffusion::DEFAULT_STEPS;
 
 /// Most DDIM steps a generation may ask for (the schedule has 1000 training steps).
 pub const MAX_STEPS: u32 = 1000;
@@ -22,11 +23,6 @@ pub struct SamplerSettings {
     /// statistics imposed on the parts it styles (0 = off, 1 = all the way).
     pub manner_weight: f32,
 }
-
-/// Sampling steps unless a project or `--steps` says otherwise: the fewest steps whose eval stays
-/// within the confidence intervals of 100 on every measure (docs/EVAL.md "Sampling steps"; 10 steps
-/// loses manner retrieval).
-pub const DEFAULT_STEPS: u32 = 20;
 
 impl Default for SamplerSettings {
     fn default() -> Self {

@@ -6,7 +6,7 @@
 //! projection, and its hidden units' MLP output; these partial sums are exchanged through two
 //! barriers per layer and every thread adds them in the same order, so all threads carry the same
 //! residual stream. The rest (layer norms, residual adds) is small and repeated on every thread.
-//! [`super::chunked::forward_chunked`] picks this split where splitting rows or tokens balances
+//! `chunked::forward_chunked` picks this split where splitting rows or tokens balances
 //! badly: 3 CFG rows on 2 threads, a single row, or short sequences whose halos would cost more
 //! than they save.
 

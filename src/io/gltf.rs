@@ -74,7 +74,7 @@ pub fn to_gltf_string(motion: &Motion) -> Result<String, ExportError> {
 }
 
 /// Reject what would make an invalid file rather than write it.
-fn check(motion: &Motion) -> Result<(), ExportError> {
+pub(super) fn check(motion: &Motion) -> Result<(), ExportError> {
     let sk = &motion.skeleton;
     let err = |m: String| Err(ExportError(m));
     if sk.is_empty() {
@@ -124,9 +124,11 @@ fn check(motion: &Motion) -> Result<(), ExportError> {
 }
 
 /// Byte buffer plus the bufferViews/accessors that point into it.
-struct Builder {
-    root: json::Root,
-    bin: Vec<u8>,
+pub(super) struct Builder {
+    pub(super) root: json::Root,
+    pub(super) bin: Vec<u8>,
+    /// The buffer `bin` becomes.
+    pub(super) buffer: u32,
 }
 
 impl Builder {
@@ -142,7 +144,7 @@ impl Builder {
         let offset = self.bin.len();
         self.bin.extend_from_slice(bytes);
         self.root.push(json::buffer::View {
-            buffer: Index::new(0),
+            buffer: Index::new(self.buffer),
             byte_length: USize64(bytes.len() as u64),
             byte_offset: Some(USize64(offset as u64)),
             byte_stride: None,
@@ -249,6 +251,7 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
     let mut b = Builder {
         root: json::Root::default(),
         bin: Vec::new(),
+        buffer: 0,
     };
     b.root.asset = json::Asset {
         copyright: None,
@@ -263,7 +266,8 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
     let rest = motion.skeleton.rest_positions();
     let mesh = push_bone_mesh(&mut b, motion, &rest);
     push_skin_and_scene(&mut b, &rest, mesh);
-    push_animation(&mut b, motion)?;
+    let nodes: Vec<usize> = (0..motion.skeleton.len()).collect();
+    push_animation(&mut b, motion, &nodes)?;
     while !b.bin.len().is_multiple_of(4) {
         b.bin.push(0);
     }
@@ -477,11 +481,11 @@ struct AnimationBuilder {
 
 impl AnimationBuilder {
     /// One LINEAR sampler over `bytes` (one value per frame) and the channel that drives `path` of
-    /// joint node `j` with it.
+    /// node `node` with it.
     fn channel(
         &mut self,
         b: &mut Builder,
-        j: usize,
+        node: usize,
         bytes: Vec<u8>,
         type_: json::accessor::Type,
         path: json::animation::Property,
@@ -508,7 +512,7 @@ impl AnimationBuilder {
             target: json::animation::Target {
                 extensions: None,
                 extras: Default::default(),
-                node: Index::new(j as u32),
+                node: Index::new(node as u32),
                 path: Valid(path),
             },
             extensions: None,
@@ -542,9 +546,13 @@ fn translation_moves(motion: &Motion, j: usize) -> bool {
     })
 }
 
-/// The one animation: keyframe k = frame k, a rotation channel per joint, translation channels for
-/// the root and for every joint whose translation moves.
-fn push_animation(b: &mut Builder, motion: &Motion) -> Result<(), ExportError> {
+/// The one animation: keyframe k = frame k, a rotation channel per joint (on node `nodes[j]`),
+/// translation channels for the root and for every joint whose translation moves.
+pub(super) fn push_animation(
+    b: &mut Builder,
+    motion: &Motion,
+    nodes: &[usize],
+) -> Result<(), ExportError> {
     use json::accessor::Type as T;
     let frames = motion.num_frames();
     let times: Vec<f32> = (0..frames).map(|f| f as f32 / motion.fps).collect();
@@ -570,7 +578,7 @@ fn push_animation(b: &mut Builder, motion: &Motion) -> Result<(), ExportError> {
         let rot = rotation_keys(motion, j);
         anim.channel(
             b,
-            j,
+            nodes[j],
             super::f32s_to_le(rot),
             T::Vec4,
             json::animation::Property::Rotation,
@@ -579,7 +587,7 @@ fn push_animation(b: &mut Builder, motion: &Motion) -> Result<(), ExportError> {
             let tr = (0..frames).flat_map(|f| (motion.translations(f)[j] * CM_TO_M).to_array());
             anim.channel(
                 b,
-                j,
+                nodes[j],
                 super::f32s_to_le(tr),
                 T::Vec3,
                 json::animation::Property::Translation,

@@ -20,8 +20,31 @@ pub const MAX_FILE_BYTES: u64 = super::bvh::MAX_FILE_BYTES;
 /// Metres (glTF) to centimetres (our clips).
 const M_TO_CM: f32 = 100.0;
 
+/// Where a file's joints are: what writing an animation back into a copy of it needs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GltfRig {
+    /// The node of each joint, in joint order.
+    pub nodes: Vec<usize>,
+    /// The transform of the nodes above the root joint, folded into the root (and its scale into
+    /// every length) when read.
+    pub above_scale: f32,
+    pub above_rotation: Quat,
+    /// Metres.
+    pub above_translation: Vec3,
+}
+
 /// The skeleton and first animation of a .gltf or .glb file, sampled at its own key rate.
 pub fn read_file(path: &Path) -> Result<Motion, IoError> {
+    read(path, true).map(|(m, _)| m)
+}
+
+/// The skeleton in its rest (bind) pose, one frame, whatever animation the file holds, and where
+/// its joints are: a character to retarget onto and to write back into.
+pub fn read_rest_pose(path: &Path) -> Result<(Motion, GltfRig), IoError> {
+    read(path, false)
+}
+
+fn read(path: &Path, animated: bool) -> Result<(Motion, GltfRig), IoError> {
     let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
     let mut bytes = Vec::new();
     file.take(MAX_FILE_BYTES + 1)
@@ -38,13 +61,14 @@ pub fn read_file(path: &Path) -> Result<Motion, IoError> {
     let base = path.parent().filter(|p| !p.as_os_str().is_empty());
     let buffers = ::gltf::import_buffers(&gltf.document, base, gltf.blob.clone())
         .map_err(|e| bad(format!("cannot read its buffers: {e}")))?;
-    from_document(&gltf.document, &buffers).map_err(bad)
+    from_document(&gltf.document, &buffers, animated).map_err(bad)
 }
 
 fn from_document(
     doc: &::gltf::Document,
     buffers: &[::gltf::buffer::Data],
-) -> Result<Motion, String> {
+    animated: bool,
+) -> Result<(Motion, GltfRig), String> {
     let n = doc.nodes().count();
     let mut parent = vec![None; n];
     for node in doc.nodes() {
@@ -114,7 +138,7 @@ fn from_document(
     let skeleton = Skeleton { joints };
 
     let mut tracks: Vec<Track> = Vec::new();
-    if let Some(anim) = doc.animations().next() {
+    if let Some(anim) = doc.animations().next().filter(|_| animated) {
         for ch in anim.channels() {
             let Some(&s) = slot.get(&ch.target().node().index()) else {
                 continue;
@@ -190,7 +214,13 @@ fn from_document(
     {
         return Err("its transforms hold values that are not finite".into());
     }
-    Ok(motion)
+    let rig = GltfRig {
+        nodes: order,
+        above_scale: above_scale.x,
+        above_rotation: above_rot,
+        above_translation: above_pos,
+    };
+    Ok((motion, rig))
 }
 
 /// The first skin's joints, else the nodes of the scene's largest tree.

@@ -5,6 +5,7 @@ pub mod bvh;
 pub mod dataset;
 pub mod error;
 pub mod gltf;
+pub mod gltf_copy;
 pub mod gltf_read;
 pub mod retarget;
 
@@ -70,6 +71,31 @@ pub fn export_motion(
         MotionFormat::Glb => gltf::write_glb(path, motion),
         MotionFormat::Gltf => gltf::write_gltf(path, motion),
     }
+}
+
+/// Export `motion` (on the model skeleton) on `character`'s skeleton: into a copy of its file when
+/// it is a glTF character and the format is glTF (so its mesh and skin come along), else as a file
+/// of its joints. The app and the CLI both write through here.
+pub fn export_on_character(
+    path: &Path,
+    format: MotionFormat,
+    motion: &crate::motion::Motion,
+    character: &retarget::Character,
+) -> Result<crate::motion::Motion, IoError> {
+    let on = retarget::onto(character, motion)?;
+    match (&character.file, format) {
+        (retarget::CharacterFile::Gltf(rig), MotionFormat::Glb | MotionFormat::Gltf) => {
+            gltf_copy::write_into_copy(
+                path,
+                &character.path,
+                rig,
+                &on,
+                format == MotionFormat::Glb,
+            )?
+        }
+        _ => export_motion(path, format, &on)?,
+    }
+    Ok(on)
 }
 
 use std::path::Path;

@@ -6,7 +6,10 @@ use serde::{Deserialize, Serialize};
 
 /// Text embedding width (all-MiniLM-L6-v2, mean-pooled).
 pub const TEXT_DIM: usize = 384;
-/// Number of style-code slots: five body parts and the root (see [`super::style::StyleSlot`]).
+/// Frames per latent token: the VAE's two stride-2 stages. The one home of the number; a config
+/// that says otherwise is refused (`ModelConfig::validate`).
+pub const FRAMES_PER_TOKEN: usize = 4;
+/// Number of style-code slots: five body parts and the root (see `style::StyleSlot`).
 pub const STYLE_SLOTS: usize = 6;
 
 /// Everything needed to build the networks. Field defaults = [`ModelConfig::default_cpu`].
@@ -108,7 +111,7 @@ impl ModelConfig {
     pub fn default_cpu() -> Self {
         ModelConfig {
             feature_dim: FEATURE_DIM,
-            frames_per_token: 4,
+            frames_per_token: FRAMES_PER_TOKEN,
             text_dim: TEXT_DIM,
             vae: VaeConfig {
                 width: 128,
@@ -149,7 +152,7 @@ impl ModelConfig {
     pub fn tiny() -> Self {
         ModelConfig {
             feature_dim: FEATURE_DIM,
-            frames_per_token: 4,
+            frames_per_token: FRAMES_PER_TOKEN,
             text_dim: TEXT_DIM,
             vae: VaeConfig {
                 width: 16,
@@ -209,9 +212,10 @@ impl ModelConfig {
                 self.feature_dim
             ));
         }
-        if self.frames_per_token != 4 {
+        if self.frames_per_token != FRAMES_PER_TOKEN {
             errs.push(format!(
-                "frames_per_token is {}; the VAE has two stride-2 stages, so it must be 4",
+                "frames_per_token is {}; the VAE has two stride-2 stages, so it must be \
+                 {FRAMES_PER_TOKEN}",
                 self.frames_per_token
             ));
         }

@@ -16,7 +16,7 @@ pub mod vae;
 pub mod vocabulary;
 pub mod weights;
 
-pub use config::{ModelConfig, Schedule, STYLE_SLOTS, TEXT_DIM};
+pub use config::{ModelConfig, Schedule, FRAMES_PER_TOKEN, STYLE_SLOTS, TEXT_DIM};
 pub use denoiser::{Denoiser, Prepared};
 pub use rng::SeededRng;
 pub use style::{StyleDecoder, StyleEncoder, StyleSlot};

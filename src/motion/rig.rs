@@ -69,6 +69,11 @@ pub fn skeleton() -> Skeleton {
     Skeleton { joints }
 }
 
+/// The model's own 21 joints, by name and in order (a generated motion, a dataset clip).
+pub fn is_model_skeleton(s: &Skeleton) -> bool {
+    s.len() == NUM_JOINTS && s.names().zip(joint_names()).all(|(a, b)| a == b)
+}
+
 pub fn joint_names() -> impl Iterator<Item = &'static str> {
     JOINTS.iter().map(|j| j.0)
 }

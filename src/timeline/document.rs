@@ -211,12 +211,22 @@ pub struct Timeline {
     /// Frame ranges `[start, end)` of the take kept exactly when the rest regenerates, sorted and
     /// disjoint. Not a condition of generation: changing them regenerates nothing.
     pub(crate) locks: Vec<(u32, u32)>,
+    /// Named frames on the ruler, sorted by frame, one per frame.
+    pub(crate) markers: Vec<Marker>,
     pub(crate) sampler: SamplerSettings,
     /// Next id to hand out; only ever grows (also across undo) so an id is never reused for another clip.
     pub(crate) next_id: u64,
     /// Directory that relative style references are relative to; `None` for an unsaved document (then
     /// they are relative to the working directory, which is how the demo finds `assets/`).
     pub(crate) project_dir: Option<PathBuf>,
+}
+
+/// A named frame on the ruler (a contact, a beat, a cut): somewhere to jump and snap to. Not a
+/// condition of generation.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Marker {
+    pub frame: u32,
+    pub name: String,
 }
 
 /// Equality is content equality: the id allocator and the project location are bookkeeping, not
@@ -230,6 +240,7 @@ impl PartialEq for Timeline {
             && self.parts == o.parts
             && self.loop_region == o.loop_region
             && self.locks == o.locks
+            && self.markers == o.markers
             && self.sampler == o.sampler
     }
 }
@@ -245,6 +256,7 @@ impl Timeline {
             parts: PartLanes::default(),
             loop_region: None,
             locks: Vec::new(),
+            markers: Vec::new(),
             sampler: SamplerSettings::default(),
             next_id: 1,
             project_dir: None,
@@ -326,6 +338,10 @@ impl Timeline {
     /// The locked frame ranges of the take (sorted, disjoint).
     pub fn locks(&self) -> &[(u32, u32)] {
         &self.locks
+    }
+    /// The ruler's named frames, sorted by frame.
+    pub fn markers(&self) -> &[Marker] {
+        &self.markers
     }
     pub fn sampler(&self) -> &SamplerSettings {
         &self.sampler
@@ -417,7 +433,7 @@ impl Timeline {
     }
 
     /// Move the document to a new project directory (after "Save As"), rewriting relative references
-    /// so they keep naming the same files, as [`super::project::save`] wrote them. Without a previous
+    /// so they keep naming the same files, as `project::save` wrote them. Without a previous
     /// project dir, relative references were relative to the working directory. Not an edit: it
     /// changes where, not what.
     pub fn relocate(&mut self, dir: Option<PathBuf>) {
@@ -543,6 +559,18 @@ impl Timeline {
                 ));
             }
             last_end = e;
+        }
+        if let Some(w) = self.markers.windows(2).find(|w| w[0].frame >= w[1].frame) {
+            return Err(format!(
+                "markers at {} and {} out of order",
+                w[0].frame, w[1].frame
+            ));
+        }
+        if let Some(m) = self.markers.iter().find(|m| m.frame > self.frames) {
+            return Err(format!(
+                "marker at {} past the end ({} frames)",
+                m.frame, self.frames
+            ));
         }
         self.sampler.validate().map_err(|e| format!("sampler {e}"))
     }

@@ -16,8 +16,8 @@ mod view;
 
 pub use compile::{changed_range, CompiledTimeline, StyleInterval, TextInterval};
 pub use document::{
-    relative_to, ClipId, ClipRef, LaneId, PartLanes, StyleClip, StyleTrack, TextClip, TextTrack,
-    Timeline,
+    relative_to, ClipId, ClipRef, LaneId, Marker, PartLanes, StyleClip, StyleTrack, TextClip,
+    TextTrack, Timeline,
 };
 pub use edit::{Applied, CopiedClip, Edit, EditError};
 pub use history::{Editor, DEFAULT_HISTORY};

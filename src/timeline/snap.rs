@@ -100,6 +100,7 @@ impl Timeline {
             v.extend([s, e]);
         }
         v.extend(playhead);
+        v.extend(self.markers.iter().map(|m| m.frame));
         for lane in self.lanes() {
             for c in self.lane_clips(lane) {
                 if !exclude.contains(&c.id()) {

@@ -7,8 +7,7 @@ use super::data_build::FeatureStore;
 use crate::io::dataset::{Split, CONTENTS, STYLES};
 use crate::motion::features::{self, FEATURE_DIM};
 
-/// Frames per latent token.
-pub const TOKEN_FRAMES: usize = 4;
+use crate::model::FRAMES_PER_TOKEN;
 
 /// Deterministic, seedable generator (SplitMix64): training runs are reproducible and resumable.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -131,7 +130,7 @@ impl<'a> Sampler<'a> {
             .clips
             .iter()
             .enumerate()
-            .filter(|(_, e)| splits.contains(&e.split) && e.frames >= TOKEN_FRAMES * 2)
+            .filter(|(_, e)| splits.contains(&e.split) && e.frames >= FRAMES_PER_TOKEN * 2)
             .map(|(i, _)| i)
             .collect::<Vec<usize>>();
         let mut by_pair = vec![vec![Vec::new(); STYLES.len()]; CONTENTS.len()];
@@ -158,7 +157,7 @@ impl<'a> Sampler<'a> {
     pub fn length(&self, rng: &mut Rng) -> usize {
         let span = self.cfg.max_frames.saturating_sub(self.cfg.min_frames) + 1;
         let n = self.cfg.min_frames + rng.below(span);
-        (n / TOKEN_FRAMES).max(2) * TOKEN_FRAMES
+        (n / FRAMES_PER_TOKEN).max(2) * FRAMES_PER_TOKEN
     }
 
     fn random_caption(&self, content: usize, rng: &mut Rng) -> usize {
@@ -192,11 +191,11 @@ impl<'a> Sampler<'a> {
     /// One window of `frames` frames: a single clip, or two joined with a crossfade.
     pub fn window(&self, frames: usize, rng: &mut Rng) -> Window {
         let a = self.clips[rng.below(self.clips.len())];
-        let pair = frames >= 4 * TOKEN_FRAMES && rng.uniform() < self.cfg.pair_prob;
+        let pair = frames >= 4 * FRAMES_PER_TOKEN && rng.uniform() < self.cfg.pair_prob;
         let split = if pair {
             // Switch on a token boundary somewhere in the middle half.
-            let tokens = frames / TOKEN_FRAMES;
-            (tokens / 4 + rng.below(tokens / 2 + 1)) * TOKEN_FRAMES
+            let tokens = frames / FRAMES_PER_TOKEN;
+            (tokens / 4 + rng.below(tokens / 2 + 1)) * FRAMES_PER_TOKEN
         } else {
             frames
         };

@@ -70,8 +70,9 @@ impl Scene {
     }
 }
 
-/// Body-part colours: saturated enough to tell left from right at a glance, same lightness so no
-/// part dominates. Left arm warm, right arm cool (the usual animation-tool convention).
+/// Body-part colours, on the figure and on the timeline's part lanes: saturated enough to tell left
+/// from right at a glance, similar lightness so no part dominates. Left arm warm, right arm cool (the
+/// usual animation-tool convention).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Palette {
     pub legs: Color32,
@@ -85,8 +86,8 @@ impl Default for Palette {
     fn default() -> Self {
         Palette {
             legs: Color32::from_rgb(90, 170, 230),
-            spine: Color32::from_rgb(235, 235, 225),
-            left_arm: Color32::from_rgb(240, 140, 60),
+            spine: Color32::from_rgb(185, 160, 235),
+            left_arm: Color32::from_rgb(235, 185, 60),
             right_arm: Color32::from_rgb(90, 200, 120),
             root: Color32::from_rgb(230, 80, 90),
         }
@@ -108,7 +109,7 @@ impl Palette {
 /// Body part of joint `j`: exact for the model skeleton, guessed from common joint names
 /// (CMU, Mixamo, …) for any other BVH skeleton.
 pub fn part_of(skeleton: &Skeleton, j: usize) -> BodyPart {
-    if is_rig(skeleton) {
+    if rig::is_model_skeleton(skeleton) {
         return BodyPart::of_joint(j);
     }
     if skeleton.joints[j].parent.is_none() {
@@ -143,10 +144,6 @@ pub fn part_of(skeleton: &Skeleton, j: usize) -> BodyPart {
         };
     }
     BodyPart::Spine
-}
-
-fn is_rig(s: &Skeleton) -> bool {
-    s.len() == rig::NUM_JOINTS && s.names().zip(rig::joint_names()).all(|(a, b)| a == b)
 }
 
 /// Pose of `motion` at `frame` as a drawable skeleton; joint positions are exactly
@@ -296,7 +293,7 @@ pub fn trajectory(
 /// Ground points under the planted feet at `frame` (the feature vector's contact rule).
 pub fn contacts(motion: &Motion, frame: usize) -> Vec<Vec3> {
     let n = motion.num_frames();
-    if !is_rig(&motion.skeleton) || n == 0 {
+    if !rig::is_model_skeleton(&motion.skeleton) || n == 0 {
         return Vec::new();
     }
     // The rule looks one frame ahead (or back at the end), so two frames of FK are enough.

@@ -121,4 +121,54 @@ fn app_export_equals_cli_generate_byte_for_byte() {
             );
         }
     }
+
+    // On a character: the app's export and `generate --character` agree, on the character's joints.
+    let rig = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/cmu/131_01.bvh");
+    send(&h, AppCommand::SetCharacter(Some(rig.clone())));
+    wait(&mut h, "the character", |s| {
+        s.busy == 0 && s.character.is_some()
+    });
+    let from_app = tmp.path().join("app_character.bvh");
+    send(
+        &h,
+        AppCommand::Export(MotionFormat::Bvh, Some(from_app.clone())),
+    );
+    wait(&mut h, "the export on the character", |s| {
+        s.busy == 0 && from_app.exists()
+    });
+    let from_cli = tmp.path().join("cli_character.bvh");
+    let out = Command::new(env!("CARGO_BIN_EXE_flexmogen"))
+        .arg("generate")
+        .arg(&project)
+        .arg("--out")
+        .arg(&from_cli)
+        .arg("--model")
+        .arg(&model_dir)
+        .arg("--character")
+        .arg(&rig)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let a = std::fs::read(&from_app).unwrap();
+    assert!(
+        a == std::fs::read(&from_cli).unwrap(),
+        "on a character the app's export differs"
+    );
+    let clip = flexmogen::io::bvh::read_file(&from_app).unwrap();
+    let cmu = flexmogen::io::bvh::read_file(&rig).unwrap();
+    assert_eq!(clip.motion.skeleton.len(), cmu.motion.skeleton.len());
+    assert_eq!(
+        clip.motion.skeleton.joints[1].name,
+        cmu.motion.skeleton.joints[1].name
+    );
+    assert_eq!(clip.motion.num_frames(), 64);
+    // Back on the model skeleton.
+    send(&h, AppCommand::Ui(UICommand::ClearCharacter));
+    wait(&mut h, "the model skeleton again", |s| {
+        s.character.is_none()
+    });
 }

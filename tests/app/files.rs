@@ -11,8 +11,8 @@ use eframe::egui::{Event, Key};
 use egui_kittest::kittest::Queryable;
 use egui_kittest::Harness;
 
+use flexmogen::app::commands::Dialog;
 use flexmogen::app::commands::{AppCommand, UICommand};
-use flexmogen::app::file_browser::Dialog;
 use flexmogen::app::{ModalState, Studio};
 use flexmogen::io::MotionFormat;
 

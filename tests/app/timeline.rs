@@ -1010,3 +1010,41 @@ fn a_blend_is_dragged_from_its_grip_in_one_undo_step() {
     h.step();
     assert_eq!(*h.state().timeline(), before, "one undo step");
 }
+
+#[test]
+fn m_adds_a_marker_at_the_playhead_and_shift_m_jumps_to_the_next() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(dir.path());
+    wait(&mut h, "the style library", library_ready);
+    h.state_mut().view.playhead = 40;
+    h.key_press(Key::M);
+    h.step();
+    h.state_mut().view.playhead = 120;
+    h.key_press(Key::M);
+    h.step();
+    let markers: Vec<(u32, String)> = h
+        .state()
+        .timeline()
+        .markers()
+        .iter()
+        .map(|m| (m.frame, m.name.clone()))
+        .collect();
+    assert_eq!(
+        markers,
+        [(40, "Marker 1".to_string()), (120, "Marker 2".to_string())]
+    );
+    h.state_mut().view.playhead = 0;
+    h.key_press_modifiers(Modifiers::SHIFT, Key::M);
+    h.step();
+    assert_eq!(h.state().view.playhead, 40);
+    h.key_press_modifiers(Modifiers::SHIFT, Key::M);
+    h.step();
+    assert_eq!(h.state().view.playhead, 120);
+    h.key_press_modifiers(Modifiers::COMMAND | Modifiers::SHIFT, Key::M);
+    h.step();
+    assert_eq!(h.state().view.playhead, 40);
+    // One undo step each.
+    h.key_press_modifiers(Modifiers::COMMAND, Key::Z);
+    h.step();
+    assert_eq!(h.state().timeline().markers().len(), 1);
+}

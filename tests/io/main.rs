@@ -11,4 +11,5 @@ mod gltf_export;
 mod gltf_readback;
 mod retarget_bandai;
 mod retarget_cmu;
+mod retarget_onto;
 mod retarget_synthetic;

@@ -7,7 +7,7 @@ use glam::{Quat, Vec3};
 use std::path::Path;
 
 /// (name, parent, offset) of a Mixamo-style rig in centimetres, T-pose, facing +Z, left = +X.
-fn mixamo_joints() -> Vec<(&'static str, Option<&'static str>, [f32; 3])> {
+pub(crate) fn mixamo_joints() -> Vec<(&'static str, Option<&'static str>, [f32; 3])> {
     let mut v = vec![
         ("Hips", None, [0.0, 100.0, 0.0]),
         ("Spine", Some("Hips"), [0.0, 10.0, 0.0]),
@@ -37,7 +37,7 @@ fn mixamo_joints() -> Vec<(&'static str, Option<&'static str>, [f32; 3])> {
     v
 }
 
-fn skeleton_from(joints: &[(&str, Option<&str>, [f32; 3])], prefix: &str) -> Skeleton {
+pub(crate) fn skeleton_from(joints: &[(&str, Option<&str>, [f32; 3])], prefix: &str) -> Skeleton {
     let names: Vec<&str> = joints.iter().map(|j| j.0).collect();
     Skeleton {
         joints: joints

@@ -731,3 +731,90 @@ fn a_blend_is_an_edit_that_compiles_and_saves() {
     // The job's Score input carries it.
     assert_eq!(back.compile().score_input().text[1].blend_in, 300);
 }
+
+#[test]
+fn markers_add_rename_move_remove_and_undo() {
+    let mut ed = Editor::new(Timeline::new(100));
+    let start = ed.timeline().clone();
+    let add = |ed: &mut Editor, frame: u32, name: &str| {
+        ed.apply(Edit::AddMarker {
+            frame,
+            name: name.into(),
+        })
+    };
+    add(&mut ed, 60, "turn").unwrap();
+    add(&mut ed, 20, "  contact  ").unwrap();
+    add(&mut ed, 100, "").unwrap();
+    let names: Vec<(u32, &str)> = ed
+        .timeline()
+        .markers()
+        .iter()
+        .map(|m| (m.frame, m.name.as_str()))
+        .collect();
+    // Sorted by frame, names trimmed, a blank name given one.
+    assert_eq!(names, [(20, "contact"), (60, "turn"), (100, "Marker")]);
+    assert_eq!(add(&mut ed, 60, "again"), Err(EditError::MarkerThere(60)));
+    assert!(add(&mut ed, 101, "past").is_err());
+    ed.apply(Edit::RenameMarker {
+        frame: 60,
+        name: "turn left".into(),
+    })
+    .unwrap();
+    ed.apply(Edit::MoveMarker { from: 60, to: 10 }).unwrap();
+    assert_eq!(ed.timeline().markers()[0].frame, 10);
+    assert_eq!(ed.timeline().markers()[0].name, "turn left");
+    assert_eq!(
+        ed.apply(Edit::MoveMarker { from: 10, to: 20 }),
+        Err(EditError::MarkerThere(20))
+    );
+    assert_eq!(
+        ed.apply(Edit::RemoveMarker { frame: 11 }),
+        Err(EditError::NoMarker(11))
+    );
+    assert_eq!(ed.timeline().marker_after(20).map(|m| m.frame), Some(100));
+    assert_eq!(ed.timeline().marker_before(20).map(|m| m.frame), Some(10));
+    // Shortening the project drops the markers past the new end; undo brings them back.
+    let before = ed.timeline().clone();
+    ed.apply(Edit::SetLength { frames: 50 }).unwrap();
+    assert_eq!(ed.timeline().markers().len(), 2);
+    assert!(ed.undo());
+    assert_eq!(*ed.timeline(), before);
+    ed.apply(Edit::RemoveMarker { frame: 100 }).unwrap();
+    // Markers are snap targets.
+    assert!(ed.timeline().snap_targets(&[], None).contains(&10));
+    while ed.undo() {}
+    assert_eq!(*ed.timeline(), start);
+}
+
+#[test]
+fn markers_round_trip_through_the_project_file_and_bad_ones_are_named() {
+    use flexmogen::timeline::project;
+    use std::path::Path;
+    let mut tl = Timeline::new(90);
+    for (frame, name) in [(0, "start"), (45, "jump \"high\"")] {
+        tl.apply(Edit::AddMarker {
+            frame,
+            name: name.into(),
+        })
+        .unwrap();
+    }
+    let p = Path::new("/p/m.json");
+    let json = project::to_json(&tl, p);
+    assert!(json.contains("\"markers\""));
+    let back = project::from_json(&json, p).unwrap();
+    assert_eq!(back.markers(), tl.markers());
+    // A project without markers writes no field, so files stay as they were.
+    assert!(!project::to_json(&Timeline::new(90), p).contains("markers"));
+    for (bad, says) in [
+        (r#"[{"frame": 95, "name": "x"}]"#, "not inside"),
+        (
+            r#"[{"frame": 40, "name": "b"}, {"frame": 10, "name": "a"}]"#,
+            "frame order",
+        ),
+        (r#"[{"frame": 10}]"#, "name"),
+    ] {
+        let text = format!(r#"{{"version": 1, "frames": 90, "markers": {bad}}}"#);
+        let err = project::from_json(&text, p).unwrap_err().to_string();
+        assert!(err.contains(says) && err.contains("m.json"), "{bad}: {err}");
+    }
+}

@@ -73,7 +73,8 @@ fn missing_or_corrupt_store_is_a_clear_error() {
 
 #[test]
 fn sampler_draws_token_aligned_windows_and_pairs() {
-    use flexmogen::train::batch::{caption_table, Rng, Sampler, SamplerConfig, TOKEN_FRAMES};
+    use flexmogen::model::FRAMES_PER_TOKEN;
+    use flexmogen::train::batch::{caption_table, Rng, Sampler, SamplerConfig};
     let out = tempfile::tempdir().unwrap();
     build(std::path::Path::new("tests/fixtures/bandai"), out.path()).unwrap();
     let store = FeatureStore::open(out.path()).unwrap();
@@ -94,7 +95,7 @@ fn sampler_draws_token_aligned_windows_and_pairs() {
     for _ in 0..20 {
         let batch = sampler.batch(4, &mut rng);
         let n = batch[0].frames;
-        assert!(n.is_multiple_of(TOKEN_FRAMES) && (32..=200).contains(&n));
+        assert!(n.is_multiple_of(FRAMES_PER_TOKEN) && (32..=200).contains(&n));
         for w in &batch {
             assert_eq!(w.x.len(), n * FEATURE_DIM);
             assert!(w.x.iter().all(|v| v.is_finite()));
@@ -105,7 +106,10 @@ fn sampler_draws_token_aligned_windows_and_pairs() {
                 );
             }
             if let Some(f) = (1..n).find(|&f| w.clip[f] != w.clip[f - 1]) {
-                assert!(f.is_multiple_of(TOKEN_FRAMES), "switch on a token boundary");
+                assert!(
+                    f.is_multiple_of(FRAMES_PER_TOKEN),
+                    "switch on a token boundary"
+                );
                 switches += 1;
             }
         }

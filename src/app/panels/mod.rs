@@ -87,12 +87,20 @@ impl Studio {
             }
             UICommand::Paste => !self.clipboard.is_empty(),
             UICommand::Export(_) => self.generation.result.is_some(),
+            UICommand::ClearCharacter => self.character.is_some(),
             UICommand::CompareTakes => {
                 self.generation.comparing || self.generation.previous_take().is_some()
             }
             _ => true,
         };
-        let mut b = egui::Button::new(cmd.text());
+        let text = match (cmd, &self.character) {
+            (UICommand::ChooseCharacter, Some(c)) => format!(
+                "Character… ({})",
+                c.path.file_name().unwrap_or_default().to_string_lossy()
+            ),
+            _ => cmd.text().to_string(),
+        };
+        let mut b = egui::Button::new(text);
         if let Some(sc) = cmd.primary_shortcut() {
             b = b.shortcut_text(ui.ctx().format_shortcut(&sc));
         }
@@ -105,10 +113,13 @@ impl Studio {
             b = b.selected(c);
         }
         let r = ui.add_enabled(enabled, b);
-        let r = if matches!(cmd, UICommand::Export(_)) {
-            r.on_disabled_hover_text("Generate the motion first")
-        } else {
-            r
+        let r = match cmd {
+            UICommand::Export(_) => r.on_disabled_hover_text("Generate the motion first"),
+            UICommand::ChooseCharacter => r.on_hover_text(
+                "Export on your own rig (BVH, or a skinned GLB/glTF): its joint names, hierarchy \
+                 and rest pose, the path scaled by its leg length",
+            ),
+            _ => r,
         };
         if r.clicked() {
             send(tx, AppCommand::Ui(cmd));
@@ -318,7 +329,18 @@ impl Studio {
     }
 
     fn viewport_panel(&mut self, ui: &mut Ui) {
-        let motion = self.generation.preview.motion.clone();
+        let mut motion = self.generation.preview.motion.clone();
+        // On the character, where it is shown and the take has been put on it.
+        let on = self
+            .character
+            .as_ref()
+            .filter(|_| self.character_view.show)
+            .zip(motion.as_ref().filter(|_| self.generation.preview.is_final))
+            .and_then(|(c, m)| {
+                self.character_view
+                    .on_character(m)
+                    .map(|on| (c, on.clone()))
+            });
         let label = match (&motion, self.generation.preview.is_final) {
             (Some(m), true) if self.generation.comparing => {
                 format!("PREVIOUS take · {} frames (B: current)", m.num_frames())
@@ -342,6 +364,15 @@ impl Studio {
             (Some(_), false) => "denoising preview".to_string(),
             (None, _) => "no motion generated yet".to_string(),
         };
+        let label = match on {
+            Some((c, m)) => {
+                motion = Some(m);
+                let name = c.path.file_name().unwrap_or_default().to_string_lossy();
+                format!("{label} · on {name}")
+            }
+            None => label,
+        };
+        self.view3d.on_character = self.character.as_ref().map(|_| self.character_view.show);
         self.view3d.ui(
             ui,
             motion.as_deref(),
@@ -349,6 +380,9 @@ impl Studio {
             self.viewport.frame_character,
             &label,
         );
+        if let Some(show) = self.view3d.on_character {
+            self.character_view.show = show;
+        }
     }
 }
 

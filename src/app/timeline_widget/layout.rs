@@ -380,6 +380,9 @@ pub(super) fn paint_ticks(cx: &Ctx, view: &TimelineView, unit: TimeUnit) {
     }
 }
 
+/// Marker flags and names on the ruler.
+const MARKER: Color32 = Color32::from_rgb(240, 200, 80);
+
 /// Over ruler and lanes: the shade past the timeline's end, the loop region and the playhead.
 pub(super) fn paint_overlays(cx: &Ctx, view: &TimelineView) {
     let (lay, painter) = (&cx.lay, &cx.painter);
@@ -425,6 +428,50 @@ pub(super) fn paint_overlays(cx: &Ctx, view: &TimelineView) {
                 0.0,
                 Color32::from_rgb(90, 160, 255),
             );
+        }
+    }
+    // Markers: a flag at the ruler's top with its name, and a faint line down the lanes.
+    let markers = cx.doc.markers();
+    for (k, m) in markers.iter().enumerate() {
+        let x = map.x(m.frame as f32);
+        if x < lay.lanes_left || x > rect.right() {
+            continue;
+        }
+        painter.line_segment(
+            [Pos2::new(x, ruler.top()), Pos2::new(x, lanes_bottom)],
+            Stroke::new(1.0, MARKER.gamma_multiply(0.35)),
+        );
+        painter.add(egui::Shape::convex_polygon(
+            vec![
+                Pos2::new(x, ruler.top()),
+                Pos2::new(x + 7.0, ruler.top()),
+                Pos2::new(x + 7.0, ruler.top() + 5.0),
+                Pos2::new(x, ruler.top() + 10.0),
+            ],
+            MARKER,
+            Stroke::NONE,
+        ));
+        // The name, cut where the next marker begins.
+        let room = markers
+            .get(k + 1)
+            .map_or(rect.right(), |n| map.x(n.frame as f32))
+            .min(rect.right())
+            - x
+            - 12.0;
+        if room > 12.0 {
+            let galley = painter.layout(
+                m.name.clone(),
+                egui::FontId::proportional(11.0),
+                MARKER,
+                room,
+            );
+            let clip = Rect::from_min_max(
+                Pos2::new(x + 9.0, ruler.top()),
+                Pos2::new(x + 9.0 + room, ruler.top() + 13.0),
+            );
+            painter
+                .with_clip_rect(clip)
+                .galley(Pos2::new(x + 9.0, ruler.top()), galley, MARKER);
         }
     }
     // Playhead.

@@ -188,8 +188,10 @@ impl TimelineWidget {
     }
 }
 
-/// The ruler's right-click menu: clear the loop region.
+/// The ruler's right-click menu: markers, the project's end, the loop region and locks.
 pub(super) fn ruler_menu(ui: &mut Ui, cx: &Ctx, playhead: u32) {
+    marker_entries(ui, cx, playhead);
+    ui.separator();
     let end = (playhead + 1).max(crate::timeline::MIN_CLIP_FRAMES);
     if ui
         .add_enabled(
@@ -249,6 +251,59 @@ pub(super) fn ruler_menu(ui: &mut Ui, cx: &Ctx, playhead: u32) {
         )
         .weak(),
     );
+}
+
+/// Add a marker at the playhead, or rename or remove the one there (within a few pixels).
+fn marker_entries(ui: &mut Ui, cx: &Ctx, playhead: u32) {
+    let tol = (cx.lay.map.frame(6.0) - cx.lay.map.frame(0.0))
+        .abs()
+        .max(0.5);
+    let near = cx
+        .doc
+        .markers()
+        .iter()
+        .filter(|m| (m.frame as f32 - playhead as f32).abs() <= tol)
+        .min_by_key(|m| m.frame.abs_diff(playhead));
+    let Some(m) = near else {
+        if command_entry(ui, UICommand::AddMarker, true) {
+            send(cx.tx, AppCommand::Ui(UICommand::AddMarker));
+            ui.close();
+        }
+        return;
+    };
+    // The name being typed lives in egui's memory until Enter renames the marker (one undo step).
+    let id = cx.id.with(("marker name", m.frame));
+    let mut name = ui
+        .data_mut(|d| d.get_temp::<String>(id))
+        .unwrap_or_else(|| m.name.clone());
+    ui.horizontal(|ui| {
+        ui.label("Marker");
+        let r = ui.text_edit_singleline(&mut name);
+        if r.changed() {
+            ui.data_mut(|d| d.insert_temp(id, name.clone()));
+        }
+        if r.lost_focus() && ui.input(|i| i.key_pressed(egui::Key::Enter)) {
+            send(
+                cx.tx,
+                AppCommand::Edit(Edit::RenameMarker {
+                    frame: m.frame,
+                    name: name.clone(),
+                }),
+            );
+            ui.data_mut(|d| d.remove::<String>(id));
+            ui.close();
+        }
+    });
+    if ui
+        .button(format!("Remove the marker \"{}\"", m.name))
+        .clicked()
+    {
+        send(
+            cx.tx,
+            AppCommand::Edit(Edit::RemoveMarker { frame: m.frame }),
+        );
+        ui.close();
+    }
 }
 
 /// The "Mute lane" / "Unmute lane" entry of the lane and clip context menus.

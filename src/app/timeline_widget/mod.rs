@@ -41,17 +41,16 @@ pub const NEW_STYLE_FRAMES: i64 = 120;
 pub const MIN_PPF: f32 = 0.05;
 pub const MAX_PPF: f32 = 40.0;
 
-/// Lane colours: text, whole-body style, then one per body part, so a glance tells which part a clip
-/// drives.
+/// Lane colours: text, whole-body style, then each body part in the viewport's colour for that part
+/// (`viewport::Palette`), darkened so a clip's white label stays readable: a glance tells which part a
+/// clip drives, and the same part is the same colour on the figure.
 pub fn lane_color(lane: LaneId) -> Color32 {
     match lane {
         LaneId::Text(_) => Color32::from_rgb(66, 120, 178),
-        LaneId::Style => Color32::from_rgb(196, 124, 56),
-        LaneId::Part(BodyPart::Legs) => Color32::from_rgb(84, 160, 84),
-        LaneId::Part(BodyPart::Spine) => Color32::from_rgb(140, 104, 196),
-        LaneId::Part(BodyPart::LeftArm) => Color32::from_rgb(190, 164, 52),
-        LaneId::Part(BodyPart::RightArm) => Color32::from_rgb(196, 84, 108),
-        LaneId::Part(BodyPart::Root) => Color32::from_rgb(60, 160, 160),
+        LaneId::Style => Color32::from_rgb(176, 112, 60),
+        LaneId::Part(part) => crate::viewport::Palette::default()
+            .color(part)
+            .gamma_multiply(0.72),
     }
 }
 

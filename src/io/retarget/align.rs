@@ -117,7 +117,7 @@ impl Rigs<'_> {
         let t_parents: Vec<Option<usize>> = msk.joints.iter().map(|j| j.parent).collect();
         let t_offsets: Vec<Vec3> = msk.joints.iter().map(|j| j.offset).collect();
         world_pose(&t_parents, ref_local, &t_offsets, &mut t_pose);
-        let mut s_local: Vec<Quat> = vec![Quat::IDENTITY; sk.len()];
+        let mut s_local = self.rest_s.clone();
         if model_convention {
             for j in 0..rig::NUM_JOINTS {
                 s_local[self.sidx(j)] = ref_local[j];

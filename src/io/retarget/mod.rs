@@ -32,11 +32,13 @@ mod align;
 mod ground;
 mod mapping;
 mod names;
+mod onto;
 
 pub use align::{reference_frames, reference_local_rotations};
 pub use ground::{floor_height, put_on_floor, FLOOR_TOLERANCE};
 pub use mapping::{map_skeleton, SkeletonMapping};
 pub use names::{classify_name, name_tokens, normalize_name, Kind, NameClass, Side};
+pub use onto::{onto, onto_at_model_scale, Character, CharacterFile};
 
 use super::IoError;
 use crate::motion::fk::{world_pose, WorldPose};
@@ -90,6 +92,9 @@ struct Rigs<'a> {
     msk: Skeleton,
     /// Per model joint, its source joint (see [`SkeletonMapping::source`]).
     src: [Option<usize>; rig::NUM_JOINTS],
+    /// The source's reference pose as local rotations: its zero pose (identity) for a clip, a
+    /// character's bind pose for [`onto`].
+    rest_s: Vec<Quat>,
 }
 
 /// World rest poses: `t` the model's reference T-pose, `s` the source's reference pose, upright.
@@ -122,6 +127,7 @@ impl<'a> Rigs<'a> {
             parents_s: sk.joints.iter().map(|j| j.parent).collect(),
             msk: rig::skeleton(),
             src: map.source,
+            rest_s: vec![Quat::IDENTITY; sk.len()],
         }
     }
 

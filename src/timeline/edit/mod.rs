@@ -8,9 +8,11 @@
 //! room, adding inside a clip) fail with an [`EditError`] and change nothing: every edit is atomic.
 
 mod clipboard;
+mod markers;
 mod ops;
 
 pub use clipboard::CopiedClip;
+pub use markers::MAX_MARKER_NAME;
 
 use std::collections::HashSet;
 use std::path::PathBuf;
@@ -118,6 +120,23 @@ pub enum Edit {
         end: u32,
         locked: bool,
     },
+    /// A marker named `name` at `frame` (refused where one is already).
+    AddMarker {
+        frame: u32,
+        name: String,
+    },
+    RemoveMarker {
+        frame: u32,
+    },
+    RenameMarker {
+        frame: u32,
+        name: String,
+    },
+    /// The marker at `from` to `to`, clamped to the timeline (refused onto another marker).
+    MoveMarker {
+        from: u32,
+        to: u32,
+    },
     /// The cross-fade into clip `id` from the clip before it, in frames (clamped to
     /// [`super::MAX_BLEND`]; 0 = a hard switch).
     SetBlend {
@@ -162,6 +181,10 @@ pub enum EditError {
     NothingToSplit(u32),
     #[error("the last text track cannot be removed")]
     LastTextTrack,
+    #[error("no marker at frame {0}")]
+    NoMarker(u32),
+    #[error("there is a marker at frame {0} already")]
+    MarkerThere(u32),
     #[error("invalid value: {0}")]
     Invalid(String),
 }
@@ -214,6 +237,10 @@ impl Timeline {
             Edit::SetLoop { region } => self.edit_set_loop(region)?,
             Edit::SetLock { start, end, locked } => self.edit_set_lock(start, end, locked)?,
             Edit::SetBlend { id, frames } => self.edit_set_blend(id, frames)?,
+            Edit::AddMarker { frame, name } => self.edit_add_marker(frame, name)?,
+            Edit::RemoveMarker { frame } => self.edit_remove_marker(frame)?,
+            Edit::RenameMarker { frame, name } => self.edit_rename_marker(frame, name)?,
+            Edit::MoveMarker { from, to } => self.edit_move_marker(from, to)?,
             Edit::SetLength { frames } => self.edit_set_length(frames, &mut out)?,
             Edit::SetSampler(s) => {
                 s.validate().map_err(EditError::Invalid)?;

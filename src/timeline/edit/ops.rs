@@ -456,6 +456,7 @@ impl Timeline {
                 (s < e).then_some((s, e))
             })
             .collect();
+        self.markers.retain(|m| m.frame <= frames);
         Ok(())
     }
 }

@@ -186,6 +186,13 @@ pub(super) fn is_empty_lanes(l: &FileLanes) -> bool {
 
 /// Unknown fields are refused (as in every nested object): a misspelt field silently ignored would
 /// lose what the user meant, and a newer version's field cannot be kept on the next save.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct FileMarker {
+    frame: i64,
+    name: String,
+}
+
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct FileProject {
@@ -209,6 +216,9 @@ pub(super) struct FileProject {
     /// Locked frame ranges of the take, `[start, end)` each.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     locks: Vec<[i64; 2]>,
+    /// Named frames on the ruler, in frame order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    markers: Vec<FileMarker>,
     /// Text tracks after the first (which is `text`), top to bottom.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     extra_text_tracks: Vec<FileTextTrack>,
@@ -319,6 +329,14 @@ pub(super) fn to_file(tl: &Timeline, refs: Refs<'_>) -> FileProject {
             .locks
             .iter()
             .map(|&(s, e)| [s.into(), e.into()])
+            .collect(),
+        markers: tl
+            .markers
+            .iter()
+            .map(|m| FileMarker {
+                frame: m.frame.into(),
+                name: m.name.clone(),
+            })
             .collect(),
         extra_text_tracks: tl.text_tracks[1..]
             .iter()
@@ -544,6 +562,28 @@ pub(super) fn from_file(f: FileProject, project_dir: Option<PathBuf>) -> Result<
             ));
         }
         tl.locks.push((s as u32, e as u32));
+    }
+    for m in &f.markers {
+        if m.frame < 0 || m.frame > i64::from(frames) {
+            return Err(format!(
+                "marker \"{}\" at frame {} is not inside [0, {frames}]",
+                m.name, m.frame
+            ));
+        }
+        if tl.markers.iter().any(|n| n.frame as i64 >= m.frame) {
+            return Err(format!(
+                "marker \"{}\" at frame {}: markers must be in frame order, one per frame",
+                m.name, m.frame
+            ));
+        }
+        tl.markers.push(crate::timeline::Marker {
+            frame: m.frame as u32,
+            name: m
+                .name
+                .chars()
+                .take(crate::timeline::edit::MAX_MARKER_NAME)
+                .collect(),
+        });
     }
     tl.check()?;
     Ok(tl)

@@ -4,9 +4,10 @@ use super::{Recipe, Stage};
 use crate::inference::NoiseSchedule;
 use crate::model::style::{StyleSlot, TRAJECTORY_COLUMNS};
 use crate::model::Networks;
+use crate::model::FRAMES_PER_TOKEN;
 use crate::motion::features::FEATURE_DIM;
 use crate::train::augment::Manner;
-use crate::train::batch::{Rng, Sampler, Window, TOKEN_FRAMES};
+use crate::train::batch::{Rng, Sampler, Window};
 use anyhow::Context;
 use candle_core::{DType, Device, Tensor, D};
 use std::collections::HashMap;
@@ -43,8 +44,8 @@ pub(super) fn windows_tensor(ws: &[Window], dev: &Device) -> candle_core::Result
 fn token_captions(ws: &[Window]) -> Vec<u32> {
     ws.iter()
         .flat_map(|w| {
-            (0..w.frames / TOKEN_FRAMES)
-                .map(move |k| w.caption[(k * TOKEN_FRAMES + 2).min(w.frames - 1)] as u32)
+            (0..w.frames / FRAMES_PER_TOKEN)
+                .map(move |k| w.caption[(k * FRAMES_PER_TOKEN + 2).min(w.frames - 1)] as u32)
         })
         .collect()
 }
@@ -211,7 +212,7 @@ fn diffusion_loss(
 ) -> anyhow::Result<Tensor> {
     let (nets, recipe, dev) = (ctx.nets, ctx.recipe, ctx.dev);
     let (bsz, frames) = (ws.len(), ws[0].frames);
-    let n = frames / TOKEN_FRAMES;
+    let n = frames / FRAMES_PER_TOKEN;
     let (z0, _) = nets.vae.encode(x)?;
     let z0 = z0.detach();
     put(rec, "z0", &z0);
@@ -278,7 +279,7 @@ fn sam_loss(
 ) -> anyhow::Result<Tensor> {
     let (nets, recipe, dev) = (ctx.nets, ctx.recipe, ctx.dev);
     let (bsz, frames) = (ws.len(), ws[0].frames);
-    let n = frames / TOKEN_FRAMES;
+    let n = frames / FRAMES_PER_TOKEN;
     let (style, layout) = sam_style_codes(ctx, ws, manners, rng, rec, x)?;
     let style_mask = dropout_mask(rng, bsz, n, recipe.style_dropout, dev)?;
     put(
@@ -314,7 +315,7 @@ fn sam_style_codes(
 ) -> anyhow::Result<(Tensor, Vec<u32>)> {
     let (nets, recipe, dev, sampler) = (ctx.nets, ctx.recipe, ctx.dev, ctx.sampler);
     let (bsz, frames) = (ws.len(), ws[0].frames);
-    let n = frames / TOKEN_FRAMES;
+    let n = frames / FRAMES_PER_TOKEN;
     // SAM: per-token style codes of each segment's style, 10 % dropped. Most segments take theirs
     // from a reference clip of the same style and another content (as the app and the evaluation
     // use it), the rest from their own clip. Segment k's encoder input and code noise are recorded
@@ -365,7 +366,7 @@ fn sam_style_codes(
                 rng,
                 rec,
             )?;
-            let ka = split / TOKEN_FRAMES;
+            let ka = split / FRAMES_PER_TOKEN;
             layout.extend([ia, ib, ka as u32]);
             Tensor::cat(
                 &[
@@ -394,7 +395,7 @@ fn style_preservation_loss(
 ) -> anyhow::Result<Tensor> {
     let (nets, dev, sampler) = (ctx.nets, ctx.dev, ctx.sampler);
     let (bsz, frames) = (ws.len(), ws[0].frames);
-    let n = frames / TOKEN_FRAMES;
+    let n = frames / FRAMES_PER_TOKEN;
     let other: Vec<Window> = (0..bsz).map(|_| sampler.window(frames, rng)).collect();
     let xo = windows_tensor(&other, dev)?;
     put(rec, "other_x", &xo);
