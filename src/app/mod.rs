@@ -13,6 +13,7 @@
 //! (generation::PreviewSlot) at the playhead. The real model runs behind
 //! [`worker_backend::WorkerBackend`], loaded off the UI thread at startup.
 
+mod background;
 mod character;
 pub mod commands;
 mod dispatch;
@@ -23,6 +24,7 @@ mod panels;
 pub mod persist;
 pub mod profile;
 pub mod prompt_check;
+mod status;
 mod tasks;
 pub mod timeline_widget;
 pub mod view3d;
@@ -42,6 +44,8 @@ use crate::io::MotionFormat;
 use commands::{AppCommand, Confirmation, UICommand};
 use generation::{GenerationBackend, GenerationController, Notify};
 use library::StyleLibrary;
+use status::MAX_TOASTS;
+pub use status::{Severity, StatusLog, Toast, STATUS_SECONDS, TOAST_SECONDS};
 use tasks::TaskDone;
 use timeline_widget::{InlineEdit, TimelineWidget};
 
@@ -99,99 +103,6 @@ impl AppConfig {
             builtin_file_browser: false,
             vocabulary: None,
         }
-    }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Severity {
-    Info,
-    Error,
-}
-
-/// The status bar's message log (errors red, confirmations plain).
-#[derive(Debug, Default)]
-pub struct StatusLog {
-    pub messages: Vec<(Severity, String)>,
-    /// Messages before this index are from before the user's last successful edit: an old error is
-    /// then no longer shown in red, since the work went on.
-    acknowledged: usize,
-    /// Errors not yet shown as toasts.
-    unseen_errors: Vec<String>,
-    /// When each message came, so the status line lets old news go ([`STATUS_SECONDS`]).
-    times: Vec<std::time::Instant>,
-}
-
-/// How long the status line shows a message: an error stays until the user's next successful edit
-/// and this long after it came.
-pub const STATUS_SECONDS: f64 = 10.0;
-
-/// An error shown in a box over the viewport's corner until it expires or is dismissed, so it is
-/// seen even when later messages take the status line.
-#[derive(Clone, Debug)]
-pub struct Toast {
-    pub text: String,
-    /// UI time it appeared (it expires [`TOAST_SECONDS`] later, unless hovered).
-    pub since: f64,
-}
-
-pub const TOAST_SECONDS: f64 = 8.0;
-const MAX_TOASTS: usize = 3;
-
-impl StatusLog {
-    pub fn info(&mut self, m: impl Into<String>) {
-        self.push(Severity::Info, m.into());
-    }
-    pub fn error(&mut self, m: impl Into<String>) {
-        let m = m.into();
-        self.unseen_errors.push(m.clone());
-        self.push(Severity::Error, m);
-    }
-
-    /// Errors since the last call (each becomes a toast once).
-    pub fn take_unseen_errors(&mut self) -> Vec<String> {
-        std::mem::take(&mut self.unseen_errors)
-    }
-    fn push(&mut self, s: Severity, m: String) {
-        self.messages.push((s, m));
-        self.times.push(std::time::Instant::now());
-        if self.messages.len() > 50 {
-            self.messages.remove(0);
-            self.times.remove(0);
-            self.acknowledged = self.acknowledged.saturating_sub(1);
-        }
-    }
-
-    /// What the status line shows at `now`: the last message while it is news (younger than
-    /// [`STATUS_SECONDS`], or an error not yet acknowledged), and how long until that changes.
-    pub fn shown_at(
-        &self,
-        now: std::time::Instant,
-    ) -> (Option<&(Severity, String)>, Option<std::time::Duration>) {
-        let (Some(last), Some(&at)) = (self.messages.last(), self.times.last()) else {
-            return (None, None);
-        };
-        let ttl = std::time::Duration::from_secs_f64(STATUS_SECONDS);
-        let age = now.saturating_duration_since(at);
-        if last.0 == Severity::Error && !self.last_is_acknowledged() {
-            return (Some(last), None);
-        }
-        match ttl.checked_sub(age) {
-            Some(left) if !left.is_zero() => (Some(last), Some(left)),
-            _ => (None, None),
-        }
-    }
-
-    /// The user went on working: every message so far is acknowledged.
-    pub fn acknowledge(&mut self) {
-        self.acknowledged = self.messages.len();
-    }
-
-    /// The last message is from before the last successful edit.
-    pub fn last_is_acknowledged(&self) -> bool {
-        !self.messages.is_empty() && self.acknowledged >= self.messages.len()
-    }
-    pub fn last(&self) -> Option<&(Severity, String)> {
-        self.messages.last()
     }
 }
 
@@ -618,153 +529,6 @@ impl Studio {
         } else {
             ui.ctx().request_repaint();
         }
-    }
-
-    fn poll_background(&mut self, now: f64) {
-        self.persist_state();
-        // The prompt check loads its own text encoder and embeds every training caption (about a
-        // second of both cores): it starts once no generation is running or due, so it does not
-        // slow the first take.
-        if self.vocabulary_paths.is_some()
-            && !self.generation.is_running()
-            && self.generation.pending_in(now).is_none()
-        {
-            let (model, text) = self.vocabulary_paths.take().expect("checked");
-            self.prompts = prompt_check::PromptCheck::start(model, text, self.notify());
-        }
-        self.prompts.poll();
-        let notify = self.notify();
-        self.generation.poll(&self.compiled, now, notify);
-        if self.pending_export.is_some() && !self.generation.is_running() {
-            let (format, path) = self.pending_export.take().expect("checked");
-            if self.generation.result.is_some() {
-                self.export(format, path);
-            } else {
-                self.status.error(format!(
-                    "Not exported to {}: the generation ended without a take.",
-                    path.display()
-                ));
-            }
-        }
-        let status = self.generation.backend_status();
-        if status.is_some() && status != self.backend_status {
-            if let Some(line) = &status {
-                if line.starts_with(crate::inference::RANDOM_WEIGHTS) || line.starts_with("cannot")
-                {
-                    self.status.error(line.clone());
-                } else {
-                    self.status.info(line.clone());
-                }
-            }
-            self.backend_status = status;
-        }
-        for (path, result) in self.library.poll() {
-            let placements: Vec<_> = self
-                .pending_drops
-                .iter()
-                .filter(|(p, _, _)| *p == path)
-                .map(|&(_, lane, start)| (lane, start))
-                .collect();
-            self.pending_drops.retain(|(p, _, _)| *p != path);
-            let name = path.display();
-            match result {
-                Ok(frames) => {
-                    self.status.info(format!(
-                        "Imported {name} ({frames} frames, {:.1} s on the model skeleton)",
-                        frames as f32 / crate::motion::FPS as f32
-                    ));
-                    for (lane, start) in placements {
-                        let _ = self.tx.send(AppCommand::Edit(Edit::AddStyleClip {
-                            lane,
-                            start,
-                            end: start + timeline_widget::NEW_STYLE_FRAMES,
-                            reference: path.clone(),
-                            strength: 1.0,
-                        }));
-                    }
-                }
-                Err(e) => self
-                    .status
-                    .error(format!("Cannot use {name} as a style reference: {e}")),
-            }
-        }
-        while let Ok(t) = self.task_rx.try_recv() {
-            self.busy = self.busy.saturating_sub(1);
-            self.task_done(t, now);
-        }
-        self.update_character_view();
-    }
-
-    /// Applies a persisted state at start: imported styles are checked again like new imports.
-    fn restore_state(&mut self, state: persist::AppState) {
-        self.recent = state.recent.clone();
-        self.recent.truncate(MAX_RECENT);
-        self.recent_folders = state.recent_folders.clone();
-        self.recent_folders.truncate(MAX_RECENT);
-        for p in &state.imported_styles {
-            let wake = self.wake();
-            self.library.import(p.clone(), wake);
-        }
-        if let Some(g) = state.ghosts {
-            self.view3d.options.ghosts.enabled = g;
-        }
-        if let Some(f) = state.follow {
-            self.view3d.follow = f;
-        }
-        if let Some(u) = state.time_unit {
-            self.timeline_ui.unit = u;
-        }
-        if let Some(t) = state.show_trajectory {
-            self.view3d.options.show_trajectory = t;
-        }
-        if let Some(a) = state.auto_generate {
-            self.generation.auto = a;
-        }
-        if let Some(s) = state.snap {
-            self.view.snap.enabled = s;
-        }
-        if let Some(s) = state.snap_seconds {
-            self.view.snap.grid = if s { self.editor.timeline().fps() } else { 0 };
-        }
-        self.saved_state = self.current_state();
-    }
-
-    fn current_state(&self) -> persist::AppState {
-        persist::AppState {
-            recent: self.recent.clone(),
-            recent_folders: self.recent_folders.clone(),
-            imported_styles: self
-                .library
-                .entries
-                .iter()
-                .filter(|e| !e.shipped && !matches!(e.state, library::EntryState::Invalid(_)))
-                .map(|e| e.path.clone())
-                .collect(),
-            ghosts: Some(self.view3d.options.ghosts.enabled),
-            follow: Some(self.view3d.follow),
-            time_unit: Some(self.timeline_ui.unit),
-            show_trajectory: Some(self.view3d.options.show_trajectory),
-            auto_generate: Some(self.generation.auto),
-            snap: Some(self.view.snap.enabled),
-            snap_seconds: Some(self.view.snap.grid > 0),
-        }
-    }
-
-    /// Once per frame: write the persisted state off the UI thread when it changed.
-    fn persist_state(&mut self) {
-        let Some(path) = self.state_path.clone() else {
-            return;
-        };
-        let now = self.current_state();
-        if now == self.saved_state {
-            return;
-        }
-        self.saved_state = now.clone();
-        self.state_writes.save_later(path, now);
-    }
-
-    fn push_recent(&mut self, path: &Path) {
-        push_front_unique(&mut self.recent, path);
     }
 
     /// What generation gets from the document: its conditions without the missing files.

@@ -47,6 +47,11 @@ pub fn write_gltf(path: &Path, motion: &Motion) -> Result<(), IoError> {
 pub fn to_glb_bytes(motion: &Motion) -> Result<Vec<u8>, ExportError> {
     let (mut root, bin) = build(motion)?;
     root.buffers[0].uri = None;
+    pack_glb(&root, Some(bin))
+}
+
+/// A GLB of `root` with `bin` as its binary chunk (buffer 0, which then has no uri).
+pub(super) fn pack_glb(root: &json::Root, bin: Option<Vec<u8>>) -> Result<Vec<u8>, ExportError> {
     let json = root
         .to_vec()
         .map_err(|e| ExportError(format!("JSON serialization failed: {e}")))?;
@@ -58,7 +63,7 @@ pub fn to_glb_bytes(motion: &Motion) -> Result<Vec<u8>, ExportError> {
             length: 0,
         },
         json: Cow::Owned(json),
-        bin: Some(Cow::Owned(bin)),
+        bin: bin.map(Cow::Owned),
     };
     glb.to_vec()
         .map_err(|e| ExportError(format!("GLB packing failed: {e}")))

@@ -3,14 +3,13 @@
 //! stands alone (external buffers and images are embedded) and holds one animation, this one; the
 //! file's own animations are not kept.
 
-use super::gltf::{check, push_animation, Builder};
+use super::gltf::{check, pack_glb, push_animation, Builder};
 use super::gltf_read::GltfRig;
 use super::IoError;
 use crate::motion::Motion;
 use base64::Engine as _;
 use gltf_json as json;
 use json::validation::USize64;
-use std::borrow::Cow;
 use std::io::Read;
 use std::path::Path;
 
@@ -114,20 +113,7 @@ fn into_copy(
         root.buffers[buffer as usize].uri = Some(data_uri("application/octet-stream", &bin));
     }
     if binary {
-        let json = root
-            .to_vec()
-            .map_err(|e| bad(format!("JSON serialization failed: {e}")))?;
-        let glb = ::gltf::binary::Glb {
-            header: ::gltf::binary::Header {
-                magic: *b"glTF",
-                version: 2,
-                length: 0,
-            },
-            json: Cow::Owned(json),
-            bin: in_chunk.then_some(Cow::Owned(bin)),
-        };
-        glb.to_vec()
-            .map_err(|e| bad(format!("GLB packing failed: {e}")))
+        pack_glb(&root, in_chunk.then_some(bin)).map_err(|e| bad(e.to_string()))
     } else {
         root.to_string_pretty()
             .map(String::into_bytes)

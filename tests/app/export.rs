@@ -45,6 +45,25 @@ fn write_project(dir: &Path) -> PathBuf {
     p
 }
 
+/// `flexmogen generate PROJECT --out OUT --model DIR [extra…]`, which must succeed.
+fn cli_generate(project: &Path, out: &Path, model_dir: &Path, extra: &[&std::ffi::OsStr]) {
+    let run = Command::new(env!("CARGO_BIN_EXE_flexmogen"))
+        .arg("generate")
+        .arg(project)
+        .arg("--out")
+        .arg(out)
+        .arg("--model")
+        .arg(model_dir)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+}
+
 #[test]
 fn app_export_equals_cli_generate_byte_for_byte() {
     let tmp = tempfile::tempdir().unwrap();
@@ -94,20 +113,7 @@ fn app_export_equals_cli_generate_byte_for_byte() {
         wait(&mut h, "the export", |s| s.busy == 0 && from_app.exists());
 
         let from_cli = tmp.path().join(format!("cli.{ext}"));
-        let out = Command::new(env!("CARGO_BIN_EXE_flexmogen"))
-            .arg("generate")
-            .arg(&project)
-            .arg("--out")
-            .arg(&from_cli)
-            .arg("--model")
-            .arg(&model_dir)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        cli_generate(&project, &from_cli, &model_dir, &[]);
         let (a, b) = (
             std::fs::read(&from_app).unwrap(),
             std::fs::read(&from_cli).unwrap(),
@@ -137,21 +143,11 @@ fn app_export_equals_cli_generate_byte_for_byte() {
         s.busy == 0 && from_app.exists()
     });
     let from_cli = tmp.path().join("cli_character.bvh");
-    let out = Command::new(env!("CARGO_BIN_EXE_flexmogen"))
-        .arg("generate")
-        .arg(&project)
-        .arg("--out")
-        .arg(&from_cli)
-        .arg("--model")
-        .arg(&model_dir)
-        .arg("--character")
-        .arg(&rig)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    cli_generate(
+        &project,
+        &from_cli,
+        &model_dir,
+        &["--character".as_ref(), rig.as_os_str()],
     );
     let a = std::fs::read(&from_app).unwrap();
     assert!(

@@ -179,3 +179,52 @@ fn blender_imports_bvh_and_glb() {
         check_frames.len()
     );
 }
+
+/// The motion put on a user's character imports onto that character's bones: a CMU rig's BVH, and a
+/// GLB character's copy (its mesh and skin kept), with bone positions equal to our FK of the result.
+#[test]
+fn blender_imports_the_motion_on_a_character() {
+    if !blender_available() {
+        return;
+    }
+    use flexmogen::io::retarget::{self, Character};
+    use flexmogen::io::MotionFormat;
+    let src = bvh::read_file(Path::new(FIXTURE)).unwrap().motion;
+    let model = retarget::retarget(Path::new(FIXTURE), &src)
+        .unwrap()
+        .motion
+        .slice(0, 60);
+    let dir = tempfile::tempdir().unwrap();
+    let check_frames = [0, 30, 59];
+
+    let rig = Path::new("tests/fixtures/cmu/131_01.bvh");
+    let character = Character::load(rig).unwrap();
+    let out = dir.path().join("on_cmu.bvh");
+    let on =
+        flexmogen::io::export_on_character(&out, MotionFormat::Bvh, &model, &character).unwrap();
+    let mut args = vec!["--bvh".to_string(), out.display().to_string()];
+    args.extend(queries(&on, &check_frames, 1));
+    let r = import_check(&args);
+    let names: BTreeSet<String> = character.skeleton.names().map(String::from).collect();
+    assert_eq!(bone_names(&r), names, "the CMU rig's own bones");
+    let e_bvh = max_position_error(&on, &r, 1, 1.0);
+
+    let glb_rig = dir.path().join("character.glb");
+    gltf::write_glb(&glb_rig, &model.slice(0, 2)).unwrap();
+    let character = Character::load(&glb_rig).unwrap();
+    let out = dir.path().join("on_character.glb");
+    let on =
+        flexmogen::io::export_on_character(&out, MotionFormat::Glb, &model, &character).unwrap();
+    let mut args = vec![
+        "--gltf".to_string(),
+        out.display().to_string(),
+        "--fps".into(),
+        on.fps.to_string(),
+    ];
+    args.extend(queries(&on, &check_frames, 0));
+    let r = import_check(&args);
+    assert_eq!(r["bone_count"], on.num_joints(), "{r}");
+    assert_eq!(r["action_key_count"], on.num_frames());
+    let e_glb = max_position_error(&on, &r, 0, 100.0);
+    println!("Blender, motion on a character: max bone head error BVH {e_bvh:.2e} cm, GLB copy {e_glb:.2e} cm");
+}

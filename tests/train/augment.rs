@@ -5,7 +5,7 @@
 use flexmogen::motion::features;
 use flexmogen::train::augment::{Manner, Range};
 use flexmogen::train::batch::Rng;
-use flexmogen::train::manner::descriptor;
+use flexmogen::train::manner_judge::descriptor;
 use std::path::Path;
 
 fn walk() -> flexmogen::motion::Motion {

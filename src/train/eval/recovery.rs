@@ -12,7 +12,7 @@ use crate::model::text::TextEncoder;
 use crate::motion::features::{self, Features};
 use crate::train::augment::{Manner, Range};
 use crate::train::batch::Rng;
-use crate::train::manner::spreads;
+use crate::train::manner_judge::spreads;
 use anyhow::Context as _;
 use std::fmt::Write as _;
 

@@ -8,7 +8,7 @@ use crate::model::text::TextEncoder;
 use crate::motion::features::{self, Features};
 use crate::train::captions;
 use crate::train::data_build::FeatureStore;
-use crate::train::manner::{descriptor, retrieval, Retrieval};
+use crate::train::manner_judge::{descriptor, retrieval, Retrieval};
 use anyhow::Context as _;
 use std::fmt::Write as _;
 
@@ -204,7 +204,7 @@ pub(super) fn withheld(
     Ok(md)
 }
 
-/// The manner-retrieval section (`train::manner`): one walk generated per unseen reference, ranked
+/// The manner-retrieval section (`train::manner_judge`): one walk generated per unseen reference, ranked
 /// among all references by a descriptor of joint positions and speeds that no network computes.
 pub(super) fn manner(cx: &Context, text: &mut TextEncoder) -> anyhow::Result<String> {
     let (store, o) = (cx.store, cx.o);
@@ -231,7 +231,7 @@ pub(super) fn manner(cx: &Context, text: &mut TextEncoder) -> anyhow::Result<Str
         md,
         "{} walk references the generator never trained on, one per data set × style: {}. For each, a \
          {frames}-frame walk (\"{}\") in its style is generated and ranked among all references by the \
-         distance of `train::manner` descriptors (joint positions in the character's frame: means and \
+         distance of `train::manner_judge` descriptors (joint positions in the character's frame: means and \
          spreads; joint, travel and turning speeds; cadence), standardized by the references' spread. \
          Top-1: its own reference is the nearest (chance {:.2}); ratio: distance to its own reference over \
          the mean distance to the others (1 = the reference has no effect). Spread: mean pairwise distance \
@@ -333,7 +333,7 @@ fn describe_both(f: &Features) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
     let m = features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
     Ok((
         descriptor(&m),
-        crate::train::manner::movement_descriptor(&m),
+        crate::train::manner_judge::movement_descriptor(&m),
     ))
 }
 
@@ -378,7 +378,7 @@ fn manner_table(
     let _ = writeln!(md);
     let _ = writeln!(
         md,
-        "The same walks ranked by the movement descriptor (`train::manner::movement_descriptor`: \
+        "The same walks ranked by the movement descriptor (`train::manner_judge::movement_descriptor`: \
          correlations of the body parts' speeds, the hips' bounce spectrum, correlations of the hands' and \
          feet's forward swings), which reads how the joints move together and which the manner term, \
          made of posture means and spreads, cannot satisfy by construction.\n"
