@@ -34,6 +34,9 @@ struct Cli {
     /// App only: a stand-in generator (rest poses, no model) to try the generation controls.
     #[arg(long)]
     simulate_generation: bool,
+    /// App only: export on this character (a BVH rig or a skinned .glb/.gltf) and show takes on it.
+    #[arg(long, value_name = "RIG")]
+    character: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -234,6 +237,7 @@ fn run_app(cli: &Cli) -> anyhow::Result<()> {
     config.recovery_path = Some(recovery);
     config.state_path = Some(flexmogen::app::persist::default_path());
     config.open = cli.project.clone();
+    config.character = cli.character.clone();
     let paths = ModelPaths::under(&config.assets_dir);
     config.vocabulary = Some((paths.model_dir, paths.text_dir));
     config.builtin_file_browser =

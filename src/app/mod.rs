@@ -74,6 +74,8 @@ pub struct AppConfig {
     pub startup_notice: Option<String>,
     /// A project to open at start (`flexmogen PROJECT.json`) instead of the demo.
     pub open: Option<PathBuf>,
+    /// A character to export on and show in the viewport from the start (`--character RIG`).
+    pub character: Option<PathBuf>,
     /// Where recent projects, imported styles and view settings persist (`persist`); `None`: not
     /// kept.
     pub state_path: Option<PathBuf>,
@@ -99,6 +101,7 @@ impl AppConfig {
             play: false,
             startup_notice: None,
             open: None,
+            character: None,
             state_path: None,
             builtin_file_browser: false,
             vocabulary: None,
@@ -332,6 +335,10 @@ impl Studio {
         if let Some(p) = config.open {
             // Through the command queue, as File → Open does (a recovery offer still comes first).
             let _ = s.tx.send(AppCommand::Open(Some(p)));
+        }
+        if let Some(p) = config.character {
+            s.character_view.show = true;
+            let _ = s.tx.send(AppCommand::SetCharacter(Some(p)));
         }
         s
     }

@@ -59,11 +59,6 @@ fn into_copy(
     let local = node_space(motion, rig);
     check(&local).map_err(|e| bad(e.to_string()))?;
     let mut root = gltf.document.into_json();
-    for (i, b) in root.buffers.iter_mut().enumerate() {
-        if b.uri.as_deref().is_some_and(|u| !u.starts_with("data:")) {
-            b.uri = Some(data_uri("application/octet-stream", &buffers[i].0));
-        }
-    }
     for img in root.images.iter_mut() {
         let Some(uri) = img.uri.clone().filter(|u| !u.starts_with("data:")) else {
             continue;
@@ -76,11 +71,42 @@ fn into_copy(
         };
         img.uri = Some(data_uri(mime, &bytes));
     }
-    // A GLB's own binary chunk is buffer 0 without a uri: the animation goes on its end.
-    let blob = root.buffers.first().is_some_and(|b| b.uri.is_none());
-    let (bin, buffer) = if blob {
-        (gltf.blob.clone().unwrap_or_default(), 0)
+    // A GLB holds one binary chunk, buffer 0: every buffer's bytes go into it, in turn, and the
+    // animation after them. A text glTF keeps its buffers, each as a data URI, and the animation
+    // gets one of its own.
+    let (bin, buffer) = if binary {
+        let mut bin = Vec::new();
+        let mut starts = Vec::new();
+        for b in &buffers {
+            while !bin.len().is_multiple_of(4) {
+                bin.push(0);
+            }
+            starts.push(bin.len() as u64);
+            bin.extend_from_slice(&b.0);
+        }
+        for v in root.buffer_views.iter_mut() {
+            let start = starts.get(v.buffer.value()).copied().unwrap_or(0);
+            v.byte_offset = Some(USize64(start + v.byte_offset.map_or(0, |o| o.0)));
+            v.buffer = json::Index::new(0);
+        }
+        root.buffers.truncate(1);
+        if root.buffers.is_empty() {
+            root.buffers.push(json::Buffer {
+                byte_length: USize64(0),
+                name: None,
+                uri: None,
+                extensions: None,
+                extras: Default::default(),
+            });
+        }
+        root.buffers[0].uri = None;
+        (bin, 0)
     } else {
+        for (i, b) in root.buffers.iter_mut().enumerate() {
+            if !b.uri.as_deref().is_some_and(|u| u.starts_with("data:")) {
+                b.uri = Some(data_uri("application/octet-stream", &buffers[i].0));
+            }
+        }
         (Vec::new(), root.buffers.len() as u32)
     };
     root.animations.clear();
@@ -90,7 +116,7 @@ fn into_copy(
         b.bin.push(0);
     }
     let len = USize64(b.bin.len() as u64);
-    if blob {
+    if binary {
         b.root.buffers[0].byte_length = len;
     } else {
         b.root.push(json::Buffer {
@@ -106,14 +132,11 @@ fn into_copy(
         bin,
         buffer,
     } = b;
-    // Only buffer 0 can be a GLB's binary chunk; any other buffer, and every buffer of a text
-    // file, carries its bytes as a data URI.
-    let in_chunk = binary && buffer == 0;
-    if !in_chunk {
+    if !binary {
         root.buffers[buffer as usize].uri = Some(data_uri("application/octet-stream", &bin));
     }
     if binary {
-        pack_glb(&root, in_chunk.then_some(bin)).map_err(|e| bad(e.to_string()))
+        pack_glb(&root, Some(bin)).map_err(|e| bad(e.to_string()))
     } else {
         root.to_string_pretty()
             .map(String::into_bytes)

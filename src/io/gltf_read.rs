@@ -93,16 +93,23 @@ fn from_document(
         return Err("the skin's joints have more than one root".into());
     }
     let nodes: Vec<::gltf::Node> = doc.nodes().collect();
-    let mut order = vec![root];
-    let mut k = 0;
-    while k < order.len() {
-        let kids: Vec<usize> = nodes[order[k]]
+    // Pre-order, children in file order: a BVH's order, so our own exports read back joint for
+    // joint.
+    let mut order = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    let mut stack = vec![root];
+    while let Some(j) = stack.pop() {
+        // A malformed file can name a node twice; each joint is read once.
+        if !seen.insert(j) {
+            continue;
+        }
+        order.push(j);
+        let kids: Vec<usize> = nodes[j]
             .children()
             .map(|c| c.index())
             .filter(|&c| inside(c))
             .collect();
-        order.extend(kids);
-        k += 1;
+        stack.extend(kids.into_iter().rev());
     }
     let slot: std::collections::HashMap<usize, usize> =
         order.iter().enumerate().map(|(s, &j)| (j, s)).collect();

@@ -827,11 +827,13 @@ fn clips_copy_and_paste_at_the_playhead_with_their_lanes() {
 fn the_viewport_says_when_its_take_is_out_of_date() {
     let dir = tempfile::tempdir().unwrap();
     let mut h = harness(dir.path());
+    let tx = h.state().sender();
+    // The test window generates only when asked.
+    tx.send(AppCommand::Ui(UICommand::Generate)).unwrap();
     wait(&mut h, "the first take", |s| {
         library_ready(s) && s.generation.result.is_some() && !s.generation.is_running()
     });
     assert!(h.query_by_label_contains("OUT OF DATE").is_none());
-    let tx = h.state().sender();
     tx.send(AppCommand::SetAutoGenerate(false)).unwrap();
     tx.send(AppCommand::NewSeed).unwrap();
     h.step();

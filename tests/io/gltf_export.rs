@@ -80,3 +80,41 @@ fn rejects_unexportable_motion() {
     );
     assert!(!path.exists());
 }
+
+/// The copy of a glTF character that an export on it writes (`io::gltf_copy`), from a text glTF and
+/// from a GLB, each as GLB and as glTF: valid, with no warnings.
+#[test]
+fn copies_of_a_character_with_the_motion_validate() {
+    use flexmogen::io::retarget::{self, Character};
+    use flexmogen::io::{export_on_character, MotionFormat};
+    let clip = bvh::read_file(Path::new(BANDAI)).unwrap();
+    let model = retarget::retarget(Path::new(BANDAI), &clip.motion)
+        .unwrap()
+        .motion
+        .slice(0, 40);
+    let dir = tempfile::tempdir().unwrap();
+    let mut outs = Vec::new();
+    for rig in ["character.gltf", "character.glb"] {
+        let rig = dir.path().join(rig);
+        flexmogen::io::export_motion(
+            &rig,
+            MotionFormat::from_path(&rig).unwrap(),
+            &model.slice(0, 2),
+        )
+        .unwrap();
+        let character = Character::load(&rig).unwrap();
+        for format in [MotionFormat::Glb, MotionFormat::Gltf] {
+            let stem = rig.file_stem().unwrap().to_string_lossy();
+            let ext = rig.extension().unwrap().to_string_lossy();
+            let out = dir
+                .path()
+                .join(format!("{stem}_{ext}_copy.{}", format.extension()));
+            export_on_character(&out, format, &model, &character).unwrap();
+            outs.push(out);
+        }
+    }
+    for r in validate(&outs) {
+        assert_eq!(r["numErrors"], 0, "{r}");
+        assert_eq!(r["numWarnings"], 0, "{r}");
+    }
+}

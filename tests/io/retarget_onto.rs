@@ -105,13 +105,18 @@ fn a_cmu_rig_takes_the_motion_and_gives_it_back() {
 #[test]
 fn feet_slide_on_the_character_no_more_than_on_the_model() {
     let character = Character::load(&fixture("cmu/131_01.bvh")).unwrap();
-    let m = model_run();
+    let path = fixture("bandai/dataset-2_walk-turn-left_normal_001.bvh");
+    let src = bvh::read_file(&path).unwrap().motion;
+    let m = retarget::retarget(&path, &src).unwrap().motion;
     let out = retarget::onto(&character, &m).unwrap();
     let scale = retarget::retarget(&character.path, &out)
         .unwrap()
         .report
         .scale;
-    for (toe, name) in [(rig::TOES_L, "LeftToeBase"), (rig::TOES_R, "RightToeBase")] {
+    let mapped = character.mapped_joints().unwrap();
+    for toe in [rig::TOES_L, rig::TOES_R] {
+        let model_name = &m.skeleton.joints[toe].name;
+        let name = &mapped.iter().find(|(a, _)| a == model_name).unwrap().1;
         let p = planted(&m, toe);
         assert!(
             p.iter().filter(|&&x| x).count() > 10,
@@ -128,6 +133,50 @@ fn feet_slide_on_the_character_no_more_than_on_the_model() {
             "{name}: {on_character} cm/frame on the character against {on_model} on the model"
         );
     }
+}
+
+/// Unity Humanoid's bone names on the same proportions (no prefix; UpperLeg, LowerLeg, Chest).
+fn unity_names(sk: &flexmogen::motion::Skeleton) -> flexmogen::motion::Skeleton {
+    let mut sk = sk.clone();
+    for j in &mut sk.joints {
+        let n = j.name.trim_start_matches("mixamorig:");
+        let side = if n.starts_with("Left") {
+            "Left"
+        } else if n.starts_with("Right") {
+            "Right"
+        } else {
+            ""
+        };
+        let base = n.trim_start_matches(side);
+        let unity = match base {
+            "UpLeg" => "UpperLeg",
+            "Leg" => "LowerLeg",
+            "ToeBase" => "Toes",
+            "Arm" => "UpperArm",
+            "ForeArm" => "LowerArm",
+            "Spine1" => "Chest",
+            "Spine2" => "UpperChest",
+            "HandMiddle1" => "MiddleProximal",
+            other => other,
+        };
+        j.name = format!("{side}{unity}");
+    }
+    sk
+}
+
+#[test]
+fn a_unity_humanoid_rig_round_trips() {
+    let m = model_run();
+    let sk = unity_names(&skeleton_from(&mixamo_joints(), "mixamorig:"));
+    assert!(sk.index_of("LeftUpperLeg").is_some() && sk.index_of("UpperChest").is_some());
+    let character = bvh_character("unity.bvh", sk);
+    let out = retarget::onto(&character, &m).unwrap();
+    let back = retarget::retarget(Path::new("unity.bvh"), &out).unwrap();
+    let gap = worst_gap(&m, &back.motion);
+    assert!(
+        gap < 0.5,
+        "Unity Humanoid: round trip moved a joint {gap} cm"
+    );
 }
 
 #[test]

@@ -27,6 +27,21 @@ fn style(tl: &mut Timeline, lane: LaneId, start: i64, end: i64, name: &str) -> C
     .created[0]
 }
 
+/// `a/b/../c` as `a/c`, without touching the disk.
+fn lexical(p: &std::path::Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            std::path::Component::CurDir => {}
+            c => out.push(c),
+        }
+    }
+    out
+}
+
 fn span(tl: &Timeline, id: ClipId) -> (u32, u32) {
     let (_, c) = tl.clip(id).unwrap();
     (c.start(), c.end())
@@ -193,10 +208,13 @@ fn paste_puts_copies_on_their_lanes_at_the_playhead_or_refuses() {
         .unwrap();
     let (_, c) = other.clip(r.created[1]).unwrap();
     if let (ClipRef::Style(orig), ClipRef::Style(copy)) = (before.clip(s).unwrap().1, c) {
+        // Stored relative to the other project ("../projects/shot/…"): the same file.
         assert_eq!(
-            before.resolve_reference(&orig.reference),
-            other.resolve_reference(&copy.reference)
+            lexical(&before.resolve_reference(&orig.reference)),
+            lexical(&other.resolve_reference(&copy.reference))
         );
+    } else {
+        panic!("a style clip");
     }
 }
 

@@ -49,7 +49,8 @@ fn capture_is_smooth_and_periodic_and_a_shake_is_seen() {
         }
         let s = measure(&shaky);
         assert!(s.jerk > q.jerk + 4.0, "{name}: {s:?}");
-        assert!(s.high_frequency > 10.0 * q.high_frequency, "{name}: {s:?}");
+        // A run's capture already has a 0.025 share above 6 Hz (footfalls); the shake adds ~0.1.
+        assert!(s.high_frequency > q.high_frequency + 0.08, "{name}: {s:?}");
 
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_flexmogen"))
             .args(["quality", "--json"])

@@ -78,25 +78,25 @@ impl Character {
         Ok(character)
     }
 
-    /// The character's reference pose as a one-frame clip.
-    fn rest_clip(&self) -> Motion {
-        let mut m = Motion::rest(self.skeleton.clone(), TARGET_FPS, 1);
-        m.rotations_mut(0).copy_from_slice(&self.rest);
-        m
-    }
-
     fn fit(&self) -> Result<Fitted<'_>, IoError> {
         let map = map_skeleton(&self.path, &self.skeleton)?;
-        let mut rigs = Rigs::new(&self.path, &self.skeleton, &map);
-        rigs.rest_s = self.rest.clone();
-        let fit = rigs.fit(&self.rest_clip(), &map)?;
-        // The local rotations joints that no model joint drives keep.
+        // The reference pose: the model's reference T-pose where the character uses the model's
+        // own joints (their zero pose is the model's degenerate line), else its own.
         let mut rest = self.rest.clone();
         if map.model_convention {
-            for j in 0..rig::NUM_JOINTS {
-                rest[rigs.sidx(j)] = fit.ref_local[j];
+            let ref_local = super::reference_local_rotations();
+            for (j, s) in map.source.iter().enumerate() {
+                if let Some(s) = *s {
+                    rest[s] = ref_local[j];
+                }
             }
         }
+        let mut rigs = Rigs::new(&self.path, &self.skeleton, &map);
+        rigs.rest_s = rest.clone();
+        // The up axis is read from that pose standing still.
+        let mut clip = Motion::rest(self.skeleton.clone(), TARGET_FPS, 1);
+        clip.rotations_mut(0).copy_from_slice(&rest);
+        let fit = rigs.fit(&clip, &map)?;
         let mut driver = vec![None; self.skeleton.len()];
         for (j, s) in map.source.iter().enumerate() {
             if let Some(s) = *s {
