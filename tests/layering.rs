@@ -45,8 +45,8 @@ fn code_of(text: &str) -> String {
             let end = rest.find('\n').unwrap_or(rest.len());
             blank(&mut out, &rest[..end]);
             i += end;
-        } else if rest.starts_with("/*") {
-            let end = rest[2..].find("*/").map_or(rest.len(), |e| e + 4);
+        } else if let Some(body) = rest.strip_prefix("/*") {
+            let end = body.find("*/").map_or(rest.len(), |e| e + 4);
             blank(&mut out, &rest[..end]);
             i += end;
         } else if let Some(hashes) = raw_string_start(rest) {
