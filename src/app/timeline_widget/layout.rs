@@ -469,9 +469,14 @@ pub(super) fn paint_overlays(cx: &Ctx, view: &TimelineView) {
                 Pos2::new(x + 9.0, ruler.top()),
                 Pos2::new(x + 9.0 + room, ruler.top() + 13.0),
             );
-            painter
-                .with_clip_rect(clip)
-                .galley(Pos2::new(x + 9.0, ruler.top()), galley, MARKER);
+            // On a dark plate, so the name stays readable over the ruler's numbers.
+            let clipped = painter.with_clip_rect(clip);
+            let plate = Rect::from_min_size(
+                Pos2::new(x + 8.0, ruler.top()),
+                galley.size() + egui::vec2(3.0, 0.0),
+            );
+            clipped.rect_filled(plate, 2.0, Color32::from_black_alpha(200));
+            clipped.galley(Pos2::new(x + 9.0, ruler.top()), galley, MARKER);
         }
     }
     // Playhead.
