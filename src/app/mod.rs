@@ -17,6 +17,7 @@ mod background;
 mod character;
 pub mod commands;
 mod dispatch;
+mod document;
 pub mod file_browser;
 pub mod generation;
 pub mod library;
@@ -44,6 +45,7 @@ use crate::io::MotionFormat;
 use commands::{AppCommand, Confirmation, UICommand};
 use generation::{GenerationBackend, GenerationController, Notify};
 use library::StyleLibrary;
+pub use profile::FrameTimes;
 use status::MAX_TOASTS;
 pub use status::{Severity, StatusLog, Toast, STATUS_SECONDS, TOAST_SECONDS};
 use tasks::TaskDone;
@@ -133,30 +135,6 @@ pub enum ModalState {
 pub struct ViewportRequests {
     /// Bumped by the "frame character" shortcut.
     pub frame_character: u64,
-}
-
-/// Ring buffer of UI frame times, allocated once.
-#[derive(Debug)]
-pub struct FrameTimes {
-    ms: [f32; 120],
-    n: usize,
-}
-
-impl FrameTimes {
-    pub fn push(&mut self, ms: f32) {
-        self.ms[self.n % self.ms.len()] = ms;
-        self.n += 1;
-    }
-    pub fn median(&self) -> Option<f32> {
-        let k = self.n.min(self.ms.len());
-        if k == 0 {
-            return None;
-        }
-        let mut v = self.ms;
-        let s = &mut v[..k];
-        s.sort_by(f32::total_cmp);
-        Some(s[k / 2])
-    }
 }
 
 /// Playback's frame rate while a take generates on a software renderer. Under lavapipe a frame
@@ -278,10 +256,7 @@ impl Studio {
             builtin_files: config.builtin_file_browser,
             missing_references: Default::default(),
             viewport: ViewportRequests::default(),
-            frame_times: FrameTimes {
-                ms: [0.0; 120],
-                n: 0,
-            },
+            frame_times: FrameTimes::default(),
             profile_ui: config.profile_ui,
             profile: profile::UiProfile::default(),
             quit_after: config.quit_after,
@@ -535,67 +510,6 @@ impl Studio {
                 ));
         } else {
             ui.ctx().request_repaint();
-        }
-    }
-
-    /// What generation gets from the document: its conditions without the missing files.
-    fn compile_document(&self) -> CompiledTimeline {
-        self.editor
-            .timeline()
-            .compile()
-            .without_references(&self.missing_references)
-    }
-
-    fn replace_document(&mut self, tl: Timeline, path: Option<PathBuf>, now: f64) {
-        self.editor = Editor::new(tl);
-        self.path = path;
-        self.force_dirty = false;
-        self.timeline_ui.editing = None;
-        self.inspector_prompt = None;
-        self.view.selection.clear();
-        self.view.sync(self.editor.timeline());
-        let w = self
-            .ctx
-            .as_ref()
-            .map_or(1280.0, |c| c.content_rect().width());
-        TimelineWidget::fit(&mut self.view, self.editor.timeline(), w);
-        // The new document's character is framed as soon as it has one.
-        self.viewport.frame_character += 1;
-        self.document_changed(now);
-    }
-
-    /// Recompile; a change of conditions restarts generation (debounced, when auto is on).
-    fn document_changed(&mut self, now: f64) {
-        self.generation.locks = self
-            .editor
-            .timeline()
-            .locks()
-            .iter()
-            .map(|&(a, b)| a..b)
-            .collect();
-        let compiled = self.compile_document();
-        if compiled != self.compiled {
-            self.compiled = compiled;
-            if !self.generation.recall(&self.compiled) {
-                self.generation.on_edit(now);
-                if self.compiled.is_blank() {
-                    // An empty timeline has nothing to follow: File > New does not generate.
-                    self.generation.hold();
-                }
-            }
-        }
-        self.view.sync(self.editor.timeline());
-    }
-
-    /// Closing the window with unsaved changes asks first.
-    fn close_guard(&mut self, ctx: &egui::Context) {
-        if ctx.input(|i| i.viewport().close_requested()) && !self.allow_close {
-            if self.is_dirty() {
-                ctx.send_viewport_cmd(egui::ViewportCommand::CancelClose);
-                self.modal = Some(ModalState::Unsaved(Guarded::Quit));
-            } else {
-                self.discard_recovery();
-            }
         }
     }
 }

@@ -127,3 +127,36 @@ mod tests {
         assert_eq!(p.preview_gaps.ms, vec![200.0]);
     }
 }
+
+/// Ring buffer of UI frame times, allocated once.
+#[derive(Debug)]
+pub struct FrameTimes {
+    ms: [f32; 120],
+    n: usize,
+}
+
+impl Default for FrameTimes {
+    fn default() -> Self {
+        FrameTimes {
+            ms: [0.0; 120],
+            n: 0,
+        }
+    }
+}
+
+impl FrameTimes {
+    pub fn push(&mut self, ms: f32) {
+        self.ms[self.n % self.ms.len()] = ms;
+        self.n += 1;
+    }
+    pub fn median(&self) -> Option<f32> {
+        let k = self.n.min(self.ms.len());
+        if k == 0 {
+            return None;
+        }
+        let mut v = self.ms;
+        let s = &mut v[..k];
+        s.sort_by(f32::total_cmp);
+        Some(s[k / 2])
+    }
+}

@@ -3,7 +3,8 @@
 //! stands alone (external buffers and images are embedded) and holds one animation, this one; the
 //! file's own animations are not kept.
 
-use super::gltf::{check, pack_glb, push_animation, Builder};
+use super::gltf::animation::push_animation;
+use super::gltf::{check, pack_glb, Builder};
 use super::gltf_read::GltfRig;
 use super::IoError;
 use crate::motion::Motion;

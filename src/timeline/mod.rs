@@ -10,17 +10,19 @@ mod document;
 pub mod edit;
 mod history;
 mod job;
+mod paths;
 pub mod project;
 mod snap;
 mod view;
 
 pub use compile::{changed_range, CompiledTimeline, StyleInterval, TextInterval};
 pub use document::{
-    relative_to, ClipId, ClipRef, LaneId, Marker, PartLanes, StyleClip, StyleTrack, TextClip,
-    TextTrack, Timeline,
+    ClipId, ClipRef, LaneId, Marker, PartLanes, StyleClip, StyleTrack, TextClip, TextTrack,
+    Timeline,
 };
 pub use edit::{Applied, CopiedClip, Edit, EditError};
 pub use history::{Editor, DEFAULT_HISTORY};
+pub use paths::relative_to;
 pub use project::ProjectError;
 pub use snap::{snap, snap_delta, SnapSettings};
 pub use view::TimelineView;

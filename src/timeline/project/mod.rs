@@ -17,7 +17,8 @@ pub use take::{fingerprint, load_take, save_take, take_path, SavedTake};
 
 use serde::{Deserialize, Serialize};
 
-use super::document::{relative_to, ClipId, StyleClip, StyleTrack, TextClip, TextTrack, Timeline};
+use super::document::{ClipId, StyleClip, StyleTrack, TextClip, TextTrack, Timeline};
+use super::paths::relative_to;
 use super::{BodyPart, MAX_FRAMES, MAX_STRENGTH, MIN_CLIP_FRAMES};
 use crate::inference::SamplerSettings;
 use crate::io::IoError;

@@ -6,10 +6,12 @@
 //! the root and for any joint whose translation moves. Units follow the spec: metres, Y up, +Z
 //! forward; our clips are in centimetres with the same axes, so only a 0.01 scale is applied.
 
+pub(super) mod animation;
+
 use super::IoError;
 use crate::motion::Motion;
 use base64::Engine as _;
-use glam::{Mat4, Quat, Vec3};
+use glam::{Mat4, Vec3};
 use gltf_json as json;
 use json::accessor::ComponentType;
 use json::validation::{Checked::Valid, USize64};
@@ -23,7 +25,7 @@ pub const CM_TO_M: f32 = 0.01;
 
 /// Translations that move less than this (cm) from the rest offset get no channel: below f32
 /// resolution of typical values, and it keeps files small for rotation-only skeletons.
-const STATIC_TRANSLATION_EPS_CM: f32 = 1e-5;
+pub(super) const STATIC_TRANSLATION_EPS_CM: f32 = 1e-5;
 
 /// Why a motion cannot be exported (no file involved yet; the writers add the path).
 #[derive(Debug, thiserror::Error)]
@@ -161,7 +163,7 @@ impl Builder {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn accessor(
+    pub(super) fn accessor(
         &mut self,
         bytes: &[u8],
         target: Option<json::buffer::Target>,
@@ -272,7 +274,7 @@ fn build(motion: &Motion) -> Result<(json::Root, Vec<u8>), ExportError> {
     let mesh = push_bone_mesh(&mut b, motion, &rest);
     push_skin_and_scene(&mut b, &rest, mesh);
     let nodes: Vec<usize> = (0..motion.skeleton.len()).collect();
-    push_animation(&mut b, motion, &nodes)?;
+    animation::push_animation(&mut b, motion, &nodes)?;
     while !b.bin.len().is_multiple_of(4) {
         b.bin.push(0);
     }
@@ -474,137 +476,4 @@ fn push_skin_and_scene(b: &mut Builder, rest: &[Vec3], mesh: Index<json::Mesh>) 
         nodes: vec![Index::new(0), mesh_node],
     });
     b.root.scene = Some(Index::new(0));
-}
-
-/// The animation's samplers and channels while they are added; every sampler shares one time input.
-struct AnimationBuilder {
-    time_acc: Index<json::Accessor>,
-    frames: usize,
-    samplers: Vec<json::animation::Sampler>,
-    channels: Vec<json::animation::Channel>,
-}
-
-impl AnimationBuilder {
-    /// One LINEAR sampler over `bytes` (one value per frame) and the channel that drives `path` of
-    /// node `node` with it.
-    fn channel(
-        &mut self,
-        b: &mut Builder,
-        node: usize,
-        bytes: Vec<u8>,
-        type_: json::accessor::Type,
-        path: json::animation::Property,
-    ) {
-        let out = b.accessor(
-            &bytes,
-            None,
-            self.frames,
-            ComponentType::F32,
-            type_,
-            None,
-            None,
-        );
-        let s = Index::new(self.samplers.len() as u32);
-        self.samplers.push(json::animation::Sampler {
-            extensions: None,
-            extras: Default::default(),
-            input: self.time_acc,
-            interpolation: Valid(json::animation::Interpolation::Linear),
-            output: out,
-        });
-        self.channels.push(json::animation::Channel {
-            sampler: s,
-            target: json::animation::Target {
-                extensions: None,
-                extras: Default::default(),
-                node: Index::new(node as u32),
-                path: Valid(path),
-            },
-            extensions: None,
-            extras: Default::default(),
-        });
-    }
-}
-
-/// Joint `j`'s rotation keys, normalized and sign-continuous so LINEAR slerp takes the short way
-/// between keys.
-fn rotation_keys(motion: &Motion, j: usize) -> Vec<f32> {
-    let frames = motion.num_frames();
-    let mut prev = Quat::IDENTITY;
-    let mut rot = Vec::with_capacity(frames * 4);
-    for f in 0..frames {
-        let mut q = motion.rotations(f)[j].normalize();
-        if f > 0 && q.dot(prev) < 0.0 {
-            q = -q;
-        }
-        prev = q;
-        rot.extend(q.to_array());
-    }
-    rot
-}
-
-/// Whether joint `j`'s translation ever leaves its rest offset (else it gets no channel).
-fn translation_moves(motion: &Motion, j: usize) -> bool {
-    let offset = motion.skeleton.joints[j].offset;
-    (0..motion.num_frames()).any(|f| {
-        (motion.translations(f)[j] - offset).abs().max_element() > STATIC_TRANSLATION_EPS_CM
-    })
-}
-
-/// The one animation: keyframe k = frame k, a rotation channel per joint (on node `nodes[j]`),
-/// translation channels for the root and for every joint whose translation moves.
-pub(super) fn push_animation(
-    b: &mut Builder,
-    motion: &Motion,
-    nodes: &[usize],
-) -> Result<(), ExportError> {
-    use json::accessor::Type as T;
-    let frames = motion.num_frames();
-    let times: Vec<f32> = (0..frames).map(|f| f as f32 / motion.fps).collect();
-    if times.windows(2).any(|w| w[1] <= w[0]) {
-        return Err(ExportError("too many frames for f32 key times".into()));
-    }
-    let time_acc = b.accessor(
-        &super::f32s_to_le(times.iter().copied()),
-        None,
-        frames,
-        ComponentType::F32,
-        T::Scalar,
-        Some((vec![times[0]], vec![times[frames - 1]])),
-        Some("time".into()),
-    );
-    let mut anim = AnimationBuilder {
-        time_acc,
-        frames,
-        samplers: Vec::new(),
-        channels: Vec::new(),
-    };
-    for (j, joint) in motion.skeleton.joints.iter().enumerate() {
-        let rot = rotation_keys(motion, j);
-        anim.channel(
-            b,
-            nodes[j],
-            super::f32s_to_le(rot),
-            T::Vec4,
-            json::animation::Property::Rotation,
-        );
-        if joint.parent.is_none() || translation_moves(motion, j) {
-            let tr = (0..frames).flat_map(|f| (motion.translations(f)[j] * CM_TO_M).to_array());
-            anim.channel(
-                b,
-                nodes[j],
-                super::f32s_to_le(tr),
-                T::Vec3,
-                json::animation::Property::Translation,
-            );
-        }
-    }
-    b.root.push(json::Animation {
-        extensions: None,
-        extras: Default::default(),
-        channels: anim.channels,
-        name: Some("Take".into()),
-        samplers: anim.samplers,
-    });
-    Ok(())
 }
