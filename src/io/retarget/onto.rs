@@ -152,13 +152,20 @@ struct Fitted<'a> {
 
 /// `motion` (on the model skeleton) on `character`'s skeleton, at the motion's frame rate.
 pub fn onto(character: &Character, motion: &Motion) -> Result<Motion, IoError> {
+    onto_fitted(character, &character.fit()?, motion)
+}
+
+fn onto_fitted(
+    character: &Character,
+    fit: &Fitted<'_>,
+    motion: &Motion,
+) -> Result<Motion, IoError> {
     if !rig::is_model_skeleton(&motion.skeleton) {
         return Err(IoError::invalid(
             &character.path,
             "only a motion on the model skeleton can be put on a character",
         ));
     }
-    let fit = character.fit()?;
     let sk = fit.sk;
     let parents_t: Vec<Option<usize>> = motion.skeleton.joints.iter().map(|j| j.parent).collect();
     let parents_s: Vec<Option<usize>> = sk.joints.iter().map(|j| j.parent).collect();
@@ -215,8 +222,9 @@ pub fn onto(character: &Character, motion: &Motion) -> Result<Motion, IoError> {
 /// [`onto`], with every length times the leg-length scale: the character at the model's size, as
 /// the viewport draws it beside the model's own figure (a rig in inches or metres reads the same).
 pub fn onto_at_model_scale(character: &Character, motion: &Motion) -> Result<Motion, IoError> {
-    let scale = character.fit()?.scale;
-    let mut m = onto(character, motion)?;
+    let fit = character.fit()?;
+    let scale = fit.scale;
+    let mut m = onto_fitted(character, &fit, motion)?;
     for j in &mut m.skeleton.joints {
         j.offset *= scale;
         j.end_site = j.end_site.map(|e| e * scale);
