@@ -2,6 +2,9 @@
 //! arguments. Every failure comes back as an `IoError`, which names the file.
 
 pub mod eval;
+mod generate;
+
+pub use generate::{generate, GenerateArgs};
 
 use flexmogen::io::bvh::{self, BvhClip};
 use flexmogen::io::retarget::{self, RetargetReport};
@@ -405,169 +408,9 @@ fn train_on_this_thread(a: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// What `flexmogen generate` is asked for: a project file, or a prompt with an optional style.
-pub struct GenerateArgs {
-    pub project: Option<std::path::PathBuf>,
-    pub text: Option<String>,
-    pub style: Option<std::path::PathBuf>,
-    pub frames: Option<usize>,
-    pub out: std::path::PathBuf,
-    pub seed: Option<u64>,
-    pub steps: Option<usize>,
-    pub w_content: Option<f32>,
-    pub w_style: Option<f32>,
-    pub manner_weight: Option<f32>,
-    pub model: Option<std::path::PathBuf>,
-    /// False turns the foot-contact cleanup off even where the project has it on.
-    pub foot_lock: bool,
-    /// Export on this character's skeleton (`io::retarget::onto`).
-    pub character: Option<std::path::PathBuf>,
-}
-
 /// Writes `motion` in the format of `out`'s extension (atomically, through the app's export path).
 pub fn write_motion(out: &Path, motion: &flexmogen::motion::Motion) -> Result<(), IoError> {
     flexmogen::io::export_motion(out, MotionFormat::from_path(out)?, motion)
-}
-
-/// `flexmogen generate`: the app's code path (project → compile → worker → model), with a
-/// progress bar on stderr. Returns the confirmation line.
-pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
-    use anyhow::Context;
-    use flexmogen::inference::score::{ClipScoreInput, StyleInterval, TextInterval};
-    use flexmogen::inference::worker::{JobEvent, JobInput, JobRequest, PreviewEvery, Worker};
-    MotionFormat::from_path(&a.out)?;
-    // A bad output path is reported now, not after the whole generation.
-    flexmogen::io::check_writable(&a.out)?;
-    // A character that cannot take the motion is refused before the generation, not after it.
-    let character = a
-        .character
-        .as_deref()
-        .map(flexmogen::io::retarget::Character::load)
-        .transpose()?;
-    let mut job = match (&a.project, &a.text) {
-        (Some(p), None) => {
-            if a.style.is_some() || a.frames.is_some() {
-                anyhow::bail!("--style and --frames go with --text; a project sets its own");
-            }
-            let tl = flexmogen::timeline::project::load(p)?;
-            tl.compile().job()
-        }
-        (None, Some(prompt)) => {
-            let frames = a
-                .frames
-                .context("--text needs --frames N (30 frames = 1 s)")?;
-            let max = flexmogen::motion::MAX_FRAMES as usize;
-            if frames == 0 || frames > max {
-                anyhow::bail!("--frames {frames} outside 1..={max} (one hour at 30 fps)");
-            }
-            let end = frames as i64;
-            let input = ClipScoreInput {
-                frames,
-                text: vec![TextInterval {
-                    start: 0,
-                    end,
-                    prompt: prompt.clone(),
-                    blend_in: 0,
-                }],
-                style: a
-                    .style
-                    .iter()
-                    .map(|s| StyleInterval {
-                        start: 0,
-                        end,
-                        code: s.clone(),
-                        strength: 1.0,
-                        blend_in: 0,
-                    })
-                    .collect(),
-                ..Default::default()
-            };
-            JobRequest {
-                input: JobInput::Clips(input),
-                sampler: Default::default(),
-                preview_every: PreviewEvery::Never,
-                regenerate: None,
-            }
-        }
-        (Some(_), Some(_)) => anyhow::bail!("give either PROJECT.json or --text, not both"),
-        (None, None) => anyhow::bail!("give PROJECT.json or --text \"...\" --frames N"),
-    };
-    job.preview_every = PreviewEvery::Never;
-    let s = &mut job.sampler;
-    s.seed = a.seed.unwrap_or(s.seed);
-    s.steps = a
-        .steps
-        .map_or(s.steps, |n| u32::try_from(n).unwrap_or(u32::MAX));
-    s.w_content = a.w_content.unwrap_or(s.w_content);
-    s.w_style = a.w_style.unwrap_or(s.w_style);
-    s.manner_weight = a.manner_weight.unwrap_or(s.manner_weight);
-    s.foot_lock &= a.foot_lock;
-    s.validate()
-        .map_err(|e| anyhow::anyhow!("sampler settings: {e}"))?;
-
-    if let Some(m) = &a.model {
-        // An explicit model that is not there is a mistake, not a reason for random weights.
-        if !m.join("config.json").is_file() {
-            anyhow::bail!(
-                "--model {}: no model there (config.json missing)",
-                m.display()
-            );
-        }
-    }
-    let dir = a.model.clone().unwrap_or_else(|| {
-        flexmogen::model::assets_dir()
-            .join("models")
-            .join("default")
-    });
-    let (m, line) = flexmogen::inference::load_model(&dir).map_err(anyhow::Error::msg)?;
-    if m.is_random_init() {
-        eprintln!("warning: {line}");
-    } else {
-        eprintln!("using {line}");
-    }
-    let text = flexmogen::model::text::TextEncoder::load(
-        flexmogen::model::text::TextEncoder::default_dir(),
-    )?;
-    let worker = Worker::spawn(std::sync::Arc::new(m), text);
-    let bar = indicatif::ProgressBar::with_draw_target(
-        Some(job.sampler.steps as u64),
-        indicatif::ProgressDrawTarget::stderr(),
-    );
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} steps  {elapsed}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message("denoising");
-    let last = worker.start(job).wait(|e| {
-        if let JobEvent::Progress { step, .. } = e {
-            bar.set_position(*step as u64);
-        }
-    });
-    bar.finish_and_clear();
-    match last {
-        JobEvent::Done { motion, .. } => {
-            let on = match &character {
-                Some(c) => {
-                    let format = MotionFormat::from_path(&a.out)?;
-                    flexmogen::io::export_on_character(&a.out, format, &motion, c)?;
-                    format!("on the character {}", c.path.display())
-                }
-                None => {
-                    write_motion(&a.out, &motion)?;
-                    "on the model skeleton".to_string()
-                }
-            };
-            Ok(format!(
-                "wrote {}: {} frames at {} fps {on}",
-                a.out.display(),
-                motion.num_frames(),
-                motion.fps
-            ))
-        }
-        JobEvent::Failed(e) => Err(e.into()),
-        other => anyhow::bail!("generation ended unexpectedly: {other:?}"),
-    }
 }
 
 /// `flexmogen bench`: speed and memory of the default-size networks (random weights: the cost does
