@@ -72,9 +72,15 @@ pub fn runnable(p: Precision) -> Precision {
     }
 }
 
+/// Whether the kernels use AMX bf16 tile products: the CPU and OS run them ([`super::isa::detected`])
+/// and `FLEXMOGEN_ISA` does not force a lower instruction set.
+pub fn available() -> bool {
+    super::isa::active() == super::isa::Isa::Amx
+}
+
 /// Whether this CPU and OS run AMX bf16 tile products (cpuid, AVX-512 for the conversions, and
 /// the kernel's permission for the tile state, asked once).
-pub fn available() -> bool {
+pub(super) fn tiles_permitted() -> bool {
     static OK: OnceLock<bool> = OnceLock::new();
     *OK.get_or_init(|| {
         if !(std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw"))
@@ -158,8 +164,8 @@ impl Packed {
             cs: 1,
         };
         let blocks = 0..np / 16;
-        if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") {
-            // SAFETY: the features were just detected.
+        if super::isa::active() >= super::isa::Isa::Avx512 {
+            // SAFETY: the instruction set says the CPU has AVX-512 F and BW.
             unsafe { pack_b(b, k, n, kp, blocks, &mut hi, lo.as_deref_mut(), 0) };
         } else {
             pack_b_impl(b, k, n, kp, blocks, &mut hi, lo.as_deref_mut(), 0, false);

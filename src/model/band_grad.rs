@@ -18,6 +18,7 @@
 //! the batch are split over rayon's threads (training's two; a one-thread pool in sampling runs them
 //! inline). f32 on the CPU only; anything else, and key-masked batches, keep the composition.
 
+use super::isa::{self, Isa};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 
 /// The shapes of one band pass: `rows × n` tokens, `c` channels in heads of `dh`, half-window `k`.
@@ -469,35 +470,47 @@ unsafe fn backward_rows_avx512(s: &Inputs, g: &[f32], r0: usize, dqkv: &mut [f32
     dbkv
 }
 
-fn avx512() -> bool {
-    std::is_x86_feature_detected!("avx512f")
+/// [`forward_rows`] compiled for AVX2 and FMA (its loops are written to vectorize).
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn forward_rows_avx2(s: &Inputs, r0: usize, out: &mut [f32]) {
+    forward_rows(s, r0, out)
 }
 
-fn forward(s: &Inputs) -> Vec<f32> {
+/// [`backward_rows`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn backward_rows_avx2(s: &Inputs, g: &[f32], r0: usize, dqkv: &mut [f32]) -> Vec<f32> {
+    backward_rows(s, g, r0, dqkv)
+}
+
+fn forward_on(isa: Isa, s: &Inputs) -> Vec<f32> {
     let Dims { rows, n, c, .. } = s.d;
     let mut out = vec![0f32; rows * n * c];
-    over_rows(rows, n * c, &mut out, |r0, o| {
-        if avx512() {
-            // SAFETY: the feature was just detected.
-            unsafe { forward_rows_avx512(s, r0, o) }
-        } else {
-            forward_rows(s, r0, o)
-        }
+    let isa = isa.min(isa::detected());
+    over_rows(rows, n * c, &mut out, |r0, o| match isa {
+        // SAFETY: the CPU runs the instruction set (clamped to the detected one above).
+        Isa::Avx512 | Isa::Amx => unsafe { forward_rows_avx512(s, r0, o) },
+        Isa::Avx2 => unsafe { forward_rows_avx2(s, r0, o) },
+        Isa::Generic => forward_rows(s, r0, o),
     });
     out
 }
 
 /// `(dqkv (rows, n, 3c), dbkv (W, 2c))`.
-fn backward(s: &Inputs, g: &[f32]) -> (Vec<f32>, Vec<f32>) {
+fn backward_on(isa: Isa, s: &Inputs, g: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let Dims { rows, n, c, .. } = s.d;
     let mut dqkv = vec![0f32; rows * n * 3 * c];
-    let parts = over_rows(rows, n * 3 * c, &mut dqkv, |r0, d| {
-        if avx512() {
-            // SAFETY: the feature was just detected.
-            unsafe { backward_rows_avx512(s, g, r0, d) }
-        } else {
-            backward_rows(s, g, r0, d)
-        }
+    let isa = isa.min(isa::detected());
+    let parts = over_rows(rows, n * 3 * c, &mut dqkv, |r0, d| match isa {
+        // SAFETY: the CPU runs the instruction set (clamped to the detected one above).
+        Isa::Avx512 | Isa::Amx => unsafe { backward_rows_avx512(s, g, r0, d) },
+        Isa::Avx2 => unsafe { backward_rows_avx2(s, g, r0, d) },
+        Isa::Generic => backward_rows(s, g, r0, d),
     });
     let mut dbkv = vec![0f32; s.d.w() * 2 * c];
     for part in parts {
@@ -534,7 +547,7 @@ impl BandOp {
             },
         };
         Ok((
-            CpuStorage::F32(forward(&s)),
+            CpuStorage::F32(forward_on(isa::active(), &s)),
             Shape::from((d.rows, d.n, d.c)),
         ))
     }
@@ -561,7 +574,7 @@ impl BandOp {
                     l[args.len()].dims()
                 )
             }
-            let (a, b) = backward(&s, g);
+            let (a, b) = backward_on(isa::active(), &s, g);
             Ok((a, b, d))
         })?;
         let dev = args[0].device();
@@ -653,4 +666,60 @@ pub fn banded_attention(
             None => qkv.apply_op2(&bkv, op),
         }
     })())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(len: usize, seed: u32) -> Vec<f32> {
+        (0..len)
+            .map(|i| {
+                ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) % 1000) as f32 / 500.0
+                    - 1.0
+            })
+            .collect()
+    }
+
+    /// Every instruction set this CPU runs gives the generic pass's output and gradients (head
+    /// widths on and off the vector kernels' multiples, with and without SAM biases).
+    #[test]
+    fn every_instruction_set_matches_the_generic_pass() {
+        for (dh, sam) in [(32, true), (16, false), (12, true)] {
+            let d = Dims {
+                rows: 2,
+                n: 9,
+                c: 2 * dh,
+                dh,
+                k: 3,
+            };
+            let (qkv, bkv, dkv) = (
+                values(d.rows * d.n * 3 * d.c, 1),
+                values(d.w() * 2 * d.c, 2),
+                values(d.rows * d.n * 2 * d.c, 3),
+            );
+            let s = Inputs {
+                d,
+                qkv: &qkv,
+                bkv: &bkv,
+                dkv: sam.then_some(&dkv[..]),
+            };
+            let g = values(d.rows * d.n * d.c, 4);
+            let want = forward_on(Isa::Generic, &s);
+            let (want_dq, want_db) = backward_on(Isa::Generic, &s, &g);
+            let close = |a: &[f32], b: &[f32]| {
+                a.iter()
+                    .zip(b)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0f32, f32::max)
+            };
+            for isa in isa::runnable() {
+                let got = forward_on(isa, &s);
+                let (dq, db) = backward_on(isa, &s, &g);
+                assert!(close(&got, &want) < 1e-5, "{isa:?} dh {dh}: forward");
+                assert!(close(&dq, &want_dq) < 1e-4, "{isa:?} dh {dh}: dqkv");
+                assert!(close(&db, &want_db) < 1e-4, "{isa:?} dh {dh}: dbkv");
+            }
+        }
+    }
 }

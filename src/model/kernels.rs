@@ -13,6 +13,7 @@
 //!
 //! f32 on the CPU only; anything else takes candle's ops.
 
+use super::isa::{self, Isa};
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 
 pub(super) fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> Option<&'a [f32]> {
@@ -424,32 +425,88 @@ impl CustomOp2 for SiluBwd {
         let (x, g) = same_size_pair("silu backward", (s1, l1), (s2, l2))?;
         let mut dst = vec![0f32; x.len()];
         let d = 1024.min(dst.len()).max(1);
-        let avx512 = std::is_x86_feature_detected!("avx512f");
+        let isa = isa::active();
         rows_map(true, d, &mut dst, |r0, block| {
             let (x, g) = (
                 &x[r0 * d..r0 * d + block.len()],
                 &g[r0 * d..r0 * d + block.len()],
             );
-            if avx512 {
-                // SAFETY: the feature was just detected.
-                unsafe { silu_grad_avx512(x, g, block) }
-            } else {
-                silu_grad(x, g, block)
-            }
+            silu_grad_on(isa, x, g, block)
         });
         Ok((CpuStorage::F32(dst), l1.shape().clone()))
     }
 }
 
-/// `v ← v·σ(v)` (SiLU) in place, sixteen values at a time where the CPU has AVX-512: sampling's
-/// tile products apply it to the MLP's hidden layer as they write it, where candle's `silu` was a
-/// tenth of a step in libm's scalar `expf`. Within ~1e-6 of `x / (1 + e^-x)` (tests/model/amx.rs).
+/// `v ← v·σ(v)` (SiLU) in place, eight or sixteen values at a time where the CPU has AVX2 or
+/// AVX-512: sampling's tile products apply it to the MLP's hidden layer as they write it, where
+/// candle's `silu` was a tenth of a step in libm's scalar `expf`. Within ~1e-6 of `x / (1 + e^-x)`
+/// (tests/model/amx.rs).
 pub fn silu_in_place(v: &mut [f32]) {
-    if std::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the feature was just detected.
-        unsafe { silu_avx512(v) }
-    } else {
-        silu_scalar(v)
+    silu_in_place_on(isa::active(), v)
+}
+
+/// [`silu_in_place`] on instruction set `isa`, which the CPU must run ([`isa::runnable`]; a higher
+/// one than [`isa::detected`] falls back to the best it has).
+pub fn silu_in_place_on(isa: Isa, v: &mut [f32]) {
+    match isa.min(isa::detected()) {
+        // SAFETY: the CPU runs the instruction set (clamped to the detected one above).
+        Isa::Avx512 | Isa::Amx => unsafe { silu_avx512(v) },
+        Isa::Avx2 => unsafe { silu_avx2(v) },
+        Isa::Generic => silu_scalar(v),
+    }
+}
+
+/// SiLU's backward ([`silu_grad`]) on instruction set `isa` (as [`silu_in_place_on`]).
+pub fn silu_grad_on(isa: Isa, x: &[f32], g: &[f32], o: &mut [f32]) {
+    assert!(
+        x.len() >= o.len() && g.len() >= o.len(),
+        "silu backward sizes"
+    );
+    match isa.min(isa::detected()) {
+        // SAFETY: the CPU runs the instruction set, and the slices are long enough (asserted).
+        Isa::Avx512 | Isa::Amx => unsafe { silu_grad_avx512(x, g, o) },
+        Isa::Avx2 => unsafe { silu_grad_avx2(x, g, o) },
+        Isa::Generic => silu_grad(x, g, o),
+    }
+}
+
+/// σ(x) without a branch or a libm call, so a loop of it vectorizes: `e^-x` as `2^n · p(r)` with
+/// `n` rounded by the 1.5·2²³ trick and `2^n` built from its exponent bits, the same polynomial as
+/// [`sigmoid16`].
+#[inline(always)]
+fn sigmoid_poly(x: f32) -> f32 {
+    let t = (-x).clamp(-87.0, 88.0);
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2²³: adding it rounds to the nearest integer
+    let n = (t * std::f32::consts::LOG2_E + ROUND) - ROUND;
+    let r = t - n * 0.693_145_75 - n * 1.428_606_8e-6;
+    let mut p = 1.0 / 720.0;
+    for k in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = p * r + k;
+    }
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    1.0 / (1.0 + p * scale)
+}
+
+/// `x · σ(x)` eight lanes at a time: the portable [`sigmoid_poly`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn silu_avx2(v: &mut [f32]) {
+    for x in v.iter_mut() {
+        *x *= sigmoid_poly(*x);
+    }
+}
+
+/// [`silu_grad`] with [`sigmoid_poly`], compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn silu_grad_avx2(x: &[f32], g: &[f32], o: &mut [f32]) {
+    for ((o, &x), &g) in o.iter_mut().zip(x).zip(g) {
+        let s = sigmoid_poly(x);
+        *o = g * s * (1.0 + x * (1.0 - s));
     }
 }
 
@@ -595,12 +652,7 @@ pub(crate) fn banded_attention(
                 dv: slices.get(4).copied(),
             };
             let mut out = vec![0f32; b * n * c];
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the feature was just detected.
-                unsafe { band_rows_avx512(&band, &mut out) }
-            } else {
-                band_rows(&band, &mut out)
-            }
+            band_rows_on(isa::active(), &band, &mut out);
             Ok(out)
         })?;
         Tensor::from_vec(out, (b, n, c), qkv.device())
@@ -720,7 +772,58 @@ unsafe fn band_rows_avx512(s: &Band, out: &mut [f32]) {
     }
 }
 
-/// The band pass in plain Rust (any head width, any CPU).
+/// `Σ q·(k + b + d)` with sixteen partial sums, so the loop vectorizes for any lane width (a single
+/// chain of sums cannot be reassociated).
+#[inline(always)]
+fn biased_dot(q: &[f32], k: &[f32], b: &[f32], d: Option<&[f32]>) -> f32 {
+    let mut acc = [0f32; 16];
+    let mut tail = 0f32;
+    let whole = q.len() / 16 * 16;
+    match d {
+        Some(d) => {
+            for i in (0..whole).step_by(16) {
+                for l in 0..16 {
+                    acc[l] += q[i + l] * (k[i + l] + d[i + l] + b[i + l]);
+                }
+            }
+            for i in whole..q.len() {
+                tail += q[i] * (k[i] + d[i] + b[i]);
+            }
+        }
+        None => {
+            for i in (0..whole).step_by(16) {
+                for l in 0..16 {
+                    acc[l] += q[i + l] * (k[i + l] + b[i + l]);
+                }
+            }
+            for i in whole..q.len() {
+                tail += q[i] * (k[i] + b[i]);
+            }
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// `o += a·(v + b + d)`.
+#[inline(always)]
+fn biased_axpy(a: f32, v: &[f32], b: &[f32], d: Option<&[f32]>, o: &mut [f32]) {
+    match d {
+        Some(d) => {
+            for (((o, v), b), d) in o.iter_mut().zip(v).zip(b).zip(d) {
+                *o += a * (v + d + b);
+            }
+        }
+        None => {
+            for ((o, v), b) in o.iter_mut().zip(v).zip(b) {
+                *o += a * (v + b);
+            }
+        }
+    }
+}
+
+/// The band pass in plain Rust (any head width, any CPU), written so that it vectorizes for the
+/// instruction set it is compiled for ([`band_rows_avx2`]).
+#[inline(always)]
 fn band_rows(s: &Band, out: &mut [f32]) {
     let (n, c, dh) = (s.n, s.c, s.dh);
     if n == 0 {
@@ -729,22 +832,21 @@ fn band_rows(s: &Band, out: &mut [f32]) {
     let scale = 1.0 / (dh as f32).sqrt();
     let mut logit = vec![0f32; 2 * s.window + 1];
     let rows = s.qkv.len() / (n * 3 * c);
-    let bias = |d: Option<&[f32]>, idx: usize| d.map_or(0.0, |d| d[idx]);
     for r in 0..rows {
         for i in 0..n {
             let lo = i.saturating_sub(s.window);
             let hi = (i + s.window).min(n - 1);
             let o0 = lo + s.window - i;
             let tok = |j: usize| (r * n + j) * 3 * c;
+            let at = |j: usize, h0: usize| (r * n + j) * c + h0..(r * n + j) * c + h0 + dh;
+            let (dk, dv) = (s.dk, s.dv);
             for h0 in (0..c).step_by(dh) {
+                let q = &s.qkv[tok(i) + h0..tok(i) + h0 + dh];
                 let mut max = f32::NEG_INFINITY;
                 for (t, j) in (lo..=hi).enumerate() {
-                    let mut l = 0f32;
-                    for e in h0..h0 + dh {
-                        let key = s.qkv[tok(j) + c + e] + bias(s.dk, (r * n + j) * c + e);
-                        l += s.qkv[tok(i) + e] * (key + s.bk[(o0 + t) * c + e]);
-                    }
-                    logit[t] = l * scale;
+                    let k = &s.qkv[tok(j) + c + h0..tok(j) + c + h0 + dh];
+                    let b = &s.bk[(o0 + t) * c + h0..(o0 + t) * c + h0 + dh];
+                    logit[t] = biased_dot(q, k, b, dk.map(|d| &d[at(j, h0)])) * scale;
                     max = max.max(logit[t]);
                 }
                 let cnt = hi + 1 - lo;
@@ -753,13 +855,109 @@ fn band_rows(s: &Band, out: &mut [f32]) {
                     *l = (*l - max).exp();
                     sum += *l;
                 }
+                let inv = 1.0 / sum;
+                let dst = &mut out[(r * n + i) * c + h0..(r * n + i) * c + h0 + dh];
                 for (t, j) in (lo..=hi).enumerate() {
-                    let a = logit[t] / sum;
-                    for e in h0..h0 + dh {
-                        let val = s.qkv[tok(j) + 2 * c + e] + bias(s.dv, (r * n + j) * c + e);
-                        out[(r * n + i) * c + e] += a * (val + s.bv[(o0 + t) * c + e]);
-                    }
+                    let v = &s.qkv[tok(j) + 2 * c + h0..tok(j) + 2 * c + h0 + dh];
+                    let b = &s.bv[(o0 + t) * c + h0..(o0 + t) * c + h0 + dh];
+                    biased_axpy(logit[t] * inv, v, b, dv.map(|d| &d[at(j, h0)]), dst);
                 }
+            }
+        }
+    }
+}
+
+/// [`band_rows`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn band_rows_avx2(s: &Band, out: &mut [f32]) {
+    band_rows(s, out)
+}
+
+/// The band pass on instruction set `isa` (clamped to what the CPU runs).
+fn band_rows_on(isa: Isa, s: &Band, out: &mut [f32]) {
+    match isa.min(isa::detected()) {
+        // SAFETY: the CPU runs the instruction set; `s` holds the shapes the op checked.
+        Isa::Avx512 | Isa::Amx => unsafe { band_rows_avx512(s, out) },
+        Isa::Avx2 => unsafe { band_rows_avx2(s, out) },
+        Isa::Generic => band_rows(s, out),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(len: usize, seed: u32) -> Vec<f32> {
+        (0..len)
+            .map(|i| {
+                ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) % 2000) as f32 / 100.0
+                    - 10.0
+            })
+            .collect()
+    }
+
+    fn max_gap(a: &[f32], b: &[f32]) -> f32 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max)
+    }
+
+    /// SiLU and its backward on every instruction set this CPU runs agree with libm's within 1e-5
+    /// (lengths off the vector widths, and values out to where σ saturates).
+    #[test]
+    fn silu_on_every_instruction_set_matches_libm() {
+        let mut x = values(1003, 7);
+        x.extend([-100.0, -87.5, 88.5, 100.0, 0.0]);
+        let g = values(x.len(), 9);
+        let mut want = x.clone();
+        silu_scalar(&mut want);
+        let mut want_grad = vec![0f32; x.len()];
+        silu_grad(&x, &g, &mut want_grad);
+        for isa in isa::runnable() {
+            let mut got = x.clone();
+            silu_in_place_on(isa, &mut got);
+            assert!(max_gap(&got, &want) < 1e-5, "{isa:?}: silu");
+            let mut grad = vec![0f32; x.len()];
+            silu_grad_on(isa, &x, &g, &mut grad);
+            assert!(max_gap(&grad, &want_grad) < 1e-5, "{isa:?}: silu backward");
+        }
+    }
+
+    /// The sampling band pass on every instruction set this CPU runs gives the generic pass's output.
+    #[test]
+    fn band_rows_on_every_instruction_set_match_the_generic_pass() {
+        for (dh, sam) in [(32, true), (16, false), (12, true)] {
+            let (rows, n, c, window) = (2, 11, 2 * dh, 4);
+            let qkv: Vec<f32> = values(rows * n * 3 * c, 1)
+                .iter()
+                .map(|v| v / 10.0)
+                .collect();
+            let (bk, bv) = (
+                values((2 * window + 1) * c, 2),
+                values((2 * window + 1) * c, 3),
+            );
+            let (dk, dv) = (values(rows * n * c, 4), values(rows * n * c, 5));
+            let band = Band {
+                n,
+                c,
+                dh,
+                window,
+                qkv: &qkv,
+                bk: &bk,
+                bv: &bv,
+                dk: sam.then_some(&dk[..]),
+                dv: sam.then_some(&dv[..]),
+            };
+            let mut want = vec![0f32; rows * n * c];
+            band_rows(&band, &mut want);
+            for isa in isa::runnable() {
+                let mut got = vec![0f32; rows * n * c];
+                band_rows_on(isa, &band, &mut got);
+                assert!(max_gap(&got, &want) < 1e-4, "{isa:?} dh {dh}");
             }
         }
     }

@@ -8,6 +8,7 @@ pub mod band_grad;
 pub mod config;
 pub mod denoiser;
 pub mod dense;
+pub mod isa;
 pub mod kernels;
 pub mod rng;
 pub mod style;

@@ -62,19 +62,27 @@ unsafe fn update_avx512(c: Consts, theta: &mut [f32], g: &[f32], m: &mut [f32], 
     update(c, theta, g, m, v)
 }
 
+/// [`update`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn update_avx2(c: Consts, theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    update(c, theta, g, m, v)
+}
+
 /// Values per rayon task: large enough that a task's cost dwarfs handing it over.
 const CHUNK: usize = 1 << 15;
 
 fn update_parallel(c: Consts, theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    use crate::model::isa::{self, Isa};
     use rayon::prelude::*;
-    let avx512 = std::is_x86_feature_detected!("avx512f");
-    let run = |t: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
-        if avx512 {
-            // SAFETY: the feature was just detected.
-            unsafe { update_avx512(c, t, g, m, v) }
-        } else {
-            update(c, t, g, m, v)
-        }
+    let isa = isa::active();
+    let run = |t: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| match isa {
+        // SAFETY: the active instruction set is one the CPU runs.
+        Isa::Avx512 | Isa::Amx => unsafe { update_avx512(c, t, g, m, v) },
+        Isa::Avx2 => unsafe { update_avx2(c, t, g, m, v) },
+        Isa::Generic => update(c, t, g, m, v),
     };
     if theta.len() <= CHUNK {
         return run(theta, g, m, v);
