@@ -335,6 +335,10 @@ pub struct TrainArgs {
     /// style references in the same manner (recipe default 0).
     #[arg(long)]
     pub manner_aug: Option<f32>,
+    /// style: weight of the contrastive manner term (a window's code near its manner's performing
+    /// another action, away from other manners' performing the same one; recipe default 0).
+    #[arg(long)]
+    pub contrastive: Option<f64>,
 }
 
 /// `--kinematic-loss P,V,A`.
@@ -389,6 +393,7 @@ fn train_on_this_thread(a: TrainArgs) -> anyhow::Result<()> {
                     None => d.vae_kinematic,
                 },
                 manner_aug: a.manner_aug.unwrap_or(d.manner_aug),
+                style_contrastive: a.contrastive.unwrap_or(d.style_contrastive),
                 ..d
             }
         },

@@ -268,6 +268,21 @@ impl<'a> Sampler<'a> {
         Some((clip, self.normalize(&raw)))
     }
 
+    /// Normalized features of a training clip performing `content` in another style than `style`
+    /// (`frames` rows) and its style: the style encoder's hard negative, one action in two manners.
+    pub fn other_manner(
+        &self,
+        style: usize,
+        content: usize,
+        frames: usize,
+        rng: &mut Rng,
+    ) -> Option<(usize, Vec<f32>)> {
+        let styles = self.by_pair.get(content)?.iter().enumerate();
+        let clip = pick(styles.filter(|(s, _)| *s != style).map(|(_, g)| g), rng)?;
+        let raw = self.take(clip, frames, rng);
+        Some((self.store.index.clips[clip].style, self.normalize(&raw)))
+    }
+
     fn normalize(&self, raw: &[f32]) -> Vec<f32> {
         let (mean, std) = (&self.store.mean, &self.store.std);
         raw.chunks(FEATURE_DIM)

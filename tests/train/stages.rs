@@ -41,7 +41,13 @@ fn each_stage_lowers_its_loss_and_the_chain_exports_a_model() {
         },
     };
     for stage in [Stage::Vae, Stage::Style, Stage::T2m, Stage::Sam] {
-        let s = train_stage(stage, &opts(120, false)).unwrap();
+        let mut o = opts(120, false);
+        if stage == Stage::Style {
+            // The style encoder learns manners with the contrastive term, on made manners too.
+            o.recipe.style_contrastive = 0.5;
+            o.recipe.manner_aug = 0.5;
+        }
+        let s = train_stage(stage, &o).unwrap();
         assert_eq!(s.steps, 120);
         if stage == Stage::Sam {
             // SAM starts as an exact no-op (zero gates), so a short run moves its loss too little to

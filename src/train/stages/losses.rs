@@ -114,7 +114,7 @@ pub fn batch_loss(
     put(rec, "x", &x);
     match ctx.stage {
         Stage::Vae => vae_loss(ctx, rec, &x),
-        Stage::Style => style_loss(ctx, ws, rng, rec, &x),
+        Stage::Style => style_loss(ctx, ws, &manners, rng, rec, &x),
         Stage::T2m | Stage::Sam => diffusion_loss(ctx, ws, &manners, rng, rec, &x),
         Stage::Classifiers => anyhow::bail!("the classifiers have their own loss"),
     }
@@ -158,6 +158,7 @@ fn vae_loss(ctx: &LossContext, rec: &mut Record, x: &Tensor) -> anyhow::Result<T
 fn style_loss(
     ctx: &LossContext,
     ws: &[Window],
+    manners: &[Option<Manner>],
     rng: &mut Rng,
     rec: &mut Record,
     x: &Tensor,
@@ -187,7 +188,82 @@ fn style_loss(
     put(rec, "text", &text);
     let traj = x.narrow(2, TRAJECTORY_COLUMNS.start, TRAJECTORY_COLUMNS.len())?;
     let rec_x = nets.style_decoder.forward(&traj, &code, &text)?;
-    Ok((candle_nn::loss::mse(&rec_x, x)? + (kl(&mu, &logvar)? * recipe.style_kl)?)?)
+    let loss = (candle_nn::loss::mse(&rec_x, x)? + (kl(&mu, &logvar)? * recipe.style_kl)?)?;
+    if recipe.style_contrastive <= 0.0 {
+        return Ok(loss);
+    }
+    let contrast = manner_contrast(ctx, ws, manners, rng, &mu)?;
+    put(rec, "manner_contrast", &contrast);
+    Ok((loss + (contrast * recipe.style_contrastive)?)?)
+}
+
+/// Temperature of [`manner_contrast`]'s cosine similarities.
+const CONTRAST_TEMPERATURE: f64 = 0.1;
+
+/// The style encoder's contrastive term (InfoNCE over cosine similarity of mean codes). Row r's
+/// anchor is its window's code; its positive the code of a clip of the same manner performing another
+/// action (in the row's made manner too, when it has one); the candidates are every row's positive and
+/// a hard negative per row (another manner performing the row's action). Candidates of the anchor's
+/// own manner other than its positive are left out, so the term never pushes a manner from itself.
+/// Only the labels say which clips share a manner: a made manner is its row's alone.
+fn manner_contrast(
+    ctx: &LossContext,
+    ws: &[Window],
+    manners: &[Option<Manner>],
+    rng: &mut Rng,
+    anchor: &Tensor,
+) -> anyhow::Result<Tensor> {
+    let (nets, dev, sampler) = (ctx.nets, ctx.dev, ctx.sampler);
+    let store = sampler.store;
+    let (bsz, frames) = (ws.len(), ws[0].frames);
+    // A manner's key: its label, or a key of its own for a made manner.
+    let made = |r: usize| manners.get(r).and_then(Option::as_ref);
+    let key = |r: usize| made(r).map_or(ws[r].style[0], |_| usize::MAX - r);
+    let mut pos = Vec::with_capacity(bsz * frames * FEATURE_DIM);
+    let mut neg = Vec::with_capacity(bsz * frames * FEATURE_DIM);
+    let mut neg_key = Vec::with_capacity(bsz);
+    for (r, w) in ws.iter().enumerate() {
+        let (style, content) = (w.style[0], w.content[0]);
+        match sampler.reference(style, content, frames, rng) {
+            Some((_, p)) => match made(r) {
+                Some(m) => pos.extend(m.apply_normalized(&p, frames, &store.mean, &store.std)?),
+                None => pos.extend(p),
+            },
+            // No other action in this manner: the window itself, clean.
+            None => pos.extend_from_slice(&w.x),
+        }
+        match sampler.other_manner(style, content, frames, rng) {
+            Some((s, n)) => {
+                neg.extend(n);
+                neg_key.push(s);
+            }
+            None => {
+                let o = sampler.window(frames, rng);
+                neg.extend_from_slice(&o.x);
+                neg_key.push(o.style[0]);
+            }
+        }
+    }
+    let enc = &nets.style_encoder;
+    let unit = |t: &Tensor| -> candle_core::Result<Tensor> {
+        t.broadcast_div(&(t.sqr()?.sum_keepdim(1)?.sqrt()? + 1e-6)?)
+    };
+    let p = Tensor::from_vec(pos, (bsz, frames, FEATURE_DIM), dev)?;
+    let n = Tensor::from_vec(neg, (bsz, frames, FEATURE_DIM), dev)?;
+    let cand = unit(&enc.encode(&Tensor::cat(&[&p, &n], 0)?)?.0)?;
+    let sim = (unit(anchor)?.matmul(&cand.t()?)? / CONTRAST_TEMPERATURE)?;
+    let mut mask = vec![0f32; bsz * 2 * bsz];
+    for i in 0..bsz {
+        for j in 0..2 * bsz {
+            let kj = if j < bsz { key(j) } else { neg_key[j - bsz] };
+            if j != i && kj == key(i) {
+                mask[i * 2 * bsz + j] = -1e9;
+            }
+        }
+    }
+    let logits = (sim + Tensor::from_vec(mask, (bsz, 2 * bsz), dev)?)?;
+    let target = Tensor::from_vec((0..bsz as u32).collect::<Vec<_>>(), bsz, dev)?;
+    Ok(candle_nn::loss::cross_entropy(&logits, &target)?)
 }
 
 /// The diffusion inputs t2m and SAM share: clean latents, their noised version at step `t`, and the

@@ -77,6 +77,10 @@ pub struct Recipe {
     /// (`train::foot_loss::kinematic_loss`).
     pub vae_kinematic: crate::train::foot_loss::KinematicWeights,
     pub style_kl: f64,
+    /// Style: weight of the contrastive manner term (`losses::manner_contrast`): a window's code
+    /// near that of its manner performing another action, away from other manners performing the
+    /// same action. 0 leaves the style stage an autoencoder only.
+    pub style_contrastive: f64,
     /// Share of windows put in a made manner (`train::augment`, a fresh training-range manner each
     /// time), so style is a continuum, not the labelled manners. Style: before encoding. SAM: the
     /// target, and every style reference of that row in the same manner, so the generator learns
@@ -107,6 +111,7 @@ impl Default for Recipe {
                 acceleration: 0.5,
             },
             style_kl: 1e-4,
+            style_contrastive: 0.0,
             manner_aug: 0.0,
             part_noise_prob: 0.3,
             text_dropout: 0.1,
