@@ -32,6 +32,8 @@ pub enum EvalOnly {
     /// Manners the generator never trained on: SRA on the withheld styles (with --withheld-styles),
     /// manner retrieval of unseen references and the recovery of made manners.
     Unseen,
+    /// The style-code probes: manner and action read from the style encoder's codes.
+    Probes,
 }
 
 /// The evaluation's options (`flexmogen eval --help`).
@@ -84,7 +86,8 @@ pub struct EvalArgs {
     #[arg(long)]
     pub tune: bool,
     /// Write only these sections: `vae` (the decoder alone: real clips through the VAE, no
-    /// generation) or `unseen` (the withheld styles, manner retrieval, made-manner recovery).
+    /// generation), `unseen` (the withheld styles, manner retrieval across and within actions,
+    /// made-manner recovery) or `probes` (what the style codes carry).
     #[arg(long, value_enum)]
     pub only: Option<EvalOnly>,
     /// Styles withheld from a held-out-styles variant (comma-separated): report SRA on them.
@@ -136,6 +139,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             None => Sections::All,
             Some(EvalOnly::Vae) => Sections::Vae,
             Some(EvalOnly::Unseen) => Sections::Unseen,
+            Some(EvalOnly::Probes) => Sections::Probes,
         },
         splits: if a.tune {
             vec![Split::Train]

@@ -4,6 +4,7 @@
 //! number is a mean over seeds with its 95 % confidence interval.
 
 mod cases;
+mod cross_action;
 mod judges;
 mod probes;
 mod recovery;
@@ -65,6 +66,8 @@ pub enum Sections {
     All,
     Vae,
     Unseen,
+    /// The style-code probes alone (manner and action read from the style encoder's codes).
+    Probes,
 }
 
 /// The guidance weights of one generated row: style w_s and the manner term w_m.
@@ -104,8 +107,8 @@ struct Context<'a> {
 }
 
 /// Sets `reference`'s posture statistics as the manner target of every body part over `tokens`
-/// (used by the sampler when the manner weight is not 0), each part gated by how near the
-/// reference's part lies to the posture of the action `prompt` names ([`Model::manner_weights`]).
+/// (used by the sampler when the manner weight is not 0), as an offset from the reference's own
+/// action put on the action `prompt` names ([`Model::manner_target`]).
 fn set_manner(
     cx: &Context,
     cond: &mut crate::inference::Conditions,
@@ -118,10 +121,10 @@ fn set_manner(
         .manner_of(reference)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let action = cx.vocab.and_then(|v| v.known_action(prompt));
-    let w = cx.model.manner_weights(action.as_deref(), &stats);
+    let (target, w) = cx.model.manner_target(action.as_deref(), &stats);
     for s in crate::inference::manner::MANNER_SLOTS {
         cond.manner
-            .set_gated(tokens.clone(), s, &stats, w[s.index()]);
+            .set_gated(tokens.clone(), s, &target, w[s.index()]);
     }
     Ok(())
 }
@@ -184,6 +187,7 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
             md.push_str(&sections::withheld(&cx, wide, &mut text)?);
         }
         md.push_str(&sections::manner(&cx, &mut text)?);
+        md.push_str(&cross_action::cross_action(&cx, &mut text)?);
         md.push_str(&recovery::recovery(&cx, &mut text)?);
         crate::io::write_atomic(&o.out, md.as_bytes())?;
         return Ok(md);
@@ -191,6 +195,10 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
     let probes = code_probes(&model, &store)?;
     if o.sections != Sections::Vae {
         md.push_str(&probes::section(&probes));
+    }
+    if o.sections == Sections::Probes {
+        crate::io::write_atomic(&o.out, md.as_bytes())?;
+        return Ok(md);
     }
     let mut details = String::from(tables::DETAILS_HEADER);
     for &split in &o.splits {
@@ -209,6 +217,7 @@ pub fn run(o: &EvalOptions) -> anyhow::Result<String> {
         }
         md.push_str(&sections::new_actions(&cx, wide, &mut text)?);
         md.push_str(&sections::manner(&cx, &mut text)?);
+        md.push_str(&cross_action::cross_action(&cx, &mut text)?);
         md.push_str(&recovery::recovery(&cx, &mut text)?);
     }
     crate::io::write_atomic(&o.out, md.as_bytes())?;

@@ -250,7 +250,7 @@ pub(super) fn manner(cx: &Context, text: &mut TextEncoder) -> anyhow::Result<Str
 
 /// A row's name and its retrieval per seed (the Real row has one, seed-free), by the posture
 /// descriptor and by the movement descriptor.
-type MannerRow = (String, Vec<Retrieval>, Vec<Retrieval>);
+pub(super) type MannerRow = (String, Vec<Retrieval>, Vec<Retrieval>);
 
 /// The Real row where every reference has another take, then the generated rows (Ours, No style).
 fn manner_rows(
@@ -260,7 +260,7 @@ fn manner_rows(
     walk: usize,
     frames: usize,
 ) -> anyhow::Result<Vec<MannerRow>> {
-    let (store, o) = (cx.store, cx.o);
+    let store = cx.store;
     let clips = &store.index.clips;
     let (ref_desc, ref_move): (Vec<Vec<f32>>, Vec<Vec<f32>>) = refs
         .iter()
@@ -286,6 +286,30 @@ fn manner_rows(
             vec![retrieval(&qm, &ref_move)],
         ));
     }
+    let refs: Vec<usize> = refs.iter().map(|&(r, _)| r).collect();
+    rows.extend(generated_rows(
+        cx,
+        text,
+        &refs,
+        walk,
+        frames,
+        (&ref_desc, &ref_move),
+    )?);
+    Ok(rows)
+}
+
+/// The generated rows of a retrieval (Ours, each path alone, No style): per seed, one `frames`-long
+/// generation of `content` per reference in `refs`, ranked among `against` (the posture and the
+/// movement descriptors of what each reference's generation should resemble, in `refs` order).
+pub(super) fn generated_rows(
+    cx: &Context,
+    text: &mut TextEncoder,
+    refs: &[usize],
+    content: usize,
+    frames: usize,
+    against: (&[Vec<f32>], &[Vec<f32>]),
+) -> anyhow::Result<Vec<MannerRow>> {
+    let o = cx.o;
     let ours = Weights::ours(o);
     let mut generated = vec![("Ours".to_string(), ours)];
     if ours.manner != 0.0 {
@@ -302,6 +326,7 @@ fn manner_rows(
         ));
     }
     generated.push(("No style (w_s = 0)".to_string(), Weights::NONE));
+    let mut rows = Vec::new();
     for (name, ws) in generated {
         let (mut per_seed, mut per_seed_move) = (Vec::new(), Vec::new());
         for &seed in &o.seeds {
@@ -309,13 +334,13 @@ fn manner_rows(
                 Vec::with_capacity(refs.len()),
                 Vec::with_capacity(refs.len()),
             );
-            for &(r, _) in refs {
-                let (d, m) = describe_both(&cx.styled(text, walk, r, frames, seed, ws)?)?;
+            for &r in refs {
+                let (d, m) = describe_both(&cx.styled(text, content, r, frames, seed, ws)?)?;
                 q.push(d);
                 qm.push(m);
             }
-            per_seed.push(retrieval(&q, &ref_desc));
-            per_seed_move.push(retrieval(&qm, &ref_move));
+            per_seed.push(retrieval(&q, against.0));
+            per_seed_move.push(retrieval(&qm, against.1));
         }
         rows.push((name, per_seed, per_seed_move));
     }
@@ -329,7 +354,7 @@ pub(super) fn describe(f: &Features) -> anyhow::Result<Vec<f32>> {
 }
 
 /// The posture and the movement descriptors of raw features, decoded as the app plays them.
-fn describe_both(f: &Features) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
+pub(super) fn describe_both(f: &Features) -> anyhow::Result<(Vec<f32>, Vec<f32>)> {
     let m = features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
     Ok((
         descriptor(&m),
