@@ -9,7 +9,10 @@ writes, for each stage the run has finished or checkpointed:
   - OUT_DIR/t2m.safetensors: the t2m stage's whole checkpoint (the denoiser on that latent space, with the
     folded VAE and the style networks it trained beside); --no-t2m leaves it out when the shipped model
     holds these weights already (SAM trains only `denoiser.sam.*` and the eraser);
-  - OUT_DIR/sam.safetensors: only the tensors the SAM stage changed against the t2m checkpoint;
+  - OUT_DIR/style.safetensors: the style stage's own networks (`style_encoder.*`, `style_decoder.*`),
+    when the run trained one (the contrastive style encoder SAM reads);
+  - OUT_DIR/sam.safetensors: only the tensors the SAM stage changed against the t2m checkpoint (its
+    weights, the eraser, and the style networks when the style stage retrained them);
   - OUT_DIR/config.json (the run's model config) and OUT_DIR/STAGE.state.json (step, RNG and time).
 """
 import os
@@ -49,7 +52,14 @@ if os.path.exists(ckpt("t2m")):
         sam = read(ckpt("sam"))
         write(os.path.join(out, "sam.safetensors"), {k: v for k, v in sam.items() if t2m.get(k) != v})
         written.append("sam.safetensors")
-for stage in ("vae", "t2m", "sam"):
+if os.path.exists(os.path.join(run, "style", "state.json")):
+    style = read(ckpt("style"))
+    write(os.path.join(out, "style.safetensors"),
+          {k: v for k, v in style.items()
+           if (k.startswith("style_encoder.") or k.startswith("style_decoder."))
+           and not k.startswith("style_encoder.eraser.")})
+    written.append("style.safetensors")
+for stage in ("vae", "t2m", "style", "sam"):
     state = os.path.join(run, stage, "state.json")
     if os.path.exists(state):
         shutil.copyfile(state, os.path.join(out, f"{stage}.state.json"))

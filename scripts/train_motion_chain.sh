@@ -9,8 +9,11 @@
 #      T2M_FROM=shipped starts the denoiser from the shipped weights instead; on a new latent space
 #      that warm start carries the old one's statistics, and a chain trained that way stayed at twice
 #      the shipped model's FID on held-out pairs after 30,000 steps;
-#   3. sam on the new t2m, warm-started from the shipped SAM weights (`--warm-start`; the shipped eraser
-#      comes along, since the style encoder is the same).
+#   3. style: the style encoder and decoder warm-started from the shipped ones, with the contrastive
+#      manner term (`--contrastive`: a window's code near that of its manner performing another
+#      action, away from other manners performing the same one) and made manners on half the windows;
+#   4. sam on the new t2m, warm-started from SAM_FROM (default: the shipped SAM weights), reading the
+#      style stage's encoder (its content eraser fitted again), made manners on 30 % of the windows.
 # Every stage resumes from its checkpoint: rerun the script to continue where it stopped. On a fresh
 # machine the run folder is seeded from what the repository keeps (assets/checkpoints/README.md): the
 # VAE stage's own weights (before t2m folds the latent standardization into them), the t2m stage's
@@ -18,12 +21,12 @@
 # RNG state. Where the repository keeps no t2m weights, the shipped model holds them (SAM trains only its
 # own weights) and seeds both later stages. One thread per stage (CANDLE_NUM_THREADS=1) unless told
 # otherwise, so the other core stays free for ordinary work.
-# Usage: scripts/train_motion_chain.sh [DATA_DIR] [RUN_DIR] [STAGES...]   (default stages: vae t2m sam)
-# Budgets: VAE_STEPS/VAE_MINUTES, T2M_STEPS/T2M_MINUTES, SAM_STEPS/SAM_MINUTES (steps cap the cosine
+# Usage: scripts/train_motion_chain.sh [DATA_DIR] [RUN_DIR] [STAGES...]   (default stages: vae t2m style sam)
+# Budgets: VAE_STEPS/VAE_MINUTES, T2M_STEPS/T2M_MINUTES, STYLE_STEPS/STYLE_MINUTES, SAM_STEPS/SAM_MINUTES (steps cap the cosine
 # schedule; minutes stop a stage early, and a rerun continues it).
 set -euo pipefail
 data=${1:-data/built}; run=${2:-runs/motion_chain}; shift 2 || true
-stages=${*:-vae t2m sam}
+stages=${*:-vae t2m style sam}
 bin=${FLEXMOGEN_BIN:-target/release/flexmogen}
 base=${BASE_MODEL:-assets/models/default}
 export CANDLE_NUM_THREADS=${CANDLE_NUM_THREADS:-1}
@@ -44,6 +47,14 @@ if [ -f "$keep/vae.safetensors" ] && [ ! -f "$run/vae/checkpoint.safetensors" ];
 fi
 if [ -f "$keep/t2m.safetensors" ]; then
   seed_stage t2m "$keep/t2m.safetensors"
+  if [ -f "$keep/style.safetensors" ] && [ -f "$keep/style.state.json" ] && [ ! -f "$run/style/state.json" ]; then
+    mkdir -p "$run/style.kept"
+    python3 -c 'import sys; sys.path.insert(0, "scripts"); from compose_model import read, write
+t = read(sys.argv[1]); t.update(read(sys.argv[2])); write(sys.argv[3], t)' \
+      "$keep/t2m.safetensors" "$keep/style.safetensors" "$run/style.kept/model.safetensors"
+    rm -f "$run/style/checkpoint.safetensors"
+    seed_stage style "$run/style.kept/model.safetensors"
+  fi
   if [ -f "$keep/sam.safetensors" ] && [ -f "$keep/sam.state.json" ] && [ ! -f "$run/sam/checkpoint.safetensors" ]; then
     mkdir -p "$run/sam.kept"
     python3 -c 'import sys; sys.path.insert(0, "scripts"); from compose_model import read, write
@@ -77,16 +88,16 @@ for s in $stages; do
       fi
       "$bin" train t2m --data "$data" --out "$run" --steps "${T2M_STEPS:-12000}" \
         --minutes "${T2M_MINUTES:-60}" --batch 16 --max-frames 160 --lr "${T2M_LR:-4e-4}" --resume ;;
+    style)
+      if [ -f "$run/style/state.json" ]; then from=(--resume); else from=(--warm-start "$base/model.safetensors"); fi
+      "$bin" train style --data "$data" --out "$run" --steps "${STYLE_STEPS:-1600}" \
+        --minutes "${STYLE_MINUTES:-30}" --batch 16 --max-frames 120 --lr 3e-4 --manner-aug 0.5 \
+        --contrastive 0.1 "${from[@]}" ;;
     sam)
-      if [ -f "$run/sam/checkpoint.safetensors" ]; then
-        "$bin" train sam --data "$data" --out "$run" --steps "${SAM_STEPS:-3000}" \
-          --minutes "${SAM_MINUTES:-40}" --batch 8 --max-frames 120 --lr 2e-4 --pair-prob 0.6 \
-          --pair-same-content 0.5 --resume
-      else
-        "$bin" train sam --data "$data" --out "$run" --steps "${SAM_STEPS:-3000}" \
-          --minutes "${SAM_MINUTES:-40}" --batch 8 --max-frames 120 --lr 2e-4 --pair-prob 0.6 \
-          --pair-same-content 0.5 --warm-start "$base/model.safetensors"
-      fi ;;
-    *) echo "unknown stage $s (vae, t2m, sam)" >&2; exit 2 ;;
+      if [ -f "$run/sam/checkpoint.safetensors" ]; then from=(--resume); else from=(--warm-start "${SAM_FROM:-$base/model.safetensors}"); fi
+      "$bin" train sam --data "$data" --out "$run" --steps "${SAM_STEPS:-2000}" \
+        --minutes "${SAM_MINUTES:-32}" --batch 8 --max-frames 120 --lr 2e-4 --pair-prob 0.6 \
+        --pair-same-content 0.5 --manner-aug 0.3 "${from[@]}" ;;
+    *) echo "unknown stage $s (vae, t2m, style, sam)" >&2; exit 2 ;;
   esac
 done

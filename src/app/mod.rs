@@ -431,7 +431,16 @@ impl Studio {
             let generating = self.generation.is_running();
             self.profile
                 .preview(self.generation.preview.version, generating, t0);
-            self.profile.frame(t0, build_ms, generating);
+            let input = ctx.input(|i| {
+                i.events.iter().any(|e| {
+                    matches!(
+                        e,
+                        egui::Event::PointerButton { pressed: true, .. }
+                            | egui::Event::Key { pressed: true, .. }
+                    )
+                })
+            });
+            self.profile.frame(t0, build_ms, generating, input);
         }
         if let Some(&at) = self.generate_at.last() {
             if now >= at {
