@@ -78,33 +78,6 @@ pub fn available() -> bool {
     super::isa::active() == super::isa::Isa::Amx
 }
 
-/// Whether this CPU and OS run AMX bf16 tile products (cpuid, AVX-512 for the conversions, and
-/// the kernel's permission for the tile state, asked once).
-pub(super) fn tiles_permitted() -> bool {
-    static OK: OnceLock<bool> = OnceLock::new();
-    *OK.get_or_init(|| {
-        if !(std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw"))
-        {
-            return false;
-        }
-        // CPUID.(7,0):EDX bit 22 = AMX-BF16, bit 24 = AMX-TILE.
-        let edx = std::arch::x86_64::__cpuid_count(7, 0).edx;
-        if edx & (1 << 22) == 0 || edx & (1 << 24) == 0 {
-            return false;
-        }
-        const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
-        const XFEATURE_XTILEDATA: libc::c_long = 18;
-        // SAFETY: a plain syscall with integer arguments; failure is reported by its return value.
-        unsafe {
-            libc::syscall(
-                libc::SYS_arch_prctl,
-                ARCH_REQ_XCOMP_PERM,
-                XFEATURE_XTILEDATA,
-            ) == 0
-        }
-    })
-}
-
 /// bf16 of `x`, rounded to nearest even (NaN stays NaN). Branch-free, so loops over it vectorize.
 #[inline(always)]
 fn bf16(x: f32) -> u16 {

@@ -37,7 +37,7 @@ impl Isa {
 }
 
 /// The best instruction set of this CPU (AMX also needs the kernel's permission for the tile
-/// state: `amx::tiles_permitted`).
+/// state: [`tiles_permitted`]).
 pub fn detected() -> Isa {
     static D: OnceLock<Isa> = OnceLock::new();
     *D.get_or_init(|| {
@@ -45,7 +45,7 @@ pub fn detected() -> Isa {
         {
             let avx512 = std::is_x86_feature_detected!("avx512f")
                 && std::is_x86_feature_detected!("avx512bw");
-            if avx512 && super::amx::tiles_permitted() {
+            if avx512 && tiles_permitted() {
                 return Isa::Amx;
             }
             if avx512 {
@@ -88,6 +88,40 @@ pub fn active() -> Isa {
             _ => best,
         }
     })
+}
+
+/// Whether this CPU and OS run AMX bf16 tile products (cpuid, AVX-512 for the conversions, and
+/// the kernel's permission for the tile state, asked once).
+#[cfg(target_arch = "x86_64")]
+pub fn tiles_permitted() -> bool {
+    static OK: OnceLock<bool> = OnceLock::new();
+    *OK.get_or_init(|| {
+        if !(std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw"))
+        {
+            return false;
+        }
+        // CPUID.(7,0):EDX bit 22 = AMX-BF16, bit 24 = AMX-TILE.
+        let edx = std::arch::x86_64::__cpuid_count(7, 0).edx;
+        if edx & (1 << 22) == 0 || edx & (1 << 24) == 0 {
+            return false;
+        }
+        const ARCH_REQ_XCOMP_PERM: libc::c_long = 0x1023;
+        const XFEATURE_XTILEDATA: libc::c_long = 18;
+        // SAFETY: a plain syscall with integer arguments; failure is reported by its return value.
+        unsafe {
+            libc::syscall(
+                libc::SYS_arch_prctl,
+                ARCH_REQ_XCOMP_PERM,
+                XFEATURE_XTILEDATA,
+            ) == 0
+        }
+    })
+}
+
+/// No AMX outside x86-64.
+#[cfg(not(target_arch = "x86_64"))]
+pub fn tiles_permitted() -> bool {
+    false
 }
 
 /// Every instruction set this CPU runs, lowest first (for parity tests and benchmarks).
