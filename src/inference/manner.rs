@@ -15,14 +15,10 @@
 //! projection closes what the decoder leaves.
 //!
 //! The statistics of a reference carry its action along with its manner (a raised arm's mean pose is
-//! the action's), so the term does not impose them raw: [`MannerGate::target`] takes them relative to
-//! the action the reference performs (estimated by an action discriminant fitted on the training
-//! clips in made manners) and adds that offset to the prompted action's own statistics, each body
-//! part taking it by how confident the action estimate is. A stooped walk so gives a stooped run,
-//! and a wave's raised arm stays out of a walk. On the shipped model this raised the manner
-//! retrieval of runs styled by walk references of unseen manners from 0.10 to 0.40 top-1 (chance
-//! 0.07), with walks styled by walks within their intervals (docs/EVAL.md, "Manner across
-//! actions"); the model card's "The manner term" has the earlier measurements.
+//! the action's), so each body part takes the term only as far as the reference performs the
+//! prompted action there ([`MannerGate`]: an action discriminant fitted on the training clips in made
+//! manners); the model card's "The manner term" has the measurements, including three ways of
+//! keeping another action out that did not pay.
 
 use super::diffusion::X0Predictor;
 use super::InferenceError;
@@ -162,15 +158,10 @@ impl MannerGate {
             && self.coef.len() == k
             && self.bias.len() == k
             && self.coef.iter().all(|c| c.len() == d)
-            && self.actions.iter().all(|(_, s)| {
-                s.mean.len() == STYLE_SLOTS
-                    && s.std.len() == STYLE_SLOTS
-                    && MANNER_SLOTS.iter().all(|m| {
-                        let n = manner_columns(*m).len();
-                        s.mean[m.index()].len() == n && s.std[m.index()].len() == n
-                    })
-                    && gate_features(s).len() == d
-            });
+            && self
+                .actions
+                .iter()
+                .all(|(_, s)| s.mean.len() == STYLE_SLOTS && gate_features(s).len() == d);
         if !shapes {
             return Err(format!("the gate's arrays do not fit its {k} actions"));
         }
@@ -215,58 +206,8 @@ impl MannerGate {
         e.iter().map(|v| v / z).collect()
     }
 
-    /// What the term pulls a motion of `action` toward, and the share of it each slot takes: the
-    /// reference's manner as an offset from its own action, put on the prompted action. A reference's
-    /// per-part means less the expected means of the action it performs (by
-    /// [`Self::action_probabilities`]) are added to the prompted action's means, and its spreads
-    /// scale the prompted action's by their ratio to its own action's, so a stoop or a wide arm
-    /// swing reaches a run from a walk while the walk's own poses stay out. Each slot takes the term
-    /// by how confident the action estimate is (its largest probability), since the offset is only
-    /// as right as that estimate. For a reference of the prompted action the target is the reference
-    /// itself. `None` (no prompt, or one outside the model's actions): the reference whole.
-    pub fn target(
-        &self,
-        action: Option<&str>,
-        reference: &MannerStats,
-    ) -> (MannerStats, [f32; STYLE_SLOTS]) {
-        let Some(a) = action.and_then(|a| self.actions.iter().position(|(n, _)| n == a)) else {
-            return (reference.clone(), [1.0; STYLE_SLOTS]);
-        };
-        let p = self.action_probabilities(reference);
-        let confidence = p.iter().copied().fold(0.0f32, f32::max).clamp(0.0, 1.0);
-        let mut target = reference.clone();
-        let mut w = [1.0; STYLE_SLOTS];
-        let prompted = &self.actions[a].1;
-        for s in MANNER_SLOTS {
-            let i = s.index();
-            let expected = |pick: fn(&MannerStats) -> &Vec<Vec<f32>>, c: usize| -> f32 {
-                self.actions
-                    .iter()
-                    .zip(&p)
-                    .map(|((_, st), pb)| pb * pick(st)[i].get(c).copied().unwrap_or(0.0))
-                    .sum()
-            };
-            for c in 0..target.mean[i].len() {
-                let own = expected(|st| &st.mean, c);
-                target.mean[i][c] = prompted.mean[i][c] + (reference.mean[i][c] - own);
-                let own_spread = expected(|st| &st.std, c);
-                let ratio = if own_spread > 1e-4 {
-                    (reference.std[i][c] / own_spread).clamp(SPREAD_RATIO.0, SPREAD_RATIO.1)
-                } else {
-                    1.0
-                };
-                target.std[i][c] = prompted.std[i][c] * ratio;
-            }
-            w[i] = confidence;
-        }
-        (target, w)
-    }
-
-    /// The share of the raw reference statistics each slot of `reference` may take under a prompt
-    /// of `action` (`None`: outside the model's actions or no prompt, every slot whole): the
-    /// probability that the reference performs that action, or one holding the slot alike. The
-    /// term itself uses [`Self::target`]; this measures the gate's action estimate (`fit`'s
-    /// calibration).
+    /// The share of the term each slot of `reference` takes under a prompt of `action` (`None`:
+    /// outside the model's actions or no prompt, every slot whole).
     pub fn weights(&self, action: Option<&str>, reference: &MannerStats) -> [f32; STYLE_SLOTS] {
         let mut w = [1.0; STYLE_SLOTS];
         let Some(a) = action.and_then(|a| self.actions.iter().position(|(n, _)| n == a)) else {

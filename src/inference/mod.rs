@@ -460,18 +460,17 @@ impl Model {
         Ok(manner::MannerStats::of(&x, clip.frames))
     }
 
-    /// What the manner term pulls a motion of `action` toward for a reference with statistics
-    /// `stats`, and the share of it each slot takes (`action` `None`: no prompt, or one outside the
-    /// model's actions): the model's [`manner::MannerGate::target`], or the reference whole on every
-    /// slot without a gate.
-    pub fn manner_target(
+    /// The share of the manner term each slot of a reference with statistics `stats` takes under a
+    /// prompt of `action` (`None`: no prompt, or one outside the model's actions): the model's
+    /// [`manner::MannerGate`], or every slot whole without one.
+    pub fn manner_weights(
         &self,
         action: Option<&str>,
         stats: &manner::MannerStats,
-    ) -> (manner::MannerStats, [f32; STYLE_SLOTS]) {
+    ) -> [f32; STYLE_SLOTS] {
         match &self.manner_gate {
-            Some(g) => g.target(action, stats),
-            None => (stats.clone(), [1.0; STYLE_SLOTS]),
+            Some(g) => g.weights(action, stats),
+            None => [1.0; STYLE_SLOTS],
         }
     }
 

@@ -519,9 +519,9 @@ impl PromptActions {
     }
 }
 
-/// The manner term's targets: each styled slot of each token takes the manner of the reference clip
-/// in force there (the score's [`StyleSource`]) put on the action the token's prompt names
-/// ([`Model::manner_target`]).
+/// The manner term's targets: each styled slot of each token takes the posture statistics of the
+/// reference clip in force there (the score's [`StyleSource`]), gated by the action the token's
+/// prompt names ([`Model::manner_weights`]).
 fn set_manner_targets(
     cond: &mut Conditions,
     score: &Score,
@@ -549,9 +549,8 @@ fn set_manner_targets(
                     clip: path.clone(),
                     source,
                 })?;
-                let (target, w) = model.manner_target(run.1.as_deref(), &stats);
-                cond.manner
-                    .set_gated(k..end, slot, &target, w[slot.index()]);
+                let w = model.manner_weights(run.1.as_deref(), &stats);
+                cond.manner.set_gated(k..end, slot, &stats, w[slot.index()]);
             }
             k = end;
         }

@@ -271,12 +271,10 @@ fn the_manner_term_gives_a_lane_its_references_posture_and_only_that_lane() {
 }
 
 #[test]
-fn the_manner_term_puts_a_walks_manner_on_a_wave_and_keeps_the_walk_out() {
-    // The elderly walk on the legs lane, with the real text encoder, under a wave prompt: the term
-    // pulls the legs toward the wave's own legs moved by the walk's manner (the gate's relative
-    // target), not toward the walk's raw statistics; under a walk prompt it is the reference itself.
-    use flexmogen::inference::manner::MannerStats;
-    use flexmogen::model::style::StyleSlot;
+fn the_manner_gate_keeps_a_reference_of_another_action_out() {
+    // The elderly walk on the legs lane, with the real text encoder: under a walk prompt the gate
+    // is open (the test above shows the legs then take its posture); under a wave prompt it is
+    // shut, and the take is exactly the one without the term.
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/default");
     let model = Arc::new(Model::load(&shipped).unwrap());
     let text = flexmogen::model::text::TextEncoder::load(
@@ -285,50 +283,27 @@ fn the_manner_term_puts_a_walks_manner_on_a_wave_and_keeps_the_walk_out() {
     .unwrap();
     let w = Worker::spawn(model.clone(), text);
     let path = fixture("dataset-2_walk_elderly_002.bvh");
-    let raw = ModelStyleCoder::new(model.clone()).manner(&path).unwrap();
     let run = |prompt: &str, manner_weight: f32| {
-        let (m, _) = done(
+        done(
             w.start(legs_styled(prompt, &path, manner_weight))
                 .wait(|_| {}),
-        );
-        model
-            .manner_of(&flexmogen::motion::features::encode(&m).unwrap())
-            .unwrap()
-    };
-    let dist = |a: &MannerStats, b: &MannerStats, s: StyleSlot| -> f32 {
-        let i = s.index();
-        a.mean[i]
-            .iter()
-            .zip(&b.mean[i])
-            .map(|(x, y)| (x - y).abs())
-            .sum::<f32>()
-            / a.mean[i].len() as f32
+        )
+        .0
     };
     let wave = "a person waves with both hands";
-    let (target, share) = model.manner_target(Some("wave-both-hands"), &raw);
-    assert!(
-        share[StyleSlot::LeftLeg.index()] > 0.5,
-        "the gate is unsure what the walk reference performs: {share:?}"
-    );
     let (off, on) = (run(wave, 0.0), run(wave, 1.0));
-    for leg in [StyleSlot::LeftLeg, StyleSlot::RightLeg] {
-        let (before, after) = (dist(&off, &target, leg), dist(&on, &target, leg));
-        assert!(
-            after < 0.5 * before,
-            "{leg:?}: {before} → {after} from the target"
-        );
-        assert!(
-            dist(&on, &target, leg) < dist(&on, &raw, leg),
-            "{leg:?}: the wave's legs took the walk's own statistics"
-        );
-    }
-    let (own, _) = model.manner_target(Some("walk"), &raw);
-    for leg in [StyleSlot::LeftLeg, StyleSlot::RightLeg] {
-        assert!(
-            dist(&own, &raw, leg) < 0.1,
-            "{leg:?}: a walk's own reference"
-        );
-    }
+    assert_eq!(
+        off.rotations, on.rotations,
+        "a walk reference moved a wave's legs"
+    );
+    let (off, on) = (
+        run("a person walks forward", 0.0),
+        run("a person walks forward", 1.0),
+    );
+    assert_ne!(
+        off.rotations, on.rotations,
+        "the gate shut on a walk's own reference"
+    );
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! own action, in a made manner too, and keeps the body parts that carry its action from a prompt of
 //! another; a prompt outside the model's actions takes the reference whole.
 
-use flexmogen::inference::manner::{MannerGate, MannerStats, MANNER_SLOTS};
+use flexmogen::inference::manner::{MannerGate, MANNER_SLOTS};
 use flexmogen::inference::Model;
 use flexmogen::model::StyleSlot;
 use flexmogen::motion::features::Features;
@@ -70,82 +70,6 @@ fn the_gate_passes_a_references_manner_and_keeps_its_action_out() {
     // No prompt, or one the model does not know: the reference is all there is.
     assert_eq!(gate.weights(None, &stats(&wave)), [1.0; 6]);
     assert_eq!(gate.weights(Some("cartwheel"), &stats(&wave)), [1.0; 6]);
-    assert_eq!(gate.target(None, &stats(&wave)).0, stats(&wave));
-}
-
-/// RMS of the difference of two statistics' means on one slot.
-fn mean_gap(a: &MannerStats, b: &MannerStats, s: StyleSlot) -> f32 {
-    let (x, y) = (&a.mean[s.index()], &b.mean[s.index()]);
-    (x.iter().zip(y).map(|(p, q)| (p - q).powi(2)).sum::<f32>() / x.len() as f32).sqrt()
-}
-
-#[test]
-fn the_target_puts_a_references_manner_on_the_prompted_action() {
-    let data = tempfile::tempdir().unwrap();
-    build(Path::new("tests/fixtures/bandai"), data.path()).unwrap();
-    let store = FeatureStore::open(data.path()).unwrap();
-    let model = Model::load(Path::new("assets/models/default")).unwrap();
-    let gate = flexmogen::train::manner_gate::fit(&store, &model, &[]).unwrap();
-    let stats = |f: &Features| model.manner_of(f).unwrap();
-    let mean_of = |name: &str| {
-        gate.actions
-            .iter()
-            .find(|(n, _)| n == name)
-            .unwrap()
-            .1
-            .clone()
-    };
-    let walk = clip(&store, "dataset-2_walk-turn-left_normal_001");
-    let wave = clip(&store, "dataset-2_wave-left-hand_feminine_001");
-    // A reference of the prompted action is its own target, taken by the estimate's confidence.
-    let (t, w) = gate.target(Some(WALK), &stats(&walk));
-    for s in MANNER_SLOTS {
-        assert!(
-            mean_gap(&t, &stats(&walk), s) < 0.1,
-            "walk under walk, {s:?}"
-        );
-        assert!(w[s.index()] > 0.5, "walk under walk: {w:?}");
-    }
-    // A wave under a walk prompt: the waving arm's target is the walk's arm, not the wave's.
-    let (t, _) = gate.target(Some(WALK), &stats(&wave));
-    let arm = StyleSlot::LeftArm;
-    assert!(
-        mean_gap(&t, &mean_of(WALK), arm) < 0.5 * mean_gap(&stats(&wave), &mean_of(WALK), arm),
-        "the wave's arm reached the walk's target"
-    );
-    // A stooped walk under a run prompt: the run's own spine, moved by the stoop.
-    let stoop = Manner {
-        posture: flexmogen::motion::rig::PerPart::from_fn(|p| {
-            if p == flexmogen::motion::rig::BodyPart::Spine {
-                0.35
-            } else {
-                0.0
-            }
-        }),
-        ..Manner::default()
-    };
-    let motion = flexmogen::motion::features::decode(&walk, 30.0, Default::default()).unwrap();
-    let stooped = flexmogen::motion::features::encode(&stoop.apply(&motion)).unwrap();
-    let (base, _) = gate.target(Some("run"), &stats(&walk));
-    let (moved, _) = gate.target(Some("run"), &stats(&stooped));
-    let spine = StyleSlot::Spine.index();
-    let change: Vec<f32> = moved.mean[spine]
-        .iter()
-        .zip(&base.mean[spine])
-        .map(|(a, b)| a - b)
-        .collect();
-    let stoop_change: Vec<f32> = stats(&stooped).mean[spine]
-        .iter()
-        .zip(&stats(&walk).mean[spine])
-        .map(|(a, b)| a - b)
-        .collect();
-    let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
-    let cos = dot(&change, &stoop_change)
-        / (dot(&change, &change) * dot(&stoop_change, &stoop_change)).sqrt();
-    assert!(
-        cos > 0.8,
-        "the stoop did not reach the run's target (cosine {cos})"
-    );
 }
 
 #[test]

@@ -107,8 +107,8 @@ struct Context<'a> {
 }
 
 /// Sets `reference`'s posture statistics as the manner target of every body part over `tokens`
-/// (used by the sampler when the manner weight is not 0), as an offset from the reference's own
-/// action put on the action `prompt` names ([`Model::manner_target`]).
+/// (used by the sampler when the manner weight is not 0), each part gated by how near the
+/// reference's part lies to the posture of the action `prompt` names ([`Model::manner_weights`]).
 fn set_manner(
     cx: &Context,
     cond: &mut crate::inference::Conditions,
@@ -121,10 +121,10 @@ fn set_manner(
         .manner_of(reference)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let action = cx.vocab.and_then(|v| v.known_action(prompt));
-    let (target, w) = cx.model.manner_target(action.as_deref(), &stats);
+    let w = cx.model.manner_weights(action.as_deref(), &stats);
     for s in crate::inference::manner::MANNER_SLOTS {
         cond.manner
-            .set_gated(tokens.clone(), s, &target, w[s.index()]);
+            .set_gated(tokens.clone(), s, &stats, w[s.index()]);
     }
     Ok(())
 }
