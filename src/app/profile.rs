@@ -2,9 +2,11 @@
 //! Records each frame's build time (inside `Studio::ui`) and the interval between frames (build plus
 //! the wgpu paint, the viewport included; while playing the window repaints continuously, so this is
 //! what a frame costs; otherwise it includes waits for events), split by whether a generation is
-//! running, and the gaps between denoising previews. A frame that handles a click or a key press also
-//! gives a bound on that input's latency: it arrived after the previous frame began, so it waited at
-//! most the interval since then plus this frame's build. Profiling changes nothing the app does.
+//! running, and the gaps between denoising previews. With `FLEXMOGEN_INPUT_LOG=FILE` every frame that
+//! handled a click or a key press appends the wall-clock time its build ended (Unix milliseconds) and
+//! whether a generation was running, so a
+//! script that logs when it sent each input gets the latency from input to the frame that answers it
+//! (`scripts/profile_ui.sh` with `CLICK_EVERY`). Profiling changes nothing the app does.
 
 use std::time::Instant;
 
@@ -52,8 +54,6 @@ pub struct UiProfile {
     build_idle: Series,
     interval_idle: Series,
     preview_gaps: Series,
-    input_busy: Series,
-    input_idle: Series,
     last_frame: Option<Instant>,
     last_preview: Option<Instant>,
     /// The preview slot's version last seen, to notice a new preview.
@@ -62,34 +62,26 @@ pub struct UiProfile {
 
 impl UiProfile {
     /// One frame: its build time, whether a generation was running, and whether it handled a click
-    /// or a key press.
+    /// or a key press (logged to `FLEXMOGEN_INPUT_LOG` when set).
     pub fn frame(&mut self, started: Instant, build_ms: f32, generating: bool, input: bool) {
         let interval = self
             .last_frame
             .map(|t| started.duration_since(t).as_secs_f32() * 1000.0);
         self.last_frame = Some(started);
-        let (b, i, l) = if generating {
-            (
-                &mut self.build_busy,
-                &mut self.interval_busy,
-                &mut self.input_busy,
-            )
+        let (b, i) = if generating {
+            (&mut self.build_busy, &mut self.interval_busy)
         } else {
-            (
-                &mut self.build_idle,
-                &mut self.interval_idle,
-                &mut self.input_idle,
-            )
+            (&mut self.build_idle, &mut self.interval_idle)
         };
         b.push(build_ms);
         if let Some(ms) = interval {
             i.push(ms);
-            if input {
-                l.push(ms + build_ms);
-            }
         }
         if !generating {
             self.last_preview = None;
+        }
+        if input {
+            log_input(generating);
         }
     }
 
@@ -115,12 +107,29 @@ impl UiProfile {
             self.build_idle.line("frame build while idle"),
             self.interval_idle.line("frame interval while idle"),
             self.preview_gaps.line("gap between previews"),
-            self.input_busy
-                .line("input latency bound while generating (interval + build)"),
-            self.input_idle
-                .line("input latency bound while idle (interval + build)"),
         ]
         .join("\n")
+    }
+}
+
+/// Appends the time now (Unix milliseconds) and whether a generation is running (1 or 0), one line per
+/// input frame, to `FLEXMOGEN_INPUT_LOG`, if set: profiling only, a few bytes per click.
+fn log_input(generating: bool) {
+    use std::io::Write;
+    static PATH: std::sync::OnceLock<Option<std::path::PathBuf>> = std::sync::OnceLock::new();
+    let Some(path) = PATH.get_or_init(|| std::env::var_os("FLEXMOGEN_INPUT_LOG").map(Into::into))
+    else {
+        return;
+    };
+    let ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis());
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+    {
+        let _ = writeln!(f, "{ms} {}", u8::from(generating));
     }
 }
 
@@ -145,14 +154,6 @@ mod tests {
         p.preview(1, true, t0 + Duration::from_millis(100)); // same version: nothing new
         p.preview(2, true, t0 + Duration::from_millis(200));
         assert_eq!(p.preview_gaps.ms, vec![200.0]);
-
-        // An input frame's bound is the wait since the previous frame plus its own build.
-        p.frame(t0, 2.0, true, false);
-        p.frame(t0 + Duration::from_millis(30), 5.0, true, true);
-        p.frame(t0 + Duration::from_millis(40), 1.0, false, true);
-        assert_eq!(p.input_busy.ms, vec![35.0]);
-        assert_eq!(p.input_idle.ms, vec![11.0]);
-        assert!(p.report().contains("input latency bound while generating"));
     }
 }
 
