@@ -106,6 +106,10 @@ enum Command {
         /// (its joint names, hierarchy and rest pose; the root path scaled by leg length).
         #[arg(long)]
         character: Option<PathBuf>,
+        /// Print where the time went on stderr: startup, loading the model and the text encoder,
+        /// the generation, writing the file.
+        #[arg(long)]
+        timings: bool,
     },
     /// Generation speed and memory of the default-size networks on the machine it runs on.
     ///
@@ -303,6 +307,7 @@ fn main() -> ExitCode {
             model,
             no_foot_lock,
             character,
+            timings,
         }) => cli::generate(&cli::GenerateArgs {
             project,
             text,
@@ -317,6 +322,7 @@ fn main() -> ExitCode {
             model,
             foot_lock: !no_foot_lock,
             character,
+            timings,
         })
         .map(|msg| eprintln!("{msg}")),
         Some(Command::Bench {

@@ -21,6 +21,8 @@ pub struct GenerateArgs {
     pub foot_lock: bool,
     /// Export on this character's skeleton (`io::retarget::onto`).
     pub character: Option<std::path::PathBuf>,
+    /// Print the cold run's breakdown on stderr.
+    pub timings: bool,
 }
 
 /// `flexmogen generate`: the app's code path (project → compile → worker → model), with a
@@ -29,6 +31,7 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     use anyhow::Context;
     use flexmogen::inference::score::{ClipScoreInput, StyleInterval, TextInterval};
     use flexmogen::inference::worker::{JobEvent, JobInput, JobRequest, PreviewEvery, Worker};
+    let mut clock = Timings::new(a.timings);
     MotionFormat::from_path(&a.out)?;
     // A bad output path is reported now, not after the whole generation.
     flexmogen::io::check_writable(&a.out)?;
@@ -113,7 +116,9 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
             .join("models")
             .join("default")
     });
+    clock.lap("arguments, character and project");
     let (m, line) = flexmogen::inference::load_model(&dir).map_err(anyhow::Error::msg)?;
+    clock.lap("model loaded");
     if m.is_random_init() {
         eprintln!("warning: {line}");
     } else {
@@ -122,6 +127,7 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
     let text = flexmogen::model::text::TextEncoder::load(
         flexmogen::model::text::TextEncoder::default_dir(),
     )?;
+    clock.lap("text encoder loaded");
     let worker = Worker::spawn(std::sync::Arc::new(m), text);
     let bar = indicatif::ProgressBar::with_draw_target(
         Some(job.sampler.steps as u64),
@@ -139,7 +145,8 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
         }
     });
     bar.finish_and_clear();
-    match last {
+    clock.lap("generated (references, prompts, sampling, decode, foot cleanup)");
+    let result = match last {
         JobEvent::Done { motion, .. } => {
             let on = match &character {
                 Some(c) => {
@@ -160,6 +167,66 @@ pub fn generate(a: &GenerateArgs) -> anyhow::Result<String> {
             ))
         }
         JobEvent::Failed(e) => Err(e.into()),
-        other => anyhow::bail!("generation ended unexpectedly: {other:?}"),
+        other => Err(anyhow::anyhow!("generation ended unexpectedly: {other:?}")),
+    };
+    clock.lap("written");
+    clock.report();
+    result
+}
+
+/// `--timings`: the wall time of each phase of one run, from the process start.
+struct Timings {
+    on: bool,
+    last: std::time::Instant,
+    laps: Vec<(&'static str, f64)>,
+}
+
+impl Timings {
+    fn new(on: bool) -> Self {
+        let mut t = Timings {
+            on,
+            last: std::time::Instant::now(),
+            laps: Vec::new(),
+        };
+        // From the process start (Linux), so the dynamic loading and argument parsing count too.
+        if let Some(s) = process_age_seconds() {
+            t.laps.push(("process start to main", s));
+        }
+        t
     }
+
+    fn lap(&mut self, what: &'static str) {
+        let now = std::time::Instant::now();
+        self.laps
+            .push((what, now.duration_since(self.last).as_secs_f64()));
+        self.last = now;
+    }
+
+    fn report(&self) {
+        if !self.on {
+            return;
+        }
+        let total: f64 = self.laps.iter().map(|(_, s)| s).sum();
+        for (what, s) in &self.laps {
+            eprintln!("{:>8.1} ms  {what}", s * 1000.0);
+        }
+        eprintln!("{:>8.1} ms  total", total * 1000.0);
+    }
+}
+
+/// Seconds since this process started, from `/proc/self/stat` (field 22, in clock ticks) and the
+/// system's uptime; `None` where either cannot be read.
+fn process_age_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let start_ticks: f64 = after.split_whitespace().nth(19)?.parse().ok()?;
+    let uptime: f64 = std::fs::read_to_string("/proc/uptime")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    // SAFETY: sysconf with a valid name has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    (hz > 0.0).then(|| (uptime - start_ticks / hz).max(0.0))
 }
