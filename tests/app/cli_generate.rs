@@ -93,7 +93,7 @@ fn text_form_with_style() {
         .arg(style_fixture())
         .arg("--out")
         .arg(&out_path)
-        .args(["--steps", "3", "--wc", "2.5", "--ws", "0.5"])
+        .args(["--steps", "3", "--wc", "2.5", "--ws", "0.5", "--timings"])
         .arg("--model")
         .arg(&model)
         .output()
@@ -102,6 +102,11 @@ fn text_form_with_style() {
     let clip = bvh::read_file(&out_path).unwrap();
     assert_eq!(clip.motion.num_joints(), 21);
     assert_eq!(clip.motion.num_frames(), 37);
+    // --timings: one line per phase, then the total.
+    let err = String::from_utf8_lossy(&out.stderr);
+    for phase in ["model loaded", "text encoder loaded", "generated", "written", "total"] {
+        assert!(err.contains(phase), "no '{phase}' in:\n{err}");
+    }
 }
 
 #[test]
