@@ -104,7 +104,13 @@ fn text_form_with_style() {
     assert_eq!(clip.motion.num_frames(), 37);
     // --timings: one line per phase, then the total.
     let err = String::from_utf8_lossy(&out.stderr);
-    for phase in ["model loaded", "text encoder loaded", "generated", "written", "total"] {
+    for phase in [
+        "model loaded",
+        "text encoder loaded",
+        "generated",
+        "written",
+        "total",
+    ] {
         assert!(err.contains(phase), "no '{phase}' in:\n{err}");
     }
 }
