@@ -188,8 +188,9 @@ impl Timings {
             last: std::time::Instant::now(),
             laps: Vec::new(),
         };
-        // From the process start (Linux), so the dynamic loading and argument parsing count too.
-        if let Some(s) = process_age_seconds() {
+        // From the process start (Linux), so the dynamic loading and argument parsing count too;
+        // read only when asked for.
+        if let Some(s) = on.then(process_age_seconds).flatten() {
             t.laps.push(("process start to main", s));
         }
         t

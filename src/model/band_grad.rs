@@ -491,9 +491,9 @@ unsafe fn backward_rows_avx2(s: &Inputs, g: &[f32], r0: usize, dqkv: &mut [f32])
 fn forward_on(isa: Isa, s: &Inputs) -> Vec<f32> {
     let Dims { rows, n, c, .. } = s.d;
     let mut out = vec![0f32; rows * n * c];
-    let isa = isa.min(isa::detected());
+    let isa = isa.here();
     over_rows(rows, n * c, &mut out, |r0, o| match isa {
-        // SAFETY: the CPU runs the instruction set (clamped to the detected one above).
+        // SAFETY: `Isa::here` keeps to what the CPU runs.
         Isa::Avx512 | Isa::Amx => unsafe { forward_rows_avx512(s, r0, o) },
         Isa::Avx2 => unsafe { forward_rows_avx2(s, r0, o) },
         Isa::Generic => forward_rows(s, r0, o),
@@ -505,9 +505,9 @@ fn forward_on(isa: Isa, s: &Inputs) -> Vec<f32> {
 fn backward_on(isa: Isa, s: &Inputs, g: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let Dims { rows, n, c, .. } = s.d;
     let mut dqkv = vec![0f32; rows * n * 3 * c];
-    let isa = isa.min(isa::detected());
+    let isa = isa.here();
     let parts = over_rows(rows, n * 3 * c, &mut dqkv, |r0, d| match isa {
-        // SAFETY: the CPU runs the instruction set (clamped to the detected one above).
+        // SAFETY: `Isa::here` keeps to what the CPU runs.
         Isa::Avx512 | Isa::Amx => unsafe { backward_rows_avx512(s, g, r0, d) },
         Isa::Avx2 => unsafe { backward_rows_avx2(s, g, r0, d) },
         Isa::Generic => backward_rows(s, g, r0, d),

@@ -29,6 +29,12 @@ impl Isa {
         }
     }
 
+    /// This instruction set, or the best this CPU runs where it is higher: what a kernel asked for
+    /// `self` may safely execute.
+    pub fn here(self) -> Isa {
+        self.min(detected())
+    }
+
     pub fn parse(s: &str) -> Option<Isa> {
         Isa::ALL
             .into_iter()

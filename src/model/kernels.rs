@@ -448,8 +448,8 @@ pub fn silu_in_place(v: &mut [f32]) {
 /// [`silu_in_place`] on instruction set `isa`, which the CPU must run ([`isa::runnable`]; a higher
 /// one than [`isa::detected`] falls back to the best it has).
 pub fn silu_in_place_on(isa: Isa, v: &mut [f32]) {
-    match isa.min(isa::detected()) {
-        // SAFETY: the CPU runs the instruction set (clamped to the detected one above).
+    match isa.here() {
+        // SAFETY: `Isa::here` keeps to what the CPU runs.
         Isa::Avx512 | Isa::Amx => unsafe { silu_avx512(v) },
         Isa::Avx2 => unsafe { silu_avx2(v) },
         Isa::Generic => silu_scalar(v),
@@ -462,8 +462,8 @@ pub fn silu_grad_on(isa: Isa, x: &[f32], g: &[f32], o: &mut [f32]) {
         x.len() >= o.len() && g.len() >= o.len(),
         "silu backward sizes"
     );
-    match isa.min(isa::detected()) {
-        // SAFETY: the CPU runs the instruction set, and the slices are long enough (asserted).
+    match isa.here() {
+        // SAFETY: `Isa::here` keeps to what the CPU runs; the slices are long enough (asserted).
         Isa::Avx512 | Isa::Amx => unsafe { silu_grad_avx512(x, g, o) },
         Isa::Avx2 => unsafe { silu_grad_avx2(x, g, o) },
         Isa::Generic => silu_grad(x, g, o),
@@ -878,8 +878,8 @@ unsafe fn band_rows_avx2(s: &Band, out: &mut [f32]) {
 
 /// The band pass on instruction set `isa` (clamped to what the CPU runs).
 fn band_rows_on(isa: Isa, s: &Band, out: &mut [f32]) {
-    match isa.min(isa::detected()) {
-        // SAFETY: the CPU runs the instruction set; `s` holds the shapes the op checked.
+    match isa.here() {
+        // SAFETY: `Isa::here` keeps to what the CPU runs; `s` holds the shapes the op checked.
         Isa::Avx512 | Isa::Amx => unsafe { band_rows_avx512(s, out) },
         Isa::Avx2 => unsafe { band_rows_avx2(s, out) },
         Isa::Generic => band_rows(s, out),

@@ -2,8 +2,7 @@
 //! among real runs of those manners. The posture statistics of a walk are not a run's, so neither path
 //! can satisfy this by copying the reference: the manner has to travel from one action to another.
 
-use super::judges::fit_length;
-use super::sections::{describe_both, generated_rows, manner_references, MannerRow};
+use super::sections::{describe_clips, generated_rows, manner_references, MannerRow};
 use super::{cell, Context};
 use crate::io::dataset::{Split, CONTENTS, STYLES};
 use crate::model::text::TextEncoder;
@@ -58,19 +57,8 @@ pub(super) fn cross_action(cx: &Context, text: &mut TextEncoder) -> anyhow::Resu
         return Ok(md);
     }
     let frames = 200;
-    let described = |clip: usize| describe_both(&fit_length(store, clip, clips[clip].frames));
-    let (run_desc, run_move): (Vec<Vec<f32>>, Vec<Vec<f32>>) = cases
-        .iter()
-        .map(|&(_, t)| described(t))
-        .collect::<anyhow::Result<Vec<_>>>()?
-        .into_iter()
-        .unzip();
-    let (walk_desc, walk_move): (Vec<Vec<f32>>, Vec<Vec<f32>>) = cases
-        .iter()
-        .map(|&(r, _)| described(r))
-        .collect::<anyhow::Result<Vec<_>>>()?
-        .into_iter()
-        .unzip();
+    let (run_desc, run_move) = describe_clips(store, cases.iter().map(|&(_, t)| t))?;
+    let (walk_desc, walk_move) = describe_clips(store, cases.iter().map(|&(r, _)| r))?;
     let mut rows: Vec<MannerRow> = vec![(
         "The walk reference itself".into(),
         vec![retrieval(&walk_desc, &run_desc)],

@@ -261,25 +261,11 @@ fn manner_rows(
     frames: usize,
 ) -> anyhow::Result<Vec<MannerRow>> {
     let store = cx.store;
-    let clips = &store.index.clips;
-    let (ref_desc, ref_move): (Vec<Vec<f32>>, Vec<Vec<f32>>) = refs
-        .iter()
-        .map(|&(r, _)| describe_both(&fit_length(store, r, clips[r].frames)))
-        .collect::<anyhow::Result<Vec<_>>>()?
-        .into_iter()
-        .unzip();
+    let (ref_desc, ref_move) = describe_clips(store, refs.iter().map(|&(r, _)| r))?;
     let mut rows: Vec<MannerRow> = Vec::new();
     // Real: another take of each reference's style (only where every reference has one).
     if refs.iter().all(|(_, t)| t.is_some()) {
-        let (q, qm): (Vec<Vec<f32>>, Vec<Vec<f32>>) = refs
-            .iter()
-            .map(|&(_, t)| {
-                let t = t.expect("checked");
-                describe_both(&fit_length(store, t, clips[t].frames))
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?
-            .into_iter()
-            .unzip();
+        let (q, qm) = describe_clips(store, refs.iter().map(|&(_, t)| t.expect("checked")))?;
         rows.push((
             "Real (another take of the reference's style)".into(),
             vec![retrieval(&q, &ref_desc)],
@@ -351,6 +337,22 @@ pub(super) fn generated_rows(
 pub(super) fn describe(f: &Features) -> anyhow::Result<Vec<f32>> {
     let m = features::decode(f, crate::motion::FPS as f32, Default::default()).context("decode")?;
     Ok(descriptor(&m))
+}
+
+/// Posture descriptors and movement descriptors, one of each per clip.
+pub(super) type Descriptors = (Vec<Vec<f32>>, Vec<Vec<f32>>);
+
+/// The posture and the movement descriptors of whole clips of the store, in order.
+pub(super) fn describe_clips(
+    store: &FeatureStore,
+    clips: impl Iterator<Item = usize>,
+) -> anyhow::Result<Descriptors> {
+    let entries = &store.index.clips;
+    Ok(clips
+        .map(|c| describe_both(&fit_length(store, c, entries[c].frames)))
+        .collect::<anyhow::Result<Vec<_>>>()?
+        .into_iter()
+        .unzip())
 }
 
 /// The posture and the movement descriptors of raw features, decoded as the app plays them.
