@@ -431,15 +431,7 @@ impl Studio {
             let generating = self.generation.is_running();
             self.profile
                 .preview(self.generation.preview.version, generating, t0);
-            let input = ctx.input(|i| {
-                i.events.iter().any(|e| {
-                    matches!(
-                        e,
-                        egui::Event::PointerButton { pressed: true, .. }
-                            | egui::Event::Key { pressed: true, .. }
-                    )
-                })
-            });
+            let input = profile::handled_input(&ctx);
             self.profile.frame(t0, build_ms, generating, input);
         }
         if let Some(&at) = self.generate_at.last() {

@@ -8,6 +8,7 @@
 //! script that logs when it sent each input gets the latency from input to the frame that answers it
 //! (`scripts/profile_ui.sh` with `CLICK_EVERY`). Profiling changes nothing the app does.
 
+use eframe::egui;
 use std::time::Instant;
 
 #[derive(Debug, Default)]
@@ -110,6 +111,19 @@ impl UiProfile {
         ]
         .join("\n")
     }
+}
+
+/// Whether this frame handled a click or a key press.
+pub fn handled_input(ctx: &egui::Context) -> bool {
+    ctx.input(|i| {
+        i.events.iter().any(|e| {
+            matches!(
+                e,
+                egui::Event::PointerButton { pressed: true, .. }
+                    | egui::Event::Key { pressed: true, .. }
+            )
+        })
+    })
 }
 
 /// Appends the time now (Unix milliseconds) and whether a generation is running (1 or 0), one line per
